@@ -1,0 +1,136 @@
+"""Chunked, sharded and streamed evaluation (jaxcollide.sharding) against direct NumPy computation."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcollide.sharding import NpyWriter, batch_mesh, map_chunks
+
+KEY = jax.random.key(7)
+
+
+def _sample(i):
+    return jax.random.uniform(jax.random.fold_in(KEY, i), (3,), minval=-1.0, maxval=1.0)
+
+
+def _fn(idx, valid):
+    x = jax.vmap(_sample)(idx)
+    s = jnp.sum(x * x, axis=-1)
+    partial = {
+        "count": jnp.sum(valid.astype(jnp.int32)),
+        "lo": jnp.min(jnp.where(valid, s, jnp.inf)),
+        "hi": jnp.max(jnp.where(valid[:, None], x, -jnp.inf), axis=0),
+        "hist": jnp.zeros(5, jnp.int32)
+        .at[jnp.clip((s * 5 / 3).astype(jnp.int32), 0, 4)]
+        .add(valid.astype(jnp.int32)),
+    }
+    return {"x": x, "s": s}, partial
+
+
+RED = {"count": "sum", "lo": "min", "hi": "max", "hist": "sum"}
+N = 1003
+
+
+@pytest.fixture(scope="module")
+def direct():
+    x = np.asarray(jax.vmap(_sample)(jnp.arange(N, dtype=jnp.int32)))
+    s = np.sum(x.astype(np.float64) ** 2, axis=-1)
+    return x, s
+
+
+@pytest.mark.parametrize("chunk", [1003, 256, 100])
+def test_chunks_match_direct_evaluation(direct, chunk):
+    x, s = direct
+    r = map_chunks(_fn, N, chunk=chunk, reductions=RED)
+    np.testing.assert_array_equal(r.per_config["x"], x)  # same keys per index: bit-identical
+    np.testing.assert_allclose(r.per_config["s"], s, rtol=1e-6)
+    assert int(r.reduced["count"]) == N
+    np.testing.assert_allclose(r.reduced["lo"], s.min(), rtol=1e-6)
+    np.testing.assert_array_equal(r.reduced["hi"], x.max(axis=0))
+    want = np.bincount(np.clip((s * 5 / 3).astype(int), 0, 4), minlength=5)
+    # float32 vs float64 binning may differ for values on a bin edge: allow one move.
+    assert np.abs(r.reduced["hist"] - want).sum() <= 2
+    assert r.reduced["hist"].sum() == N
+
+
+def test_streaming_to_disk_matches_memory(tmp_path, direct):
+    x, _ = direct
+    r = map_chunks(_fn, N, chunk=128, reductions=RED, out_dir=tmp_path / "run")
+    assert isinstance(r.per_config["x"], np.memmap)
+    np.testing.assert_array_equal(np.load(tmp_path / "run" / "x.npy"), x)
+    assert int(r.reduced["count"]) == N
+
+
+def test_reductions_only_keeps_nothing(direct):
+    r = map_chunks(_fn, N, chunk=300, reductions=RED, keep=False)
+    assert r.per_config == {}
+    assert int(r.reduced["count"]) == N
+
+
+def test_single_device_mesh_same_result(direct):
+    x, _ = direct
+    r = map_chunks(_fn, N, chunk=256, reductions=RED, mesh=batch_mesh())
+    np.testing.assert_array_equal(r.per_config["x"], x)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="n must be"):
+        map_chunks(_fn, 0, reductions=RED)
+    with pytest.raises(ValueError, match="reduction for 'lo'"):
+        map_chunks(_fn, 10, reductions={**RED, "lo": "mean"})
+    with pytest.raises(ValueError, match="no reduction given"):
+        map_chunks(_fn, 10, reductions={"count": "sum"})
+    with pytest.raises(ValueError, match="chunk must be"):
+        map_chunks(_fn, 10, chunk=0, reductions=RED)
+
+
+def test_npy_writer_checks_row_count(tmp_path):
+    w = NpyWriter(tmp_path / "a.npy", 4, (2,), np.float32)
+    w.write(np.ones((3, 2)))
+    with pytest.raises(ValueError, match="more than 4 rows"):
+        w.write(np.ones((2, 2)))
+    with pytest.raises(ValueError, match="row shape"):
+        w.write(np.ones((1, 3)))
+    with pytest.raises(ValueError, match="3 rows written, expected 4"):
+        w.close()
+
+
+_SHARDED_SCRIPT = textwrap.dedent(
+    """
+    import json, sys
+    import numpy as np
+    import jaxcollide  # noqa: F401  (XLA flags first)
+    import jax
+    sys.path.insert(0, {tests!r})
+    import test_sharding as t
+    from jaxcollide.sharding import batch_mesh, map_chunks
+    mesh = batch_mesh()
+    r = map_chunks(t._fn, t.N, chunk=250, reductions=t.RED, mesh=mesh)  # 250 -> 252 on 4 devices
+    print(json.dumps({{"devices": len(jax.devices()), "x": r.per_config["x"].tolist(),
+                      "hist": r.reduced["hist"].tolist(), "lo": float(r.reduced["lo"])}}))
+    """
+)
+
+
+def test_sharded_on_four_host_devices_matches_single_device(direct):
+    x, _ = direct
+    single = map_chunks(_fn, N, chunk=256, reductions=RED)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env.pop("JAXCOLLIDE_KEEP_XLA_FLAGS", None)
+    script = _SHARDED_SCRIPT.format(tests=os.path.dirname(__file__))
+    out = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["devices"] == 4
+    np.testing.assert_array_equal(np.asarray(res["x"], np.float32), x)
+    np.testing.assert_array_equal(res["hist"], single.reduced["hist"])
+    assert res["lo"] == float(single.reduced["lo"])
