@@ -1,0 +1,261 @@
+"""The public distance API over every pair of Cylinder, Capsule, Sphere and Box.
+
+``signed_distance(a, b)``, ``closest_points(a, b)`` and ``intersects(a, b, margin)`` dispatch on the
+class attribute ``kind`` of each shape (never on ``isinstance``: a Capsule is a subclass of Cylinder)
+to one kernel per unordered kind pair, written for a single pair. The driver broadcasts the fields
+of both shapes to a common batch shape, flattens it, vmaps the kernel and restores the shape.
+
+Sign convention, stated once: the signed distance is in metres, positive = clearance, negative =
+penetration depth (the length of the shortest translation of B that separates the pair); the normal
+is a unit vector pointing from ``a`` to ``b`` (translating ``b`` by ``-sd * n`` brings the pair into
+touching contact).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxcollide.geometry import box as _box
+from jaxcollide.geometry import primitives as _prim
+
+Array = jax.Array
+
+_KINDS = ("sphere", "capsule", "cylinder", "box")
+_RANK = {k: i for i, k in enumerate(_KINDS)}
+# Per kind: the field names and their trailing (per-shape) shapes.
+_FIELDS: dict[str, tuple[tuple[str, tuple[int, ...]], ...]] = {
+    "sphere": (("center", (3,)), ("radius", ())),
+    "capsule": (("p0", (3,)), ("p1", (3,)), ("radius", ())),
+    "cylinder": (("p0", (3,)), ("p1", (3,)), ("radius", ())),
+    "box": (("center", (3,)), ("rotation", (3, 3)), ("half_extents", (3,))),
+}
+
+Kernel = Callable[..., tuple[Array, Array, Array]]
+
+
+def _with_witness(kernel: Callable[..., tuple[Array, Array]]) -> Kernel:
+    """Adapt a ``(sd, n)`` kernel to ``(sd, n, p_a)``; the witness is then found by
+    :func:`_refine_witness` (``closest_points`` always refines)."""
+
+    def k(*args):
+        sd, n = kernel(*args)
+        return sd, n, jnp.full((3,), jnp.nan, sd.dtype)
+
+    return k
+
+
+def _kernels() -> dict[tuple[str, str], tuple[Kernel, bool]]:
+    """The dispatch table: canonical ``(kind_a, kind_b)`` (by ``_RANK``) → (kernel, exact witness?)."""
+    table: dict[tuple[str, str], tuple[Kernel, bool]] = {
+        ("sphere", "sphere"): (_prim.sphere_sphere, True),
+        ("sphere", "capsule"): (_prim.sphere_capsule, True),
+        ("capsule", "capsule"): (_prim.capsule_capsule, True),
+        ("sphere", "box"): (_box.sphere_box, True),
+        ("capsule", "box"): (_box.capsule_box, True),
+        ("box", "box"): (_box.box_box, True),
+    }
+    try:
+        from jaxcollide.geometry import cylinder as _cyl
+    except ImportError:  # pragma: no cover - the cylinder kernels live in their own module
+        return table
+    for pair, name in (
+        (("sphere", "cylinder"), "sphere_cylinder"),
+        (("capsule", "cylinder"), "capsule_cylinder"),
+        (("cylinder", "cylinder"), "cylinder_cylinder"),
+    ):
+        if hasattr(_cyl, name):
+            table[pair] = (_with_witness(getattr(_cyl, name)), False)
+    if hasattr(_box, "cylinder_box"):
+        table[("cylinder", "box")] = (_box.cylinder_box, False)
+    return table
+
+
+_TABLE = _kernels()
+
+
+def _check_shape(name: str, s: Any) -> str:
+    kind = getattr(type(s), "kind", None)
+    if kind not in _RANK or not all(hasattr(s, f) for f, _ in _FIELDS.get(kind, ())):
+        raise TypeError(
+            f"{name}: expected a Cylinder, Capsule, Sphere or Box, got {type(s).__name__}"
+        )
+    return kind
+
+
+def _fields(s: Any, kind: str) -> list[Array]:
+    return [jnp.asarray(getattr(s, f)) for f, _ in _FIELDS[kind]]
+
+
+def _batch_shape(fields: list[Array], kind: str) -> tuple[int, ...]:
+    shapes = []
+    for x, (f, trail) in zip(fields, _FIELDS[kind], strict=True):
+        if x.ndim < len(trail) or x.shape[x.ndim - len(trail) :] != trail:
+            raise ValueError(f"{kind}.{f}: expected trailing shape {trail}, got {x.shape}")
+        shapes.append(x.shape[: x.ndim - len(trail)])
+    return jnp.broadcast_shapes(*shapes)
+
+
+def _project(kind: str, fields: list[Array], x: Array) -> Array:
+    """Exact Euclidean projection of point ``x`` onto a solid shape (one shape, one point)."""
+    if kind == "sphere":
+        c, r = fields
+        d = x - c
+        return c + d * jnp.minimum(1.0, _prim.safe_div(r, _prim.safe_norm(d), 1.0))
+    if kind == "box":
+        c, R, e = fields
+        return c + R @ jnp.clip((x - c) @ R, -e, e)
+    p0, p1, r = fields
+    if kind == "capsule":
+        y = p0 + _prim.closest_on_segment(x, p0, p1) * (p1 - p0)
+        d = x - y
+        return y + d * jnp.minimum(1.0, _prim.safe_div(r, _prim.safe_norm(d), 1.0))
+    # cylinder: clamp the axial coordinate to the length and the radial one to the radius.
+    axis = p1 - p0
+    length = _prim.safe_norm(axis)
+    a = _prim.safe_normalize(axis, jnp.array([0.0, 0.0, 1.0], x.dtype))
+    t = jnp.dot(x - p0, a)
+    w = (x - p0) - t * a
+    w = w * jnp.minimum(1.0, _prim.safe_div(r, _prim.safe_norm(w), 1.0))
+    return p0 + jnp.clip(t, 0.0, length) * a + w
+
+
+def _refine_witness(ka, fa, kb, fb, sd, n, p_a, iters: int = 16) -> Array:
+    """A point of A that, moved by ``sd * n``, lies on B: alternating exact projections onto A and
+    onto B shifted by ``-sd * n`` (which touches A). Starts from the kernel's witness when it has one,
+    else from the midpoint of the two centres' projections."""
+    shift = sd * n
+    start = 0.5 * (_project(ka, fa, _centre(kb, fb) - shift) + _centre(ka, fa))
+    z = jnp.where(jnp.all(jnp.isfinite(p_a)), p_a, start)
+
+    def body(_, z):
+        return _project(ka, fa, _project(kb, fb, z + shift) - shift)
+
+    return jax.lax.fori_loop(0, iters, body, z)
+
+
+def _centre(kind: str, fields: list[Array]) -> Array:
+    if kind in ("sphere", "box"):
+        return fields[0]
+    return 0.5 * (fields[0] + fields[1])
+
+
+def _pair(a: Any, b: Any, witness: bool):
+    """Broadcast, dispatch, vmap. Returns ``(sd, n, p_a)`` with the batch shape leading."""
+    ka, kb = _check_shape("a", a), _check_shape("b", b)
+    fa, fb = _fields(a, ka), _fields(b, kb)
+    batch = jnp.broadcast_shapes(_batch_shape(fa, ka), _batch_shape(fb, kb))
+    dtype = jnp.result_type(*fa, *fb)
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = jnp.result_type(float)
+    swap = _RANK[ka] > _RANK[kb]
+    (k1, f1), (k2, f2) = ((kb, fb), (ka, fa)) if swap else ((ka, fa), (kb, fb))
+    if (k1, k2) not in _TABLE:
+        raise NotImplementedError(f"no signed-distance kernel for {k1}–{k2}")
+    kernel, exact_witness = _TABLE[(k1, k2)]
+    n1 = len(f1)
+
+    def one(*args):
+        g1, g2 = list(args[:n1]), list(args[n1:])
+        sd, n, p = kernel(*g1, *g2)
+        if witness and not exact_witness:
+            p = _refine_witness(k1, g1, k2, g2, sd, n, p)
+        elif witness:
+            # Exact when separated; a penetrating witness is a support point, refine it.
+            p = jnp.where(sd > 0, p, _refine_witness(k1, g1, k2, g2, sd, n, p))
+        # NaN in, NaN out, whatever path the kernel took.
+        bad = jnp.any(jnp.array([jnp.any(jnp.isnan(x)) for x in args]))
+        sd = jnp.where(bad, jnp.nan, sd)
+        n = jnp.where(bad, jnp.nan, n)
+        p = jnp.where(bad, jnp.nan, p)
+        if swap:  # kernel computed (b, a): same distance, flipped normal, b's witness for a.
+            p = p + sd * n
+            n = -n
+        return sd, n, p
+
+    specs = _FIELDS[k1] + _FIELDS[k2]
+    args = [
+        jnp.broadcast_to(x.astype(dtype), batch + trail).reshape((-1, *trail))
+        for x, (_, trail) in zip(f1 + f2, specs, strict=True)
+    ]
+    sd, n, p = jax.vmap(one)(*args)
+    return sd.reshape(batch), n.reshape((*batch, 3)), p.reshape((*batch, 3))
+
+
+def signed_distance(a: Any, b: Any) -> Array:
+    """Exact signed distance between two convex shapes, in metres.
+
+    Positive = clearance (the distance between the closest points); negative = penetration depth
+    (minus the length of the shortest translation that separates them). Works for every pair of
+    :class:`Cylinder`, :class:`Capsule`, :class:`Sphere` and :class:`Box`, in either order
+    (``signed_distance(a, b) == signed_distance(b, a)``), under ``jit``, ``vmap`` and ``grad``.
+
+    Args:
+      a, b: shapes whose fields may carry leading batch axes; the result's batch shape is the
+        broadcast of both shapes' batch shapes (``a.batch_shape`` and ``b.batch_shape``).
+
+    Returns:
+      ``(*batch,)`` signed distances. NaN anywhere in a pair's fields gives NaN for that pair.
+
+    Example:
+      >>> import jaxcollide as jc
+      >>> a = jc.Capsule([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.1)
+      >>> b = jc.Sphere([0.5, 0.5, 0.0], 0.2)
+      >>> round(float(jc.signed_distance(a, b)), 6)
+      0.2
+    """
+    return _pair(a, b, witness=False)[0]
+
+
+class ClosestPoints(NamedTuple):
+    """Result of :func:`closest_points` (batch axes lead).
+
+    Attributes:
+      distance: ``(*batch,)`` signed distance in metres (as :func:`signed_distance`).
+      p_a: ``(*batch, 3)`` witness point on ``a``.
+      p_b: ``(*batch, 3)`` witness point on ``b``; ``p_b = p_a + distance * normal``.
+      normal: ``(*batch, 3)`` unit normal from ``a`` to ``b``.
+    """
+
+    distance: Array
+    p_a: Array
+    p_b: Array
+    normal: Array
+
+
+def closest_points(a: Any, b: Any) -> ClosestPoints:
+    """Signed distance, witness points and normal of two shapes (batch shapes broadcast).
+
+    Separated pairs: ``p_a`` and ``p_b`` are the closest points. Penetrating pairs: ``p_a`` is the
+    deepest point of ``a`` inside ``b`` along ``normal`` and ``p_b = p_a + distance * normal``
+    (negative distance) the matching point of ``b``: translating ``b`` by ``-distance * normal``
+    makes them coincide. Witnesses that no closed form gives directly (pairs with a Cylinder, and
+    all penetrating pairs) come from 16 alternating exact projections, accurate to well below the
+    distance tolerance in the cases tested.
+
+    Example:
+      >>> import jaxcollide as jc
+      >>> r = jc.closest_points(jc.Sphere([0.0, 0.0, 0.0], 0.5), jc.Sphere([2.0, 0.0, 0.0], 0.5))
+      >>> [round(float(v), 6) for v in r.p_a], [round(float(v), 6) for v in r.p_b]
+      ([0.5, 0.0, 0.0], [1.5, 0.0, 0.0])
+    """
+    sd, n, p = _pair(a, b, witness=True)
+    return ClosestPoints(sd, p, p + sd[..., None] * n, n)
+
+
+def intersects(a: Any, b: Any, margin: float | Array = 0.0) -> Array:
+    """``signed_distance(a, b) <= margin`` as booleans of the broadcast batch shape.
+
+    ``margin`` (metres, broadcastable to the batch shape) inflates the test: with ``margin > 0``
+    pairs closer than ``margin`` count as intersecting. A NaN distance counts as intersecting
+    (``True``): an unknown clearance is treated as a collision.
+
+    Example:
+      >>> import jaxcollide as jc
+      >>> bool(jc.intersects(jc.Sphere([0.0, 0, 0], 0.5), jc.Sphere([1.05, 0, 0], 0.5), margin=0.1))
+      True
+    """
+    return ~(signed_distance(a, b) > margin)

@@ -1,0 +1,119 @@
+"""Closed-form pair kernels (sphere–sphere, sphere–capsule, capsule–capsule) and the small helpers
+the other kernels share: gradient-safe norms, point–segment and segment–segment closest points.
+
+Every kernel is written for ONE pair (3-vectors and scalars, no batch axes); the public functions in
+:mod:`jaxcollide.geometry.distance` broadcast and vmap them. A kernel returns ``(sd, n, p_a)``:
+the signed distance in metres (positive = clearance, negative = penetration depth), the unit normal
+``n`` pointing from shape A to shape B, and a witness point ``p_a`` on A such that
+``p_b = p_a + sd * n`` lies on B.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+Array = jax.Array
+
+# Squared lengths below this (m^2) count as zero when normalising: keeps gradients finite at exact
+# contact, coincident centres and parallel axes (the double-`where` trick).
+_TINY2 = 1e-30
+
+
+def safe_norm(v: Array) -> Array:
+    """``|v|`` over the last axis with a finite (zero) gradient at ``v = 0``."""
+    n2 = jnp.sum(v * v, axis=-1)
+    ok = n2 > _TINY2
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
+
+
+def safe_normalize(v: Array, fallback: Array) -> Array:
+    """``v / |v|``, or the unit vector ``fallback`` where ``v`` is (numerically) zero."""
+    n2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    ok = n2 > _TINY2
+    return jnp.where(ok, v / jnp.sqrt(jnp.where(ok, n2, 1.0)), fallback)
+
+
+def safe_div(num: Array, den: Array, default: float = 0.0) -> Array:
+    """``num / den`` where ``|den| > 0``, else ``default``; finite gradients either way."""
+    ok = jnp.abs(den) > 0
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), default)
+
+
+def any_perpendicular(u: Array) -> Array:
+    """A unit vector perpendicular to ``u`` (any; used where the normal is not unique)."""
+    # Cross with the coordinate axis least aligned with u: never parallel to it.
+    au = jnp.abs(u)
+    i = jnp.argmin(au)
+    e = jax.nn.one_hot(i, 3, dtype=u.dtype)
+    return safe_normalize(jnp.cross(u, e), jnp.roll(e, 1))
+
+
+def closest_on_segment(p: Array, p0: Array, p1: Array) -> Array:
+    """Parameter ``t`` in [0, 1] of the point of segment ``p0``–``p1`` closest to ``p``."""
+    d = p1 - p0
+    return jnp.clip(safe_div(jnp.dot(p - p0, d), jnp.dot(d, d)), 0.0, 1.0)
+
+
+def segment_segment_params(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[Array, Array]:
+    """Parameters ``(s, t)`` in [0, 1]^2 of the closest points ``p0 + s(p1-p0)``, ``q0 + t(q1-q0)``.
+
+    Exact for skew, intersecting, parallel and collinear segments (clamped closed form after Ericson,
+    *Real-Time Collision Detection* 5.1.9, plus two alternating exact re-projections, which can only
+    lower the distance and settle near-parallel round-off). Gradient-safe when the lines are parallel.
+    """
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
+    a = jnp.dot(d1, d1)
+    e = jnp.dot(d2, d2)
+    b = jnp.dot(d1, d2)
+    c = jnp.dot(d1, r)
+    f = jnp.dot(d2, r)
+    denom = a * e - b * b
+    # Parallel lines (denom ~ 0): any s works; start from s = 0 and let the re-projections fix it.
+    nonpar = denom > 1e-12 * a * e
+    s = jnp.where(nonpar, jnp.clip(safe_div(b * f - c * e, jnp.where(nonpar, denom, 1.0)), 0, 1), 0)
+    t = jnp.clip(safe_div(b * s + f, e), 0.0, 1.0)
+    s = jnp.clip(safe_div(b * t - c, a), 0.0, 1.0)
+    t = jnp.clip(safe_div(b * s + f, e), 0.0, 1.0)
+    return s, t
+
+
+def sphere_sphere(ca: Array, ra: Array, cb: Array, rb: Array) -> tuple[Array, Array, Array]:
+    """Sphere–sphere: ``sd = |cb - ca| - ra - rb``; normal from A's centre to B's (any if coincident)."""
+    d = cb - ca
+    dist = safe_norm(d)
+    n = safe_normalize(d, jnp.array([1.0, 0.0, 0.0], d.dtype))
+    return dist - ra - rb, n, ca + ra * n
+
+
+def sphere_capsule(
+    c: Array, rs: Array, p0: Array, p1: Array, rc: Array
+) -> tuple[Array, Array, Array]:
+    """Sphere (A) against capsule (B): point–segment distance minus both radii."""
+    t = closest_on_segment(c, p0, p1)
+    y = p0 + t * (p1 - p0)
+    d = y - c
+    # Centre on the axis: the depth is the same in every direction perpendicular to it.
+    n = safe_normalize(d, any_perpendicular(p1 - p0))
+    return safe_norm(d) - rs - rc, n, c + rs * n
+
+
+def capsule_capsule(
+    p0a: Array, p1a: Array, ra: Array, p0b: Array, p1b: Array, rb: Array
+) -> tuple[Array, Array, Array]:
+    """Capsule (A) against capsule (B): segment–segment distance minus both radii.
+
+    Exact when penetrating too: two segments that cross can be separated by an arbitrarily small
+    translation, so the depth of the capsules is ``ra + rb - |x - y|``.
+    """
+    s, t = segment_segment_params(p0a, p1a, p0b, p1b)
+    x = p0a + s * (p1a - p0a)
+    y = p0b + t * (p1b - p0b)
+    d = y - x
+    # Crossing axes: the normal of their common plane (then any perpendicular if also parallel).
+    u = p1a - p0a
+    fallback = safe_normalize(jnp.cross(u, p1b - p0b), any_perpendicular(u))
+    n = safe_normalize(d, fallback)
+    return safe_norm(d) - ra - rb, n, x + ra * n
