@@ -1,0 +1,629 @@
+"""Joint trees, Denavit–Hartenberg constructors, floating base and forward kinematics.
+
+A :class:`Kinematics` is a tree of named frames joined by :class:`Joint` s, the same structure a URDF
+describes. Joint ``j`` places its child frame relative to its parent frame as
+
+    T_parent_child(q) = origin_j @ M_j(q_j + offset_j)
+
+where ``origin_j`` is a fixed 4x4 transform and ``M_j`` is a rotation about ``axis_j`` (revolute,
+continuous), a translation along ``axis_j`` (prismatic) or the identity (fixed); ``axis_j`` is expressed
+in the joint frame (after ``origin_j``), so the joint axis passes through the origin of
+``T_parent_child``'s frame. The root frame is the *base*; its pose in the world is an FK input
+(floating base): ``(..., 7)`` as ``[x, y, z, qw, qx, qy, qz]`` (unit quaternion) or ``(..., 4, 4)``.
+
+All structure (names, parents, joint types, origins, axes) is static NumPy/Python data built once;
+only ``q`` and the base pose are traced, so :func:`fk` works under ``jit``, ``vmap`` and ``grad``.
+Units: metres and radians. Rotation matrices map local to world (frame) coordinates.
+
+Standard DH rows (``T_{i-1,i} = Rz(θ_i) Tz(d_i) Tx(a_i) Rx(α_i)``) and modified (Craig) rows
+(``T_{i-1,i} = Rx(α_{i-1}) Tx(a_{i-1}) Rz(θ_i) Tz(d_i)``), with ``θ_i = q_i + offset_i``, are built
+by :func:`from_dh`. A standard-DH joint rotates *before* its fixed part, so each standard row gives
+two frames: ``"{O_{i-1}}_{q_i}"`` (frame ``O_{i-1}`` turned by joint ``i``, origin at ``O_{i-1}``,
+z along the joint axis) and ``O_i`` (a fixed child of it).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Array = jax.Array
+
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+# Rigid transforms and rotations must be orthonormal to this tolerance (float32 input round-off).
+_ORTHO_TOL = 1e-4
+# Base-pose quaternions must have unit norm to this tolerance (they are normalised after the check).
+_QUAT_TOL = 1e-4
+
+
+def _float(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a number, got {value!r}") from err
+    if math.isnan(v):
+        raise ValueError(f"{name}: is NaN")
+    return v
+
+
+def check_rigid(name: str, T: Any) -> np.ndarray:
+    """Return ``T`` as a float64 ``(4, 4)`` array after checking it is a rigid transform."""
+    try:
+        T = np.asarray(T, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a 4x4 array of numbers") from err
+    if T.shape != (4, 4):
+        raise ValueError(f"{name}: expected shape (4, 4), got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError(f"{name}: not finite")
+    R = T[:3, :3]
+    if (
+        np.max(np.abs(R.T @ R - np.eye(3))) > _ORTHO_TOL
+        or np.linalg.det(R) < 0
+        or np.max(np.abs(T[3] - [0.0, 0.0, 0.0, 1.0])) > 0
+    ):
+        raise ValueError(
+            f"{name}: not a rigid transform (R^T R != I, det(R) < 0 or last row != 0001)"
+        )
+    return T
+
+
+def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
+    """URDF roll-pitch-yaw (fixed axes x, y, z) to a 3x3 rotation: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = (float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_rpy(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_matrix` (roll, pitch, yaw in radians; pitch in [-π/2, π/2])."""
+    R = np.asarray(R, np.float64)
+    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    if math.hypot(R[0, 0], R[1, 0]) < 1e-12:  # gimbal lock: put the whole rotation into roll
+        return np.array([math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0])
+    return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
+
+
+def transform(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] = (0.0, 0.0, 0.0)):
+    """A 4x4 transform from a translation and URDF roll-pitch-yaw angles (radians)."""
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(rpy)
+    T[:3, 3] = np.asarray(xyz, np.float64)
+    return T
+
+
+@dataclass(frozen=True, eq=False)
+class Joint:
+    """One joint of the tree. Units: metres, radians, radians (or metres) per second.
+
+    Args:
+      name: joint name (unique).
+      type: ``"revolute"``, ``"continuous"`` (revolute without position limits), ``"prismatic"`` or
+        ``"fixed"``.
+      parent: name of the parent frame.
+      child: name of the frame this joint creates (unique).
+      origin: ``(4, 4)`` fixed transform ``T_parent_joint`` applied before the joint motion.
+      axis: ``(3,)`` joint axis in the joint frame (normalised here); unused for fixed joints.
+      offset: added to the joint variable before the motion (``θ = q + offset``).
+      lower, upper: position limits of ``q`` (not of ``q + offset``); ±inf when unlimited.
+      velocity: velocity limit ``|dq/dt|`` (> 0; inf when unknown).
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: np.ndarray = field(default_factory=lambda: np.eye(4))
+    axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    offset: float = 0.0
+    lower: float = -math.inf
+    upper: float = math.inf
+    velocity: float = math.inf
+
+    def __post_init__(self):
+        where = f"joint {self.name!r}"
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"joint name: expected a non-empty string, got {self.name!r}")
+        if self.type not in JOINT_TYPES:
+            raise ValueError(
+                f"{where}: unknown joint type {self.type!r} (expected one of {JOINT_TYPES})"
+            )
+        for attr in ("parent", "child"):
+            v = getattr(self, attr)
+            if not isinstance(v, str) or not v:
+                raise ValueError(f"{where}: {attr} must be a non-empty frame name, got {v!r}")
+        if self.parent == self.child:
+            raise ValueError(f"{where}: parent and child are the same frame {self.parent!r}")
+        set_ = object.__setattr__
+        set_(self, "origin", check_rigid(f"{where}: origin", self.origin))
+        axis = np.asarray(self.axis, dtype=np.float64)
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)):
+            raise ValueError(f"{where}: axis must be 3 finite numbers, got {self.axis!r}")
+        n = np.linalg.norm(axis)
+        if self.type != "fixed" and n < 1e-9:
+            raise ValueError(f"{where}: axis has zero length")
+        set_(self, "axis", axis / n if n > 0 else np.array([0.0, 0.0, 1.0]))
+        set_(self, "offset", _float(f"{where}: offset", self.offset))
+        lower = _float(f"{where}: lower", self.lower)
+        upper = _float(f"{where}: upper", self.upper)
+        if self.type == "continuous" and (math.isfinite(lower) or math.isfinite(upper)):
+            raise ValueError(f"{where}: a continuous joint has no position limits")
+        if lower > upper:
+            raise ValueError(f"{where}: lower limit {lower} > upper limit {upper}")
+        set_(self, "lower", lower)
+        set_(self, "upper", upper)
+        velocity = _float(f"{where}: velocity", self.velocity)
+        if velocity <= 0:
+            raise ValueError(f"{where}: velocity limit must be > 0, got {velocity}")
+        set_(self, "velocity", velocity)
+
+    @property
+    def movable(self) -> bool:
+        """True for revolute, continuous and prismatic joints (those with an entry in ``q``)."""
+        return self.type != "fixed"
+
+
+class Kinematics:
+    """A tree of frames joined by joints; static structure, built once (see the module docstring).
+
+    Args:
+      joints: the joints, in any order; each creates one child frame.
+      base: name of the root frame (the floating base). Every joint's parent must be the base or
+        another joint's child, and the tree must be connected with no loops.
+      dh: optional record of the DH table this tree was built from (kept for saving).
+
+    Attributes:
+      frame_names: ``(F,)`` frame names; index 0 is the base, then joint children in tree order.
+      joints: the joints in tree order (parents before children); joint ``k`` creates frame ``k + 1``.
+      joint_names: names of the movable joints, in the order of ``q``.
+      dof: number of movable joints (length of ``q``).
+      frame_parent: ``(F,)`` parent frame index (-1 for the base).
+      q_lower, q_upper, velocity_limits: ``(dof,)`` float64 limits.
+    """
+
+    def __init__(self, joints: Sequence[Joint], base: str = "base", dh: dict | None = None):
+        if not isinstance(base, str) or not base:
+            raise ValueError(f"base: expected a non-empty frame name, got {base!r}")
+        joints = list(joints)
+        names = [j.name for j in joints]
+        for n in names:
+            if names.count(n) > 1:
+                raise ValueError(f"joint {n!r}: duplicate joint name")
+        by_child: dict[str, Joint] = {}
+        for j in joints:
+            if not isinstance(j, Joint):
+                raise ValueError(f"joints: expected Joint objects, got {type(j).__name__}")
+            if j.child == base:
+                raise ValueError(f"joint {j.name!r}: child is the base frame {base!r}")
+            if j.child in by_child:
+                raise ValueError(
+                    f"joint {j.name!r}: frame {j.child!r} is already the child of joint "
+                    f"{by_child[j.child].name!r}"
+                )
+            by_child[j.child] = j
+        # Order parents before children (breadth-first from the base); anything left over is either
+        # attached to an unknown frame or part of a loop.
+        ordered: list[Joint] = []
+        frames = [base]
+        known = {base}
+        frontier = [base]
+        children: dict[str, list[Joint]] = {}
+        for j in joints:
+            children.setdefault(j.parent, []).append(j)
+        while frontier:
+            nxt = []
+            for f in frontier:
+                for j in children.get(f, []):
+                    ordered.append(j)
+                    frames.append(j.child)
+                    known.add(j.child)
+                    nxt.append(j.child)
+            frontier = nxt
+        for j in joints:
+            if j.child not in known:
+                if j.parent not in by_child and j.parent != base:
+                    raise ValueError(f"joint {j.name!r}: unknown parent frame {j.parent!r}")
+                raise ValueError(
+                    f"joint {j.name!r}: part of a loop (not connected to base {base!r})"
+                )
+        self.base = base
+        self.joints: tuple[Joint, ...] = tuple(ordered)
+        self.frame_names: tuple[str, ...] = tuple(frames)
+        self._frame_index = {n: i for i, n in enumerate(frames)}
+        self.frame_parent = np.array(
+            [-1] + [self._frame_index[j.parent] for j in ordered], np.int64
+        )
+        # Movable joints keep the order the caller gave (that is the order of q).
+        movable = [j for j in joints if j.movable]
+        self.joint_names: tuple[str, ...] = tuple(j.name for j in movable)
+        self.dof = len(movable)
+        qi = {j.name: i for i, j in enumerate(movable)}
+        self.joint_q_index = np.array([qi.get(j.name, -1) for j in ordered], np.int64)
+        self.q_lower = np.array([j.lower for j in movable], np.float64)
+        self.q_upper = np.array([j.upper for j in movable], np.float64)
+        self.velocity_limits = np.array([j.velocity for j in movable], np.float64)
+        self.dh = dh
+        # Stacked static data for the vectorised joint motions.
+        self._origins = np.stack([j.origin for j in ordered]) if ordered else np.zeros((0, 4, 4))
+        self._axes = np.stack([j.axis for j in ordered]) if ordered else np.zeros((0, 3))
+        self._offsets = np.array([j.offset for j in ordered], np.float64)
+        self._kind = np.array([JOINT_TYPES.index(j.type) for j in ordered], np.int64)
+
+    def __repr__(self) -> str:
+        return f"Kinematics(dof={self.dof}, frames={len(self.frame_names)}, base={self.base!r})"
+
+    def frame_index(self, name: str) -> int:
+        """Index of frame ``name`` in :attr:`frame_names`; ValueError naming it if unknown."""
+        try:
+            return self._frame_index[name]
+        except KeyError:
+            raise ValueError(f"unknown frame {name!r}") from None
+
+    def joint(self, name: str) -> Joint:
+        """The joint called ``name``; ValueError naming it if unknown."""
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise ValueError(f"unknown joint {name!r}")
+
+    def path_to_base(self, frame: str) -> list[int]:
+        """Indices (into :attr:`joints`) of the joints from ``frame`` up to the base, child first."""
+        i = self.frame_index(frame)
+        out = []
+        while i > 0:
+            out.append(i - 1)
+            i = int(self.frame_parent[i])
+        return out
+
+    def joints_between(self, frame_a: str, frame_b: str) -> list[str]:
+        """Names of the movable joints on the tree path between two frames (in ``q`` order)."""
+        pa, pb = set(self.path_to_base(frame_a)), set(self.path_to_base(frame_b))
+        on_path = pa ^ pb  # joints above the common ancestor appear in both paths and cancel
+        names = {self.joints[k].name for k in on_path if self.joints[k].movable}
+        return [n for n in self.joint_names if n in names]
+
+    def rigid_group(self) -> np.ndarray:
+        """``(F,)`` id of the rigid body each frame belongs to (frames joined only by fixed joints
+        share an id; the id is the index of the group's top frame)."""
+        group = np.zeros(len(self.frame_names), np.int64)
+        for k, j in enumerate(self.joints):
+            group[k + 1] = group[self.frame_parent[k + 1]] if not j.movable else k + 1
+        return group
+
+    def fixed_transform(self, frame_from: str, frame_to: str) -> np.ndarray:
+        """``T_from_to`` between two frames of the same rigid group (float64 NumPy)."""
+        g = self.rigid_group()
+        a, b = self.frame_index(frame_from), self.frame_index(frame_to)
+        if g[a] != g[b]:
+            raise ValueError(
+                f"frames {frame_from!r} and {frame_to!r} are not rigidly attached (a movable joint "
+                "lies between them)"
+            )
+        T = [np.eye(4) for _ in self.frame_names]
+        for k, j in enumerate(self.joints):
+            f = k + 1
+            if j.movable:
+                T[f] = np.eye(4)
+            else:
+                T[f] = T[self.frame_parent[f]] @ j.origin
+        return np.linalg.inv(T[a]) @ T[b]
+
+
+# ----------------------------------------------------------------------------------------------
+# DH constructors
+
+
+def _rz(t):
+    c, s = math.cos(t), math.sin(t)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    return T
+
+
+def _rx(t):
+    c, s = math.cos(t), math.sin(t)
+    T = np.eye(4)
+    T[1:3, 1:3] = [[c, -s], [s, c]]
+    return T
+
+
+def _tr(x=0.0, z=0.0):
+    T = np.eye(4)
+    T[0, 3], T[2, 3] = x, z
+    return T
+
+
+DH_KEYS = ("d", "a", "alpha", "offset")
+
+
+def from_dh(
+    rows: Sequence[dict | Sequence[float]],
+    convention: str = "standard",
+    *,
+    joint_names: Sequence[str] | None = None,
+    frame_names: Sequence[str] | None = None,
+    lower: Sequence[float] | None = None,
+    upper: Sequence[float] | None = None,
+    velocity: Sequence[float] | None = None,
+    prismatic: Sequence[bool] | None = None,
+) -> Kinematics:
+    """Build a serial chain from DH rows (metres, radians).
+
+    Args:
+      rows: one row per joint, either a mapping with keys ``d, a, alpha`` and optional ``offset`` or a
+        sequence ``(d, a, alpha[, offset])``. For ``convention="standard"`` row ``i`` holds
+        ``d_i, a_i, α_i`` with ``T_{i-1,i} = Rz(θ_i) Tz(d_i) Tx(a_i) Rx(α_i)``; for
+        ``"modified"`` (Craig) it holds ``d_i, a_{i-1}, α_{i-1}`` with
+        ``T_{i-1,i} = Rx(α_{i-1}) Tx(a_{i-1}) Rz(θ_i) Tz(d_i)``. ``θ_i = q_i + offset_i``; a
+        prismatic row moves ``d_i = d + q_i`` instead (``θ_i = offset_i``).
+      joint_names: default ``q1..qn``. frame_names: ``n + 1`` names, default ``O0..On``
+        (``O0`` is the base).
+      lower, upper, velocity: per-joint limits (default unlimited / inf).
+      prismatic: per-joint flags (default all revolute).
+
+    Returns:
+      a :class:`Kinematics` whose frames include ``O0..On``; standard DH adds the turned frames
+      ``"{O_{i-1}}_{q_i}"`` (see the module docstring).
+
+    Example:
+      >>> kin = from_dh([(0.5, 0.0, 1.5707963), (0.0, 1.0, 0.0)])
+      >>> kin.dof, kin.frame_names
+      (2, ('O0', 'O0_q1', 'O1', 'O1_q2', 'O2'))
+    """
+    if convention not in ("standard", "modified"):
+        raise ValueError(f"convention: expected 'standard' or 'modified', got {convention!r}")
+    n = len(rows)
+    joint_names = list(joint_names) if joint_names is not None else [f"q{i + 1}" for i in range(n)]
+    frame_names = list(frame_names) if frame_names is not None else [f"O{i}" for i in range(n + 1)]
+    if len(joint_names) != n:
+        raise ValueError(f"joint_names: expected {n} names, got {len(joint_names)}")
+    if len(frame_names) != n + 1:
+        raise ValueError(f"frame_names: expected {n + 1} names, got {len(frame_names)}")
+
+    def per_joint(name, seq, default):
+        if seq is None:
+            return [default] * n
+        seq = list(seq)
+        if len(seq) != n:
+            raise ValueError(f"{name}: expected {n} values, got {len(seq)}")
+        return seq
+
+    lower = per_joint("lower", lower, -math.inf)
+    upper = per_joint("upper", upper, math.inf)
+    velocity = per_joint("velocity", velocity, math.inf)
+    prismatic = per_joint("prismatic", prismatic, False)
+
+    parsed = []
+    for i, row in enumerate(rows):
+        where = f"DH row {i + 1}"
+        if isinstance(row, dict):
+            unknown = set(row) - set(DH_KEYS)
+            if unknown:
+                raise ValueError(f"{where}: unknown keys {sorted(unknown)}")
+            missing = [k for k in ("d", "a", "alpha") if k not in row]
+            if missing:
+                raise ValueError(f"{where}: missing {missing}")
+            vals = [row[k] for k in ("d", "a", "alpha")] + [row.get("offset", 0.0)]
+        else:
+            vals = list(row)
+            if len(vals) not in (3, 4):
+                raise ValueError(f"{where}: expected (d, a, alpha[, offset]), got {row!r}")
+            vals = vals + [0.0] * (4 - len(vals))
+        parsed.append([_float(f"{where}: {k}", v) for k, v in zip(DH_KEYS, vals, strict=True)])
+
+    joints = []
+    for i, (d, a, alpha, offset) in enumerate(parsed):
+        jtype = "prismatic" if prismatic[i] else "revolute"
+        if jtype == "revolute" and not (math.isfinite(lower[i]) or math.isfinite(upper[i])):
+            jtype = "continuous"
+        limits = dict(lower=lower[i], upper=upper[i], velocity=velocity[i])
+        prev, cur = frame_names[i], frame_names[i + 1]
+        # Prismatic rows slide along z by q; their θ is the constant offset (folded into the origin).
+        if convention == "standard":
+            turned = f"{prev}_{joint_names[i]}"
+            if jtype == "prismatic":
+                joints.append(
+                    Joint(joint_names[i], jtype, prev, turned, _rz(offset) @ _tr(z=d), **limits)
+                )
+                joints.append(Joint(f"{turned}_fixed", "fixed", turned, cur, _tr(x=a) @ _rx(alpha)))
+            else:
+                joints.append(
+                    Joint(joint_names[i], jtype, prev, turned, np.eye(4), offset=offset, **limits)
+                )
+                fixed = _tr(z=d) @ _tr(x=a) @ _rx(alpha)
+                joints.append(Joint(f"{turned}_fixed", "fixed", turned, cur, fixed))
+        else:
+            if jtype == "prismatic":
+                origin = _rx(alpha) @ _tr(x=a) @ _rz(offset) @ _tr(z=d)
+                joints.append(Joint(joint_names[i], jtype, prev, cur, origin, **limits))
+            else:
+                origin = _rx(alpha) @ _tr(x=a) @ _tr(z=d)  # Tz(d) commutes with Rz(θ)
+                joints.append(
+                    Joint(joint_names[i], jtype, prev, cur, origin, offset=offset, **limits)
+                )
+    dh = dict(
+        convention=convention,
+        rows=[dict(zip(DH_KEYS, r, strict=True)) for r in parsed],
+        joint_names=joint_names,
+        frame_names=frame_names,
+        prismatic=[bool(p) for p in prismatic],
+    )
+    return Kinematics(joints, base=frame_names[0], dh=dh)
+
+
+# ----------------------------------------------------------------------------------------------
+# Base pose and forward kinematics
+
+
+def base_pose_matrix(base_pose: Any, dtype: Any = None) -> Array | None:
+    """Convert a base pose to ``(..., 4, 4)`` (``T_world_base``).
+
+    Accepts ``None`` (identity, returned as None), ``(..., 7)`` ``[x, y, z, qw, qx, qy, qz]`` with a
+    unit quaternion, or ``(..., 4, 4)`` rigid transforms. Concrete input is validated (ValueError on a
+    wrong shape, a non-unit quaternion or a non-rigid matrix); traced quaternions are normalised.
+    NaN passes through (NaN in, NaN out).
+    """
+    if base_pose is None:
+        return None
+    concrete = not isinstance(base_pose, jax.core.Tracer)
+    if concrete and not isinstance(base_pose, jax.Array):
+        try:
+            base_pose = np.asarray(base_pose, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError("base_pose: expected an array of numbers") from err
+    shape = tuple(np.shape(base_pose))
+    dtype = dtype if dtype is not None else jnp.result_type(float)
+    if len(shape) >= 2 and shape[-2:] == (4, 4):
+        if concrete:
+            T = np.asarray(base_pose, np.float64)
+            R = T[..., :3, :3]
+            ok = np.isnan(T).any(axis=(-1, -2))
+            err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2))
+            bottom = np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=-1)
+            bad = ~ok & ((err > _ORTHO_TOL) | (np.linalg.det(np.nan_to_num(R)) < 0) | (bottom > 0))
+            if np.any(bad):
+                raise ValueError("base_pose: a (4, 4) base pose is not a rigid transform")
+        return jnp.asarray(base_pose, dtype=dtype)
+    if len(shape) >= 1 and shape[-1] == 7:
+        if concrete:
+            quat = np.asarray(base_pose, np.float64)[..., 3:]
+            norm = np.linalg.norm(quat, axis=-1)
+            bad = np.abs(norm - 1.0) > _QUAT_TOL  # NaN compares False: passes through
+            if np.any(bad):
+                raise ValueError(
+                    "base_pose: quaternion [qw, qx, qy, qz] must have unit norm, got norm "
+                    f"{norm[bad].ravel()[0]!r}"
+                )
+        pose = jnp.asarray(base_pose, dtype=dtype)
+        return pose_to_matrix(pose)
+    raise ValueError(f"base_pose: expected shape (..., 7) or (..., 4, 4), got {shape}")
+
+
+def pose_to_matrix(pose: Array) -> Array:
+    """``(..., 7)`` ``[x, y, z, qw, qx, qy, qz]`` → ``(..., 4, 4)``; the quaternion is normalised."""
+    t, quat = pose[..., :3], pose[..., 3:]
+    # Normalise with a floor so a zero quaternion (invalid anyway) gives finite values, not NaN.
+    quat = quat / jnp.sqrt(jnp.maximum(jnp.sum(quat * quat, axis=-1, keepdims=True), 1e-30))
+    w, x, y, z = (quat[..., i] for i in range(4))
+    R = jnp.stack(
+        [
+            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+    top = jnp.concatenate([R, t[..., :, None]], axis=-1)
+    bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], pose.dtype), (*top.shape[:-2], 1, 4))
+    return jnp.concatenate([top, bottom], axis=-2)
+
+
+def _float_dtype(*xs):
+    dt = jnp.result_type(*xs)
+    return dt if jnp.issubdtype(dt, jnp.floating) else jnp.result_type(float)
+
+
+def _const(x: np.ndarray, dtype, shape) -> Array:
+    """A static NumPy constant broadcast explicitly to ``shape`` (rank promotion may be strict)."""
+    return jnp.broadcast_to(jnp.asarray(x, dtype), shape)
+
+
+def joint_transforms(kin: Kinematics, q: Array) -> Array:
+    """``(..., J, 4, 4)`` ``T_parent_child`` of every joint in :attr:`Kinematics.joints` order."""
+    dtype = q.dtype
+    n = len(kin.joints)
+    batch = q.shape[:-1]
+    idx = np.where(kin.joint_q_index >= 0, kin.joint_q_index, 0)
+    qj = q[..., idx]
+    moving = (kin.joint_q_index >= 0).astype(np.float64)
+    bj = (*batch, n)
+    # Fixed joints read a dummy entry of q and multiply it by 0 (their motion is the identity).
+    x = qj * _const(moving, dtype, bj) + _const(kin._offsets, dtype, bj)
+    revolute = np.isin(kin._kind, [0, 1]).astype(np.float64)
+    prismatic = (kin._kind == 2).astype(np.float64)
+    u = kin._axes
+    K = np.zeros((n, 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = u[:, 2], -u[:, 1], u[:, 0]
+    K2 = K @ K
+    # Rodrigues: R = I + sin(θ) K + (1 - cos(θ)) K²; θ is 0 for non-revolute joints.
+    theta = x * _const(revolute, dtype, bj)
+    s = jnp.sin(theta)[..., None, None]
+    c = (1 - jnp.cos(theta))[..., None, None]
+    full = (*bj, 3, 3)
+    R = _const(np.eye(3), dtype, full) + s * _const(K, dtype, full) + c * _const(K2, dtype, full)
+    t = (x * _const(prismatic, dtype, bj))[..., None] * _const(u, dtype, (*bj, 3))
+    O = jnp.asarray(kin._origins, dtype)
+    # origin @ [[R, t], [0, 1]]
+    R_out = jnp.einsum("jab,...jbc->...jac", O[:, :3, :3], R)
+    t_out = jnp.einsum("jab,...jb->...ja", O[:, :3, :3], t) + _const(
+        kin._origins[:, :3, 3], dtype, (*bj, 3)
+    )
+    top = jnp.concatenate([R_out, t_out[..., None]], axis=-1)
+    bottom = _const(np.array([0.0, 0.0, 0.0, 1.0]), dtype, (*bj, 1, 4))
+    return jnp.concatenate([top, bottom], axis=-2)
+
+
+def fk(kin: Kinematics, q: Any, T_world_base: Any = None) -> Array:
+    """Forward kinematics: world pose of every frame.
+
+    Args:
+      kin: the tree.
+      q: ``(..., dof)`` joint positions (radians / metres), in :attr:`Kinematics.joint_names` order.
+      T_world_base: ``None`` (identity), ``(..., 7)`` ``[x, y, z, qw, qx, qy, qz]`` or
+        ``(..., 4, 4)``; its batch axes broadcast with those of ``q``.
+
+    Returns:
+      ``Ts_world_frame`` ``(..., F, 4, 4)`` in :attr:`Kinematics.frame_names` order, dtype of ``q``
+      (float32 by default).
+
+    Example:
+      >>> kin = from_dh([(0.0, 1.0, 0.0)])
+      >>> fk(kin, jnp.array([0.0]))[..., -1, :3, 3].tolist()
+      [1.0, 0.0, 0.0]
+    """
+    q = jnp.asarray(q)
+    q = q.astype(_float_dtype(q))
+    if q.ndim < 1 or q.shape[-1] != kin.dof:
+        raise ValueError(f"q: expected shape (..., {kin.dof}), got {q.shape}")
+    T_base = base_pose_matrix(T_world_base, dtype=q.dtype)
+    batch = (
+        q.shape[:-1] if T_base is None else jnp.broadcast_shapes(q.shape[:-1], T_base.shape[:-2])
+    )
+    q = jnp.broadcast_to(q, (*batch, kin.dof))
+    if T_base is None:
+        T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*batch, 4, 4))
+    else:
+        T_base = jnp.broadcast_to(T_base, (*batch, 4, 4))
+    Ts = [T_base]
+    if kin.joints:
+        T_local = joint_transforms(kin, q)
+        for k in range(len(kin.joints)):
+            Ts.append(Ts[int(kin.frame_parent[k + 1])] @ T_local[..., k, :, :])
+    return jnp.stack(Ts, axis=-3)
+
+
+def joint_axes_world(kin: Kinematics, Ts_world_frame: Array) -> tuple[Array, Array]:
+    """World position and direction of every movable joint's axis, from :func:`fk` output.
+
+    Returns ``(points (..., dof, 3), directions (..., dof, 3))``, in ``q`` order: the axis of joint
+    ``j`` is the line through ``points[..., j, :]`` along the unit ``directions[..., j, :]``.
+    """
+    order = [int(np.flatnonzero(kin.joint_q_index == i)[0]) for i in range(kin.dof)]
+    child = np.array(order, np.int64) + 1
+    T = Ts_world_frame[..., child, :, :]
+    # The axis passes through the child frame's origin (the motion is applied after the origin).
+    axes = jnp.asarray(kin._axes[np.array(order, np.int64)], T.dtype)
+    return T[..., :3, 3], jnp.einsum("...jab,jb->...ja", T[..., :3, :3], axes)

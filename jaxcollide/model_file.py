@@ -1,0 +1,491 @@
+"""The TOML robot model format: :func:`load_robot` and :func:`save_robot`.
+
+``load_robot("paper")`` loads a preset shipped in ``jaxcollide/robots/`` (``"paper"`` is the
+reconstructed 7-DOF arm of the paper); a path ending ``.urdf`` is imported by
+``jaxcollide.urdf.from_urdf``; any other path is read as a TOML model file. Errors are ValueErrors
+that name the file, the entry and the problem.
+
+Format (version 1), units metres and radians unless ``angle_unit = "deg"``::
+
+    format = 1                 # required
+    name = "my_arm"            # optional label
+    angle_unit = "rad"         # "rad" (default) or "deg": applies to every angle in the file
+                               # (alpha, offset, rpy, revolute limits and velocity limits)
+
+    # Kinematics: EITHER a DH table ...
+    [dh]
+    convention = "standard"    # "standard": T = Rz(q+offset) Tz(d) Tx(a) Rx(alpha)
+                               # "modified" (Craig): T = Rx(alpha) Tx(a) Rz(q+offset) Tz(d),
+                               #   where a, alpha are the a_{i-1}, alpha_{i-1} of row i
+    frames = ["O0", "O1"]      # optional, n + 1 frame names (default O0..On; O0 is the base)
+    [[dh.rows]]
+    joint = "q1"               # optional name (default q1..qn)
+    type = "revolute"          # optional: "revolute" (default), "continuous" or "prismatic"
+    d = 0.6                    # required (m)
+    a = 0.0                    # required (m)
+    alpha = 90.0               # required (angle)
+    offset = -90.0             # optional (angle; default 0)
+    lower = -270.0             # optional position limits (angle, or m if prismatic)
+    upper = 270.0
+    velocity = 4.0             # optional velocity limit (angle/s, or m/s if prismatic)
+
+    # ... OR a joint tree (the structure of a URDF):
+    base = "base_link"         # root frame (moves with the floating base pose)
+    [[joints]]
+    name = "j1"                # required, unique
+    type = "revolute"          # required: revolute | continuous | prismatic | fixed
+    parent = "base_link"       # required: the base or another joint's child
+    child = "link1"            # required, unique
+    xyz = [0.0, 0.0, 0.1]      # optional origin translation (m)
+    rpy = [0.0, 0.0, 0.0]      # optional origin roll-pitch-yaw (URDF convention; angle)
+    axis = [0.0, 0.0, 1.0]     # optional joint axis in the joint frame (default z)
+    offset = 0.0               # optional, added to q before the motion
+    lower = -3.0               # optional limits and velocity as above
+    upper = 3.0
+    velocity = 1.0
+
+    # Bodies: shapes in the coordinates of a frame ("world" = fixed obstacle, ignores the base pose).
+    [[bodies]]
+    name = "link1"             # required, unique
+    frame = "link1"            # required
+    [[bodies.shapes]]
+    type = "cylinder"          # cylinder | capsule: p0, p1 (m), radius (m, > 0)
+    p0 = [0.0, 0.0, 0.0]       # sphere: center, radius
+    p1 = [0.0, 0.0, 0.5]       # box: center, half_extents, and rotation (3x3, columns = local
+    radius = 0.1               #      axes) or rpy (angle); identity when both are omitted
+    frame = "link1"            # optional: the frame these coordinates are in; it must be rigidly
+                               # attached to the body's frame (joined by fixed joints only)
+
+    [collision]
+    exclude = [["link1", "link3"]]   # optional extra body pairs never checked
+                                     # (adjacent bodies are excluded automatically)
+
+Unknown keys are errors (a typo must not silently drop a limit). :func:`save_robot` writes the same
+format back in radians (DH form when the robot was built from a DH table, else the joint tree), with
+every shape in its body's frame; loading the saved file gives the same robot.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxcollide.kinematics import (
+    JOINT_TYPES,
+    Joint,
+    Kinematics,
+    from_dh,
+    matrix_rpy,
+    rpy_matrix,
+    transform,
+)
+from jaxcollide.robot import _FIELDS, WORLD, Body, Robot, make_shape
+
+FORMAT_VERSION = 1
+_TOP_KEYS = {"format", "name", "angle_unit", "dh", "base", "joints", "bodies", "collision"}
+_DH_KEYS = {"convention", "frames", "rows"}
+_ROW_KEYS = {"joint", "type", "d", "a", "alpha", "offset", "lower", "upper", "velocity"}
+_JOINT_KEYS = {"name", "type", "parent", "child", "xyz", "rpy", "axis", "offset", "lower", "upper",
+               "velocity"}  # fmt: skip
+_SHAPE_KEYS = {
+    "cylinder": {"type", "frame", "p0", "p1", "radius"},
+    "capsule": {"type", "frame", "p0", "p1", "radius"},
+    "sphere": {"type", "frame", "center", "radius"},
+    "box": {"type", "frame", "center", "rotation", "rpy", "half_extents"},
+}
+
+
+def presets() -> list[str]:
+    """Names of the model files shipped in ``jaxcollide/robots/``."""
+    root = resources.files("jaxcollide") / "robots"
+    return sorted(p.name[: -len(".toml")] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_robot(path_or_name: str | os.PathLike, *, srdf=None, package_dirs=()) -> Robot:
+    """Load a robot: a preset name (``"paper"``), a ``.urdf`` path or a TOML model file path.
+
+    Args:
+      path_or_name: preset name, or path to a ``.toml`` model file or a ``.urdf``.
+      srdf, package_dirs: passed to ``jaxcollide.urdf.from_urdf`` for URDF paths (ignored otherwise).
+
+    Returns:
+      a :class:`jaxcollide.robot.Robot`. Each call builds a new Robot (jitted functions are cached per
+      Robot object: load once, reuse it).
+
+    Example:
+      >>> robot = load_robot("paper")
+      >>> robot.dof, len(robot.pairs), robot.n_shape_pairs
+      (7, 25, 37)
+    """
+    s = os.fspath(path_or_name)
+    if s.lower().endswith(".urdf"):
+        from jaxcollide.urdf import from_urdf  # lazy: the URDF extras are optional
+
+        return from_urdf(s, srdf=srdf, package_dirs=package_dirs)
+    p = Path(s)
+    if not p.suffix and not p.exists():
+        names = presets()
+        if s not in names:
+            raise ValueError(
+                f"unknown robot {s!r}: not a file and not a preset ({', '.join(names)})"
+            )
+        res = resources.files("jaxcollide") / "robots" / f"{s}.toml"
+        return loads_robot(res.read_text(), source=f"preset {s!r}")
+    try:
+        text = p.read_text()
+    except OSError as err:
+        raise ValueError(f"{s}: cannot read model file ({err.strerror or err})") from None
+    return loads_robot(text, source=s)
+
+
+class _Ctx:
+    """Error context: the file and the entry being read."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, where: str, msg: str):
+        raise ValueError(f"{self.source}: {where}: {msg}")
+
+
+def _get(ctx, table: dict, key: str, where: str, kind, required=True, default=None):
+    if key not in table:
+        if required:
+            ctx.fail(where, f"missing key {key!r}")
+        return default
+    v = table[key]
+    ok = {
+        "str": isinstance(v, str),
+        "num": isinstance(v, int | float) and not isinstance(v, bool),
+        "table": isinstance(v, dict),
+        "list": isinstance(v, list),
+    }[kind]
+    if not ok:
+        want = {"str": "a string", "num": "a number", "table": "a table", "list": "an array"}[kind]
+        ctx.fail(where, f"{key!r} must be {want}, got {type(v).__name__} {v!r}")
+    return v
+
+
+def _vec(ctx, table, key, where, n, required=True, default=None):
+    v = _get(ctx, table, key, where, "list", required, None)
+    if v is None:
+        return default
+    arr = np.asarray(v, dtype=object)
+    if arr.shape != n or not all(
+        isinstance(x, int | float) and not isinstance(x, bool) for x in arr.ravel()
+    ):
+        shape = "x".join(map(str, n))
+        ctx.fail(where, f"{key!r} must be an array of {shape} numbers, got {v!r}")
+    return np.asarray(v, dtype=np.float64)
+
+
+def _unknown(ctx, table: dict, allowed: set, where: str):
+    extra = sorted(set(table) - allowed)
+    if extra:
+        ctx.fail(where, f"unknown key(s) {extra} (allowed: {sorted(allowed)})")
+
+
+def loads_robot(text: str, source: str = "<string>") -> Robot:
+    """Parse a TOML model from a string (see the module docstring); ``source`` names it in errors."""
+    ctx = _Ctx(source)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{source}: not valid TOML ({err})") from None
+    _unknown(ctx, doc, _TOP_KEYS, "top level")
+    version = _get(ctx, doc, "format", "top level", "num")
+    if version != FORMAT_VERSION:
+        ctx.fail(
+            "top level", f"unsupported format {version!r} (this reader knows {FORMAT_VERSION})"
+        )
+    name = _get(ctx, doc, "name", "top level", "str", required=False, default=Path(source).stem)
+    unit = _get(ctx, doc, "angle_unit", "top level", "str", required=False, default="rad")
+    if unit not in ("rad", "deg"):
+        ctx.fail("top level", f"angle_unit must be 'rad' or 'deg', got {unit!r}")
+    ang = math.radians if unit == "deg" else float
+
+    if ("dh" in doc) == ("joints" in doc):
+        ctx.fail("top level", "give exactly one of [dh] (a DH table) or [[joints]] (a joint tree)")
+    kin = _read_dh(ctx, doc, ang) if "dh" in doc else _read_tree(ctx, doc, ang)
+
+    bodies_raw = _get(ctx, doc, "bodies", "top level", "list")
+    bodies = []
+    for b, braw in enumerate(bodies_raw):
+        where = f"bodies[{b}]"
+        if not isinstance(braw, dict):
+            ctx.fail(where, "must be a table")
+        _unknown(ctx, braw, {"name", "frame", "shapes"}, where)
+        bname = _get(ctx, braw, "name", where, "str")
+        where = f"bodies[{b}] ({bname!r})"
+        frame = _get(ctx, braw, "frame", where, "str")
+        if frame != WORLD and frame not in kin.frame_names:
+            ctx.fail(where, f"unknown frame {frame!r}")
+        shapes_raw = _get(ctx, braw, "shapes", where, "list")
+        if not shapes_raw:
+            ctx.fail(where, "needs at least one shape")
+        shapes = [
+            _read_shape(ctx, kin, sraw, frame, f"{where}.shapes[{k}]", ang)
+            for k, sraw in enumerate(shapes_raw)
+        ]
+        try:
+            bodies.append(Body(bname, frame, shapes))
+        except ValueError as err:
+            ctx.fail(where, str(err))
+
+    exclude = []
+    coll = _get(ctx, doc, "collision", "top level", "table", required=False, default={})
+    _unknown(ctx, coll, {"exclude"}, "[collision]")
+    body_names = {b.name for b in bodies}
+    for k, pair in enumerate(_get(ctx, coll, "exclude", "[collision]", "list", False, [])):
+        where = f"[collision] exclude[{k}]"
+        if not (
+            isinstance(pair, list) and len(pair) == 2 and all(isinstance(x, str) for x in pair)
+        ):
+            ctx.fail(where, f"expected a pair of body names, got {pair!r}")
+        for x in pair:
+            if x not in body_names:
+                ctx.fail(where, f"unknown body {x!r}")
+        exclude.append(tuple(pair))
+    try:
+        return Robot(kin, bodies, exclude=exclude, name=name)
+    except ValueError as err:
+        raise ValueError(f"{source}: {err}") from None
+
+
+def _limit(ctx, table, key, where, conv, default):
+    v = _get(ctx, table, key, where, "num", required=False)
+    return default if v is None else conv(v)
+
+
+def _read_dh(ctx, doc, ang) -> Kinematics:
+    dh = _get(ctx, doc, "dh", "top level", "table")
+    if "base" in doc:
+        ctx.fail(
+            "top level", "'base' belongs to the joint-tree form; [dh] names frames in 'frames'"
+        )
+    _unknown(ctx, dh, _DH_KEYS, "[dh]")
+    conv = _get(ctx, dh, "convention", "[dh]", "str")
+    if conv not in ("standard", "modified"):
+        ctx.fail("[dh]", f"convention must be 'standard' or 'modified', got {conv!r}")
+    rows_raw = _get(ctx, dh, "rows", "[dh]", "list")
+    if not rows_raw:
+        ctx.fail("[dh]", "needs at least one [[dh.rows]] entry")
+    frames = _get(ctx, dh, "frames", "[dh]", "list", required=False)
+    if frames is not None and (
+        len(frames) != len(rows_raw) + 1 or not all(isinstance(f, str) for f in frames)
+    ):
+        ctx.fail("[dh]", f"'frames' must be {len(rows_raw) + 1} frame names (rows + 1)")
+    rows, names, lower, upper, vel, prism = [], [], [], [], [], []
+    for i, r in enumerate(rows_raw):
+        where = f"dh.rows[{i}]"
+        if not isinstance(r, dict):
+            ctx.fail(where, "must be a table")
+        _unknown(ctx, r, _ROW_KEYS, where)
+        names.append(_get(ctx, r, "joint", where, "str", False, f"q{i + 1}"))
+        where = f"dh.rows[{i}] ({names[-1]!r})"
+        jtype = _get(ctx, r, "type", where, "str", False, "revolute")
+        if jtype not in ("revolute", "continuous", "prismatic"):
+            ctx.fail(
+                where, f"unknown joint type {jtype!r} (DH rows: revolute, continuous, prismatic)"
+            )
+        is_p = jtype == "prismatic"
+        lin = float if is_p else ang
+        rows.append(
+            dict(
+                d=float(_get(ctx, r, "d", where, "num")),
+                a=float(_get(ctx, r, "a", where, "num")),
+                alpha=ang(_get(ctx, r, "alpha", where, "num")),
+                offset=ang(_get(ctx, r, "offset", where, "num", False, 0.0)),
+            )
+        )
+        lo = _limit(ctx, r, "lower", where, lin, -math.inf)
+        hi = _limit(ctx, r, "upper", where, lin, math.inf)
+        if jtype == "continuous" and (math.isfinite(lo) or math.isfinite(hi)):
+            ctx.fail(where, "a continuous joint has no position limits")
+        if jtype == "revolute" and not (math.isfinite(lo) and math.isfinite(hi)):
+            ctx.fail(where, "a revolute joint needs 'lower' and 'upper' (use type = 'continuous')")
+        lower.append(lo)
+        upper.append(hi)
+        vel.append(_limit(ctx, r, "velocity", where, lin, math.inf))
+        prism.append(is_p)
+    try:
+        return from_dh(
+            rows, conv, joint_names=names, frame_names=frames, lower=lower, upper=upper,
+            velocity=vel, prismatic=prism,
+        )  # fmt: skip
+    except ValueError as err:
+        ctx.fail("[dh]", str(err))
+
+
+def _read_tree(ctx, doc, ang) -> Kinematics:
+    base = _get(ctx, doc, "base", "top level", "str")
+    joints = []
+    for k, jr in enumerate(_get(ctx, doc, "joints", "top level", "list")):
+        where = f"joints[{k}]"
+        if not isinstance(jr, dict):
+            ctx.fail(where, "must be a table")
+        _unknown(ctx, jr, _JOINT_KEYS, where)
+        name = _get(ctx, jr, "name", where, "str")
+        where = f"joints[{k}] ({name!r})"
+        jtype = _get(ctx, jr, "type", where, "str")
+        if jtype not in JOINT_TYPES:
+            ctx.fail(where, f"unknown joint type {jtype!r} (expected one of {list(JOINT_TYPES)})")
+        lin = float if jtype == "prismatic" else ang
+        xyz = _vec(ctx, jr, "xyz", where, (3,), False, np.zeros(3))
+        rpy = _vec(ctx, jr, "rpy", where, (3,), False, np.zeros(3))
+        rpy = np.array([ang(v) for v in rpy])
+        lo = _limit(ctx, jr, "lower", where, lin, -math.inf)
+        hi = _limit(ctx, jr, "upper", where, lin, math.inf)
+        if jtype == "revolute" and not (math.isfinite(lo) and math.isfinite(hi)):
+            ctx.fail(where, "a revolute joint needs 'lower' and 'upper' (use type = 'continuous')")
+        try:
+            joints.append(
+                Joint(
+                    name, jtype, _get(ctx, jr, "parent", where, "str"),
+                    _get(ctx, jr, "child", where, "str"), transform(xyz, rpy),
+                    axis=_vec(ctx, jr, "axis", where, (3,), False, np.array([0.0, 0.0, 1.0])),
+                    offset=(0.0 if jtype == "fixed" else lin(_get(ctx, jr, "offset", where, "num",
+                                                                   False, 0.0))),
+                    lower=lo, upper=hi,
+                    velocity=_limit(ctx, jr, "velocity", where, lin, math.inf),
+                )
+            )  # fmt: skip
+        except ValueError as err:
+            ctx.fail(where, str(err))
+    try:
+        return Kinematics(joints, base=base)
+    except ValueError as err:
+        ctx.fail("[[joints]]", str(err))
+
+
+def _read_shape(ctx, kin: Kinematics, s, body_frame: str, where: str, ang):
+    if not isinstance(s, dict):
+        ctx.fail(where, "must be a table")
+    kind = _get(ctx, s, "type", where, "str")
+    if kind not in _SHAPE_KEYS:
+        ctx.fail(where, f"unknown shape type {kind!r} (expected one of {sorted(_SHAPE_KEYS)})")
+    _unknown(ctx, s, _SHAPE_KEYS[kind], where)
+    frame = _get(ctx, s, "frame", where, "str", False, body_frame)
+    T = np.eye(4)
+    if frame != body_frame:
+        if WORLD in (frame, body_frame):
+            ctx.fail(where, f"frame {frame!r} is not rigidly attached to the body's frame")
+        if frame not in kin.frame_names:
+            ctx.fail(where, f"unknown frame {frame!r}")
+        try:
+            T = kin.fixed_transform(body_frame, frame)  # T_body_shapeframe
+        except ValueError as err:
+            ctx.fail(where, str(err))
+    R, t = T[:3, :3], T[:3, 3]
+    fields: dict[str, Any] = {}
+    if kind in ("cylinder", "capsule"):
+        fields["p0"] = R @ _vec(ctx, s, "p0", where, (3,)) + t
+        fields["p1"] = R @ _vec(ctx, s, "p1", where, (3,)) + t
+        fields["radius"] = float(_get(ctx, s, "radius", where, "num"))
+    elif kind == "sphere":
+        fields["center"] = R @ _vec(ctx, s, "center", where, (3,)) + t
+        fields["radius"] = float(_get(ctx, s, "radius", where, "num"))
+    else:
+        if "rotation" in s and "rpy" in s:
+            ctx.fail(where, "give 'rotation' or 'rpy', not both")
+        rot = _vec(ctx, s, "rotation", where, (3, 3), False, None)
+        if rot is None:
+            rpy = _vec(ctx, s, "rpy", where, (3,), False, np.zeros(3))
+            rot = rpy_matrix([ang(v) for v in rpy])
+        fields["center"] = R @ _vec(ctx, s, "center", where, (3,)) + t
+        fields["rotation"] = R @ rot
+        fields["half_extents"] = _vec(ctx, s, "half_extents", where, (3,))
+    try:
+        return make_shape(kind, **fields)
+    except ValueError as err:
+        ctx.fail(where, str(err))
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        if math.isinf(f):
+            return "inf" if f > 0 else "-inf"
+        return repr(f)  # shortest repr that round-trips exactly
+    if isinstance(v, list | tuple | np.ndarray):
+        return (
+            "[" + ", ".join(_fmt(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)) + "]"
+        )
+    raise TypeError(f"cannot write {type(v).__name__}")
+
+
+def dumps_robot(robot: Robot) -> str:
+    """The TOML text :func:`save_robot` writes (radians, shapes in their body's frame)."""
+    kin = robot.kinematics
+    out = [
+        "# jaxcollide robot model (written by jaxcollide.save_robot); units: metres, radians",
+        f"format = {FORMAT_VERSION}",
+        f"name = {_fmt(robot.name)}",
+        'angle_unit = "rad"',
+        "",
+    ]
+
+    def limits(lines, lower, upper, velocity):
+        for key, val in (("lower", lower), ("upper", upper), ("velocity", velocity)):
+            if math.isfinite(val):
+                lines.append(f"{key} = {_fmt(val)}")
+
+    if kin.dh is not None:
+        dh = kin.dh
+        out += [
+            "[dh]",
+            f"convention = {_fmt(dh['convention'])}",
+            f"frames = {_fmt(dh['frame_names'])}",
+        ]
+        for i, row in enumerate(dh["rows"]):
+            j = kin.joint(dh["joint_names"][i])
+            out += ["", "[[dh.rows]]", f"joint = {_fmt(j.name)}", f"type = {_fmt(j.type)}"]
+            out += [f"{k} = {_fmt(row[k])}" for k in ("d", "a", "alpha", "offset")]
+            limits(out, j.lower, j.upper, j.velocity)
+    else:
+        out.append(f"base = {_fmt(kin.base)}")
+        for j in kin.joints:
+            out += ["", "[[joints]]", f"name = {_fmt(j.name)}", f"type = {_fmt(j.type)}"]
+            out += [f"parent = {_fmt(j.parent)}", f"child = {_fmt(j.child)}"]
+            out += [f"xyz = {_fmt(j.origin[:3, 3])}", f"rpy = {_fmt(matrix_rpy(j.origin[:3, :3]))}"]
+            if j.movable:
+                out += [f"axis = {_fmt(j.axis)}", f"offset = {_fmt(j.offset)}"]
+                limits(out, j.lower, j.upper, j.velocity)
+    for body in robot.bodies:
+        out += ["", "[[bodies]]", f"name = {_fmt(body.name)}", f"frame = {_fmt(body.frame)}"]
+        for s in body.shapes:
+            out += ["[[bodies.shapes]]", f"type = {_fmt(s.kind)}"]
+            for f in _FIELDS[s.kind]:
+                v = np.asarray(getattr(s, f))
+                out.append(f"{f} = {_fmt(v if v.ndim else float(v))}")
+    model = sorted(k for k, why in robot.excluded.items() if why == "model")
+    if model:
+        out += ["", "[collision]", f"exclude = {_fmt([list(p) for p in model])}"]
+    return "\n".join(out) + "\n"
+
+
+def save_robot(robot: Robot, path: str | os.PathLike) -> None:
+    """Write ``robot`` as a TOML model file that :func:`load_robot` reads back to the same robot.
+
+    A tree whose rpy cannot represent the origin exactly is written to float64 round-off (~1e-16).
+    """
+    if not isinstance(robot, Robot):
+        raise ValueError(f"robot: expected a Robot, got {type(robot).__name__}")
+    Path(path).write_text(dumps_robot(robot))
