@@ -118,7 +118,7 @@ class NpyWriter:
 
 def _identity(op: str, dtype: Any) -> Any:
     dtype = np.dtype(dtype)
-    if op == "sum":
+    if op == "sum" or op.startswith("argmin:"):
         return 0
     if np.issubdtype(dtype, np.floating):
         return np.inf if op == "min" else -np.inf
@@ -178,7 +178,9 @@ def map_chunks(
       n: number of configurations, 1 .. 2**31 - 1.
       chunk: configurations per compiled call (memory bound); rounded up to a multiple of the mesh
         size; for small ``n`` it shrinks to ``n`` (rounded the same way).
-      reductions: ``partial`` name -> ``"sum" | "min" | "max"``; every partial needs one.
+      reductions: ``partial`` name -> ``"sum" | "min" | "max" | "argmin:<key>"``; every partial
+        needs one. ``"argmin:<key>"`` keeps the value from the chunk where partial ``<key>``
+        (reduced by ``"min"``, same shape) was smallest, e.g. the index of the minimum.
       mesh: a :func:`batch_mesh` to shard each chunk over; None = default device.
       out_dir: if given, every per-config output ``name`` streams to ``out_dir/name.npy`` (written by
         process 0 only) and is returned as a read-only memmap; nothing of size ``n`` is held.
@@ -194,7 +196,11 @@ def map_chunks(
         raise ValueError(f"n must be in 1 .. {MAX_CONFIGS}, got {n}")
     reductions = dict(reductions or {})
     for name, op in reductions.items():
-        if op not in _REDUCTIONS:
+        if op.startswith("argmin:"):
+            key = op.split(":", 1)[1]
+            if reductions.get(key) != "min":
+                raise ValueError(f"reduction for {name!r}: {op!r} needs {key!r} reduced by 'min'")
+        elif op not in _REDUCTIONS:
             raise ValueError(f"reduction for {name!r} must be one of {_REDUCTIONS}, got {op!r}")
     chunk = _round_chunk(min(int(chunk), n), mesh)
 
@@ -206,7 +212,15 @@ def map_chunks(
             idx = jax.lax.with_sharding_constraint(idx, idx_sharding)
         valid = idx < n_total
         per_config, partial = fn(idx, valid)
-        new_acc = {k: _combine(reductions[k], acc[k], partial[k]) for k in acc}
+        new_acc = {}
+        for k in acc:
+            op = reductions[k]
+            if op.startswith("argmin:"):
+                # Take the companion of the chunk whose minimum is strictly smaller (first wins ties).
+                key = op.split(":", 1)[1]
+                new_acc[k] = jnp.where(partial[key] < acc[key], partial[k], acc[k])
+            else:
+                new_acc[k] = _combine(op, acc[k], partial[k])
         return new_acc, per_config
 
     # Shapes of the outputs, without running anything.

@@ -26,6 +26,7 @@ def _fn(idx, valid):
     partial = {
         "count": jnp.sum(valid.astype(jnp.int32)),
         "lo": jnp.min(jnp.where(valid, s, jnp.inf)),
+        "lo_idx": idx[jnp.argmin(jnp.where(valid, s, jnp.inf))],
         "hi": jnp.max(jnp.where(valid[:, None], x, -jnp.inf), axis=0),
         "hist": jnp.zeros(5, jnp.int32)
         .at[jnp.clip((s * 5 / 3).astype(jnp.int32), 0, 4)]
@@ -34,7 +35,7 @@ def _fn(idx, valid):
     return {"x": x, "s": s}, partial
 
 
-RED = {"count": "sum", "lo": "min", "hi": "max", "hist": "sum"}
+RED = {"count": "sum", "lo": "min", "lo_idx": "argmin:lo", "hi": "max", "hist": "sum"}
 N = 1003
 
 
@@ -53,6 +54,7 @@ def test_chunks_match_direct_evaluation(direct, chunk):
     np.testing.assert_allclose(r.per_config["s"], s, rtol=1e-6)
     assert int(r.reduced["count"]) == N
     np.testing.assert_allclose(r.reduced["lo"], s.min(), rtol=1e-6)
+    assert int(r.reduced["lo_idx"]) == int(np.argmin(s))
     np.testing.assert_array_equal(r.reduced["hi"], x.max(axis=0))
     want = np.bincount(np.clip((s * 5 / 3).astype(int), 0, 4), minlength=5)
     # float32 vs float64 binning may differ for values on a bin edge: allow one move.
@@ -85,6 +87,8 @@ def test_bad_arguments():
         map_chunks(_fn, 0, reductions=RED)
     with pytest.raises(ValueError, match="reduction for 'lo'"):
         map_chunks(_fn, 10, reductions={**RED, "lo": "mean"})
+    with pytest.raises(ValueError, match="needs 'hi' reduced by 'min'"):
+        map_chunks(_fn, 10, reductions={**RED, "lo_idx": "argmin:hi"})
     with pytest.raises(ValueError, match="no reduction given"):
         map_chunks(_fn, 10, reductions={"count": "sum"})
     with pytest.raises(ValueError, match="chunk must be"):
@@ -114,7 +118,8 @@ _SHARDED_SCRIPT = textwrap.dedent(
     mesh = batch_mesh()
     r = map_chunks(t._fn, t.N, chunk=250, reductions=t.RED, mesh=mesh)  # 250 -> 252 on 4 devices
     print(json.dumps({{"devices": len(jax.devices()), "x": r.per_config["x"].tolist(),
-                      "hist": r.reduced["hist"].tolist(), "lo": float(r.reduced["lo"])}}))
+                      "hist": r.reduced["hist"].tolist(), "lo": float(r.reduced["lo"]),
+                      "lo_idx": int(r.reduced["lo_idx"])}}))
     """
 )
 
@@ -134,3 +139,4 @@ def test_sharded_on_four_host_devices_matches_single_device(direct):
     np.testing.assert_array_equal(np.asarray(res["x"], np.float32), x)
     np.testing.assert_array_equal(res["hist"], single.reduced["hist"])
     assert res["lo"] == float(single.reduced["lo"])
+    assert res["lo_idx"] == int(single.reduced["lo_idx"])
