@@ -1,0 +1,375 @@
+"""Shared helpers for the benchmark scripts: timing, compile time, memory, machine facts, RESULTS.md.
+
+Every benchmark script imports this module first (it imports :mod:`jaxcollide`, which sets the XLA CPU
+flag before JAX starts a backend). Timing rules (STYLE.md, principle 9): compile time is measured apart
+from run time (``jax.jit(f).lower(...).compile()``), every timed call ends with ``block_until_ready``,
+the figure reported is the median of several warm runs, and the device and batch size go with it.
+
+RESULTS.md is made of ``## Title`` sections. A script owns its sections and replaces them with
+:func:`write_section` (text between its ``## Title`` line and the next ``## `` line); ``run_all.py``
+rewrites only the header above the first section and reorders/annotates sections.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import importlib.metadata
+import json
+import os
+import platform
+import resource
+import shlex
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jaxcollide  # noqa: F401  (sets XLA_FLAGS before any JAX backend starts)
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "RESULTS.md"
+OUT = ROOT / "out" / "bench"
+
+# Packages whose versions go into the RESULTS.md header (distribution names).
+VERSION_PACKAGES = (
+    "jax",
+    "jaxlib",
+    "numpy",
+    "scipy",
+    "optax",
+    "coal",
+    "pin",
+    "python-fcl",
+    "mujoco",
+    "mujoco-mjx",
+    "trimesh",
+    "yourdfpy",
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# Timing
+# ----------------------------------------------------------------------------------------------
+
+
+def block(x: Any) -> Any:
+    """``block_until_ready`` on every array leaf of ``x`` (a no-op for non-JAX values)."""
+    import jax
+
+    return jax.block_until_ready(x)
+
+
+def compile_fn(fn: Callable, *args: Any, **kwargs: Any) -> tuple[Callable, float]:
+    """Ahead-of-time compile ``jax.jit(fn)`` for ``args``; return (executable, seconds).
+
+    The seconds cover tracing, lowering and XLA compilation: what a user waits for on the first call.
+    ``fn`` may already be jitted (``jax.jit`` of a jitted function is the same function).
+    """
+    import jax
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn, **kwargs).lower(*args).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def time_fn(
+    fn: Callable,
+    *args: Any,
+    repeats: int = 7,
+    min_time: float = 0.2,
+    max_time: float = 20.0,
+    warmup: int = 1,
+) -> dict:
+    """Median wall time of ``fn(*args)`` (blocked until ready), over warm runs.
+
+    Each sample times ``n`` back-to-back calls, with ``n`` chosen so that one sample lasts at least
+    ``min_time / repeats`` seconds (so that microsecond calls are not dominated by timer resolution);
+    ``repeats`` samples are taken, or fewer if ``max_time`` would be exceeded (never fewer than 3).
+    Returns seconds per call: ``median``, ``min``, ``max`` (over samples), ``samples``, ``calls``.
+    """
+    for _ in range(warmup):
+        block(fn(*args))
+    # Calibrate the number of calls per sample.
+    n = 1
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            out = fn(*args)
+        block(out)
+        dt = time.perf_counter() - t0
+        target = min_time / repeats
+        if dt >= target or n >= 1 << 20:
+            break
+        n = max(2 * n, min(16 * n, int(n * target / max(dt, 1e-9)) + 1))
+    per = [dt / n]
+    start = time.perf_counter()
+    while len(per) < repeats and (len(per) < 3 or time.perf_counter() - start < max_time):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            out = fn(*args)
+        block(out)
+        per.append((time.perf_counter() - t0) / n)
+    return {
+        "median": statistics.median(per),
+        "min": min(per),
+        "max": max(per),
+        "samples": len(per),
+        "calls": n,
+    }
+
+
+def time_each(fn: Callable, inputs: Sequence[Any], warmup: int = 20) -> dict:
+    """Per-call latencies of ``fn(x)`` for each ``x`` in ``inputs`` (one timer pair per call).
+
+    For single-call latency (e.g. a monitor step from NumPy in to a Python bool out): returns
+    seconds ``median``, ``p90``, ``p99``, ``min``, ``max`` and ``n``.
+    """
+    for x in inputs[:warmup]:
+        fn(x)
+    lat = []
+    for x in inputs:
+        t0 = time.perf_counter()
+        fn(x)
+        lat.append(time.perf_counter() - t0)
+    lat.sort()
+    n = len(lat)
+
+    def q(p: float) -> float:
+        return lat[min(n - 1, int(p * n))]
+
+    return {
+        "median": statistics.median(lat),
+        "p90": q(0.90),
+        "p99": q(0.99),
+        "min": lat[0],
+        "max": lat[-1],
+        "n": n,
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# Memory and cost
+# ----------------------------------------------------------------------------------------------
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far, MiB (``getrusage``; monotone in time)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def xla_buffer_mib(compiled: Any) -> float | None:
+    """Arguments + outputs + temporaries of a compiled executable, MiB (XLA's memory analysis)."""
+    try:
+        m = compiled.memory_analysis()
+    except Exception:  # some backends do not implement it
+        return None
+    if m is None:
+        return None
+    total = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+    return (total - m.alias_size_in_bytes) / 2**20
+
+
+def xla_cost(compiled: Any) -> dict:
+    """XLA's static cost estimate of a compiled executable: ``flops``, ``transcendentals``, ``bytes``.
+
+    XLA counts one flop per elementwise add/mul/compare/select, and a transcendental (sin, exp, sqrt,
+    atan2...) separately; loops (``while``) are counted once per body, not per iteration.
+    """
+    try:
+        c = compiled.cost_analysis()
+    except Exception:
+        return {}
+    if isinstance(c, (list, tuple)):
+        c = c[0] if c else {}
+    c = c or {}
+    return {
+        "flops": float(c.get("flops", float("nan"))),
+        "transcendentals": float(c.get("transcendentals", float("nan"))),
+        "bytes": float(c.get("bytes accessed", float("nan"))),
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# Formatting
+# ----------------------------------------------------------------------------------------------
+
+
+def fmt_s(seconds: float | None) -> str:
+    """A duration with a readable unit (ns, µs, ms, s)."""
+    if seconds is None or seconds != seconds:
+        return "—"
+    a = abs(seconds)
+    if a < 1e-6:
+        return f"{seconds * 1e9:.0f} ns"
+    if a < 1e-3:
+        return f"{seconds * 1e6:.3g} µs"
+    if a < 1.0:
+        return f"{seconds * 1e3:.3g} ms"
+    return f"{seconds:.3g} s"
+
+
+def fmt_n(n: int) -> str:
+    """A batch size as 1, 100, 1e4, 1e6 (powers of ten above 1000 in e-notation)."""
+    if n >= 10_000 and str(n).rstrip("0") == "1":
+        return f"1e{len(str(n)) - 1}"
+    return str(n)
+
+
+def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub markdown table."""
+    out = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def command_line(argv: Sequence[str] | None = None) -> str:
+    """The command that ran this script, relative to the repository root, for RESULTS.md."""
+    argv = list(sys.argv if argv is None else argv)
+    script = Path(argv[0]).resolve()
+    with contextlib.suppress(ValueError):
+        argv[0] = str(script.relative_to(ROOT))
+    return ".venv/bin/python " + " ".join(shlex.quote(a) for a in argv)
+
+
+# ----------------------------------------------------------------------------------------------
+# Machine facts
+# ----------------------------------------------------------------------------------------------
+
+
+def cpu_model() -> str:
+    """CPU model name from /proc/cpuinfo (plus family/model numbers, which name the core)."""
+    info: dict[str, str] = {}
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
+        for line in f:
+            if ":" in line:
+                k, v = (s.strip() for s in line.split(":", 1))
+                info.setdefault(k, v)
+    name = info.get("model name", platform.processor() or "unknown")
+    fam, mod = info.get("cpu family"), info.get("model")
+    return f"{name} (family {fam}, model {mod})" if fam and mod else name
+
+
+def cpu_flags() -> set[str]:
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
+        for line in f:
+            if line.startswith("flags"):
+                return set(line.split(":", 1)[1].split())
+    return set()
+
+
+def mem_total_gib() -> float:
+    with contextlib.suppress(OSError), open("/proc/meminfo") as f:
+        for line in f:
+            if line.startswith("MemTotal:"):
+                return int(line.split()[1]) / 2**20
+    return float("nan")
+
+
+def versions() -> dict[str, str]:
+    """Versions of python and the packages in :data:`VERSION_PACKAGES` (``—`` when missing)."""
+    v = {"python": platform.python_version()}
+    for name in VERSION_PACKAGES:
+        try:
+            v[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            v[name] = "—"
+    return v
+
+
+def machine_info() -> dict:
+    """Facts for the RESULTS.md header: CPU, cores, memory, load, JAX devices, XLA_FLAGS, versions."""
+    import jax
+
+    return {
+        "cpu": cpu_model(),
+        "cores": len(os.sched_getaffinity(0)),
+        "mem_gib": mem_total_gib(),
+        "avx2_fma": {"avx2", "fma"} <= cpu_flags(),
+        "load": os.getloadavg(),
+        "jax_devices": [str(d) for d in jax.devices()],
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "versions": versions(),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    }
+
+
+def load_note() -> str:
+    """One line: the 1-minute load average, flagged when the machine was busy (> 1.5)."""
+    la = os.getloadavg()[0]
+    flag = " — machine busy: timings not publishable" if la > 1.5 else ""
+    return f"load average {la:.2f}{flag}"
+
+
+# ----------------------------------------------------------------------------------------------
+# RESULTS.md sections
+# ----------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(path.suffix + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def split_sections(text: str) -> tuple[str, list[tuple[str, str]]]:
+    """Split markdown into (header before the first ``## ``, [(title, body including its line)])."""
+    header: list[str] = []
+    sections: list[tuple[str, list[str]]] = []
+    in_code = False
+    for line in text.splitlines(keepends=True):
+        if line.lstrip().startswith("```"):
+            in_code = not in_code
+        if not in_code and line.startswith("## "):
+            sections.append((line[3:].strip(), [line]))
+        elif sections:
+            sections[-1][1].append(line)
+        else:
+            header.append(line)
+    return "".join(header), [(t, "".join(b)) for t, b in sections]
+
+
+def join_sections(header: str, sections: Sequence[tuple[str, str]]) -> str:
+    parts = [header.rstrip("\n") + "\n\n"] if header.strip() else []
+    parts += [body.rstrip("\n") + "\n\n" for _, body in sections]
+    return "".join(parts).rstrip("\n") + "\n"
+
+
+def write_section(title: str, body: str, path: Path = RESULTS) -> None:
+    """Replace (or append) the section ``## {title}`` of ``path`` with ``body`` (file-locked)."""
+    block_ = f"## {title}\n\n{body.strip()}\n"
+    with _locked(path):
+        text = path.read_text() if path.exists() else "# Benchmark results\n"
+        header, sections = split_sections(text)
+        for k, (t, _) in enumerate(sections):
+            if t == title:
+                sections[k] = (title, block_)
+                break
+        else:
+            sections.append((title, block_))
+        path.write_text(join_sections(header, sections))
+
+
+def save_json(name: str, data: Any) -> Path:
+    """Write ``out/bench/{name}.json`` (machine-readable results other scripts may read)."""
+    OUT.mkdir(parents=True, exist_ok=True)
+    p = OUT / f"{name}.json"
+    p.write_text(json.dumps(data, indent=1, default=float))
+    return p
+
+
+def load_json(name: str) -> Any | None:
+    p = OUT / f"{name}.json"
+    if not p.exists():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except ValueError:
+        return None
