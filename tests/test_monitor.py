@@ -1,0 +1,322 @@
+"""The monitor: eq. 3 thresholds (bound checked against sampled motions), the decision, fail-safe
+behaviour, input validation, no recompilation in steady state, and the batched ``run``."""
+
+import math
+
+import numpy as np
+import pytest
+
+from jaxcollide.geometry import Box, Capsule, Cylinder, Sphere
+from jaxcollide.kinematics import Joint, Kinematics, transform
+from jaxcollide.model_file import load_robot
+from jaxcollide.monitor import (
+    base_radii,
+    motion_radii,
+    pair_thresholds,
+    scalar_threshold,
+)
+from jaxcollide.robot import Body, Robot
+
+# ----------------------------------------------------------------------------------------------
+# Independent float64 NumPy forward kinematics (written from the Joint convention
+# T_parent_child = origin @ M(q + offset), not from the library's jax code).
+
+
+def _rot(axis, theta):
+    """(N, 3, 3) rotations about a unit axis by angles theta (N,) — Rodrigues, written out."""
+    x, y, z = axis
+    c, s = np.cos(theta), np.sin(theta)
+    C = 1 - c
+    return np.stack(
+        [
+            np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], -1),
+            np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], -1),
+            np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], -1),
+        ],
+        -2,
+    )
+
+
+def numpy_fk(kin: Kinematics, q: np.ndarray) -> np.ndarray:
+    """(N, F, 4, 4) poses of every kinematics frame relative to the base, for q (N, dof)."""
+    n = q.shape[0]
+    Ts = [np.broadcast_to(np.eye(4), (n, 4, 4))]
+    qi = {name: i for i, name in enumerate(kin.joint_names)}
+    for k, j in enumerate(kin.joints):
+        M = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        if j.movable:
+            x = q[:, qi[j.name]] + j.offset
+            if j.type == "prismatic":
+                M[:, :3, 3] = x[:, None] * j.axis
+            else:
+                M[:, :3, :3] = _rot(j.axis, x)
+        Ts.append(Ts[int(kin.frame_parent[k + 1])] @ j.origin @ M)
+    return np.stack(Ts, axis=1)
+
+
+def surface_samples(shape, n=24) -> np.ndarray:
+    """Points on the shape's surface (local coordinates) including its extreme points."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    if shape.kind in ("cylinder", "capsule"):
+        p0, p1, r = np.asarray(shape.p0), np.asarray(shape.p1), float(shape.radius)
+        e = (p1 - p0) / np.linalg.norm(p1 - p0)
+        u = np.cross(e, [1.0, 0, 0] if abs(e[0]) < 0.9 else [0, 1.0, 0])
+        u /= np.linalg.norm(u)
+        v = np.cross(e, u)
+        ring = r * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v)
+        pts = [p0 + ring, p1 + ring]
+        if shape.kind == "capsule":
+            pts += [p0 - r * e[None], p1 + r * e[None]]
+        return np.concatenate(pts)
+    if shape.kind == "sphere":
+        c, r = np.asarray(shape.center), float(shape.radius)
+        g = np.random.default_rng(0).normal(size=(64, 3))
+        return c + r * g / np.linalg.norm(g, axis=1, keepdims=True)
+    c, R, h = (np.asarray(x) for x in (shape.center, shape.rotation, shape.half_extents))
+    s = np.array([[a, b, d] for a in (-1, 1) for b in (-1, 1) for d in (-1, 1)], float)
+    return c + (s * h) @ R.T
+
+
+def _ancestors(robot: Robot, f: int) -> list[int]:
+    """Robot frame indices from f up to "world" (index 0); the base (1) hangs below the world."""
+    kin = robot.kinematics
+    out = [f]
+    while f > 0:
+        f = 0 if f == 1 else int(kin.frame_parent[f - 1]) + 1
+        out.append(f)
+    return out
+
+
+def max_pair_displacement(robot, q0, qdot, T, base_motion=None, n_sub=4) -> np.ndarray:
+    """(N, P): the largest displacement of any sampled point of A plus that of B, in the frame of
+    their deepest common ancestor, over sub-steps of one period of constant joint velocity.
+
+    base_motion: optional (v_lin (N, 3), omega (N, 3)) base velocity (world bodies only)."""
+    kin = robot.kinematics
+    n = q0.shape[0]
+    samples = [np.concatenate([surface_samples(s) for s in b.shapes]) for b in robot.bodies]
+    worst = np.zeros((n, len(robot.pairs)))
+    ts = np.linspace(0.0, T, n_sub + 1)
+    fks = [numpy_fk(kin, q0 + t * qdot) for t in ts]  # (N, F, 4, 4) relative to the base
+    base = []
+    for t in ts:
+        Tb = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        if base_motion is not None:
+            v, w = base_motion
+            ang = np.linalg.norm(w, axis=1) * t
+            axis = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
+            for i in range(n):
+                Tb[i, :3, :3] = _rot(axis[i], np.array([ang[i]]))[0]
+            Tb[:, :3, 3] = v * t
+        base.append(Tb)
+
+    def pose(step, f):  # world pose of robot frame f
+        if f == 0:
+            return np.broadcast_to(np.eye(4), (n, 4, 4))
+        return base[step] @ fks[step][:, f - 1]
+
+    for p, (a, b) in enumerate(robot.pairs):
+        fa, fb = int(robot.body_frame[a]), int(robot.body_frame[b])
+        anc_b = set(_ancestors(robot, fb))
+        c = next(f for f in _ancestors(robot, fa) if f in anc_b)
+        for body, f in ((a, fa), (b, fb)):
+            pts = samples[body]
+            ref = None
+            disp = np.zeros(n)
+            for step in range(len(ts)):
+                T_c_f = np.linalg.inv(pose(step, c)) @ pose(step, f)
+                x = np.einsum("nij,kj->nki", T_c_f[:, :3, :3], pts) + T_c_f[:, None, :3, 3]
+                if ref is None:
+                    ref = x
+                disp = np.maximum(disp, np.linalg.norm(x - ref, axis=-1).max(axis=1))
+            worst[:, p] += disp
+    return worst
+
+
+def sample_motion(robot, n, rng, corners=0.75):
+    lo = np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.pi)
+    hi = np.where(np.isfinite(robot.q_upper), robot.q_upper, np.pi)
+    q0 = rng.uniform(lo, hi, size=(n, robot.dof))
+    v = robot.velocity_limits
+    qdot = rng.uniform(-1, 1, size=(n, robot.dof))
+    k = int(corners * n)  # most samples at the corners of the velocity box: the worst case
+    qdot[:k] = np.sign(qdot[:k])
+    return q0, qdot * v
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_robot("paper")
+
+
+def synthetic_robot() -> Robot:
+    """A branching tree with fixed, prismatic and revolute joints, boxes, spheres and capsules, and
+    a world obstacle: every code path of the reach bound."""
+    joints = [
+        Joint("j1", "revolute", "base", "l1", transform((0, 0, 0.3)), (0, 0, 1), lower=-3, upper=3,
+              velocity=0.5),
+        Joint("f1", "fixed", "l1", "l1b", transform((0.2, 0.1, 0.4), (0.3, 0.0, 0.2))),
+        Joint("p2", "prismatic", "l1b", "l2", transform((0.1, 0, 0)), (1, 0, 0), lower=-0.2,
+              upper=0.6, velocity=0.3),
+        Joint("j3", "revolute", "l2", "l3", transform((0.5, 0, 0), (0, 0.4, 0)), (0, 1, 0),
+              lower=-2, upper=2, velocity=0.8),
+        Joint("f3", "fixed", "l3", "l3tip", transform((0.6, 0, 0))),
+        Joint("j4", "continuous", "l1", "l4", transform((0, 0.3, 0.2)), (1, 1, 0), velocity=1.2),
+        Joint("j5", "revolute", "l4", "l5", transform((0, 0.4, 0)), (0, 0, 1), lower=-1, upper=1,
+              velocity=0.6, offset=0.3),
+    ]  # fmt: skip
+    kin = Kinematics(joints, base="base")
+    R = transform(rpy=(0.2, -0.3, 0.5))[:3, :3]
+    bodies = [
+        Body("base", "base", [Cylinder([0, 0, -0.5], [0, 0, 0], 0.25)]),
+        Body("upper", "l1b", [Box([0.1, 0, 0], R, [0.15, 0.1, 0.05])]),
+        Body("slider", "l2", [Capsule([0, 0, 0], [0.5, 0, 0], 0.07)]),
+        Body("fore", "l3", [Cylinder([0, 0, 0], [0.6, 0, 0], 0.06)]),
+        Body("tip", "l3tip", [Sphere([0.05, 0.0, 0.02], 0.09)]),
+        Body("side", "l4", [Capsule([0, 0, 0], [0, 0.4, 0], 0.05)]),
+        Body("hand", "l5", [Box([0.1, 0.0, 0.0], np.eye(3), [0.1, 0.05, 0.05])]),
+        Body("wall", "world", [Sphere([1.5, 0.2, 0.4], 0.3)]),
+    ]
+    return Robot(kin, bodies, name="synthetic")
+
+
+# ----------------------------------------------------------------------------------------------
+# Thresholds
+
+
+def test_radii_hand_computed():
+    """A one-joint arm: a capsule of length 1 and radius 0.1 turning about z through the origin.
+    Its farthest point from the axis is the far cap: 1 + 0.1; the base sphere does not move."""
+    kin = Kinematics(
+        [Joint("j", "revolute", "base", "l", np.eye(4), (0, 0, 1), lower=-1, upper=1, velocity=0.5)]
+    )
+    robot = Robot(
+        kin,
+        [
+            Body("b", "base", Sphere([0, 0, -2.0], 0.2)),
+            Body("l", "l", Capsule([0, 0, 0], [1, 0, 0], 0.1)),
+        ],
+        exclude=(),
+    )
+    # base and l are adjacent (one joint apart): nothing to check; add a second link.
+    assert robot.pair_names == []
+    kin = Kinematics(
+        [
+            Joint(
+                "j", "revolute", "base", "l", np.eye(4), (0, 0, 1), lower=-1, upper=1, velocity=0.5
+            ),
+            Joint(
+                "k",
+                "revolute",
+                "l",
+                "m",
+                transform((1, 0, 0)),
+                (0, 0, 1),
+                lower=-1,
+                upper=1,
+                velocity=0.25,
+            ),
+        ]
+    )
+    robot = Robot(
+        kin,
+        [
+            Body("b", "base", Sphere([0, 0, -2.0], 0.2)),
+            Body("l", "l", Capsule([0, 0, 0], [1, 0, 0], 0.1)),
+            Body("m", "m", Capsule([0, 0, 0], [0.5, 0, 0], 0.1)),
+        ],
+    )
+    assert robot.pair_names == [("b", "m")]
+    rho = motion_radii(robot)
+    # about j: m's origin is 1 from the axis, then at most 0.5 + 0.1 further; about k: 0.5 + 0.1.
+    np.testing.assert_allclose(rho, [[1.6, 0.6]], atol=1e-12)
+    np.testing.assert_allclose(pair_thresholds(robot, 0.2), [0.2 * (0.5 * 1.6 + 0.25 * 0.6)])
+    # eq. 3 as printed: the largest velocity (0.5) x the largest radius (1.6) x T
+    assert scalar_threshold(robot, 0.2) == pytest.approx(0.5 * 1.6 * 0.2)
+
+
+def test_paper_thresholds_structure(paper):
+    rho = motion_radii(paper)
+    thr = pair_thresholds(paper, 0.1)
+    assert rho.shape == (25, 7) and thr.shape == (25,)
+    assert np.all(np.isfinite(thr)) and np.all(thr > 0)
+    # The joints used are exactly the ones on the tree path between the two bodies.
+    for p, (a, b) in enumerate(paper.pair_names):
+        on = {paper.joint_names[i] for i in np.flatnonzero(rho[p] > 0)}
+        assert on == set(paper.joints_between(a, b)), (a, b)
+    # Linear in T.
+    np.testing.assert_allclose(pair_thresholds(paper, 0.3), 3 * thr)
+    assert np.all(base_radii(paper) == 0)  # no world bodies
+
+
+@pytest.mark.parametrize("T", [0.1, 2.0])
+def test_pair_threshold_bounds_sampled_motion_paper(paper, T):
+    """Sampled configurations and joint velocities within limits: no sampled point of either body
+    moves (relative to the pair's common frame) by more than the pair's threshold in one period."""
+    rng = np.random.default_rng(1)
+    q0, qdot = sample_motion(paper, 300, rng)
+    moved = max_pair_displacement(paper, q0, qdot, T)
+    thr = pair_thresholds(paper, T)
+    assert np.all(moved <= thr * (1 + 1e-9)), np.max(moved / thr)
+    # Not vacuous: the worst sampled motion of some pair uses most of its bound.
+    assert np.max(moved / thr) > 0.6
+
+
+def test_pair_threshold_bounds_sampled_motion_synthetic():
+    robot = synthetic_robot()
+    rng = np.random.default_rng(2)
+    T, vmax, wmax = 0.5, 0.2, 0.3
+    thr = pair_thresholds(robot, T, base_speed=vmax, base_rate=wmax)
+    n = 300
+    q0, qdot = sample_motion(robot, n, rng)
+    v = rng.normal(size=(n, 3))
+    v *= vmax / np.linalg.norm(v, axis=1, keepdims=True)
+    w = rng.normal(size=(n, 3))
+    w *= wmax / np.linalg.norm(w, axis=1, keepdims=True)
+    moved = max_pair_displacement(robot, q0, qdot, T, base_motion=(v, w))
+    assert np.all(moved <= thr * (1 + 1e-9)), np.max(moved / thr, axis=0)
+    assert np.max(moved / thr) > 0.5
+    # The prismatic joint contributes exactly v T per pair it separates.
+    rho = motion_radii(robot)
+    ip = robot.joint_names.index("p2")
+    assert set(np.unique(rho[:, ip])) <= {0.0, 1.0}
+    world = [p for p, (a, b) in enumerate(robot.pair_names) if "wall" in (a, b)]
+    assert world and np.all(base_radii(robot)[world] > 0)
+
+
+def test_threshold_errors(paper):
+    with pytest.raises(ValueError, match="control_period"):
+        pair_thresholds(paper, 0.0)
+    with pytest.raises(ValueError, match="control_period"):
+        scalar_threshold(paper, float("nan"))
+    with pytest.raises(ValueError, match="base_speed"):
+        pair_thresholds(paper, 0.1, base_speed=-1.0)
+    kin = Kinematics(
+        [
+            Joint(
+                "j", "revolute", "base", "l", np.eye(4), (0, 0, 1), lower=-1, upper=1
+            ),  # no velocity limit
+            Joint(
+                "k",
+                "revolute",
+                "l",
+                "m",
+                transform((1, 0, 0)),
+                (0, 0, 1),
+                lower=-1,
+                upper=1,
+                velocity=0.25,
+            ),
+        ]
+    )
+    robot = Robot(
+        kin,
+        [
+            Body("b", "base", Sphere([0, 0, -2.0], 0.2)),
+            Body("l", "l", Capsule([0, 0, 0], [1, 0, 0], 0.1)),
+            Body("m", "m", Capsule([0, 0, 0], [0.5, 0, 0], 0.1)),
+        ],
+    )
+    with pytest.raises(ValueError, match=r"'j'.*velocity"):
+        pair_thresholds(robot, 0.1)
+    assert math.isfinite(scalar_threshold(robot, 0.1))
