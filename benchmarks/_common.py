@@ -30,7 +30,8 @@ from typing import Any
 import jaxcollide  # noqa: F401  (sets XLA_FLAGS before any JAX backend starts)
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "benchmarks" / "RESULTS.md"
+# run_all.py passes its --results path down to the scripts it runs.
+RESULTS = Path(os.environ.get("JAXCOLLIDE_BENCH_RESULTS", ROOT / "benchmarks" / "RESULTS.md"))
 OUT = ROOT / "out" / "bench"
 
 # Packages whose versions go into the RESULTS.md header (distribution names).
