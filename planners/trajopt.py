@@ -1,0 +1,489 @@
+"""Gradient-based trajectory optimisation with optax, jitted end to end.
+
+The decision variable is the interior of a waypoint array ``q`` ``(N, dof)`` whose first and last
+rows are pinned to the start and the goal. The cost (all terms in :mod:`planners.costs`) is
+
+    smooth_weight * smoothness(q)
+  + clearance_weight * mean_samples sum_pairs max(0, margin + buffer - d_pair(q_sample))**2
+  + limit_weight * joint-limit violation**2
+
+where the clearance samples are the waypoints plus ``substeps - 1`` points inside every segment and
+``d_pair`` is a differentiable *surrogate* of the per-pair distances (for a robot: capsules around the
+cylinders, a lower bound of the exact distance — see :func:`planners.costs.capsule_clearance`). The optimiser result is
+never trusted: :mod:`planners.verify` certifies it with the exact checker.
+
+Optimiser: ``optax.adam`` with a cosine-decayed step. Adam's per-coordinate normalisation makes the
+step size (in radians) independent of the very different scales of the smoothness and clearance
+terms (a 5 m boom arm gives gradients 10x larger than a 0.5 m wrist), the hinge cost is only
+piecewise smooth so second-order / line-search methods (L-BFGS) buy little, and a fixed-size update
+vmaps cleanly over problems and seeds. The loop is a ``lax.while_loop`` that stops once the surrogate
+clearance at every sample is at least ``margin + buffer / 2`` and the limits hold (after
+``min_iterations``), or after ``max_iterations``; under ``vmap`` it runs until every lane stops.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from planners import costs, verify
+
+Array = jax.Array
+
+
+class TrajOptOptions(NamedTuple):
+    """Hyper-parameters of the optimiser (all static: changing one recompiles).
+
+    Attributes:
+        n_waypoints: N, waypoints including start and goal.
+        substeps: collision samples per segment in the cost (1 = waypoints only).
+        max_iterations / min_iterations: bounds on the optax loop.
+        learning_rate: Adam's initial step (radians), cosine-decayed to 10 % over max_iterations.
+        buffer: the optimiser aims for ``margin + buffer`` (metres) so that the exact, densely
+            verified clearance ends above ``margin`` despite the surrogate and the sampling.
+        smooth_weight, acc_weight, clearance_weight, limit_weight: cost weights.
+    """
+
+    n_waypoints: int = 24
+    substeps: int = 3
+    max_iterations: int = 300
+    min_iterations: int = 20
+    learning_rate: float = 0.03
+    buffer: float = 0.05
+    smooth_weight: float = 1.0
+    acc_weight: float = 0.1
+    clearance_weight: float = 1.0e4
+    limit_weight: float = 1.0e3
+
+
+class TrajOptState(NamedTuple):
+    """State of the optimisation loop.
+
+    Attributes:
+        q_inner: ``(N-2, dof)`` interior waypoints (the decision variable).
+        opt_state: optax state of the Adam transform.
+        iteration: number of updates done (int32 scalar).
+        feasible: whether the last evaluated trajectory met the surrogate stopping test.
+        cost: the last total cost (scalar).
+    """
+
+    q_inner: Array
+    opt_state: optax.OptState
+    iteration: Array
+    feasible: Array
+    cost: Array
+
+
+def straight_line(start: Array, goal: Array, n_waypoints: int) -> Array:
+    """``n_waypoints`` points evenly spaced on the joint-space line from start to goal: ``(N, dof)``."""
+    s = jnp.linspace(0.0, 1.0, n_waypoints, dtype=start.dtype)[:, None]
+    return start[None, :] + s * (goal - start)[None, :]
+
+
+def via_point_path(start: Array, goal: Array, via: Array, n_waypoints: int) -> Array:
+    """A two-leg path start -> via -> goal, resampled to ``n_waypoints`` points uniform in length.
+
+    Used as a random initial guess (multi-start); ``via`` ``(dof,)``.
+    """
+    l1 = jnp.linalg.norm(via - start)
+    l2 = jnp.linalg.norm(goal - via)
+    # Guard the division: a via point on the start gives a zero-length first leg.
+    total = jnp.maximum(l1 + l2, 1e-9)
+    s = jnp.linspace(0.0, 1.0, n_waypoints, dtype=start.dtype)[:, None] * total
+    l1c = jnp.maximum(l1, 1e-9)
+    l2c = jnp.maximum(l2, 1e-9)
+    leg1 = start + jnp.clip(s / l1c, 0.0, 1.0) * (via - start)
+    leg2 = via + jnp.clip((s - l1) / l2c, 0.0, 1.0) * (goal - via)
+    return jnp.where(s <= l1, leg1, leg2)
+
+
+def make_cost(
+    clearance_fn: Callable[[Array], Array],
+    q_lower: Array,
+    q_upper: Array,
+    options: TrajOptOptions,
+) -> Callable[[Array, Array, Array, Array], tuple[Array, Array]]:
+    """Build ``cost(q_inner, start, goal, margin) -> (total, min_sample_clearance)``.
+
+    ``clearance_fn(q (dof,)) -> (P,)`` per-pair (surrogate) distances in metres.
+    """
+    batched_clearance = jax.vmap(clearance_fn)
+
+    def cost(q_inner, start, goal, margin):
+        q = jnp.concatenate([start[None], q_inner, goal[None]], axis=0)
+        samples = costs.upsample(q, options.substeps)
+        d = batched_clearance(samples)  # (S, P)
+        total = (
+            options.smooth_weight * costs.smoothness_cost(q, options.acc_weight)
+            + options.clearance_weight * costs.clearance_hinge(d, margin + options.buffer)
+            + options.limit_weight * costs.limit_cost(q_inner, q_lower, q_upper)
+        )
+        return total, jnp.min(d)
+
+    return cost
+
+
+def make_optimizer(
+    clearance_fn: Callable[[Array], Array],
+    q_lower: Array,
+    q_upper: Array,
+    options: TrajOptOptions | None = None,
+) -> Callable[[Array, Array, Array, Array], tuple[Array, Array, Array]]:
+    """Build the jittable ``optimise(start, goal, q_init, margin) -> (q, iterations, feasible)``.
+
+    ``start``, ``goal`` ``(dof,)``; ``q_init`` ``(N, dof)`` an initial trajectory (its first and last
+    rows are replaced by start and goal); ``margin`` a scalar in metres. Returns the optimised
+    ``(N, dof)`` trajectory, the iteration count and the surrogate feasibility flag. Pure and
+    traceable: vmap it over problems and seeds, and jit it once.
+    """
+    options = TrajOptOptions() if options is None else options
+    cost = make_cost(clearance_fn, q_lower, q_upper, options)
+    schedule = optax.cosine_decay_schedule(options.learning_rate, options.max_iterations, alpha=0.1)
+    tx = optax.adam(schedule)
+    value_and_grad = jax.value_and_grad(cost, has_aux=True)
+    q_lower = jnp.asarray(q_lower)
+    q_upper = jnp.asarray(q_upper)
+
+    def optimise(start, goal, q_init, margin):
+        q_inner0 = q_init[1:-1]
+        stop_at = margin + 0.5 * options.buffer
+
+        def feasible_of(q_inner, dmin):
+            inside = jnp.all((q_inner >= q_lower[None, :]) & (q_inner <= q_upper[None, :]))
+            return (dmin >= stop_at) & inside
+
+        (c0, d0), _ = value_and_grad(q_inner0, start, goal, margin)
+        state = TrajOptState(
+            q_inner=q_inner0,
+            opt_state=tx.init(q_inner0),
+            iteration=jnp.zeros((), jnp.int32),
+            feasible=feasible_of(q_inner0, d0),
+            cost=c0,
+        )
+
+        def cond(s: TrajOptState):
+            done = s.feasible & (s.iteration >= options.min_iterations)
+            return (s.iteration < options.max_iterations) & ~done
+
+        def body(s: TrajOptState):
+            (c, dmin), g = value_and_grad(s.q_inner, start, goal, margin)
+            # The feasibility test refers to the point the gradient was taken at: if it already
+            # passes (after min_iterations) the loop stops before moving away from it.
+            ok = feasible_of(s.q_inner, dmin)
+            updates, opt_state = tx.update(g, s.opt_state, s.q_inner)
+            stop = ok & (s.iteration >= options.min_iterations)
+            q_inner = jnp.where(stop, s.q_inner, optax.apply_updates(s.q_inner, updates))
+            return TrajOptState(
+                q_inner=q_inner,
+                opt_state=opt_state,
+                iteration=s.iteration + jnp.where(stop, 0, 1).astype(jnp.int32),
+                feasible=ok,
+                cost=c,
+            )
+
+        final = jax.lax.while_loop(cond, body, state)
+        q = jnp.concatenate([start[None], final.q_inner, goal[None]], axis=0)
+        return q, final.iteration, final.feasible
+
+    return optimise
+
+
+# ----------------------------------------------------------------------------------------------
+# Robot-level planning
+
+
+def time_parameterise(q: Array, velocity_limits: Array) -> Array:
+    """Time stamps ``(N,)`` (seconds) for waypoints ``q`` ``(N, dof)``: uniform segment duration
+    ``dt = max_{k, j} |q[k+1, j] - q[k, j]| / v_j``, the shortest uniform timing that keeps every joint
+    at or below its velocity limit ``v_j`` on the piecewise-linear path (0 for a path that does not
+    move)."""
+    v = jnp.asarray(velocity_limits, q.dtype)
+    dt = jnp.max(jnp.abs(costs.velocity(q)) / v[None, :])
+    return jnp.arange(q.shape[0], dtype=q.dtype) * dt
+
+
+class PlanResult(NamedTuple):
+    """A planned trajectory (host NumPy values).
+
+    Attributes:
+        q: ``(N, dof)`` waypoints, first row the start, last the goal (radians / metres).
+        t: ``(N,)`` time stamps in seconds (velocity limits respected, see :func:`time_parameterise`).
+        success: True only when the exact, dense verification certified the trajectory.
+        clearance: certified lower bound of the clearance along the whole path (metres).
+        iterations: optimiser iterations of the returned trajectory.
+        time_s: wall time of the call (seconds, including any compilation on the first call).
+        path_length: joint-space length (radians).
+        worst_pair: ``(body_a, body_b)`` of the pair that attains ``clearance``.
+        message: a one-line reason when not successful ("" otherwise).
+    """
+
+    q: np.ndarray
+    t: np.ndarray
+    success: bool
+    clearance: float
+    iterations: int
+    time_s: float
+    path_length: float
+    worst_pair: tuple[str, str]
+    message: str = ""
+
+
+def initial_guesses(
+    start: Array,
+    goal: Array,
+    q_lower: Array,
+    q_upper: Array,
+    n_waypoints: int,
+    n_seeds: int,
+    key: Array,
+    spread: float,
+) -> Array:
+    """``(n_seeds, N, dof)`` initial trajectories: seed 0 the straight line, the others two-leg
+    paths through a random via point (the midpoint plus a uniform offset in ``[-spread, spread]``
+    radians per joint, clipped into the limits)."""
+    mid = 0.5 * (start + goal)
+    offsets = jax.random.uniform(
+        key, (n_seeds, start.shape[0]), start.dtype, minval=-spread, maxval=spread
+    )
+    offsets = offsets.at[0].set(0.0)
+    vias = jnp.clip(mid[None, :] + offsets, q_lower[None, :], q_upper[None, :])
+    return jax.vmap(lambda v: via_point_path(start, goal, v, n_waypoints))(vias)
+
+
+def _validate_joint_vector(robot, name: str, q) -> np.ndarray:
+    try:
+        v = np.asarray(q, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {robot.dof} joint values, got {q!r}") from None
+    if v.shape != (robot.dof,):
+        raise ValueError(f"{name}: expected {robot.dof} joint values, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name}: joint values must be finite, got {v.tolist()}")
+    lo, hi = np.asarray(robot.q_lower), np.asarray(robot.q_upper)
+    bad = np.flatnonzero((v < lo) | (v > hi))
+    if len(bad):
+        j = int(bad[0])
+        raise ValueError(
+            f"{name}: joint {robot.joint_names[j]!r} = {v[j]:.6g} is outside its limits "
+            f"[{lo[j]:.6g}, {hi[j]:.6g}]"
+        )
+    return v
+
+
+class Planner:
+    """Trajectory optimiser for one robot and one set of options, compiled once and reused.
+
+    Args:
+        robot: a :class:`jaxcollide.robot.Robot` (cylinders, capsules and spheres).
+        margin: required clearance of every checked pair along the whole path (metres, > 0).
+        options: :class:`TrajOptOptions`.
+        n_seeds: trajectories optimised in parallel per problem (seed 0 starts from the straight line,
+            the others from random via-point paths); the best verified one is returned.
+        seed_spread: half-width (radians) of the random via-point offsets.
+        verify_samples: samples of the exact dense verification per trajectory.
+
+    Example:
+        >>> import jaxcollide, numpy as np
+        >>> from planners import Planner
+        >>> robot = jaxcollide.load_robot("paper")
+        >>> planner = Planner(robot, margin=0.05)
+        >>> res = planner.plan(np.radians([0, 30, 120, 0, 0, 0, 0]),
+        ...                    np.radians([0, 30, -120, 0, 0, 0, 0]))   # doctest: +SKIP
+        >>> res.success, res.clearance >= 0.05                           # doctest: +SKIP
+        (True, True)
+    """
+
+    def __init__(
+        self,
+        robot,
+        *,
+        margin: float = 0.05,
+        options: TrajOptOptions | None = None,
+        n_seeds: int = 4,
+        seed_spread: float = 1.5,
+        verify_samples: int = 4096,
+    ):
+        from jaxcollide.check import pair_distances
+        from jaxcollide.monitor import motion_radii
+
+        options = TrajOptOptions() if options is None else options
+        margin = float(margin)
+        if not (np.isfinite(margin) and margin > 0):
+            raise ValueError(f"margin: must be a positive number of metres, got {margin!r}")
+        if int(n_seeds) < 1:
+            raise ValueError(f"n_seeds: must be >= 1, got {n_seeds!r}")
+        if options.n_waypoints < 3:
+            raise ValueError(f"options.n_waypoints: must be >= 3, got {options.n_waypoints}")
+        lo = np.asarray(robot.q_lower, np.float64)
+        hi = np.asarray(robot.q_upper, np.float64)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError("robot: every joint needs finite position limits for planning")
+        v = np.asarray(robot.velocity_limits, np.float64)
+        if not (np.all(np.isfinite(v)) and np.all(v > 0)):
+            raise ValueError("robot: every joint needs a finite, positive velocity limit")
+        self.robot = robot
+        self.margin = margin
+        self.options = options
+        self.n_seeds = int(n_seeds)
+        self.seed_spread = float(seed_spread)
+        self.verify_samples = int(verify_samples)
+        self.reach = motion_radii(robot)  # (P, dof), the monitor's eq. 3 radii
+        dt = jnp.result_type(float)
+        q_lower, q_upper = jnp.asarray(lo, dt), jnp.asarray(hi, dt)
+        reach = jnp.asarray(self.reach, dt)
+        optimise = make_optimizer(costs.capsule_clearance(robot), q_lower, q_upper, options)
+
+        def exact(qs):
+            return pair_distances(robot, qs)
+
+        def check(q):
+            return verify.verify_path(
+                exact, reach, q, q_lower, q_upper, margin, n_samples=self.verify_samples
+            )
+
+        def solve_lane(start, goal, q_init):
+            q, iters, _ = optimise(start, goal, q_init, margin)
+            # Project the interior into the limits (the hinge leaves it at most slightly outside);
+            # start and goal are inside already.
+            q = q.at[1:-1].set(jnp.clip(q[1:-1], q_lower[None, :], q_upper[None, :]))
+            return q, iters
+
+        def solve(starts, goals, keys):
+            # starts, goals (B, dof); keys (B, 2) -> lanes (B, n_seeds).
+            inits = jax.vmap(
+                lambda s, g, k: initial_guesses(
+                    s, g, q_lower, q_upper, options.n_waypoints, self.n_seeds, k, self.seed_spread
+                )
+            )(starts, goals, keys)  # (B, S, N, dof)
+            B, S = inits.shape[:2]
+            flat = inits.reshape(B * S, *inits.shape[2:])
+            rep = lambda x: jnp.repeat(x, S, axis=0)  # noqa: E731
+            q, iters = jax.vmap(solve_lane)(rep(starts), rep(goals), flat)
+            # Verification lane by lane (lax.map) bounds memory: one lane is verify_samples configs.
+            ver = jax.lax.map(check, q)
+            length = jax.vmap(costs.path_length)(q)
+            t = jax.vmap(lambda qq: time_parameterise(qq, jnp.asarray(v, dt)))(q)
+            unflat = lambda x: x.reshape(B, S, *x.shape[1:])  # noqa: E731
+            return jax.tree.map(unflat, (q, t, iters, ver, length))
+
+        self._solve = jax.jit(solve)
+        self._check = jax.jit(check)
+        self._dtype = dt
+
+    # -- public -------------------------------------------------------------------------
+
+    def verify(self, q) -> verify.Verification:
+        """Certify any piecewise-linear trajectory ``q`` ``(K, dof)`` with the exact checker.
+
+        Trajectories shorter than ``options.n_waypoints`` are padded by repeating the last row (a
+        zero-length segment changes nothing) so that one compiled function serves them all; longer
+        ones compile once per length.
+        """
+        q = np.asarray(q, np.float64)
+        if q.ndim != 2 or q.shape[1] != self.robot.dof or q.shape[0] < 2:
+            raise ValueError(f"q: expected (K >= 2, {self.robot.dof}) waypoints, got {q.shape}")
+        n = self.options.n_waypoints
+        if q.shape[0] < n:
+            q = np.concatenate([q, np.repeat(q[-1:], n - q.shape[0], axis=0)])
+        return self._check(jnp.asarray(q, self._dtype))
+
+    def plan(self, start, goal, key: Array | int = 0) -> PlanResult:
+        """Plan one start-goal problem (radians); see :class:`PlanResult`."""
+        return self.plan_many(np.asarray(start)[None], np.asarray(goal)[None], key)[0]
+
+    def plan_many(self, starts, goals, key: Array | int = 0) -> list[PlanResult]:
+        """Plan B problems at once (vmap over problems and seeds): ``starts``, ``goals`` ``(B, dof)``.
+
+        The wall time of the batched call is reported per problem as ``time_s / B`` in each result's
+        ``time_s`` (amortised).
+        """
+        import time
+
+        starts = np.atleast_2d(np.asarray(starts, dtype=np.float64))
+        goals = np.atleast_2d(np.asarray(goals, dtype=np.float64))
+        if starts.shape != goals.shape:
+            raise ValueError(f"starts/goals: shapes differ, {starts.shape} vs {goals.shape}")
+        for b in range(starts.shape[0]):
+            _validate_joint_vector(self.robot, f"start[{b}]", starts[b])
+            _validate_joint_vector(self.robot, f"goal[{b}]", goals[b])
+        if isinstance(key, int):
+            key = jax.random.PRNGKey(key)
+        keys = jax.random.split(key, starts.shape[0])
+        t0 = time.perf_counter()
+        out = self._solve(jnp.asarray(starts, self._dtype), jnp.asarray(goals, self._dtype), keys)
+        q, t, iters, ver, length = jax.device_get(out)
+        elapsed = time.perf_counter() - t0
+        return [
+            _select(
+                self.robot,
+                q[b],
+                t[b],
+                iters[b],
+                ver,
+                b,
+                length[b],
+                self.margin,
+                elapsed / starts.shape[0],
+            )
+            for b in range(starts.shape[0])
+        ]
+
+
+def _select(robot, q, t, iters, ver, b, length, margin, time_s) -> PlanResult:
+    """Pick the best lane of problem b: the shortest verified one, else the best clearance."""
+    ok = np.asarray(ver.ok[b])
+    clearance = np.asarray(ver.clearance[b])
+    if ok.any():
+        k = int(np.flatnonzero(ok)[np.argmin(length[ok])])
+        msg = ""
+    else:
+        k = int(np.nanargmax(np.where(np.isnan(clearance), -np.inf, clearance)))
+        step = float(ver.max_step[b][k])
+        if not bool(ver.within_limits[b][k]):
+            msg = "no verified trajectory: joint limits violated"
+        elif step > margin:
+            msg = f"no verified trajectory: verification step {step:.3g} m exceeds the margin"
+        else:
+            msg = (
+                f"no verified trajectory: best certified clearance {clearance[k]:.4g} m "
+                f"< margin {margin:.4g} m"
+            )
+    pair = robot.pair_names[int(ver.worst_pair[b][k])]
+    return PlanResult(
+        q=np.asarray(q[k]),
+        t=np.asarray(t[k]),
+        success=bool(ok[k]),
+        clearance=float(clearance[k]),
+        iterations=int(iters[k]),
+        time_s=float(time_s),
+        path_length=float(length[k]),
+        worst_pair=tuple(pair),
+        message=msg,
+    )
+
+
+def plan(robot, start, goal, *, margin: float = 0.05, key: int = 0, **kwargs) -> PlanResult:
+    """Plan one trajectory from ``start`` to ``goal`` (``(dof,)`` radians) for ``robot``.
+
+    A convenience around :class:`Planner` (which it caches per robot and options, so repeated calls do
+    not recompile); ``kwargs`` go to :class:`Planner`.
+    """
+    return get_planner(robot, margin=margin, **kwargs).plan(start, goal, key)
+
+
+_PLANNERS: dict = {}
+
+
+def get_planner(robot, **kwargs) -> Planner:
+    """A cached :class:`Planner` for ``robot`` and these keyword arguments."""
+    k = (id(robot), tuple(sorted(kwargs.items())))
+    hit = _PLANNERS.get(k)
+    if hit is None or hit.robot is not robot:
+        hit = Planner(robot, **kwargs)
+        _PLANNERS[k] = hit
+    return hit
