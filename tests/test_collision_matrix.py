@@ -1,0 +1,230 @@
+"""Collision matrix (Adjacent / Default / Always / Never / Checked), the adversarial search and SRDF.
+
+The synthetic arm is built so that every class is known by construction (a 3R arm, spheres and
+capsules, whose distances the test recomputes with its own NumPy forward kinematics):
+
+- ``hub`` (base) and ``knuckle`` (on the shoulder frame, on joint 1's axis): centres 0.4 m apart,
+  radii 0.3 + 0.2: always in collision, at q = 0 too -> Default.
+- ``collar`` (shoulder frame, on joint 2's axis, 0.3 m off joint 1's axis) traces a circle as q1 turns;
+  ``ring`` (base) overlaps it except for |q1| < 0.1 rad -> Always (exact fraction 1 - 0.2 / 2π).
+  ``collar``-``hub``: constant distance sqrt(0.3² + 0.4²) - 0.35 = 0.15 m -> Never (clearance 0).
+- ``stop`` (base) overlaps ``upper`` at q = 0 only near it -> Default, rare elsewhere.
+- ``target`` (base) sits 2.098 m from the shoulder, in the direction q1 = 2.2, q2 = -0.6; the tip
+  sphere's centre reaches at most 2 m (arm straight), radii 0.05 + 0.05: the pair collides only in a
+  region of joint space of measure ~1e-7 of the whole, with true minimum distance -0.002 m. Sampling
+  10,000 configurations misses it; the adversarial search must find it.
+- ``post`` (base, 5 m below) is out of reach of everything: Never, with exact minima (e.g. tip-post
+  5.4 - 2 - 0.25 = 3.15 m, knuckle-post 5.4 - 0.4 = 5.0 m).
+"""
+
+import numpy as np
+import pytest
+
+from jaxcollide.collision_matrix import (
+    apply_disabled,
+    collision_matrix,
+    default_clearance,
+    read_srdf_disabled,
+    sampler,
+    write_srdf,
+)
+from jaxcollide.geometry import Capsule, Sphere
+from jaxcollide.kinematics import Joint, Kinematics, transform
+from jaxcollide.robot import Body, Robot
+
+S = np.array([0.0, 0.0, 0.4])  # shoulder (frame F2's origin, fixed for every q)
+Q1_T, Q2_T = 2.2, -0.6  # direction of the target
+EPS = 0.002  # how far the target is inside the tip's reach
+TARGET = S + (2.0 + 0.1 - EPS) * np.array(
+    [np.cos(Q1_T) * np.cos(Q2_T), np.sin(Q1_T) * np.cos(Q2_T), -np.sin(Q2_T)]
+)
+RING_C = np.array([0.0, -0.3, 0.4])
+RING_R = np.sqrt(0.09 + 0.09 + 0.18 * np.cos(0.1)) - 0.05  # touches the collar at |q1| = 0.1
+POST = np.array([0.0, 0.0, -5.0])
+
+
+def synthetic_arm(exclude=()):
+    lim = dict(lower=-np.pi, upper=np.pi, velocity=0.5)
+    joints = [
+        Joint("j1", "revolute", "B", "F1", transform(), [0, 0, 1], **lim),
+        Joint("j2", "revolute", "F1", "F2", transform([0, 0, 0.4]), [0, 1, 0], **lim),
+        Joint("j3", "revolute", "F2", "F3", transform([1.0, 0, 0]), [0, 1, 0], **lim),
+    ]
+    bodies = [
+        Body("hub", "B", Sphere([0, 0, 0], 0.3)),
+        Body("target", "B", Sphere(TARGET, 0.05)),
+        Body("stop", "B", Sphere([0.6, 0, 0.51], 0.08)),
+        Body("post", "B", Sphere(POST, 0.2)),
+        Body("ring", "B", Sphere(RING_C, RING_R)),
+        Body("turret", "F1", Capsule([0, 0, 0], [0, 0, 0.3], 0.08)),
+        Body("knuckle", "F2", Sphere([0, 0, 0], 0.2)),
+        Body("collar", "F2", Sphere([0, 0.3, 0], 0.05)),
+        Body("upper", "F2", Capsule([0.3, 0, 0], [0.9, 0, 0], 0.05)),
+        Body("fore", "F3", Capsule([0.15, 0, 0], [0.85, 0, 0], 0.05)),
+        Body("tip", "F3", Sphere([1, 0, 0], 0.05)),
+    ]
+    return Robot(Kinematics(joints, base="B"), bodies, exclude=exclude, name="synthetic")
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(a), np.ones_like(a)
+    return np.stack(
+        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2
+    )
+
+
+def _ry(a):
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(a), np.ones_like(a)
+    return np.stack(
+        [np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2
+    )
+
+
+def numpy_points(q):
+    """Independent FK of the synthetic arm: world centres of tip and collar, ``(..., 3)`` each."""
+    q = np.asarray(q, np.float64)
+    R2 = _rz(q[..., 0]) @ _ry(q[..., 1])
+    o3 = S + R2 @ np.array([1.0, 0, 0])
+    tip = o3 + (R2 @ _ry(q[..., 2])) @ np.array([1.0, 0, 0])
+    collar = S + R2 @ np.array([0, 0.3, 0])
+    return tip, collar
+
+
+N = 10_000
+SEED = 3
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return synthetic_arm()
+
+
+@pytest.fixture(scope="module")
+def acm(arm):
+    return collision_matrix(arm, n_samples=N, seed=SEED, clearance=0.0, n_seeds=16, steps=150)
+
+
+@pytest.fixture(scope="module")
+def samples(arm):
+    return np.asarray(sampler(arm, SEED)(np.arange(N, dtype=np.int32)), np.float64)
+
+
+def test_adjacent_pairs_by_construction(arm, acm):
+    base = ["hub", "target", "stop", "post", "ring"]
+    groups = [base, ["turret"], ["knuckle", "collar", "upper"], ["fore", "tip"]]
+    want = set()
+    for g, members in enumerate(groups):
+        for h in (g, g + 1):  # same rigid body, or one joint apart
+            if h >= len(groups):
+                continue
+            for a in members:
+                for b in groups[h]:
+                    if a != b:
+                        want.add(frozenset((a, b)))
+    got = {frozenset(p) for p, r in zip(acm.pair_names, acm.reason, strict=True) if r == "Adjacent"}
+    assert got == want
+    assert len(acm.pair_names) == 11 * 10 // 2
+
+
+def test_default_and_always(acm, samples):
+    assert acm.reason_of("hub", "knuckle") == "Default"
+    assert acm.fraction[acm.index("hub", "knuckle")] == 1.0
+    np.testing.assert_allclose(acm.min_distance[acm.index("hub", "knuckle")], -0.1, atol=1e-6)
+    assert acm.reason_of("stop", "upper") == "Default"
+    assert acm.fraction[acm.index("stop", "upper")] < 0.05
+    # Always: the ring overlaps the collar except for |q1| < 0.1, so not at q = 0.
+    k = acm.index("collar", "ring")
+    assert acm.reason_of("collar", "ring") == "Always"
+    assert acm.default_distance[k] > 0
+    _, collar = numpy_points(samples)
+    d = np.linalg.norm(collar - RING_C, axis=-1) - RING_R - 0.05
+    np.testing.assert_allclose(acm.fraction[k], np.mean(d < 0), atol=2.0 / N)  # same samples
+    assert abs(acm.fraction[k] - (1 - 0.2 / (2 * np.pi))) < 0.01  # exact measure, 5 sigma
+    np.testing.assert_allclose(acm.min_distance[k], d.min(), atol=1e-5)
+
+
+def test_sampling_misses_the_tiny_region_and_the_search_finds_it(arm, acm, samples):
+    k = acm.index("target", "tip")
+    tip, _ = numpy_points(samples)
+    d = np.linalg.norm(tip - TARGET, axis=-1) - 0.1
+    assert d.min() > 0  # fact 1: 10,000 samples never touch (independent computation)
+    np.testing.assert_allclose(acm.min_distance[k], d.min(), atol=1e-5)
+    assert acm.fraction[k] == 0.0
+    # Without the search it would be disabled as Never...
+    plain = collision_matrix(arm, n_samples=N, seed=SEED, clearance=0.0, adversarial=False)
+    assert plain.reason_of("target", "tip") == "Never"
+    # ...fact 2: the search drives it into contact, flags it and keeps it checked.
+    assert ("target", "tip") in acm.flagged
+    assert acm.reason_of("target", "tip") == "Checked"
+    found = acm.adversarial_min[k]
+    assert -EPS - 1e-4 <= found < 0  # never below the true minimum -EPS
+    tip_q, _ = numpy_points(acm.adversarial_q[k])
+    np.testing.assert_allclose(found, np.linalg.norm(tip_q - TARGET) - 0.1, atol=2e-5)
+
+
+def test_never_pairs_and_their_minima(acm):
+    # Exact minima by construction (the search may not go below them, and should reach them).
+    exact = {
+        ("post", "knuckle"): 5.0,
+        ("post", "tip"): np.linalg.norm(S - POST) - 2.0 - 0.25,
+        ("post", "fore"): np.linalg.norm(S - POST) - 1.85 - 0.25,
+        ("hub", "collar"): 0.5 - 0.35,
+        ("target", "fore"): (2.1 - EPS) - 1.85 - 0.1,
+    }
+    for (a, b), dmin in exact.items():
+        k = acm.index(a, b)
+        assert acm.reason[k] == "Never", (a, b)
+        assert acm.min_distance[k] >= dmin - 1e-5, (a, b)
+        assert dmin - 1e-4 <= acm.adversarial_min[k] <= dmin + 2e-3, (a, b)
+    assert not any(p in acm.flagged for p in exact)
+
+
+def test_clearance_turns_near_pairs_into_checked(arm):
+    # hub-collar stays 0.15 m apart: Never at clearance 0.1, Checked at clearance 0.2.
+    lo = collision_matrix(arm, n_samples=2000, clearance=0.1, adversarial=False)
+    hi = collision_matrix(arm, n_samples=2000, clearance=0.2, adversarial=False)
+    assert lo.reason_of("hub", "collar") == "Never"
+    assert hi.reason_of("hub", "collar") == "Checked"
+    assert hi.within[hi.index("hub", "collar")] == 2000
+
+
+def test_default_clearance_is_largest_threshold_plus_margin(arm):
+    from jaxcollide.monitor import pair_thresholds
+
+    full = Robot(arm.kinematics, arm.bodies)
+    want = float(np.max(pair_thresholds(full, 0.1))) + 0.05
+    assert default_clearance(arm) == pytest.approx(want)
+    assert default_clearance(arm, 0.2, 0.0) > default_clearance(arm, 0.1, 0.0) > 0
+
+
+def test_srdf_round_trip_and_apply(tmp_path, arm, acm):
+    path = tmp_path / "synthetic.srdf"
+    acm.write_srdf(path)
+    back = read_srdf_disabled(path)
+    assert back == acm.disabled()
+    assert {r for _, _, r in back} <= {"Adjacent", "Default", "Always", "Never"}
+    robot = apply_disabled(arm, path)
+    assert {frozenset(p) for p in robot.pair_names} == {frozenset(p) for p in acm.checked()}
+    assert ("target", "tip") in robot.pair_names  # the flagged pair stays checked
+    assert apply_disabled(arm, acm).pair_names == robot.pair_names
+
+
+def test_bad_input(tmp_path, arm):
+    with pytest.raises(ValueError, match="reason must be"):
+        write_srdf(tmp_path / "x.srdf", "r", [("a", "b", "Sometimes")])
+    with pytest.raises(ValueError, match="expected \\(link1, link2, reason\\)"):
+        write_srdf(tmp_path / "x.srdf", "r", [("a", "b")])
+    with pytest.raises(ValueError, match="unknown body 'nope'"):
+        apply_disabled(arm, [("hub", "nope", "Never")])
+    bad = tmp_path / "bad.srdf"
+    bad.write_text("<robot><disable_collisions link1='a'")
+    with pytest.raises(ValueError, match=r"bad\.srdf"):
+        read_srdf_disabled(bad)
+    with pytest.raises(ValueError, match="clearance"):
+        collision_matrix(arm, n_samples=10, clearance=-1.0)
+    with pytest.raises(ValueError, match="always_fraction"):
+        collision_matrix(arm, n_samples=10, clearance=0.0, always_fraction=1.5)
+    with pytest.raises(ValueError, match="n_samples"):
+        collision_matrix(arm, n_samples=0, clearance=0.0)
