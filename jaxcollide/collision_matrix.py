@@ -39,9 +39,11 @@ a robot that checks all pairs except those.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
+import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -63,9 +65,19 @@ DEFAULT_MARGIN = 0.05  # m; added to the monitor's largest threshold for the def
 # Helpers shared with the maps
 
 
+_FULL: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def all_pairs_robot(robot: Robot) -> Robot:
-    """The same robot checking every non-adjacent body pair (the model's extra exclusions dropped)."""
-    return Robot(robot.kinematics, robot.bodies, exclude=(), name=robot.name)
+    """The same robot checking every non-adjacent body pair (the model's extra exclusions dropped).
+
+    Cached per robot object, so repeated calls reuse the compiled evaluations.
+    """
+    full = _FULL.get(robot)
+    if full is None:
+        full = Robot(robot.kinematics, robot.bodies, exclude=(), name=robot.name)
+        _FULL[robot] = full
+    return full
 
 
 def sample_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
@@ -77,26 +89,32 @@ def sample_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _sample_q(key, lo, span, idx):
+    """``(..., dof)`` uniform samples ``lo + span * U`` from ``fold_in(key, idx)``."""
+    idx = jnp.asarray(idx, jnp.int32)
+
+    def one(i):
+        return lo + span * jax.random.uniform(jax.random.fold_in(key, i), lo.shape, lo.dtype)
+
+    flat = jax.vmap(one)(idx.reshape(-1))
+    return flat.reshape((*idx.shape, lo.shape[0]))
+
+
+def sampler_args(robot: Robot, seed: int, dtype: Any = None):
+    """``(key, lo, span)`` device arrays for :func:`_sample_q` (see :func:`sampler`)."""
+    dtype = dtype or jnp.result_type(float)
+    lo, hi = sample_bounds(robot)
+    return jax.random.key(int(seed)), jnp.asarray(lo, dtype), jnp.asarray(hi - lo, dtype)
+
+
 def sampler(robot: Robot, seed: int, dtype: Any = None):
     """``q(index)`` for int32 ``index`` ``(...,)``: uniform in :func:`sample_bounds`, ``(..., dof)``.
 
-    The same index and seed always give the same configuration (any chunking, any device count).
+    The same index and seed always give the same configuration (any chunking, any device count);
+    :func:`collision_matrix` and :func:`jaxcollide.maps.workspace_map` draw their samples this way.
     """
-    dtype = dtype or jnp.result_type(float)
-    lo, hi = sample_bounds(robot)
-    key = jax.random.key(int(seed))
-    lo_j, span = jnp.asarray(lo, dtype), jnp.asarray(hi - lo, dtype)
-
-    def one(i):
-        u = jax.random.uniform(jax.random.fold_in(key, i), (robot.dof,), dtype)
-        return lo_j + span * u
-
-    def q_of(idx):
-        idx = jnp.asarray(idx, jnp.int32)
-        flat = jax.vmap(one)(idx.reshape(-1))
-        return flat.reshape((*idx.shape, robot.dof))
-
-    return q_of
+    key, lo, span = sampler_args(robot, seed, dtype)
+    return lambda idx: _sample_q(key, lo, span, idx)
 
 
 def default_configuration(robot: Robot) -> np.ndarray:
@@ -120,6 +138,9 @@ def _distances(robot: Robot, q):
     from jaxcollide.check import pair_distances
 
     return pair_distances(robot, q)
+
+
+_distances_jit = jax.jit(_distances)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -300,32 +321,70 @@ def _pair_table(robot: Robot, full: Robot) -> tuple[list[tuple[str, str]], np.nd
     return names, np.asarray(where, np.int64)
 
 
+def _stats_chunk(idx, valid, robot, key, lo, span, clearance):
+    d = _distances(robot, _sample_q(key, lo, span, idx))  # (chunk, P)
+    v = valid[:, None]
+    dm = jnp.where(v, d, jnp.inf)
+    # NaN distances (not expected from valid q) count as in collision and as near: fail-safe.
+    coll = ((d < 0) | jnp.isnan(d)) & v
+    near = ((d < clearance) | jnp.isnan(d)) & v
+    k = jnp.argmin(dm, axis=0)
+    return {}, {
+        "colliding": jnp.sum(coll.astype(jnp.int32), axis=0),
+        "within": jnp.sum(near.astype(jnp.int32), axis=0),
+        "min_d": jnp.min(dm, axis=0),
+        "min_idx": idx[k],
+    }
+
+
+_STATS_RED = {"colliding": "sum", "within": "sum", "min_d": "min", "min_idx": "argmin:min_d"}
+_sample_q_jit = jax.jit(_sample_q)
+
+
 def _sample_stats(
     full: Robot, n: int, seed: int, clearance: float, chunk: int, mesh, progress: bool
 ):
-    q_of = sampler(full, seed)
-
-    def fn(idx, valid):
-        d = _distances(full, q_of(idx))  # (chunk, P)
-        v = valid[:, None]
-        dm = jnp.where(v, d, jnp.inf)
-        # NaN distances (not expected from valid q) count as in collision: fail-safe.
-        coll = ((d < 0) | jnp.isnan(d)) & v
-        near = ((d < clearance) | jnp.isnan(d)) & v
-        k = jnp.argmin(dm, axis=0)
-        return {}, {
-            "colliding": jnp.sum(coll.astype(jnp.int32), axis=0),
-            "within": jnp.sum(near.astype(jnp.int32), axis=0),
-            "min_d": jnp.min(dm, axis=0),
-            "min_idx": idx[k],
-        }
-
-    red = {"colliding": "sum", "within": "sum", "min_d": "min", "min_idx": "argmin:min_d"}
-    r = map_chunks(
-        fn, n, chunk=chunk, reductions=red, mesh=mesh, progress=progress, desc="collision matrix"
-    )
-    min_q = np.asarray(jax.jit(q_of)(jnp.asarray(r.reduced["min_idx"], jnp.int32)), np.float64)
+    key, lo, span = sampler_args(full, seed)
+    args = (full, key, lo, span, jnp.asarray(clearance, lo.dtype))
+    r = map_chunks(_stats_chunk, n, args=args, chunk=chunk, reductions=_STATS_RED, mesh=mesh,
+                   progress=progress, desc="collision matrix")  # fmt: skip
+    idx = jnp.asarray(r.reduced["min_idx"], jnp.int32)
+    min_q = np.asarray(_sample_q_jit(key, lo, span, idx), np.float64)
     return r, min_q
+
+
+@functools.lru_cache(maxsize=8)
+def _adversarial_runner(steps: int, learning_rate: float):
+    """Jitted ``run(robot, q0 (K, S, dof), pair (K,), lo, hi) -> (d (K, S), q (K, S, dof))``."""
+    import optax
+
+    sched = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01)
+    opt = optax.adam(sched)
+
+    def solve(robot, q, p, lo, hi):
+        def loss(q):
+            return _distances(robot, q)[p]
+
+        def body(carry, _):
+            q, state, best_d, best_q = carry
+            d, g = jax.value_and_grad(loss)(q)
+            better = d < best_d
+            best_d = jnp.where(better, d, best_d)
+            best_q = jnp.where(better, q, best_q)
+            g = jnp.where(jnp.isfinite(g), g, 0.0)
+            upd, state = opt.update(g, state, q)
+            q = jnp.clip(optax.apply_updates(q, upd), lo, hi)
+            return (q, state, best_d, best_q), None
+
+        init = (q, opt.init(q), jnp.asarray(jnp.inf, q.dtype), q)
+        (q, _, best_d, best_q), _ = jax.lax.scan(body, init, None, length=steps)
+        d_last = loss(q)
+        better = d_last < best_d
+        return jnp.where(better, d_last, best_d), jnp.where(better, q, best_q)
+
+    per_seed = jax.vmap(solve, in_axes=(None, 0, None, None, None))
+    per_pair = jax.vmap(per_seed, in_axes=(None, 0, 0, None, None))
+    return jax.jit(per_pair)
 
 
 def adversarial_search(
@@ -350,8 +409,6 @@ def adversarial_search(
       ``(d_min (K,), q_min (K, dof))``: the smallest distance found per pair (metres, re-evaluated at
       ``q_min``) and where.
     """
-    import optax
-
     pair_index = np.asarray(pair_index, np.int64).reshape(-1)
     K = len(pair_index)
     dof = robot.dof
@@ -370,39 +427,13 @@ def adversarial_search(
         q0[:K, 0] = qs
     clip_lo = jnp.asarray(np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.inf), dtype)
     clip_hi = jnp.asarray(np.where(np.isfinite(robot.q_upper), robot.q_upper, np.inf), dtype)
-    sched = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01)
-    opt = optax.adam(sched)
-
-    def loss(q, p):
-        return _distances(robot, q)[p]
-
-    def solve(q, p):
-        state = opt.init(q)
-
-        def body(carry, _):
-            q, state, best_d, best_q = carry
-            d, g = jax.value_and_grad(loss)(q, p)
-            better = d < best_d
-            best_d = jnp.where(better, d, best_d)
-            best_q = jnp.where(better, q, best_q)
-            g = jnp.where(jnp.isfinite(g), g, 0.0)
-            upd, state = opt.update(g, state, q)
-            q = jnp.clip(optax.apply_updates(q, upd), clip_lo, clip_hi)
-            return (q, state, best_d, best_q), None
-
-        init = (q, state, jnp.asarray(jnp.inf, dtype), q)
-        (q, state, best_d, best_q), _ = jax.lax.scan(body, init, None, length=steps)
-        d_last = loss(q, p)
-        better = d_last < best_d
-        return jnp.where(better, d_last, best_d), jnp.where(better, q, best_q)
-
-    run = jax.jit(jax.vmap(jax.vmap(solve, in_axes=(0, None)), in_axes=(0, 0)))
-    d, q = run(jnp.asarray(q0, dtype), jnp.asarray(pidx, jnp.int32))
+    run = _adversarial_runner(int(steps), float(learning_rate))
+    d, q = run(robot, jnp.asarray(q0, dtype), jnp.asarray(pidx, jnp.int32), clip_lo, clip_hi)
     d, q = np.asarray(d)[:K], np.asarray(q)[:K]
     best = np.argmin(np.where(np.isnan(d), np.inf, d), axis=1)
     q_min = q[np.arange(K), best].astype(np.float64)
     # Re-evaluate where the minimum was found (one batched call).
-    d_eval = np.asarray(jax.jit(lambda qq: _distances(robot, qq))(jnp.asarray(q_min, dtype)))
+    d_eval = np.asarray(_distances_jit(robot, jnp.asarray(q_min, dtype)))
     d_min = d_eval[np.arange(K), pair_index]
     return d_min.astype(np.float64), q_min
 

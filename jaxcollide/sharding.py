@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
@@ -58,6 +59,26 @@ MAX_CONFIGS = 2**31 - 1
 _REDUCTIONS = ("sum", "min", "max")
 
 ChunkFn = Callable[[jax.Array, jax.Array], tuple[dict[str, jax.Array], dict[str, jax.Array]]]
+
+
+class Static:
+    """Wrap a hashable Python value so it passes through ``jit`` arguments as static data
+    (a pytree with no leaves whose treedef carries the value)."""
+
+    def __init__(self, value: Any):
+        self.value = value
+
+    def __hash__(self) -> int:
+        return hash(self.value)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Static) and self.value == other.value
+
+    def __repr__(self) -> str:
+        return f"Static({self.value!r})"
+
+
+jax.tree_util.register_pytree_node(Static, lambda s: ((), s.value), lambda v, _: Static(v))
 
 
 def batch_mesh(devices: Any = None) -> Mesh:
@@ -156,10 +177,53 @@ def _round_chunk(chunk: int, mesh: Mesh | None) -> int:
     return int(math.ceil(chunk / k) * k)
 
 
+_STEP_CACHE: OrderedDict = OrderedDict()
+_STEP_CACHE_SIZE = 32
+
+
+def _compiled_step(fn, chunk: int, mesh, reductions: tuple, per_names: tuple):
+    """The jitted chunk step for ``fn`` (LRU-cached so repeated runs reuse the compilation)."""
+    key = (fn, chunk, mesh, reductions, per_names)
+    if key in _STEP_CACHE:
+        _STEP_CACHE.move_to_end(key)
+        return _STEP_CACHE[key]
+    red = dict(reductions)
+    idx_sharding = None if mesh is None else NamedSharding(mesh, P(BATCH_AXIS))
+
+    def step(acc, start, n_total, args):
+        idx = start + jnp.arange(chunk, dtype=jnp.int32)
+        if idx_sharding is not None:
+            idx = jax.lax.with_sharding_constraint(idx, idx_sharding)
+        valid = idx < n_total
+        per_config, partial = fn(idx, valid, *args)
+        new_acc = {}
+        for k in acc:
+            op = red[k]
+            if op.startswith("argmin:"):
+                # Take the companion of the chunk whose minimum is strictly smaller (first wins ties).
+                key = op.split(":", 1)[1]
+                new_acc[k] = jnp.where(partial[key] < acc[key], partial[k], acc[k])
+            else:
+                new_acc[k] = _combine(op, acc[k], partial[k])
+        return new_acc, per_config
+
+    if mesh is None:
+        jstep = jax.jit(step)
+    else:
+        rep, bat = NamedSharding(mesh, P()), NamedSharding(mesh, P(BATCH_AXIS))
+        out_sh = ({k: rep for k, _ in reductions}, {k: bat for k in per_names})
+        jstep = jax.jit(step, out_shardings=out_sh)
+    _STEP_CACHE[key] = jstep
+    if len(_STEP_CACHE) > _STEP_CACHE_SIZE:
+        _STEP_CACHE.popitem(last=False)
+    return jstep
+
+
 def map_chunks(
     fn: ChunkFn,
     n: int,
     *,
+    args: tuple = (),
     chunk: int = 65536,
     reductions: Mapping[str, str] | None = None,
     mesh: Mesh | None = None,
@@ -171,10 +235,13 @@ def map_chunks(
     """Run ``fn`` over indices ``0 .. n-1`` in fixed-size jitted chunks.
 
     Args:
-      fn: ``fn(idx, valid) -> (per_config, partial)``; ``idx`` ``(chunk,)`` int32 global indices
-        (padded lanes repeat valid indices' range past ``n``), ``valid`` ``(chunk,)`` bool. Pure JAX,
-        traced once. ``per_config`` arrays lead with the chunk axis; ``partial`` arrays are reduced
-        over the chunk with padded lanes neutralised.
+      fn: ``fn(idx, valid, *args) -> (per_config, partial)``; ``idx`` ``(chunk,)`` int32 global
+        indices (padded lanes run past ``n``), ``valid`` ``(chunk,)`` bool. Pure JAX, traced once.
+        ``per_config`` arrays lead with the chunk axis; ``partial`` arrays are reduced over the
+        chunk with padded lanes neutralised.
+      args: a pytree passed to ``fn`` as traced arguments (static leafless pytrees such as a
+        Robot stay static). The compiled step is cached per ``(fn, chunk, mesh, reductions)``, so
+        a module-level ``fn`` with its parameters in ``args`` compiles once for many calls.
       n: number of configurations, 1 .. 2**31 - 1.
       chunk: configurations per compiled call (memory bound); rounded up to a multiple of the mesh
         size; for small ``n`` it shrinks to ``n`` (rounded the same way).
@@ -204,33 +271,23 @@ def map_chunks(
             raise ValueError(f"reduction for {name!r} must be one of {_REDUCTIONS}, got {op!r}")
     chunk = _round_chunk(min(int(chunk), n), mesh)
 
-    idx_sharding = None if mesh is None else NamedSharding(mesh, P(BATCH_AXIS))
-
-    def step(acc, start, n_total):
-        idx = start + jnp.arange(chunk, dtype=jnp.int32)
-        if idx_sharding is not None:
-            idx = jax.lax.with_sharding_constraint(idx, idx_sharding)
-        valid = idx < n_total
-        per_config, partial = fn(idx, valid)
-        new_acc = {}
-        for k in acc:
-            op = reductions[k]
-            if op.startswith("argmin:"):
-                # Take the companion of the chunk whose minimum is strictly smaller (first wins ties).
-                key = op.split(":", 1)[1]
-                new_acc[k] = jnp.where(partial[key] < acc[key], partial[k], acc[k])
-            else:
-                new_acc[k] = _combine(op, acc[k], partial[k])
-        return new_acc, per_config
-
     # Shapes of the outputs, without running anything.
+    args = tuple(args)
     probe = jax.eval_shape(
-        fn, jax.ShapeDtypeStruct((chunk,), jnp.int32), jax.ShapeDtypeStruct((chunk,), jnp.bool_)
+        fn,
+        jax.ShapeDtypeStruct((chunk,), jnp.int32),
+        jax.ShapeDtypeStruct((chunk,), jnp.bool_),
+        *args,
     )
     per_shapes, partial_shapes = probe
     missing = set(partial_shapes) - set(reductions)
     if missing:
         raise ValueError(f"map_chunks: no reduction given for partial output(s) {sorted(missing)}")
+    extra = set(reductions) - set(partial_shapes)
+    if extra:
+        raise ValueError(
+            f"map_chunks: reduction given for unknown partial output(s) {sorted(extra)}"
+        )
     for k, s in per_shapes.items():
         if s.shape[:1] != (chunk,):
             raise ValueError(
@@ -242,13 +299,7 @@ def map_chunks(
     }
     if mesh is not None:
         acc = jax.device_put(acc, NamedSharding(mesh, P()))
-        out_sh = (
-            {k: NamedSharding(mesh, P()) for k in acc},
-            {k: NamedSharding(mesh, P(BATCH_AXIS)) for k in per_shapes},
-        )
-        jstep = jax.jit(step, out_shardings=out_sh)
-    else:
-        jstep = jax.jit(step)
+    jstep = _compiled_step(fn, chunk, mesh, tuple(sorted(reductions.items())), tuple(per_shapes))
 
     streaming = out_dir is not None
     write_here = streaming and jax.process_index() == 0
@@ -281,7 +332,7 @@ def map_chunks(
     n_arr = jnp.int32(n)
     try:
         for start in range(0, n, chunk):
-            new_acc, per_config = jstep(acc, jnp.int32(start), n_arr)
+            new_acc, per_config = jstep(acc, jnp.int32(start), n_arr, args)
             # One chunk in flight: wait for the previous one while this one runs.
             if pending is not None:
                 if need_per_config:
