@@ -30,8 +30,6 @@ from typing import Any
 
 import numpy as np
 
-from jaxcollide.geometry.shapes import Capsule, Cylinder
-
 __all__ = [
     "CylinderAxisFit",
     "MeshFit",
@@ -459,7 +457,7 @@ def contains(
 class MeshFit:
     """Shapes fitted to one mesh, with the numbers to judge the fit.
 
-    ``shapes``: the fitted :class:`Cylinder`/:class:`Capsule` shapes in the mesh's frame;
+    ``shapes``: the fitted Cylinder/Capsule shapes in the mesh's frame (float64 NumPy fields);
     ``volume``: their total volume (m^3; an upper bound on the volume of their union);
     ``hull_volume``: the volume of the mesh's convex hull (m^3); ``ratio = volume / hull_volume``
     (>= 1 for margin >= 0; 1 would be a perfect fit of the hull).
@@ -505,12 +503,16 @@ def fit_mesh(
     P = _check_points("fit_mesh", vertices)
     m = _check_margin("fit_mesh", margin)
     if kind == "cylinder":
-        fits, cls = [fit_cylinder(P, m)], Cylinder
+        fits, shape_kind = [fit_cylinder(P, m)], "cylinder"
     elif kind == "capsule":
-        fits, cls = [fit_capsule(P, m)], Capsule
+        fits, shape_kind = [fit_capsule(P, m)], "capsule"
     elif kind == "cylinders":
-        fits, cls = fit_cylinders(P, segments, m), Cylinder
+        fits, shape_kind = fit_cylinders(P, segments, m), "cylinder"
     else:
-        fits, cls = [_grow(capsule_like_pyroki(P), m, capsule=True)], Capsule
-    shapes = tuple(cls(f.p0, f.p1, f.radius) for f in fits)
+        fits, shape_kind = [_grow(capsule_like_pyroki(P), m, capsule=True)], "capsule"
+    from jaxcollide.robot import (
+        make_shape,
+    )  # float64 NumPy fields (the shape classes store float32)
+
+    shapes = tuple(make_shape(shape_kind, p0=f.p0, p1=f.p1, radius=f.radius) for f in fits)
     return MeshFit(kind, shapes, float(sum(f.volume for f in fits)), _hull_volume(hull_points(P)))

@@ -1,0 +1,238 @@
+"""URDF import validated against pinocchio + coal on example-robot-data's robots.
+
+For each robot (Panda, UR5, Kinova Jaco j2s6s200), with the SRDF's disabled pairs on both sides and
+exactly the body pairs our Robot checks:
+
+1. in-collision decisions of our fitted models (one minimal cylinder per mesh — the paper's
+   envelope —, one capsule per mesh as pyroki builds it, our tighter capsule, 3 cylinders per mesh)
+   against pinocchio + coal's ``computeCollisions`` on the ORIGINAL meshes, per (configuration, pair):
+   false alarms (we say collision, coal does not) and misses (coal says collision, we do not);
+2. throughput: our batched float32 check (jit, compiled before timing, ``block_until_ready``) and
+   pinocchio + coal (``computeCollisions`` over all pairs, one configuration at a time, C++ loop
+   driven from Python) on the same configurations.
+
+Run:  .venv/bin/python benchmarks/urdf_validation.py [--n 100000] [--robots panda,ur5,kinova]
+
+The helpers (``pin_models``, ``pin_configs``, ``set_pairs``, ``coal_*``) are also used by
+tests/test_urdf.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARE = ROOT / ".venv/lib/python3.11/site-packages/cmeel.prefix/share"
+ERD = SHARE / "example-robot-data/robots"
+
+ROBOTS = {
+    "panda": (
+        ERD / "panda_description/urdf/panda.urdf",
+        ERD / "panda_description/srdf/panda.srdf",
+    ),
+    "panda_primitives": (
+        ERD / "panda_description/urdf/panda_collision.urdf",
+        ERD / "panda_description/srdf/panda.srdf",
+    ),
+    "ur5": (ERD / "ur_description/urdf/ur5_robot.urdf", ERD / "ur_description/srdf/ur5.srdf"),
+    "kinova": (
+        ERD / "kinova_description/robots/kinova.urdf",
+        ERD / "kinova_description/srdf/kinova.srdf",
+    ),
+}
+
+
+def load(name: str, mesh_fit: str = "cylinder", margin: float = 0.0):
+    """Our import of one of :data:`ROBOTS` (mimic joints independent, as in pinocchio)."""
+    from jaxcollide.urdf import load_urdf
+
+    urdf, srdf = ROBOTS[name]
+    return load_urdf(urdf, srdf, [SHARE], mesh_fit=mesh_fit, margin=margin, mimic="independent")
+
+
+def pin_models(urdf: Path):
+    """pinocchio Model and collision GeometryModel (original meshes/primitives) of a URDF."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(str(urdf))
+    gmodel = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.COLLISION, [str(SHARE)])
+    return model, gmodel
+
+
+def pin_configs(model, robot, Q: np.ndarray) -> np.ndarray:
+    """Our ``(N, dof)`` configurations as pinocchio ``(N, nq)`` ones (continuous joints: cos, sin)."""
+    out = np.zeros((len(Q), model.nq))
+    for i, name in enumerate(robot.joint_names):
+        jm = model.joints[model.getJointId(name)]
+        if jm.nq == 1:
+            out[:, jm.idx_q] = Q[:, i]
+        else:
+            out[:, jm.idx_q] = np.cos(Q[:, i])
+            out[:, jm.idx_q + 1] = np.sin(Q[:, i])
+    return out
+
+
+def random_configs(robot, n: int, seed: int = 0) -> np.ndarray:
+    """Uniform within the joint limits (continuous joints: [-pi, pi])."""
+    lo = np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.pi)
+    hi = np.where(np.isfinite(robot.q_upper), robot.q_upper, np.pi)
+    return np.random.default_rng(seed).uniform(lo, hi, (n, robot.dof))
+
+
+def set_pairs(model, gmodel, robot) -> list[list[int]]:
+    """Replace gmodel's collision pairs by the geometry pairs of our robot's checked body pairs.
+
+    Returns, per body pair (``robot.pair_names`` order), the indices of its coal collision pairs.
+    """
+    import pinocchio as pin
+
+    link = [model.frames[g.parentFrame].name for g in gmodel.geometryObjects]
+    link = ["world_urdf" if n == "world" else n for n in link]
+    gmodel.removeAllCollisionPairs()
+    groups: list[list[int]] = []
+    for a, b in robot.pair_names:
+        ga = [i for i, n in enumerate(link) if n == a]
+        gb = [i for i, n in enumerate(link) if n == b]
+        if not ga or not gb:
+            raise ValueError(f"pair ({a}, {b}): no coal geometry")
+        idx = []
+        for i in ga:
+            for j in gb:
+                gmodel.addCollisionPair(pin.CollisionPair(min(i, j), max(i, j)))
+                idx.append(gmodel.collisionPairs.__len__() - 1)
+        groups.append(idx)
+    return groups
+
+
+def coal_collisions(model, gmodel, groups, Qp: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(N, P)`` bool: coal's per-body-pair collision decisions; and seconds per configuration."""
+    import pinocchio as pin
+
+    data, gdata = model.createData(), pin.GeometryData(gmodel)
+    out = np.zeros((len(Qp), len(groups)), bool)
+    n_cp = len(gmodel.collisionPairs)
+    flags = np.zeros(n_cp, bool)
+    t = 0.0
+    for k in range(len(Qp)):
+        t0 = time.perf_counter()
+        pin.computeCollisions(model, data, gmodel, gdata, Qp[k], False)
+        t += time.perf_counter() - t0
+        res = gdata.collisionResults
+        for c in range(n_cp):
+            flags[c] = res[c].isCollision()
+        for p, idx in enumerate(groups):
+            out[k, p] = flags[idx].any()
+    return out, t / max(len(Qp), 1)
+
+
+def coal_distances(model, gmodel, groups, Qp: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(N, P)`` coal ``computeDistances`` per body pair (min over its geometry pairs)."""
+    import pinocchio as pin
+
+    data, gdata = model.createData(), pin.GeometryData(gmodel)
+    out = np.zeros((len(Qp), len(groups)))
+    t = 0.0
+    for k in range(len(Qp)):
+        t0 = time.perf_counter()
+        pin.computeDistances(model, data, gmodel, gdata, Qp[k])
+        t += time.perf_counter() - t0
+        d = np.array([r.min_distance for r in gdata.distanceResults])
+        for p, idx in enumerate(groups):
+            out[k, p] = d[idx].min()
+    return out, t / max(len(Qp), 1)
+
+
+def our_decisions(robot, Q: np.ndarray, chunk: int = 20000) -> tuple[np.ndarray, float]:
+    """``(N, P)`` bool ``distance < 0`` from our batched float32 check; seconds per configuration
+    (compile excluded: a warm-up call on a chunk of the same shape comes first)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxcollide.check import pair_distances
+
+    f = jax.jit(lambda q: pair_distances(robot, q) < 0.0)
+    n = len(Q)
+    chunk = min(chunk, n)
+    pad = (-n) % chunk
+    Qf = np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(np.float32)
+    f(jnp.asarray(Qf[:chunk])).block_until_ready()
+    out = []
+    t0 = time.perf_counter()
+    for s in range(0, len(Qf), chunk):
+        out.append(f(jnp.asarray(Qf[s : s + chunk])).block_until_ready())
+    t = time.perf_counter() - t0
+    return np.concatenate([np.asarray(o) for o in out])[:n], t / n
+
+
+def confusion(ours: np.ndarray, ref: np.ndarray) -> dict:
+    """False alarms / misses per (configuration, pair) and per configuration (any pair)."""
+    any_o, any_r = ours.any(1), ref.any(1)
+    return dict(
+        pairs_ref=int(ref.sum()),
+        false_alarms=int((ours & ~ref).sum()),
+        misses=int((~ours & ref).sum()),
+        configs_ref=int(any_r.sum()),
+        config_false_alarms=int((any_o & ~any_r).sum()),
+        config_misses=int((~any_o & any_r).sum()),
+    )
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=100_000)
+    ap.add_argument("--robots", default="panda,ur5,kinova")
+    ap.add_argument("--fits", default="cylinder,pyroki_capsule,capsule,cylinders")
+    args = ap.parse_args(argv)
+    import jax
+
+    import jaxcollide  # noqa: F401  (XLA flags before JAX starts)
+
+    print(f"# {platform.processor() or platform.machine()}, jax {jax.__version__}, {jax.devices()}")
+    print(f"# N = {args.n} random configurations per robot (uniform in joint limits, seed 0)")
+    rows = []
+    for name in args.robots.split(","):
+        urdf, _ = ROBOTS[name]
+        model, gmodel = pin_models(urdf)
+        ref = None
+        for fit in args.fits.split(","):
+            t0 = time.perf_counter()
+            imp = load(name, mesh_fit=fit)
+            t_load = time.perf_counter() - t0
+            robot = imp.robot
+            Q = random_configs(robot, args.n)
+            if ref is None:
+                groups = set_pairs(model, gmodel, robot)
+                Qp = pin_configs(model, robot, Q)
+                ref, t_coal = coal_collisions(model, gmodel, groups, Qp)
+                ref_pairs = list(robot.pair_names)
+            assert list(robot.pair_names) == ref_pairs
+            ours, t_ours = our_decisions(robot, Q)
+            c = confusion(ours, ref)
+            vol = sum(m.volume for m in imp.fits.values())
+            hull = sum(m.hull_volume for m in imp.fits.values())
+            row = dict(robot=name, fit=fit, pairs=len(robot.pairs), shape_pairs=robot.n_shape_pairs,
+                       volume_ratio=vol / hull, t_ours_us=t_ours * 1e6, t_coal_us=t_coal * 1e6,
+                       load_s=t_load, **c)  # fmt: skip
+            rows.append(row)
+            print(row, flush=True)
+    print()
+    print("| robot | fit | pairs (shape pairs) | fit vol / hull vol | coal collisions (pair, config) "
+          "| false alarms (pair, config) | misses (pair, config) | ours µs/config | coal µs/config |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['robot']} | {r['fit']} | {r['pairs']} ({r['shape_pairs']}) | {r['volume_ratio']:.2f} "
+            f"| {r['pairs_ref']}, {r['configs_ref']} | {r['false_alarms']}, {r['config_false_alarms']} "
+            f"| {r['misses']}, {r['config_misses']} | {r['t_ours_us']:.2f} | {r['t_coal_us']:.1f} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
