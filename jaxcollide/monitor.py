@@ -64,6 +64,7 @@ Fail-safe: a NaN or inf in q, in the base pose or in any distance aborts.
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -71,6 +72,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollide.geometry.shapes import Capsule
 from jaxcollide.kinematics import Kinematics
 
 Array = jax.Array
@@ -329,6 +331,10 @@ class Decision(NamedTuple):
       distance: that pair's signed distance (metres).
       closest_pair: ``(name_a, name_b)`` of the pair at ``min_distance`` (equal to ``pair`` when all
         thresholds are equal, as with ``threshold="scalar"``).
+      exact: True when the distances are the exact ones; False when the capsule prefilter showed
+        every pair's lower bound at or above its threshold, in which case ``min_distance`` and
+        ``distance`` are those lower bounds (below the truth, never above) and ``abort`` is False,
+        as it would be with exact distances.
     """
 
     abort: bool
@@ -337,6 +343,7 @@ class Decision(NamedTuple):
     threshold: float
     distance: float
     closest_pair: tuple[str, str]
+    exact: bool
 
 
 class Trace(NamedTuple):
@@ -385,20 +392,6 @@ class count_compilations:
         return False
 
 
-def _pack_decision(q, base, d, thr):
-    """In-graph decision for one configuration: abort, deciding pair and its distance, closest pair
-    and its distance (NaN distances count as the smallest, so a NaN pair is the one reported)."""
-    finite = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(d))
-    if base is not None:
-        finite = finite & jnp.all(jnp.isfinite(base))
-    margin = d - thr
-    # NaN margins sort first so that a NaN pair is the one reported.
-    crit = jnp.argmin(jnp.where(jnp.isnan(margin), -jnp.inf, margin))
-    abort = jnp.logical_not(finite) | (margin[crit] < 0)
-    closest = jnp.argmin(jnp.where(jnp.isnan(d), -jnp.inf, d))
-    return abort, crit, d[crit], closest, d[closest]
-
-
 def _validate_base_np(base: np.ndarray, where: str) -> str:
     """Shape / validity check of a host base pose; returns its form ``"pose7"`` or ``"matrix"``."""
     shape = base.shape
@@ -421,6 +414,90 @@ def _validate_base_np(base: np.ndarray, where: str) -> str:
     )
 
 
+# Capsule twins of robots (cylinders replaced by the capsules with the same axis and radius), one per
+# robot object so that jit caches keyed on the (identity-hashed) robot are reused.
+_TWINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def capsule_bound_robot(robot):
+    """The robot with every Cylinder replaced by the Capsule of the same axis and radius, or None
+    if it has no cylinders.
+
+    A capsule contains its cylinder, and a signed distance can only shrink when the shapes grow, so
+    the twin's pair distances are lower bounds of the robot's (same pairs, same order): a cheap
+    closed-form first pass. Cached per robot object.
+    """
+    if robot in _TWINS:
+        return _TWINS[robot]
+    from jaxcollide.robot import Body, Robot
+
+    if not any(s.kind == "cylinder" for b in robot.bodies for s in b.shapes):
+        _TWINS[robot] = None
+        return None
+
+    def grow(s):
+        return Capsule(s.p0, s.p1, s.radius) if s.kind == "cylinder" else s
+
+    bodies = [Body(b.name, b.frame, [grow(s) for s in b.shapes]) for b in robot.bodies]
+    model = [pair for pair, why in robot.excluded.items() if why != "adjacent"]
+    twin = Robot(robot.kinematics, bodies, exclude=model, name=f"{robot.name} (capsule bound)")
+    if twin.pair_names != list(robot.pair_names):  # same bodies and exclusions: cannot differ
+        raise ValueError("capsule_bound_robot: pair lists differ (internal error)")
+    _TWINS[robot] = twin
+    return twin
+
+
+def _pack_decision(q, base, d, thr):
+    """In-graph decision for one configuration: abort, the deciding pair and its distance, the
+    closest pair and its distance. NaN distances count as the smallest (so a NaN pair is the one
+    reported), and NaN/inf in q, the base pose or any distance aborts."""
+    finite = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(d))
+    if base is not None:
+        finite = finite & jnp.all(jnp.isfinite(base))
+    margin = d - thr
+    crit = jnp.argmin(jnp.where(jnp.isnan(margin), -jnp.inf, margin))
+    abort = jnp.logical_not(finite) | (margin[crit] < 0)
+    closest = jnp.argmin(jnp.where(jnp.isnan(d), -jnp.inf, d))
+    return abort, crit, d[crit], closest, d[closest]
+
+
+def _step_fn(robot, twin, q, base, thr):
+    """One configuration → ``[abort, pair, distance, closest, min_distance, exact]`` (one array,
+    so one device → host copy)."""
+    from jaxcollide.check import pair_distances
+
+    if twin is None:
+        d, exact = pair_distances(robot, q, base), jnp.bool_(True)
+    else:
+        bound = pair_distances(twin, q, base)
+        # Exact distances only when some pair's lower bound is within its threshold (or NaN);
+        # otherwise every exact distance is >= its bound >= its threshold: no abort, certainly.
+        exact = jnp.any(jnp.logical_not(bound >= thr))
+        d = jax.lax.cond(exact, lambda: pair_distances(robot, q, base), lambda: bound)
+    out = (*_pack_decision(q, base, d, thr), exact)
+    return jnp.stack([x.astype(q.dtype) for x in out])
+
+
+_step_jit = jax.jit(_step_fn)
+
+
+def _batch_fn(robot, qs, bases, thr):
+    """Exact decisions for ``qs (N, dof)`` with one base pose per row (``(N, 7)`` or ``(N, 4, 4)``)."""
+    from jaxcollide.check import pair_distances
+
+    def one(q, b):
+        d = pair_distances(robot, q, b)
+        abort, crit, _, _, dmin = _pack_decision(q, b, d, thr)
+        return abort, d, crit, dmin
+
+    return jax.vmap(one)(qs, bases)
+
+
+_batch_jit = jax.jit(_batch_fn)
+# Batches are padded to a power of two, at least this: few distinct shapes, few compilations.
+_MIN_BUCKET = 64
+
+
 class Monitor:
     """The paper's real-time loop (s1–s4) with the eq. 3 threshold, compiled ahead of time.
 
@@ -430,22 +507,30 @@ class Monitor:
       margin: extra clearance in metres added to every threshold (e.g. the model's fitting error or
         the distance kernel's tolerance). Default 0.
       threshold: ``"pair"`` (default, :func:`pair_thresholds`, a proven bound), ``"scalar"`` (the
-        paper's ``φ̇ R T`` for every pair, :func:`scalar_threshold`) or a ``(P,)`` / scalar array of
+        paper's ``φ̇ R T`` for every pair, :func:`scalar_threshold`) or a scalar / ``(P,)`` array of
         thresholds in metres.
       base_speed, base_rate: bounds on the base's linear (m/s) and angular (rad/s) speed, used for
         pairs with world bodies (default 0).
+      prefilter: in :meth:`step`, first compute capsule lower bounds of all pair distances
+        (:func:`capsule_bound_robot`, closed form) and run the exact kernels only when some bound is
+        below its threshold. The abort decision is the same either way (see :class:`Decision`);
+        default True.
+      precompile: compile :meth:`step` for ``base_pose=None`` now (default True), so that even the
+        first step is fast.
       dtype: float dtype of the computation (default: JAX's default float, float32 unless x64).
 
     Attributes:
       thresholds: ``(P,)`` float64 thresholds compared with the distances (margin included).
       pair_names: the robot's checked pairs. scalar_threshold: the paper's scalar eq. 3 value.
 
-    ``step`` takes NumPy (or list) input, calls a precompiled executable and copies one small array
-    back: no tracing or compilation after the first call of each base-pose form (``None``, ``(7,)``,
-    ``(4, 4)``; the first two are compiled in the constructor).
+    ``step`` takes NumPy (or list) input, calls an ahead-of-time compiled executable and copies one
+    small array back. No tracing or compilation happens after the first call of each base-pose form
+    (``None`` and ``(7,)`` share one, compiled in the constructor; ``(4, 4)`` has its own). Compiled
+    functions are shared by monitors of the same robot
+    object, dtype and shapes.
 
     Example:
-      >>> from jaxcollide import load_robot
+      >>> from jaxcollide.model_file import load_robot
       >>> mon = Monitor(load_robot("paper"), control_period=0.1)
       >>> d = mon.step(np.radians([89, -74, 180, 180, 34, -73, 153]))
       >>> d.abort, d.closest_pair
@@ -461,6 +546,8 @@ class Monitor:
         threshold: str | float | Sequence[float] = "pair",
         base_speed: float = 0.0,
         base_rate: float = 0.0,
+        prefilter: bool = True,
+        precompile: bool = True,
         dtype: Any = None,
     ):
         self.robot = robot
@@ -502,35 +589,27 @@ class Monitor:
         self.dof = robot.dof
         self._qshape = (robot.dof,)
         self._thr_device = jnp.asarray(self.thresholds, self.dtype)
+        self._twin = capsule_bound_robot(robot) if prefilter else None
         self._exe: dict[str, Any] = {}
-        for form in ("none", "pose7"):
-            self._compiled(form)
-        self._batched = jax.jit(self._evaluate_batch)
+        self._exe_pose7 = lambda *args: self._compiled("pose7")(*args)
+        # No base pose = the identity pose: one compiled form serves both (the quaternion to
+        # matrix conversion costs far less than a second executable would).
+        self._identity = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], self._np_dtype)
+        if precompile:
+            self._compiled("pose7")
 
     # --- compiled single-configuration check ------------------------------------------
-
-    def _distances(self, q, base):
-        from jaxcollide.check import self_collision
-
-        return self_collision(self.robot, q, base).distances
-
-    def _decide(self, q, base, thr):
-        d = self._distances(q, base)
-        # One small output array: a single device -> host copy per step.
-        return jnp.stack([x.astype(self.dtype) for x in _pack_decision(q, base, d, thr)])
 
     def _compiled(self, form: str):
         exe = self._exe.get(form)
         if exe is None:
             q = jax.ShapeDtypeStruct(self._qshape, self.dtype)
             thr = jax.ShapeDtypeStruct(self.thresholds.shape, self.dtype)
-            if form == "none":
-                exe = jax.jit(lambda q, thr: self._decide(q, None, thr)).lower(q, thr).compile()
-            else:
-                shape = (7,) if form == "pose7" else (4, 4)
-                b = jax.ShapeDtypeStruct(shape, self.dtype)
-                exe = jax.jit(self._decide).lower(q, b, thr).compile()
+            base = jax.ShapeDtypeStruct((7,) if form == "pose7" else (4, 4), self.dtype)
+            exe = _step_jit.lower(self.robot, self._twin, q, base, thr).compile()
             self._exe[form] = exe
+            if form == "pose7":
+                self._exe_pose7 = exe
         return exe
 
     def step(self, q, base_pose=None) -> Decision:
@@ -547,14 +626,14 @@ class Monitor:
         if q.shape != self._qshape:
             raise ValueError(f"q: expected shape ({self.dof},), got {q.shape}")
         if base_pose is None:
-            out = self._exe["none"](q, self._thr_device)
+            out = self._exe_pose7(self.robot, self._twin, q, self._identity, self._thr_device)
         else:
             b = np.asarray(base_pose, self._np_dtype)
             form = _validate_base_np(b, "base_pose")
             if b.ndim != (1 if form == "pose7" else 2):
                 raise ValueError(f"base_pose: expected one pose, got shape {b.shape}")
-            out = self._compiled(form)(q, b, self._thr_device)
-        abort, crit, dcrit, closest, dmin = np.asarray(out).tolist()  # one device -> host copy
+            out = self._compiled(form)(self.robot, self._twin, q, b, self._thr_device)
+        abort, crit, dcrit, closest, dmin, exact = np.asarray(out).tolist()  # one copy
         crit = int(crit)
         return Decision(
             abort=bool(abort),
@@ -563,24 +642,13 @@ class Monitor:
             threshold=self._thr_list[crit],
             distance=dcrit,
             closest_pair=self.pair_names[int(closest)],
+            exact=bool(exact),
         )
 
     # --- batched trajectory check -----------------------------------------------------
 
-    def _evaluate_batch(self, qs, bases, thr):
-        def one(q, b):
-            d = self._distances(q, b)
-            abort, crit, _, _, dmin = _pack_decision(q, b, d, thr)
-            return abort, d, crit, dmin
-
-        if bases is None:
-            return jax.vmap(lambda q: one(q, None))(qs)
-        if bases.ndim == qs.ndim + (0 if bases.shape[-1] == 7 else 1):
-            return jax.vmap(one)(qs, bases)
-        return jax.vmap(lambda q: one(q, bases))(qs)
-
     def evaluate(self, trajectory, base_poses=None) -> Trace:
-        """Check every step of a trajectory in one batched call.
+        """Check every step of a trajectory in one batched call, with exact distances.
 
         Args:
           trajectory: ``(N, dof)`` joint values, one row per control period.
@@ -588,8 +656,8 @@ class Monitor:
             (``(N, 7)`` / ``(N, 4, 4)``).
 
         Returns:
-          a :class:`Trace` of NumPy arrays. The batch is padded to a power of two (repeating the
-          last row) so that trajectories of similar length share one compiled function.
+          a :class:`Trace` of NumPy arrays. The batch is padded to a power of two >= 64 (repeating
+          the last row) so that trajectories of similar length share one compiled function.
         """
         qs = np.asarray(trajectory, self._np_dtype)
         if qs.ndim != 2 or qs.shape[1] != self.dof or qs.shape[0] < 1:
@@ -597,27 +665,24 @@ class Monitor:
                 f"trajectory: expected shape (N, {self.dof}) with N >= 1, got {qs.shape}"
             )
         n = qs.shape[0]
-        bases = None
-        if base_poses is not None:
+        if base_poses is None:
+            bases = np.broadcast_to(self._identity, (n, 7))
+        else:
             bases = np.asarray(base_poses, self._np_dtype)
-            _validate_base_np(bases, "base_poses")
-            per_step = bases.shape[:1] == (n,) and bases.ndim == (2 if bases.shape[-1] == 7 else 3)
-            single = bases.ndim == (1 if bases.shape[-1] == 7 else 2)
-            if not (per_step or single):
+            form = _validate_base_np(bases, "base_poses")
+            one = 1 if form == "pose7" else 2
+            if bases.ndim == one:  # one pose for every step
+                bases = np.broadcast_to(bases, (n, *bases.shape))
+            elif not (bases.ndim == one + 1 and bases.shape[0] == n):
                 raise ValueError(
                     f"base_poses: expected one pose or one per step ({n}), got shape {bases.shape}"
                 )
-        size = max(8, 1 << (n - 1).bit_length())
-        pad = size - n
-        if pad:
-            qs = np.concatenate([qs, np.repeat(qs[-1:], pad, axis=0)])
-            if (
-                bases is not None
-                and bases.shape[0] == n
-                and bases.ndim > (1 if bases.shape[-1] == 7 else 2)
-            ):
-                bases = np.concatenate([bases, np.repeat(bases[-1:], pad, axis=0)])
-        abort, d, crit, dmin = jax.device_get(self._batched(qs, bases, self._thr_device))
+        size = max(_MIN_BUCKET, 1 << (n - 1).bit_length())
+        if size > n:
+            qs = np.concatenate([qs, np.repeat(qs[-1:], size - n, axis=0)])
+            bases = np.concatenate([bases, np.repeat(bases[-1:], size - n, axis=0)])
+        out = _batch_jit(self.robot, qs, bases, self._thr_device)
+        abort, d, crit, dmin = jax.device_get(out)
         crit = np.asarray(crit[:n], np.int64)
         return Trace(
             abort=np.asarray(abort[:n], bool),

@@ -3,14 +3,18 @@ behaviour, input validation, no recompilation in steady state, and the batched `
 
 import math
 
+import coal
 import numpy as np
 import pytest
 
+from jaxcollide.cli import load_preset
+from jaxcollide.demo import FIGURES, demo_trajectory
 from jaxcollide.geometry import Box, Capsule, Cylinder, Sphere
 from jaxcollide.kinematics import Joint, Kinematics, transform
-from jaxcollide.model_file import load_robot
 from jaxcollide.monitor import (
+    Monitor,
     base_radii,
+    count_compilations,
     motion_radii,
     pair_thresholds,
     scalar_threshold,
@@ -146,7 +150,8 @@ def sample_motion(robot, n, rng, corners=0.75):
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_robot("paper")
+    # the process-wide preset object: compiled functions are shared with the CLI and demo tests
+    return load_preset("paper")
 
 
 def synthetic_robot() -> Robot:
@@ -320,3 +325,199 @@ def test_threshold_errors(paper):
     with pytest.raises(ValueError, match=r"'j'.*velocity"):
         pair_thresholds(robot, 0.1)
     assert math.isfinite(scalar_threshold(robot, 0.1))
+
+
+# ----------------------------------------------------------------------------------------------
+# The monitor. One Monitor (one compiled step, one batch bucket of 64) shared by the tests below.
+
+
+def coal_pair_distances(robot, q) -> np.ndarray:
+    """(P,) distances of the checked pairs by coal (GJK on its own Cylinder), placed with the
+    independent NumPy FK above. Only used at configurations without penetration."""
+    Ts = numpy_fk(robot.kinematics, np.asarray(q, np.float64)[None])[0]
+    geoms = []
+    for b, body in enumerate(robot.bodies):
+        T = Ts[int(robot.body_frame[b]) - 1]
+        items = []
+        for s in body.shapes:
+            assert s.kind == "cylinder"
+            p0 = T[:3, :3] @ np.asarray(s.p0) + T[:3, 3]
+            p1 = T[:3, :3] @ np.asarray(s.p1) + T[:3, 3]
+            e = (p1 - p0) / np.linalg.norm(p1 - p0)
+            u = np.cross(e, [1.0, 0, 0] if abs(e[0]) < 0.9 else [0, 1.0, 0])
+            u /= np.linalg.norm(u)
+            R = np.column_stack([u, np.cross(e, u), e])
+            geom = coal.Cylinder(float(s.radius), float(np.linalg.norm(p1 - p0)))
+            items.append((geom, coal.Transform3s(R, 0.5 * (p0 + p1))))
+        geoms.append(items)
+    out = []
+    for a, b in robot.pairs:
+        best = math.inf
+        for ga, Ma in geoms[a]:
+            for gb, Mb in geoms[b]:
+                res = coal.DistanceResult()
+                best = min(best, coal.distance(ga, Ma, gb, Mb, coal.DistanceRequest(), res))
+        out.append(best)
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def monitor(paper):
+    return Monitor(paper, control_period=0.1)
+
+
+@pytest.fixture(scope="module")
+def fig_q():
+    return np.radians([f[1] for f in FIGURES])
+
+
+@pytest.fixture(scope="module")
+def batch_configs(paper, fig_q):
+    """64 rows: the four figures, configurations near them, and uniform random ones."""
+    rng = np.random.default_rng(5)
+    near = np.repeat(fig_q, 6, axis=0) + rng.normal(scale=np.radians(3.0), size=(24, 7))
+    rand = rng.uniform(paper.q_lower, paper.q_upper, size=(36, 7))
+    return np.concatenate([fig_q, near, rand])
+
+
+@pytest.fixture(scope="module")
+def batch_trace(monitor, batch_configs):
+    return monitor.evaluate(batch_configs)
+
+
+def test_step_figures_against_coal(paper, monitor, fig_q):
+    for k, q in enumerate(fig_q):
+        ref = coal_pair_distances(paper, q)
+        d = monitor.step(q)
+        # a reported clearance may be below the truth (capsule bound), never above it
+        assert d.min_distance <= ref.min() + 1e-4
+        assert d.distance <= ref[monitor.pair_names.index(d.pair)] + 1e-4
+        margin = ref - monitor.thresholds
+        if abs(margin).min() > 1e-3:  # the decision is unambiguous
+            assert d.abort == bool(np.any(margin < 0)), k
+        if d.exact:
+            assert d.min_distance == pytest.approx(ref.min(), abs=1e-4)
+            assert d.closest_pair == paper.pair_names[int(np.argmin(ref))]
+    # Fig 10 is safe (L6-L8 at ~0.159 m > its 0.011 m threshold); Fig 13 aborts: L0-L4 at ~0.042 m
+    # is inside its threshold (the boom swings the whole arm about joints 1-3).
+    assert not monitor.step(fig_q[0]).abort
+    d13 = monitor.step(fig_q[3])
+    assert d13.abort and d13.pair == ("L0", "L4") and d13.exact
+
+
+def test_step_agrees_with_batched_evaluate(monitor, batch_configs, batch_trace):
+    tr = batch_trace
+    # The batched decision is the rule itself: some pair's distance below its threshold, or NaN.
+    np.testing.assert_array_equal(tr.abort, np.any(tr.distances < monitor.thresholds, axis=1))
+    np.testing.assert_allclose(tr.min_distance, tr.distances.min(axis=1), rtol=0, atol=0)
+    n_fast = 0
+    for k, q in enumerate(batch_configs):
+        d = monitor.step(q)
+        assert d.abort == bool(tr.abort[k]), k
+        if d.exact:
+            assert d.min_distance == pytest.approx(float(tr.min_distance[k]), abs=2e-5)
+            assert d.pair == monitor.pair_names[int(tr.pair_index[k])]
+        else:  # prefilter: lower bounds, all clear of their thresholds
+            n_fast += 1
+            assert not d.abort
+            assert d.min_distance <= tr.min_distance[k] + 2e-5
+    assert 0 < n_fast < len(batch_configs)  # both paths were exercised
+
+
+def test_scalar_threshold_mode(paper, fig_q):
+    with count_compilations() as c:
+        mon = Monitor(paper, control_period=0.1, threshold="scalar", margin=0.01)
+        d = mon.step(fig_q[0])
+    assert c.compiles == 0  # same robot, shapes and dtype: the compiled step is shared
+    np.testing.assert_allclose(mon.thresholds, mon.scalar_threshold + 0.01)
+    assert d.pair == d.closest_pair
+    assert d.threshold == pytest.approx(mon.scalar_threshold + 0.01)
+
+
+def test_no_recompilation_in_steady_state(monitor, fig_q):
+    monitor.step(fig_q[1])  # warm
+    rng = np.random.default_rng(0)
+    with count_compilations() as c:
+        for k in range(30):
+            q = fig_q[k % 4] + rng.normal(scale=0.01, size=7)
+            q = q.tolist() if k % 3 == 0 else (q.astype(np.float32) if k % 3 == 1 else q)
+            monitor.step(q)
+    assert c.compiles == 0 and c.traces == 0
+
+
+def test_fail_safe_non_finite(monitor, fig_q):
+    for bad in (np.nan, np.inf, -np.inf):
+        q = fig_q[0].copy()
+        q[3] = bad
+        d = monitor.step(q)
+        assert d.abort and d.exact
+    q = fig_q[0]
+    assert not monitor.step(q, [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]).abort
+    assert monitor.step(q, [np.nan, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]).abort
+    assert monitor.step(q, [0.0, 0.0, np.inf, 1.0, 0.0, 0.0, 0.0]).abort
+    traj = np.repeat(fig_q[:1], 10, axis=0)
+    traj[6, 2] = np.nan
+    assert monitor.run(traj) == 6
+
+
+def test_base_pose_does_not_change_self_collision(monitor, fig_q):
+    c, s = math.cos(0.4), math.sin(0.4)
+    pose = [1.0, -2.0, 3.0, c, s * 0.6, 0.0, s * 0.8]
+    for q in fig_q:
+        a, b = monitor.step(q), monitor.step(q, pose)
+        assert a.abort == b.abort and a.pair == b.pair
+        assert b.min_distance == pytest.approx(a.min_distance, abs=1e-4)
+
+
+def test_run_first_abort(paper, monitor):
+    traj = demo_trajectory(paper, monitor.control_period)
+    tr = monitor.evaluate(traj)
+    hits = np.flatnonzero(np.any(tr.distances < monitor.thresholds, axis=1))
+    first = monitor.run(traj)
+    assert first == int(hits[0])
+    streamed = next(k for k, q in enumerate(traj) if monitor.step(q).abort)
+    assert streamed == first
+    # The trajectory does go on into contact, and the abort comes before it.
+    contact = np.flatnonzero(tr.min_distance < 0)
+    assert contact.size and contact[0] > first
+    assert monitor.run(traj[:first]) is None
+    # one base pose for all steps, or one per step
+    pose = np.array([0.5, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0])
+    assert monitor.run(traj, pose) == first
+    assert monitor.run(traj, np.repeat(pose[None], len(traj), axis=0)) == first
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda m: m.step(np.zeros(6)), r"q: expected shape \(7,\)"),
+        (lambda m: m.step(np.zeros((1, 7))), "q: expected shape"),
+        (lambda m: m.step(np.zeros(7), np.zeros(3)), "base_pose: expected shape"),
+        (lambda m: m.step(np.zeros(7), [0, 0, 0, 2.0, 0, 0, 0]), "unit norm"),
+        (lambda m: m.step(np.zeros(7), np.tile([0.0, 0, 0, 1, 0, 0, 0], (2, 1))), "one pose"),
+        (lambda m: m.step(np.zeros(7), 2 * np.eye(4)), "not a rigid transform"),
+        (lambda m: m.run(np.zeros((5, 6))), "trajectory: expected shape"),
+        (lambda m: m.run(np.zeros(7)), "trajectory: expected shape"),
+        (lambda m: m.run(np.zeros((0, 7))), "trajectory: expected shape"),
+        (
+            lambda m: m.run(np.zeros((5, 7)), np.tile([0.0, 0, 0, 1, 0, 0, 0], (4, 1))),
+            "one per step",
+        ),
+    ],
+)
+def test_monitor_input_errors(monitor, call, match):
+    with pytest.raises(ValueError, match=match):
+        call(monitor)
+
+
+def test_monitor_constructor_errors(paper):
+    with pytest.raises(ValueError, match="control_period"):
+        Monitor(paper, control_period=-1.0, precompile=False)
+    with pytest.raises(ValueError, match="margin"):
+        Monitor(paper, control_period=0.1, margin=-0.1, precompile=False)
+    with pytest.raises(ValueError, match="threshold"):
+        Monitor(paper, control_period=0.1, threshold="huge", precompile=False)
+    with pytest.raises(ValueError, match="one per checked pair"):
+        Monitor(paper, control_period=0.1, threshold=np.ones(3), precompile=False)
+    with pytest.raises(ValueError, match="threshold"):
+        Monitor(paper, control_period=0.1, threshold=-1.0, precompile=False)
