@@ -14,7 +14,7 @@ points are projected onto the plane orthogonal to u and their minimal enclosing 
 with Welzl's algorithm (:func:`min_enclosing_circle`, exact, expected linear time); h is the spread
 of the points along u. The direction search is global-then-local: candidates are the link-frame
 axes, the principal axes (PCA), the normals of the largest convex-hull facets, the directions of the
-longest hull edges and a Fibonacci lattice of 128 directions on the half sphere; the best few are
+longest hull edges and a Fibonacci lattice of 64 directions on the half sphere; the best few are
 refined by Nelder-Mead in a local 2-D chart around each. The volume is a non-smooth function of u,
 so the result is a very good local optimum, not a certified global one (the tests compare it with
 trimesh's independent ``minimum_cylinder``).
@@ -46,7 +46,7 @@ __all__ = [
 # Relative tolerance of the in-circle test inside Welzl's algorithm (the final radius is recomputed
 # exactly as a maximum distance, so this only affects which circle is chosen, never containment).
 _CIRCLE_RTOL = 1e-12
-_N_LATTICE = 128
+_N_LATTICE = 64
 
 
 # ----------------------------------------------------------------------------------------------
@@ -59,8 +59,8 @@ _FILTER_DIRS = np.stack(
 )
 
 
-def _interior_filter(P: np.ndarray) -> np.ndarray:
-    """Drop points strictly inside the polygon of the extreme points in 16 directions
+def _interior_mask(P: np.ndarray) -> np.ndarray:
+    """Mask of the points NOT strictly inside the polygon of the extreme points in 16 directions
     (Akl-Toussaint): they are interior to the convex hull, and the minimal enclosing circle depends
     only on the hull's vertices."""
     proj = P @ _FILTER_DIRS.T
@@ -72,7 +72,7 @@ def _interior_filter(P: np.ndarray) -> np.ndarray:
         P[:, 0], poly[:, 0]
     )
     # Repeated polygon vertices give zero edges (cross == 0), which keep their points: conservative.
-    return P[~np.all(cross > 0.0, axis=1)]
+    return ~np.all(cross > 0.0, axis=1)
 
 
 def _welzl(xs: list[float], ys: list[float]) -> tuple[float, float]:
@@ -96,18 +96,37 @@ def _welzl(xs: list[float], ys: list[float]) -> tuple[float, float]:
         return ax + ux, ay + uy, ux * ux + uy * uy
 
     tol = 1.0 + _CIRCLE_RTOL
+    X, Y = np.asarray(xs), np.asarray(ys)
+
+    def first_out(lo: int, hi: int, cx: float, cy: float, r2: float) -> int:
+        # First index in [lo, hi) outside the circle, or -1: NumPy for long ranges, Python for
+        # short ones (where NumPy's per-call overhead dominates).
+        lim = r2 * tol
+        if hi - lo > 48:
+            d2 = (X[lo:hi] - cx) ** 2 + (Y[lo:hi] - cy) ** 2
+            k = int(np.argmax(d2 > lim))
+            return lo + k if d2[k] > lim else -1
+        for m in range(lo, hi):
+            if (xs[m] - cx) ** 2 + (ys[m] - cy) ** 2 > lim:
+                return m
+        return -1
+
+    n = len(xs)
     cx, cy, r2 = xs[0], ys[0], 0.0
-    for i in range(1, len(xs)):
-        if (xs[i] - cx) ** 2 + (ys[i] - cy) ** 2 > r2 * tol:
-            # Point i is on the boundary of the circle of points 0..i.
-            cx, cy, r2 = xs[i], ys[i], 0.0
-            for j in range(i):
-                if (xs[j] - cx) ** 2 + (ys[j] - cy) ** 2 > r2 * tol:
-                    # Points i and j are on the boundary of the circle of points 0..j and i.
-                    cx, cy, r2 = circle2(i, j)
-                    for k in range(j):
-                        if (xs[k] - cx) ** 2 + (ys[k] - cy) ** 2 > r2 * tol:
-                            cx, cy, r2 = circle3(i, j, k)
+    i = first_out(1, n, cx, cy, r2)
+    while i >= 0:
+        # Point i is on the boundary of the circle of points 0..i.
+        cx, cy, r2 = xs[i], ys[i], 0.0
+        j = first_out(0, i, cx, cy, r2)
+        while j >= 0:
+            # Points i and j are on the boundary of the circle of points 0..j and i.
+            cx, cy, r2 = circle2(i, j)
+            k = first_out(0, j, cx, cy, r2)
+            while k >= 0:
+                cx, cy, r2 = circle3(i, j, k)
+                k = first_out(k + 1, j, cx, cy, r2)
+            j = first_out(j + 1, i, cx, cy, r2)
+        i = first_out(i + 1, n, cx, cy, r2)
     return cx, cy
 
 
@@ -127,11 +146,24 @@ def min_enclosing_circle(points: Any, seed: int = 0) -> tuple[np.ndarray, float]
         raise ValueError(f"min_enclosing_circle: expected shape (N >= 1, 2), got {P.shape}")
     if not np.all(np.isfinite(P)):
         raise ValueError("min_enclosing_circle: points contain NaN or inf")
-    Q = _interior_filter(P) if len(P) > 32 else P
-    Q = Q[np.random.default_rng(seed).permutation(len(Q))]
-    c = np.array(_welzl(Q[:, 0].tolist(), Q[:, 1].tolist()))
-    r = float(np.sqrt(np.max(np.sum((P - c) ** 2, axis=1))))
+    c, r, _ = _mec(P, np.random.default_rng(seed))
     return c, r
+
+
+def _mec(P: np.ndarray, rng, first: np.ndarray | None = None):
+    """Minimal enclosing circle; ``first``: indices inserted first (the support of a nearby
+    problem: with the right circle found early, later points rarely trigger the inner loops).
+    Returns ``(center, radius, support indices)``."""
+    idx = np.flatnonzero(_interior_mask(P)) if len(P) > 32 else np.arange(len(P))
+    order = idx[rng.permutation(len(idx))]
+    if first is not None and len(first):
+        order = np.concatenate([first, order[~np.isin(order, first)]])
+    Q = P[order]
+    c = np.array(_welzl(Q[:, 0].tolist(), Q[:, 1].tolist()))
+    d2 = np.sum((P - c) ** 2, axis=1)
+    r2 = float(np.max(d2))
+    support = np.flatnonzero(d2 >= r2 * (1.0 - 1e-9))[:4]
+    return c, float(np.sqrt(r2)), support
 
 
 # ----------------------------------------------------------------------------------------------
@@ -166,25 +198,37 @@ class CylinderAxisFit:
         return d / np.linalg.norm(d)
 
 
-def _cylinder_for_axis(P: np.ndarray, u: np.ndarray) -> CylinderAxisFit:
+class _Hint:
+    """Carries the support points of the last circle to the next, nearby, axis direction."""
+
+    def __init__(self):
+        self.rng = np.random.default_rng(0)
+        self.support: np.ndarray | None = None
+
+    def circle(self, xy: np.ndarray) -> tuple[np.ndarray, float]:
+        c, r, self.support = _mec(xy, self.rng, self.support)
+        return c, r
+
+
+def _cylinder_for_axis(P: np.ndarray, u: np.ndarray, hint: _Hint | None = None) -> CylinderAxisFit:
     u = u / np.linalg.norm(u)
     e1, e2 = _basis(u)
     xy = np.stack([P @ e1, P @ e2], axis=1)
-    c2, r = min_enclosing_circle(xy)
+    c2, r = (hint or _Hint()).circle(xy)
     t = P @ u
     t0, t1 = float(t.min()), float(t.max())
     base = c2[0] * e1 + c2[1] * e2
     return CylinderAxisFit(base + t0 * u, base + t1 * u, r, float(np.pi * r * r * (t1 - t0)))
 
 
-def _capsule_for_axis(P: np.ndarray, u: np.ndarray) -> CylinderAxisFit:
+def _capsule_for_axis(P: np.ndarray, u: np.ndarray, hint: _Hint | None = None) -> CylinderAxisFit:
     # Radius = the minimal enclosing circle of the projection (the smallest a capsule along u can
     # have); the segment is then as short as containment allows: a point at axial coordinate t and
     # distance rho <= r from the axis is inside iff the segment reaches t -/+ sqrt(r^2 - rho^2).
     u = u / np.linalg.norm(u)
     e1, e2 = _basis(u)
     xy = np.stack([P @ e1, P @ e2], axis=1)
-    c2, r = min_enclosing_circle(xy)
+    c2, r = (hint or _Hint()).circle(xy)
     rho2 = np.sum((xy - c2) ** 2, axis=1)
     slack = np.sqrt(np.maximum(r * r - rho2, 0.0))
     t = P @ u
@@ -246,11 +290,11 @@ def _candidate_directions(P: np.ndarray) -> np.ndarray:
             areas = 0.5 * np.linalg.norm(
                 np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1
             )
-            order = np.argsort(-areas)[:24]
+            order = np.argsort(-areas)[:16]
             cands.append(hull.equations[order, :3])
             edges = np.concatenate([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 1]])
             lengths = np.linalg.norm(edges, axis=1)
-            order = np.argsort(-lengths)[:24]
+            order = np.argsort(-lengths)[:16]
             cands.append(edges[order] / lengths[order, None])
         except QhullError:
             pass
@@ -264,7 +308,8 @@ def _search_axis(P: np.ndarray, for_axis, n_refine: int = 2) -> CylinderAxisFit:
     from scipy.optimize import minimize
 
     D = _candidate_directions(P)
-    fits = [for_axis(P, u) for u in D]
+    hint = _Hint()
+    fits = [for_axis(P, u, hint) for u in D]
     vols = np.array([f.volume for f in fits])
     best = fits[int(np.argmin(vols))]
     # Refine the best few distinct candidate directions.
@@ -283,17 +328,17 @@ def _search_axis(P: np.ndarray, for_axis, n_refine: int = 2) -> CylinderAxisFit:
             return v / np.linalg.norm(v)
 
         res = minimize(
-            lambda x, chart=chart: for_axis(P, chart(x)).volume,
+            lambda x, chart=chart: for_axis(P, chart(x), hint).volume,
             np.zeros(2),
             method="Nelder-Mead",
             options={
                 "initial_simplex": np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]]),
-                "xatol": 1e-4,
+                "xatol": 1e-3,
                 "fatol": 1e-9 * max(best.volume, 1e-30),
-                "maxiter": 200,
+                "maxiter": 120,
             },
         )
-        f = for_axis(P, chart(res.x))
+        f = for_axis(P, chart(res.x), hint)
         if f.volume < best.volume:
             best = f
     return best
