@@ -554,3 +554,116 @@ def collision_matrix(
         q_default=q_def,
         seconds=times,
     )
+
+
+# ----------------------------------------------------------------------------------------------
+# Command line
+
+
+def add_cli(subparsers) -> None:
+    """Add ``jaxcollide acm --robot NAME|FILE [--samples N] [--srdf OUT.srdf] ...``."""
+    p = subparsers.add_parser(
+        "acm",
+        help="classify every body pair (Adjacent/Default/Always/Never/Checked); write an SRDF",
+        description="Allowed-collision matrix by sampling (and an adversarial gradient search for "
+        "pairs that look like they never come within the clearance). Prints one line per pair; "
+        "--srdf writes the disabled pairs as <disable_collisions> elements.",
+    )
+    p.add_argument(
+        "--robot", default="paper", help='preset name ("paper") or a model file (.toml, .urdf)'
+    )
+    p.add_argument("--package-dir", action="append", default=[], dest="package_dirs",
+                   help="directory package:// URIs resolve against (URDF only; repeatable)")  # fmt: skip
+    p.add_argument(
+        "--samples",
+        type=_cli_int(1),
+        default=1_000_000,
+        help="sampled configurations (default 1e6)",
+    )
+    p.add_argument("--seed", type=_cli_int(0), default=0, help="sampling seed (default 0)")
+    p.add_argument(
+        "--srdf", dest="srdf_out", default=None, help="write the disabled pairs to this SRDF file"
+    )
+    p.add_argument("--clearance", type=_cli_float(0.0), default=None,
+                   help="'Never' = never closer than this (m); default: the monitor's largest "
+                   "threshold at --period plus 0.05 m")  # fmt: skip
+    p.add_argument("--period", type=_cli_float(1e-12), default=DEFAULT_PERIOD,
+                   help=f"control period (s) for the default clearance (default {DEFAULT_PERIOD})")  # fmt: skip
+    p.add_argument("--always", type=_cli_float(1e-12), default=0.95,
+                   help="'Always' = colliding in at least this fraction of samples (default 0.95)")  # fmt: skip
+    p.add_argument("--no-adversarial", action="store_true", help="skip the gradient search")
+    p.add_argument(
+        "--chunk", type=_cli_int(1), default=65536, help="configurations per compiled call"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_acm)
+
+
+def _cli_int(minimum: int):
+    import argparse
+
+    def parse(text: str) -> int:
+        try:
+            v = int(float(text)) if "e" in text.lower() else int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"cannot parse {text!r} as an integer") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
+        return v
+
+    return parse
+
+
+def _cli_float(minimum: float):
+    import argparse
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"cannot parse {text!r} as a number") from None
+        if not (math.isfinite(v) and v >= minimum):
+            raise argparse.ArgumentTypeError(
+                f"must be a finite number >= {minimum:g}, got {text!r}"
+            )
+        return v
+
+    return parse
+
+
+def _run_acm(args) -> int:
+    from jaxcollide.cli import UsageError, load_robot_from_args
+
+    robot = load_robot_from_args(args)
+    if args.always > 1.0:
+        raise UsageError(f"--always: must be in (0, 1], got {args.always}")
+    if args.samples > 2**31 - 1:
+        raise UsageError(f"--samples: at most {2**31 - 1} per run, got {args.samples}")
+    try:
+        m = collision_matrix(
+            robot,
+            n_samples=args.samples,
+            seed=args.seed,
+            clearance=args.clearance,
+            always_fraction=args.always,
+            control_period=args.period,
+            adversarial=not args.no_adversarial,
+            chunk=args.chunk,
+            progress=not args.quiet,
+        )
+    except ValueError as err:
+        raise UsageError(str(err).splitlines()[0]) from None
+    print(m.summary())
+    secs = m.seconds.get("sampling", float("nan"))
+    print(f"sampling: {m.n_samples / secs:,.0f} configurations/s ({secs:.2f} s, compile included)")
+    if args.srdf_out:
+        try:
+            m.write_srdf(args.srdf_out)
+        except OSError as err:
+            raise UsageError(
+                f"--srdf {args.srdf_out}: cannot write ({err.strerror or err})"
+            ) from None
+        print(
+            f"wrote {args.srdf_out}: {len(m.disabled())} disabled pairs, {len(m.checked())} checked"
+        )
+    return 0
