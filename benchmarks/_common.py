@@ -374,3 +374,125 @@ def load_json(name: str) -> Any | None:
         return json.loads(p.read_text())
     except ValueError:
         return None
+
+
+# ----------------------------------------------------------------------------------------------
+# Inputs shared by several scripts
+# ----------------------------------------------------------------------------------------------
+
+
+def random_configs(robot: Any, n: int, seed: int = 0, dtype: Any = "float32") -> Any:
+    """``(n, dof)`` NumPy joint values drawn uniformly within the robot's limits (±π if unlimited)."""
+    import numpy as np
+
+    lo = np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.pi)
+    hi = np.where(np.isfinite(robot.q_upper), robot.q_upper, np.pi)
+    rng = np.random.default_rng(seed)
+    return (lo + (hi - lo) * rng.random((n, robot.dof))).astype(dtype)
+
+
+def random_cylinder_pairs(n: int, seed: int = 0, dtype: Any = "float32") -> tuple:
+    """Arm-scale cylinder pairs as NumPy arrays ``(p0a, p1a, ra, p0b, p1b, rb)``, leading axis n.
+
+    Lengths 0.05–5 m, radii 0.02–0.5 m, centres uniform in a 3 m cube, directions uniform.
+    """
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+
+    def one():
+        c = rng.uniform(-1.5, 1.5, (n, 3))
+        u = rng.standard_normal((n, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        h = 0.5 * rng.uniform(0.05, 5.0, (n, 1))
+        r = rng.uniform(0.02, 0.5, n)
+        return (c - h * u).astype(dtype), (c + h * u).astype(dtype), r.astype(dtype)
+
+    return one() + one()
+
+
+# ----------------------------------------------------------------------------------------------
+# Counting operations by walking the jaxpr (loops multiplied by their trip counts)
+# ----------------------------------------------------------------------------------------------
+
+_TRANSCENDENTAL = {
+    "sqrt", "rsqrt", "cbrt", "exp", "exp2", "log", "log1p", "expm1", "sin", "cos", "tan",
+    "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh",
+    "logistic", "erf", "erfc", "erf_inv", "pow", "lgamma", "digamma",
+}  # fmt: skip
+_ARITH = {
+    "add", "add_any", "sub", "mul", "div", "rem", "max", "min", "neg", "abs", "sign", "floor",
+    "ceil", "round", "select_n", "eq", "ne", "lt", "le", "gt", "ge", "and", "or", "not", "xor",
+    "is_finite", "nextafter", "square", "reciprocal", "copysign", "clamp",
+}  # fmt: skip
+_REDUCE = {"reduce_sum", "reduce_max", "reduce_min", "reduce_prod", "argmin", "argmax",
+           "reduce_and", "reduce_or", "cumsum", "cummax", "cummin", "cumprod"}  # fmt: skip
+
+
+def _size(aval: Any) -> int:
+    import numpy as np
+
+    return int(np.prod(getattr(aval, "shape", ()), dtype=np.int64))
+
+
+def _count_jaxpr(jaxpr: Any, acc: dict, mult: float) -> None:
+    import jax.extend.core as jcore
+    import numpy as np
+
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        p = eqn.params
+        out = max((_size(v.aval) for v in eqn.outvars), default=0)
+        if name == "scan":
+            _count_jaxpr(p["jaxpr"].jaxpr, acc, mult * p["length"])
+        elif name == "while":
+            acc["unknown_loops"] += 1  # trip count not static: counted once
+            _count_jaxpr(p["body_jaxpr"].jaxpr, acc, mult)
+            _count_jaxpr(p["cond_jaxpr"].jaxpr, acc, mult)
+        elif name == "cond":
+            best: dict | None = None
+            for br in p["branches"]:
+                sub = {"flops": 0.0, "transcendentals": 0.0, "unknown_loops": 0}
+                _count_jaxpr(br.jaxpr, sub, mult)
+                if best is None or sub["flops"] > best["flops"]:
+                    best = sub
+            for k in acc:
+                acc[k] += best[k] if best else 0
+        elif name == "dot_general":
+            (lc, _), _ = p["dimension_numbers"]
+            shp = eqn.invars[0].aval.shape
+            k = int(np.prod([shp[i] for i in lc], dtype=np.int64)) if lc else 1
+            acc["flops"] += mult * 2.0 * out * k
+        elif name in _TRANSCENDENTAL:
+            acc["transcendentals"] += mult * out
+        elif name in _ARITH:
+            acc["flops"] += mult * out
+        elif name == "integer_pow":
+            acc["flops"] += mult * out * max(1, abs(int(p["y"])) - 1)
+        elif name in _REDUCE:
+            acc["flops"] += mult * max((_size(v.aval) for v in eqn.invars), default=0)
+        else:
+            # Calls (jit, custom_jvp/vjp, remat, ...): recurse into any sub-jaxpr they carry.
+            for v in p.values():
+                for sub in v if isinstance(v, (tuple, list)) else (v,):
+                    if isinstance(sub, jcore.ClosedJaxpr):
+                        _count_jaxpr(sub.jaxpr, acc, mult)
+                    elif isinstance(sub, jcore.Jaxpr):
+                        _count_jaxpr(sub, acc, mult)
+
+
+def jaxpr_ops(fn: Callable, *args: Any) -> dict:
+    """Count arithmetic operations of ``fn(*args)`` from its jaxpr, loops times their trip count.
+
+    ``flops``: elementwise arithmetic, comparisons and selects (1 per output element), reductions
+    (1 per input element), ``dot_general`` (2·M·N·K); ``transcendentals`` (sqrt, sin, atan2, ...)
+    separately, one per element (each costs tens of flops in a vectorised polynomial);
+    ``unknown_loops``: ``while`` loops whose trip count is not static (counted once). Data movement
+    (gather, broadcast, reshape, concatenate) counts 0. This is a count of what the program asks
+    for, before XLA's simplifications.
+    """
+    import jax
+
+    acc = {"flops": 0.0, "transcendentals": 0.0, "unknown_loops": 0}
+    _count_jaxpr(jax.make_jaxpr(fn)(*args).jaxpr, acc, 1.0)
+    return acc

@@ -88,6 +88,10 @@ def _sections(path: Path) -> dict[str, str]:
     return dict(C.split_sections(path.read_text())[1])
 
 
+def _norm(body: str | None) -> str | None:
+    return None if body is None else _strip_note(body).strip()
+
+
 def _strip_note(body: str) -> str:
     """Remove a stale-section note (and the blank line after it) that an earlier run added."""
     first, _, rest = body.partition("\n")
@@ -203,6 +207,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=float, default=840.0, help="total seconds for all scripts")
     ap.add_argument("--only", default="", help="comma-separated script names to run (e.g. peers)")
     ap.add_argument("--skip", default="", help="comma-separated script names not to run")
+    ap.add_argument("--max-per-script", type=float, default=None, help="cap every script's limit")
     ap.add_argument("--list", action="store_true", help="print the order and limits, run nothing")
     ap.add_argument("--results", type=Path, default=C.RESULTS)
     ap.add_argument("--bench-dir", type=Path, default=C.ROOT / "benchmarks")
@@ -231,7 +236,9 @@ def main(argv=None) -> int:
         # Keep back a little for each script still to come, so one slow script cannot starve all.
         reserve = 20.0 * (len(todo) - k - 1)
         limit = min(LIMITS.get(s, DEFAULT_LIMIT), max(left - reserve, 0.0))
-        if limit < 5:
+        if args.max_per_script is not None:
+            limit = min(limit, args.max_per_script)
+        if limit < 1:
             log_rows.append([s, "not run: budget spent", "—", "—"])
             failures += 1
             print(f"[run_all] {s}: not run (budget spent)", flush=True)
@@ -242,7 +249,7 @@ def main(argv=None) -> int:
         rc, dt = run_script(args.bench_dir / s, limit, log, args.results)
         after = _sections(args.results)
         ok = rc == 0
-        changed = [t for t, b in after.items() if before.get(t) != b]
+        changed = [t for t, b in after.items() if _norm(before.get(t)) != _norm(b)]
         if ok:  # unchanged sections this script wrote last time: rewritten with the same text
             changed += [t for t in prev.get(s, []) if t in after and t not in changed]
         written[s] = changed

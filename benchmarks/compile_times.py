@@ -1,0 +1,251 @@
+"""Compile times of the public jitted functions, with and without ``--xla_cpu_use_fusion_emitters=false``.
+
+The evidence for the choice made in ``jaxcollide/_xla.py``. Two variants, each case in its own fresh
+subprocess (XLA reads ``XLA_FLAGS`` once, when its backend starts; a fresh process also means no
+in-memory compilation cache, and the persistent cache is off):
+
+* **emitters off** (jaxcollide's default): ``import jaxcollide`` appends the flag to ``XLA_FLAGS``;
+* **emitters on** (XLA's default): ``JAXCOLLIDE_KEEP_XLA_FLAGS=1`` and the flag removed.
+
+Cases (float32): ``signed_distance`` of N cylinder pairs (one jitted call over batched Cylinders),
+its gradient w.r.t. every field (``vmap(grad)``), ``min_distance`` of the paper arm for B
+configurations and its gradient w.r.t. q (``vmap(grad)``), and building ``Monitor(paper,
+control_period=0.1)`` (it compiles its single-configuration step ahead of time: two executables).
+Compile = trace + lower + XLA compile (``jax.jit(f).lower(...).compile()``); run = median of warm
+calls of the compiled executable, on the same inputs, so the variants' run speeds compare too.
+A case that exceeds the per-case limit is killed and reported as "> limit".
+
+Run: ``.venv/bin/python benchmarks/compile_times.py`` (``--tiny`` for a smoke run, ``--limit S``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+TITLE = "Compile times"
+CASES = ("sd_cyl", "sd_cyl_grad", "min_distance", "min_distance_grad", "monitor")
+LABELS = {
+    "sd_cyl": "`signed_distance`, N cylinder pairs",
+    "sd_cyl_grad": "`vmap(grad(signed_distance))`, N cylinder pairs, all fields",
+    "min_distance": "`min_distance(paper, q)`, B configurations",
+    "min_distance_grad": "`vmap(grad(min_distance))` w.r.t. q, B configurations",
+    "monitor": "`Monitor(paper, control_period=0.1)` (AOT-compiles its step: 2 executables)",
+}
+VARIANTS = {
+    "off": "emitters off (`--xla_cpu_use_fusion_emitters=false`, jaxcollide's default)",
+    "on": "emitters on (XLA's default; `JAXCOLLIDE_KEEP_XLA_FLAGS=1`)",
+}
+FLAG = "--xla_cpu_use_fusion_emitters"
+
+
+# ----------------------------------------------------------------------------------------------
+# Child: compile and run one case in this process
+# ----------------------------------------------------------------------------------------------
+
+
+def _case(name: str, n: int):
+    """(function to jit, example args) for a case; the function is what a user would jit."""
+    import _common as C
+    import jax
+    import jax.numpy as jnp
+
+    from jaxcollide import Cylinder
+    from jaxcollide.geometry.distance import signed_distance
+
+    if name.startswith("sd_cyl"):
+        args = tuple(jnp.asarray(a) for a in C.random_cylinder_pairs(n, seed=1))
+
+        def sd(p0a, p1a, ra, p0b, p1b, rb):
+            return signed_distance(Cylinder(p0a, p1a, ra), Cylinder(p0b, p1b, rb))
+
+        if name == "sd_cyl":
+            return sd, args
+        return jax.vmap(jax.grad(sd, argnums=tuple(range(6)))), args
+
+    from jaxcollide.check import min_distance
+    from jaxcollide.model_file import load_robot
+
+    robot = load_robot("paper")
+    q = jnp.asarray(C.random_configs(robot, n, seed=1))
+    if name == "min_distance":
+        return (lambda q: min_distance(robot, q)), (q,)
+    if name == "min_distance_grad":
+        return jax.vmap(jax.grad(lambda q: min_distance(robot, q))), (q,)
+    raise ValueError(f"unknown case {name!r}")
+
+
+def child(name: str, n: int) -> dict:
+    import _common as C
+    import jax
+
+    jax.config.update("jax_enable_compilation_cache", False)
+    out = {"case": name, "n": n, "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    if name == "noop":  # the smoke test's case: checks the variant plumbing in seconds
+        import jax.numpy as jnp
+
+        compiled, out["compile_s"] = C.compile_fn(jnp.sin, jnp.ones(n))
+        out["run_s"] = C.time_fn(compiled, jnp.ones(n), repeats=3, min_time=0.01)["median"]
+        return out
+    if name == "monitor":
+        import numpy as np
+
+        from jaxcollide.model_file import load_robot
+        from jaxcollide.monitor import Monitor
+
+        robot = load_robot("paper")
+        t0 = time.perf_counter()
+        mon = Monitor(robot, control_period=0.1)
+        out["compile_s"] = time.perf_counter() - t0
+        qs = C.random_configs(robot, 2000, seed=2).astype(np.float32)
+        lat = C.time_each(lambda q: mon.step(q).abort, list(qs))
+        out["run_s"] = lat["median"]
+        return out
+    fn, args = _case(name, n)
+    compiled, out["compile_s"] = C.compile_fn(fn, *args)
+    out["run_s"] = C.time_fn(compiled, *args, repeats=5, min_time=0.2, max_time=10)["median"]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Parent: one subprocess per (variant, case)
+# ----------------------------------------------------------------------------------------------
+
+
+def variant_env(variant: str) -> dict:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    flags = " ".join(f for f in env.get("XLA_FLAGS", "").split() if not f.startswith(FLAG))
+    env["XLA_FLAGS"] = flags
+    env.pop("JAXCOLLIDE_KEEP_XLA_FLAGS", None)
+    if variant == "on":
+        env["JAXCOLLIDE_KEEP_XLA_FLAGS"] = "1"
+    return env
+
+
+def run_case(variant: str, name: str, n: int, limit: float) -> dict:
+    cmd = [sys.executable, str(HERE / "compile_times.py"), "--child", name, "--n", str(n)]
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run(
+            cmd, env=variant_env(variant), capture_output=True, text=True, timeout=limit
+        )
+    except subprocess.TimeoutExpired:
+        return {"case": name, "timeout": limit}
+    wall = time.perf_counter() - t0
+    for line in reversed(p.stdout.splitlines()):
+        if line.startswith("{"):
+            res = json.loads(line)
+            res["wall_s"] = wall
+            return res
+    return {"case": name, "error": (p.stderr.strip().splitlines() or ["no output"])[-1][:200]}
+
+
+def _cell(r: dict, key: str) -> str:
+    import _common as C
+
+    if "timeout" in r:
+        return f"> {r['timeout']:.0f} s (killed)" if key == "compile_s" else "—"
+    if "error" in r:
+        msg = r["error"] if r["error"] == "not run" else f"error: {r['error']}"
+        return msg if key == "compile_s" else "—"
+    return C.fmt_s(r[key])
+
+
+def markdown(results: dict, sizes: dict, limit: float, command: str) -> str:
+    import _common as C
+
+    rows = []
+    for name in CASES:
+        off, on = results["off"][name], results["on"][name]
+        label = (
+            LABELS[name].replace(" N ", f" N = {sizes['N']} ").replace(" B ", f" B = {sizes['B']} ")
+        )
+        if name == "monitor":
+            label += "; run = one step, NumPy in → bool out"
+        ratio = "—"
+        if "compile_s" in off and "compile_s" in on:
+            ratio = f"{on['compile_s'] / off['compile_s']:.2g}×"
+        elif "compile_s" in off and "timeout" in on:
+            ratio = f"> {on['timeout'] / off['compile_s']:.2g}×"
+        rows.append(
+            [
+                label,
+                _cell(off, "compile_s"),
+                _cell(on, "compile_s"),
+                ratio,
+                _cell(off, "run_s"),
+                _cell(on, "run_s"),
+            ]
+        )
+    seen = {
+        v: next((r.get("xla_flags") for r in results[v].values() if "xla_flags" in r), "?")
+        for v in VARIANTS
+    }
+    return "\n".join(
+        [
+            f"Command: `{command}` ({C.load_note()}). Each cell is a fresh subprocess (no compilation "
+            f"cache); compile = trace + lower + XLA compile; run = median of warm calls; per-case "
+            f"limit {limit:.0f} s. XLA_FLAGS seen by the children: off = `{seen['off'] or '(empty)'}`, "
+            f"on = `{seen['on'] or '(empty)'}`.",
+            "",
+            C.table(
+                [
+                    "function (float32)",
+                    "compile, emitters off",
+                    "compile, emitters on",
+                    "on / off",
+                    "run, off",
+                    "run, on",
+                ],
+                rows,
+            ),
+            "",
+            f"Variants: off = {VARIANTS['off']}; on = {VARIANTS['on']}. Target: every public jitted "
+            "function compiles in ≤ 10 s.",
+        ]
+    )
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--child", choices=(*CASES, "noop"), help=argparse.SUPPRESS)
+    ap.add_argument("--n", type=int, default=1000, help=argparse.SUPPRESS)
+    ap.add_argument("--tiny", action="store_true", help="tiny sizes, emitters-off only cases")
+    ap.add_argument("--limit", type=float, default=60.0, help="seconds per case before killing it")
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of cases")
+    ap.add_argument("--results", type=Path, default=None, help="markdown file to update")
+    ap.add_argument("--no-write", action="store_true", help="print only; touch no file")
+    args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(args.child, args.n)))
+        return {}
+    import _common as C
+
+    sizes = {"N": 16, "B": 4} if args.tiny else {"N": 10_000, "B": 1_000}
+    cases = [c for c in args.cases.split(",") if c]
+    results: dict = {v: {} for v in VARIANTS}
+    for v in VARIANTS:
+        for name in CASES:
+            if name not in cases:
+                results[v][name] = {"case": name, "error": "not run"}
+                continue
+            n = sizes["N"] if name.startswith("sd_cyl") else sizes["B"]
+            r = run_case(v, name, n, args.limit)
+            results[v][name] = r
+            print(f"[compile_times] {v:3s} {name:18s} {r}", flush=True)
+    text = markdown(results, sizes, args.limit, C.command_line())
+    print(f"## {TITLE}\n\n{text}")
+    if not args.no_write:
+        C.save_json("compile_times", {"sizes": sizes, "results": results})
+        C.write_section(TITLE, text, args.results or C.RESULTS)
+    return results
+
+
+if __name__ == "__main__":
+    main()
