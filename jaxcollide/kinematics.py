@@ -535,45 +535,146 @@ def _float_dtype(*xs):
     return dt if jnp.issubdtype(dt, jnp.floating) else jnp.result_type(float)
 
 
-def _const(x: np.ndarray, dtype, shape) -> Array:
-    """A static NumPy constant broadcast explicitly to ``shape`` (rank promotion may be strict)."""
-    return jnp.broadcast_to(jnp.asarray(x, dtype), shape)
+# Scalar-level ("structure of arrays") transform algebra. An entry is either a Python float (static,
+# folded at trace time) or an array of the batch shape. A 4x4 product of batched arrays runs as a
+# tiny matrix multiply per configuration on the CPU; written out entry by entry it is a handful of
+# fused elementwise loops over the batch, and the structural zeros and ones of DH chains cost nothing.
+_SNAP = 1e-14  # static coefficients this small (e.g. cos(90°) = 6e-17) are exact zeros
 
 
-def joint_transforms(kin: Kinematics, q: Array) -> Array:
-    """``(..., J, 4, 4)`` ``T_parent_child`` of every joint in :attr:`Kinematics.joints` order."""
-    dtype = q.dtype
-    n = len(kin.joints)
-    batch = q.shape[:-1]
-    idx = np.where(kin.joint_q_index >= 0, kin.joint_q_index, 0)
-    qj = q[..., idx]
-    moving = (kin.joint_q_index >= 0).astype(np.float64)
-    bj = (*batch, n)
-    # Fixed joints read a dummy entry of q and multiply it by 0 (their motion is the identity).
-    x = qj * _const(moving, dtype, bj) + _const(kin._offsets, dtype, bj)
-    revolute = np.isin(kin._kind, [0, 1]).astype(np.float64)
-    prismatic = (kin._kind == 2).astype(np.float64)
-    u = kin._axes
-    K = np.zeros((n, 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = u[:, 2], -u[:, 1], u[:, 0]
-    K2 = K @ K
-    # Rodrigues: R = I + sin(θ) K + (1 - cos(θ)) K²; θ is 0 for non-revolute joints.
-    theta = x * _const(revolute, dtype, bj)
-    s = jnp.sin(theta)[..., None, None]
-    c = (1 - jnp.cos(theta))[..., None, None]
-    full = (*bj, 3, 3)
-    R = _const(np.eye(3), dtype, full) + s * _const(K, dtype, full) + c * _const(K2, dtype, full)
-    t = (x * _const(prismatic, dtype, bj))[..., None] * _const(u, dtype, (*bj, 3))
-    O = jnp.asarray(kin._origins, dtype)
-    # origin @ [[R, t], [0, 1]]
-    R_out = jnp.einsum("jab,...jbc->...jac", O[:, :3, :3], R)
-    t_out = jnp.einsum("jab,...jb->...ja", O[:, :3, :3], t) + _const(
-        kin._origins[:, :3, 3], dtype, (*bj, 3)
+def _is_c(a) -> bool:
+    return isinstance(a, float)
+
+
+def _mul(a, b):
+    if _is_c(a) and _is_c(b):
+        return a * b
+    if _is_c(b):
+        a, b = b, a
+    if _is_c(a):
+        if a == 0.0:
+            return 0.0
+        if a == 1.0:
+            return b
+        if a == -1.0:
+            return -b
+    return a * b
+
+
+def _add(a, b):
+    if _is_c(a) and _is_c(b):
+        return a + b
+    if _is_c(a) and a == 0.0:
+        return b
+    if _is_c(b) and b == 0.0:
+        return a
+    return a + b
+
+
+def _lin(terms):
+    out = 0.0
+    for coef, x in terms:
+        out = _add(out, _mul(coef, x))
+    return out
+
+
+def _snap(x: float) -> float:
+    return 0.0 if abs(x) < _SNAP else float(x)
+
+
+def _compose(T1, T2):
+    """``T1 @ T2`` for transforms given as ``(R, t)`` nested lists of entries."""
+    R1, t1 = T1
+    R2, t2 = T2
+    R = [[_lin([(R1[i][j], R2[j][k]) for j in range(3)]) for k in range(3)] for i in range(3)]
+    t = [_add(_lin([(R1[i][j], t2[j]) for j in range(3)]), t1[i]) for i in range(3)]
+    return R, t
+
+
+def _const_T(T: np.ndarray):
+    return [[_snap(T[i, j]) for j in range(3)] for i in range(3)], [
+        _snap(T[i, 3]) for i in range(3)
+    ]
+
+
+def fk_entries(kin: Kinematics, q: Array, T_world_base: Array | None) -> list:
+    """World pose of every frame as ``(R, t)`` nested lists of entries (floats or ``q.shape[:-1]``
+    arrays). ``q`` and ``T_world_base`` must already share their batch shape. Internal fast path
+    of :func:`fk`; the check driver moves shapes with it directly."""
+    if T_world_base is None:
+        base = _const_T(np.eye(4))
+    else:
+        base = (
+            [[T_world_base[..., i, j] for j in range(3)] for i in range(3)],
+            [T_world_base[..., i, 3] for i in range(3)],
+        )
+    Ts = [base]
+    for k, j in enumerate(kin.joints):
+        O = j.origin
+        if not j.movable:
+            local = _const_T(O)
+        else:
+            x = q[..., int(kin.joint_q_index[k])]
+            if j.offset != 0.0:
+                x = x + j.offset
+            OR, Ot = O[:3, :3], O[:3, 3]
+            if j.type == "prismatic":
+                Ou = OR @ j.axis
+                R = [[_snap(OR[a, b]) for b in range(3)] for a in range(3)]
+                t = [_add(_snap(Ot[a]), _mul(_snap(Ou[a]), x)) for a in range(3)]
+            else:
+                u = j.axis
+                K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+                B, C = OR @ K, OR @ K @ K
+                s = jnp.sin(x)
+                c1 = 2.0 * jnp.sin(0.5 * x) ** 2  # 1 - cos(x) without cancellation near 0
+                # Rodrigues: origin_R @ (I + sin K + (1 - cos) K²)
+                R = [
+                    [_lin([(_snap(OR[a, b]), 1.0), (_snap(B[a, b]), s), (_snap(C[a, b]), c1)])
+                     for b in range(3)]
+                    for a in range(3)
+                ]  # fmt: skip
+                t = [_snap(Ot[a]) for a in range(3)]
+            local = (R, t)
+        Ts.append(_compose(Ts[int(kin.frame_parent[k + 1])], local))
+    return Ts
+
+
+def _materialise(e, batch, dtype) -> Array:
+    if _is_c(e):
+        return jnp.full(batch, e, dtype)
+    return e.astype(dtype)
+
+
+def stack_entries(T, batch, dtype) -> Array:
+    """``(R, t)`` entries → ``(*batch, 4, 4)`` array."""
+    R, t = T
+    rows = [[*R[i], t[i]] for i in range(3)] + [[0.0, 0.0, 0.0, 1.0]]
+    return jnp.stack(
+        [jnp.stack([_materialise(e, batch, dtype) for e in row], -1) for row in rows], -2
     )
-    top = jnp.concatenate([R_out, t_out[..., None]], axis=-1)
-    bottom = _const(np.array([0.0, 0.0, 0.0, 1.0]), dtype, (*bj, 1, 4))
-    return jnp.concatenate([top, bottom], axis=-2)
+
+
+def apply_entries(T, p: np.ndarray) -> list:
+    """``R @ p + t`` for a static point ``p`` (NumPy ``(3,)``): three entries."""
+    R, t = T
+    return [_add(_lin([(R[i][j], _snap(p[j])) for j in range(3)]), t[i]) for i in range(3)]
+
+
+def prepare(kin: Kinematics, q: Any, T_world_base: Any = None) -> tuple[Array, Array | None, tuple]:
+    """Shape-check ``q``, convert the base pose, and broadcast both to their common batch shape."""
+    q = jnp.asarray(q)
+    q = q.astype(_float_dtype(q))
+    if q.ndim < 1 or q.shape[-1] != kin.dof:
+        raise ValueError(f"q: expected shape (..., {kin.dof}), got {q.shape}")
+    T_base = base_pose_matrix(T_world_base, dtype=q.dtype)
+    batch = (
+        q.shape[:-1] if T_base is None else jnp.broadcast_shapes(q.shape[:-1], T_base.shape[:-2])
+    )
+    q = jnp.broadcast_to(q, (*batch, kin.dof))
+    if T_base is not None:
+        T_base = jnp.broadcast_to(T_base, (*batch, 4, 4))
+    return q, T_base, tuple(batch)
 
 
 def fk(kin: Kinematics, q: Any, T_world_base: Any = None) -> Array:
@@ -594,25 +695,9 @@ def fk(kin: Kinematics, q: Any, T_world_base: Any = None) -> Array:
       >>> fk(kin, jnp.array([0.0]))[..., -1, :3, 3].tolist()
       [1.0, 0.0, 0.0]
     """
-    q = jnp.asarray(q)
-    q = q.astype(_float_dtype(q))
-    if q.ndim < 1 or q.shape[-1] != kin.dof:
-        raise ValueError(f"q: expected shape (..., {kin.dof}), got {q.shape}")
-    T_base = base_pose_matrix(T_world_base, dtype=q.dtype)
-    batch = (
-        q.shape[:-1] if T_base is None else jnp.broadcast_shapes(q.shape[:-1], T_base.shape[:-2])
-    )
-    q = jnp.broadcast_to(q, (*batch, kin.dof))
-    if T_base is None:
-        T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*batch, 4, 4))
-    else:
-        T_base = jnp.broadcast_to(T_base, (*batch, 4, 4))
-    Ts = [T_base]
-    if kin.joints:
-        T_local = joint_transforms(kin, q)
-        for k in range(len(kin.joints)):
-            Ts.append(Ts[int(kin.frame_parent[k + 1])] @ T_local[..., k, :, :])
-    return jnp.stack(Ts, axis=-3)
+    q, T_base, batch = prepare(kin, q, T_world_base)
+    Ts = fk_entries(kin, q, T_base)
+    return jnp.stack([stack_entries(T, batch, q.dtype) for T in Ts], axis=-3)
 
 
 def joint_axes_world(kin: Kinematics, Ts_world_frame: Array) -> tuple[Array, Array]:

@@ -1,0 +1,457 @@
+"""Batched self-collision checking: :func:`self_collision`, :func:`min_distance` and a chunked
+entry point for huge batches.
+
+The paper's s1–s2 for any number of configurations at once: forward kinematics places every shape
+in the world (s1), then every checked body pair's signed distance is the minimum over its shape pairs
+(s2). Shape pairs are grouped by kind pair when the :class:`~jaxcollide.robot.Robot` is built; each
+group is evaluated by one call of :func:`jaxcollide.geometry.distance.signed_distance` (one kernel
+per kind pair, vmapped over the group and the batch), and the per-body-pair minimum is one static
+gather. No N x N matrix is formed and nothing leaves the device.
+
+Sign convention: metres, positive = clearance, negative = penetration depth.
+
+Fail-safe: NaN anywhere in ``q`` or the base pose gives NaN distances for the affected
+configurations, and the report's ``in_collision`` is True for them (a NaN clearance is not a
+clearance). Inputs are validated when concrete (wrong ``q`` length, a non-unit base quaternion,
+a non-rigid base matrix → ValueError); inside ``jit`` only shapes can be checked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from jaxcollide.geometry.distance import signed_distance
+from jaxcollide.kinematics import (
+    _compose,
+    _const_T,
+    _float_dtype,
+    _materialise,
+    apply_entries,
+    base_pose_matrix,
+    fk_entries,
+    prepare,
+)
+from jaxcollide.robot import _CLASSES, _FIELDS, Robot
+
+Array = jax.Array
+
+
+@dataclass(frozen=True)
+class CollisionReport:
+    """Result of :func:`self_collision` (a pytree; batch axes lead).
+
+    Attributes:
+      distances: ``(..., P)`` signed distance of each checked body pair (metres), in
+        ``robot.pairs`` order.
+      min_distance: ``(...,)`` the smallest of ``distances`` (NaN if any is NaN).
+      closest_pair: ``(...,)`` int32 index of that pair into ``pair_names``.
+      in_collision: ``(...,)`` bool, ``not (min_distance > margin)``: True on contact, penetration
+        or NaN.
+      pair_names: static tuple of ``(body_a, body_b)`` names, one per pair.
+    """
+
+    distances: Array
+    min_distance: Array
+    closest_pair: Array
+    in_collision: Array
+    pair_names: tuple = ()
+
+    def closest_names(self):
+        """Host-side: the closest pair's names, ``(a, b)`` for one configuration or a NumPy array of
+        pairs for a batch."""
+        idx = np.asarray(self.closest_pair)
+        names = np.array(self.pair_names, dtype=object).reshape(-1, 2)
+        if idx.ndim == 0:
+            return tuple(names[int(idx)])
+        return names[idx]
+
+
+# A pytree whose arrays are children and whose pair names are static (part of the treedef).
+jax.tree_util.register_pytree_node(
+    CollisionReport,
+    lambda r: ((r.distances, r.min_distance, r.closest_pair, r.in_collision), r.pair_names),
+    lambda names, c: CollisionReport(*c, pair_names=names),
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# Shapes in the world
+
+
+class _World:
+    """Every shape moved into the world, per kind: lists (one item per shape) of entry triples.
+
+    Entries are floats (static) or arrays of the batch shape (see ``kinematics.fk_entries``)."""
+
+    def __init__(self, robot: Robot, q: Any, base_pose: Any):
+        kin = robot.kinematics
+        q, T_base, batch = prepare(kin, q, base_pose)
+        self.batch, self.dtype = batch, q.dtype
+        Ts = [_const_T(np.eye(4)), *fk_entries(kin, q, T_base)]  # robot frame order: world first
+        self.points: dict[str, dict[str, list]] = {}
+        for kind, st in robot._shapes.items():
+            fr = st["frame"]
+            if kind in ("cylinder", "capsule"):
+                pts = {
+                    "p0": [apply_entries(Ts[f], p) for f, p in zip(fr, st["p0"], strict=True)],
+                    "p1": [apply_entries(Ts[f], p) for f, p in zip(fr, st["p1"], strict=True)],
+                }
+            else:
+                pts = {
+                    "center": [
+                        apply_entries(Ts[f], p) for f, p in zip(fr, st["center"], strict=True)
+                    ]
+                }
+            if kind == "box":
+                pts["rotation"] = [
+                    _compose(Ts[f], (np.asarray(R).tolist(), [0.0, 0.0, 0.0]))[0]
+                    for f, R in zip(fr, st["rotation"], strict=True)
+                ]
+            self.points[kind] = pts
+        self.static = {k: st for k, st in robot._shapes.items()}
+
+    def mat(self, e) -> Array:
+        return _materialise(e, self.batch, self.dtype)
+
+    def coord(self, kind: str, field: str, idx: np.ndarray, c: int) -> Array:
+        """``(len(idx), *batch)`` coordinate ``c`` of ``field`` of the shapes ``idx`` (pairs lead:
+        stacking on a new leading axis is a contiguous copy, on a trailing one a strided one)."""
+        return jnp.stack([self.mat(self.points[kind][field][i][c]) for i in idx], 0)
+
+    def aos(self, kind: str, field: str) -> Array:
+        """``(*batch, N, 3)`` (or ``(*batch, N, 3, 3)`` for rotations) for all shapes of ``kind``."""
+        items = self.points[kind][field]
+        if field == "rotation":
+            return jnp.stack(
+                [
+                    jnp.stack([jnp.stack([self.mat(e) for e in row], -1) for row in R], -2)
+                    for R in items
+                ],
+                -3,
+            )
+        return jnp.stack([jnp.stack([self.mat(e) for e in p], -1) for p in items], -2)
+
+    def shapes(self, kind: str, idx: Array | np.ndarray, dynamic: bool):
+        """The shapes ``idx`` of ``kind`` as one batched shape: static ``idx (G,)`` or per-config
+        ``idx (*batch, k)``."""
+        out = []
+        for f in _FIELDS[kind]:
+            if f in ("radius", "half_extents"):
+                x = jnp.asarray(self.static[kind][f], self.dtype)[idx]
+            elif dynamic:
+                x = self.aos(kind, f)
+                extra = (None,) * (x.ndim - len(self.batch) - 1)
+                x = jnp.take_along_axis(x, idx[(..., *extra)], axis=len(self.batch))
+            else:
+                x = self.aos(kind, f)[(slice(None),) * len(self.batch) + (np.asarray(idx),)]
+            out.append(x)
+        return _CLASSES[kind].tree_unflatten(None, tuple(out))
+
+    def segments(self, kind: str, idx: np.ndarray):
+        """An enclosing capsule of each shape ``idx`` as SoA coordinates ``(p0 xyz, p1 xyz, radius)``:
+        a cylinder's own capsule (same segment and radius contains it), a box's bounding sphere."""
+        st = self.static[kind]
+        if kind in ("cylinder", "capsule"):
+            p0 = [self.coord(kind, "p0", idx, c) for c in range(3)]
+            p1 = [self.coord(kind, "p1", idx, c) for c in range(3)]
+            r = st["radius"][idx]
+        else:
+            p0 = [self.coord(kind, "center", idx, c) for c in range(3)]
+            p1 = p0
+            r = (
+                st["radius"][idx]
+                if kind == "sphere"
+                else np.linalg.norm(st["half_extents"][idx], axis=-1)
+            )
+        r = jnp.asarray(r, self.dtype).reshape((len(idx),) + (1,) * len(self.batch))
+        return p0, p1, jnp.broadcast_to(r, (len(idx), *self.batch))
+
+
+def _segment_lower_bound(A, B) -> Array:
+    """Distance between the enclosing capsules (SoA, ``(G, *batch)``): a lower bound of the shapes'
+    signed distance, since each shape lies inside its capsule. Same clamped closed form as
+    ``primitives.segment_segment_params`` (Ericson 5.1.9 plus two re-projections), written on
+    coordinate arrays so it runs as fused elementwise loops. Never differentiated."""
+    (p0, p1, ra), (q0, q1, rb) = A, B
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    d1 = [p1[c] - p0[c] for c in range(3)]
+    d2 = [q1[c] - q0[c] for c in range(3)]
+    r = [p0[c] - q0[c] for c in range(3)]
+    a, e, b, cc, f = dot(d1, d1), dot(d2, d2), dot(d1, d2), dot(d1, r), dot(d2, r)
+    tiny = jnp.finfo(a.dtype).tiny
+    a_, e_ = jnp.maximum(a, tiny), jnp.maximum(e, tiny)
+    denom = a * e - b * b
+    nonpar = denom > 1e-12 * a * e
+    s = jnp.where(nonpar, jnp.clip((b * f - cc * e) / jnp.where(nonpar, denom, 1.0), 0.0, 1.0), 0.0)
+    t = jnp.clip((b * s + f) / e_, 0.0, 1.0)
+    s = jnp.clip((b * t - cc) / a_, 0.0, 1.0)
+    t = jnp.clip((b * s + f) / e_, 0.0, 1.0)
+    gap = [r[c] + s * d1[c] - t * d2[c] for c in range(3)]
+    dist = jnp.sqrt(dot(gap, gap)) - ra - rb
+    # Float round-off could put the closed form a hair above the true capsule distance; subtract a
+    # slack of a few ulps of the coordinates' scale so the bound stays a bound.
+    scale = jnp.sqrt(a) + jnp.sqrt(e) + jnp.sqrt(dot(r, r)) + ra + rb
+    return dist - 64 * jnp.finfo(a.dtype).eps * scale
+
+
+# ----------------------------------------------------------------------------------------------
+# Exact distances of every pair (the report)
+
+
+def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
+    """``(..., P)`` exact signed distance of every checked body pair (no validation; traceable).
+
+    Use :func:`self_collision` for the full report; this is its core, for callers that compose it
+    inside their own ``jit``.
+    """
+    w = _World(robot, q, base_pose)
+    parts = []
+    for grp in robot._groups:
+        a = w.shapes(grp.kind_a, grp.ia, dynamic=False)
+        b = w.shapes(grp.kind_b, grp.ib, dynamic=False)
+        parts.append(signed_distance(a, b))  # (..., G): one vmapped kernel per kind pair
+    parts.append(jnp.full((*w.batch, 1), jnp.inf, w.dtype))  # the padding slot of the gather
+    d = jnp.concatenate(parts, axis=-1)
+    return jnp.min(d[..., robot._pair_gather], axis=-1)
+
+
+def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
+    d = pair_distances(robot, q, base_pose)
+    if d.shape[-1] == 0:  # nothing to check: infinitely far from self-collision
+        dmin = jnp.full(d.shape[:-1], jnp.inf, d.dtype)
+        idx = jnp.full(d.shape[:-1], -1, jnp.int32)
+    else:
+        dmin = jnp.min(d, axis=-1)
+        idx = jnp.argmin(d, axis=-1).astype(jnp.int32)
+    return CollisionReport(
+        distances=d,
+        min_distance=dmin,
+        closest_pair=idx,
+        in_collision=~(dmin > margin),
+        pair_names=tuple(robot.pair_names),
+    )
+
+
+_report_jit = jax.jit(_report)
+
+
+# ----------------------------------------------------------------------------------------------
+# The exact minimum, fast: lower bounds for every shape pair, exact kernels only where needed
+
+# Exact evaluations per round, per kind group: the shape pairs with the smallest lower bounds.
+ROUND = 2
+
+
+def _select(robot: Robot, q, base_pose):
+    """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
+    kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
+
+    Per kind group: the enclosing-capsule lower bound of every shape pair, sorted; the exact kernel
+    runs on the ``ROUND`` smallest, then on the next ``ROUND`` while some configuration of the batch
+    still has an unevaluated pair whose lower bound is below its best exact value. The result is the
+    exact minimum (every pair not evaluated has a lower bound >= it)."""
+    w = _World(robot, q, base_pose)
+    best = jnp.full(w.batch, jnp.inf, w.dtype)
+    best_grp = jnp.zeros(w.batch, jnp.int32)
+    best_idx = jnp.zeros(w.batch, jnp.int32)
+    nan = jnp.zeros(w.batch, bool)
+    for gi, grp in enumerate(robot._groups):
+        G = len(grp)
+        lb = _segment_lower_bound(w.segments(grp.kind_a, grp.ia), w.segments(grp.kind_b, grp.ib))
+        lb = jnp.moveaxis(lb, 0, -1)  # (*batch, G)
+        nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
+        order = jnp.argsort(lb, axis=-1).astype(jnp.int32)  # NaN sorts last
+        lb_sorted = jnp.take_along_axis(lb, order, axis=-1)
+        lb_sorted = jnp.concatenate([lb_sorted, jnp.full((*w.batch, 1), jnp.inf, w.dtype)], -1)
+        k = min(ROUND, G)
+        rounds = -(-G // k)
+        ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
+
+        def exact_round(i, best, bidx, grp=grp, order=order, k=k, ia=ia, ib=ib, G=G):
+            ranks = jnp.minimum(i * k + jnp.arange(k, dtype=jnp.int32), G - 1)
+            sel = order[..., ranks]  # (*batch, k) pair index within the group
+            d = signed_distance(
+                w.shapes(grp.kind_a, ia[sel], dynamic=True),
+                w.shapes(grp.kind_b, ib[sel], dynamic=True),
+            )
+            j = jnp.argmin(d, axis=-1)
+            dj = jnp.min(d, axis=-1)
+            better = dj < best
+            return (
+                jnp.where(better, dj, best),
+                jnp.where(better, jnp.take_along_axis(sel, j[..., None], -1)[..., 0], bidx),
+                better,
+            )
+
+        def cond(state, lb_sorted=lb_sorted, k=k, rounds=rounds):
+            i, best, _, _ = state
+            nxt = lb_sorted[..., jnp.minimum(i * k, lb_sorted.shape[-1] - 1)]
+            return (i < rounds) & ((i == 0) | jnp.any(nxt < best))
+
+        def body(state, exact_round=exact_round, gi=gi):
+            i, best, bidx, bgrp = state
+            nb, nidx, better = exact_round(i, best, bidx)
+            return i + 1, nb, nidx, jnp.where(better, gi, bgrp)
+
+        _, best, best_idx, best_grp = lax.while_loop(
+            cond, body, (jnp.int32(0), best, best_idx, best_grp)
+        )
+    best = jnp.where(nan, jnp.nan, best)
+    return best, best_grp, best_idx
+
+
+def _exact_at(robot: Robot, q, base_pose, grp_id, idx):
+    """Exact distance of the shape pair ``idx`` of group ``grp_id`` per configuration
+    (differentiable; one kernel call per kind group)."""
+    w = _World(robot, q, base_pose)
+    out = jnp.full(w.batch, jnp.nan, w.dtype)
+    for gi, grp in enumerate(robot._groups):
+        ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
+        sel = jnp.minimum(idx, len(grp) - 1)[..., None]
+        d = signed_distance(
+            w.shapes(grp.kind_a, ia[sel], dynamic=True), w.shapes(grp.kind_b, ib[sel], dynamic=True)
+        )[..., 0]
+        out = jnp.where(grp_id == gi, d, out)
+    return out
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _min_fast(robot: Robot, q, T_base):
+    return _select(robot, q, T_base)[0]
+
+
+@_min_fast.defjvp
+def _min_fast_jvp(robot, primals, tangents):
+    # The minimum is the exact distance of its argmin pair; differentiate that pair's kernel
+    # (the selection itself is piecewise constant).
+    q, T_base = primals
+    val, grp_id, idx = _select(robot, q, T_base)
+    _, dval = jax.jvp(lambda q, T: _exact_at(robot, q, T, grp_id, idx), (q, T_base), tangents)
+    return val, dval
+
+
+def _min_distance(robot: Robot, q, base_pose) -> Array:
+    if not robot._groups:
+        q = jnp.asarray(q)
+        return jnp.full(q.shape[:-1], jnp.inf, _float_dtype(q))
+    q, T_base, _ = prepare(robot.kinematics, q, base_pose)
+    if T_base is None:
+        T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*q.shape[:-1], 4, 4))
+    return _min_fast(robot, q, T_base)
+
+
+_min_distance_jit = jax.jit(_min_distance)
+
+
+def _validate(robot: Robot, q: Any, base_pose: Any):
+    if not isinstance(robot, Robot):
+        raise ValueError(f"robot: expected a Robot, got {type(robot).__name__}")
+    if not isinstance(q, jax.core.Tracer):
+        if not isinstance(q, jax.Array):
+            try:
+                q = np.asarray(q, dtype=np.result_type(np.asarray(q).dtype, np.float32))
+            except (TypeError, ValueError) as err:
+                raise ValueError("q: expected an array of numbers") from err
+            if not np.issubdtype(q.dtype, np.floating):
+                raise ValueError(f"q: expected numbers, got dtype {q.dtype}")
+        if np.ndim(q) < 1 or np.shape(q)[-1] != robot.dof:
+            raise ValueError(f"q: expected shape (..., {robot.dof}), got {np.shape(q)}")
+    if base_pose is not None and not isinstance(base_pose, jax.core.Tracer):
+        base_pose_matrix(base_pose)  # validation only (shape, unit quaternion, rigid matrix)
+    return q, base_pose
+
+
+def self_collision(robot: Robot, q: Any, base_pose: Any = None, margin: float = 0.0):
+    """Signed distance of every checked body pair, the closest pair and the collision verdict.
+
+    Args:
+      robot: the :class:`~jaxcollide.robot.Robot`.
+      q: ``(..., dof)`` joint positions (radians / metres), float32 or float64.
+      base_pose: ``None`` (base at the world origin), ``(..., 7)`` ``[x, y, z, qw, qx, qy, qz]`` or
+        ``(..., 4, 4)``; batch axes broadcast with those of ``q``.
+      margin: ``in_collision`` is ``not (min_distance > margin)`` (metres; 0 = contact).
+
+    Returns:
+      a :class:`CollisionReport` with ``distances (..., P)``, ``min_distance (...)``,
+      ``closest_pair (...)``, ``in_collision (...)`` and the static ``pair_names``. NaN in ``q`` or
+      the base pose gives NaN distances and ``in_collision = True`` for that configuration.
+
+    Jitted (compiled once per robot, input shape and dtype); also callable inside ``jit``/``vmap``.
+
+    Example:
+      >>> import jaxcollide as jc, numpy as np
+      >>> robot = jc.load_robot("paper")
+      >>> r = jc.self_collision(robot, np.radians([-97.0, -11, -137, 91, 9, 6, 20]))
+      >>> r.closest_names(), round(float(r.min_distance), 3)
+      (('L0', 'L4'), 0.042)
+    """
+    q, base_pose = _validate(robot, q, base_pose)
+    return _report_jit(robot, q, base_pose, margin)
+
+
+def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
+    """``(...,)`` smallest signed distance over the checked pairs (metres), differentiable in ``q``
+    and the base pose.
+
+    Same arguments and batching as :func:`self_collision`. ``jax.grad`` of the sum gives the
+    gradient of each configuration's clearance; where two pairs tie for the minimum the gradient
+    is one of theirs (a valid subgradient). NaN in → NaN out.
+    """
+    q, base_pose = _validate(robot, q, base_pose)
+    return _min_distance_jit(robot, q, base_pose)
+
+
+def min_distance_chunked(robot: Robot, qs: Any, base_pose: Any = None, chunk: int = 65536) -> Array:
+    """:func:`min_distance` of ``qs (N, dof)`` in fixed-size compiled chunks (bounded memory).
+
+    The configurations are fed ``chunk`` at a time to one compiled function (the last chunk is padded
+    with copies of its first row and the padding is dropped), so memory beyond the input and the
+    ``(N,)`` result is that of one chunk, whatever ``N``. ``qs`` may be a NumPy array on the host
+    (each chunk is copied to the device as it is needed) or a device array. ``base_pose`` is None, one
+    pose for all, or ``(N, 7)`` / ``(N, 4, 4)``, chunked alongside.
+
+    Returns:
+      ``(N,)`` min distances (device array, dtype of the chunks: float32 unless x64 is on and ``qs``
+      is float64).
+    """
+    if not isinstance(robot, Robot):
+        raise ValueError(f"robot: expected a Robot, got {type(robot).__name__}")
+    chunk = int(chunk)
+    if chunk < 1:
+        raise ValueError(f"chunk: must be >= 1, got {chunk}")
+    if np.ndim(qs) != 2 or np.shape(qs)[1] != robot.dof:
+        raise ValueError(f"qs: expected shape (N, {robot.dof}), got {np.shape(qs)}")
+    n = int(np.shape(qs)[0])
+    bshape = np.shape(base_pose) if base_pose is not None else ()
+    per_config = (len(bshape) == 2 and bshape[1] == 7) or len(bshape) == 3
+    if per_config and bshape[0] != n:
+        raise ValueError(f"base_pose: expected one pose or {n} poses, got shape {bshape}")
+    if base_pose is not None:
+        _validate(robot, np.zeros(robot.dof), base_pose)
+    if n == 0:
+        return jnp.zeros((0,), jnp.result_type(float))
+
+    def take(x, lo, hi):
+        part = x[lo:hi]
+        if hi - lo < chunk:  # pad the last chunk to the compiled size
+            pad = np.repeat(np.asarray(part[:1]), chunk - (hi - lo), axis=0)
+            part = np.concatenate([np.asarray(part), pad], axis=0)
+        return part
+
+    out = []
+    for lo in range(0, n, chunk):
+        hi = min(lo + chunk, n)
+        bp = take(base_pose, lo, hi) if per_config else base_pose
+        d = _min_distance_jit(robot, jnp.asarray(take(qs, lo, hi)), bp)
+        out.append(d[: hi - lo])
+    return out[0] if len(out) == 1 else jnp.concatenate(out)
