@@ -18,6 +18,15 @@ like MoveIt's setup assistant:
 ``Checked``
     everything else: keep checking it.
 
+Distances: ``method="exact"`` evaluates the robot's exact kernels. ``method="bounds"`` (the default
+for robots with flat-capped cylinders, whose exact kernel is far slower than the closed-form ones)
+evaluates two closed-form twins instead: each cylinder replaced by its capsule (contains it: a LOWER
+bound on every pair distance) and by the capsule or sphere inscribed in it (an UPPER bound). Every
+decision stays on the safe side: ``Default`` and ``Always`` count only samples whose upper bound
+collides (certain collisions), ``Never`` needs the lower bound beyond the clearance (sampled and
+adversarial), and the reported minimum distance is the lower bound. A pair the bounds cannot decide
+stays ``Checked``.
+
 Sampling: ``n_samples`` configurations drawn uniformly within the joint limits (one turn, [-π, π],
 for joints without limits), made on the device from ``fold_in(key(seed), index)`` and evaluated in
 chunks by :func:`jaxcollide.sharding.map_chunks` (sharded over a device mesh if given). Per pair it
@@ -53,10 +62,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollide.geometry.shapes import Capsule, Sphere
 from jaxcollide.robot import Robot
 from jaxcollide.sharding import map_chunks
 
 REASONS = ("Adjacent", "Default", "Always", "Never", "Checked")
+METHODS = ("auto", "exact", "bounds")
 DEFAULT_PERIOD = 0.1  # s; the control period the default clearance is computed for
 DEFAULT_MARGIN = 0.05  # m; added to the monitor's largest threshold for the default clearance
 
@@ -117,6 +128,61 @@ def sampler(robot: Robot, seed: int, dtype: Any = None):
     return lambda idx: _sample_q(key, lo, span, idx)
 
 
+_INNER: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def inner_bound_robot(robot: Robot) -> Robot:
+    """The robot with every Cylinder replaced by a shape it contains: the Capsule of the same radius
+    on the axis shortened by the radius at both ends, or (for a cylinder no longer than its diameter)
+    the inscribed Sphere at its centre. Shrinking shapes can only increase signed distances, so this
+    twin's pair distances are UPPER bounds of the robot's (same pairs, same order). Cached."""
+    twin = _INNER.get(robot)
+    if twin is not None:
+        return twin
+    from jaxcollide.robot import Body
+
+    def shrink(s):
+        if s.kind != "cylinder":
+            return s
+        p0, p1, r = np.asarray(s.p0), np.asarray(s.p1), float(s.radius)
+        L = float(np.linalg.norm(p1 - p0))
+        a = (p1 - p0) / L
+        if L > 2 * r * (1 + 1e-9):
+            return Capsule(p0 + r * a, p1 - r * a, r)
+        return Sphere(0.5 * (p0 + p1), 0.5 * L)
+
+    bodies = [Body(b.name, b.frame, [shrink(s) for s in b.shapes]) for b in robot.bodies]
+    model = [pair for pair, why in robot.excluded.items() if why != "adjacent"]
+    twin = Robot(robot.kinematics, bodies, exclude=model, name=f"{robot.name} (inner bound)")
+    if twin.pair_names != list(robot.pair_names):
+        raise ValueError("inner_bound_robot: pair lists differ (internal error)")
+    _INNER[robot] = twin
+    return twin
+
+
+def has_cylinders(robot: Robot) -> bool:
+    """True if any body has a flat-capped Cylinder (whose exact kernel is the expensive one)."""
+    return any(s.kind == "cylinder" for b in robot.bodies for s in b.shapes)
+
+
+def bound_robots(robot: Robot, method: str) -> tuple[Robot, Robot]:
+    """``(lower, upper)`` robots whose pair distances bound ``robot``'s from below and above.
+
+    ``method="exact"``: both are ``robot``. ``"bounds"``: outer capsules (each cylinder's capsule,
+    :func:`jaxcollide.monitor.capsule_bound_robot`) and inner shapes (:func:`inner_bound_robot`);
+    closed-form kernels only. ``"auto"``: ``"bounds"`` if the robot has cylinders, else exact.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method == "auto":
+        method = "bounds" if has_cylinders(robot) else "exact"
+    if method == "exact" or not has_cylinders(robot):
+        return robot, robot
+    from jaxcollide.monitor import capsule_bound_robot
+
+    return capsule_bound_robot(robot), inner_bound_robot(robot)
+
+
 def default_configuration(robot: Robot) -> np.ndarray:
     """``(dof,)`` zeros clipped into the joint limits."""
     return np.clip(np.zeros(robot.dof), robot.q_lower, robot.q_upper)
@@ -159,7 +225,8 @@ class CollisionMatrix:
     body_names: tuple[str, ...]
     pair_names: list[tuple[str, str]]
     reason: list[str]
-    fraction: np.ndarray  # fraction of samples in collision
+    fraction: np.ndarray  # fraction of samples certainly in collision (exact: in collision)
+    fraction_hi: np.ndarray  # fraction possibly in collision (= fraction when exact)
     within: np.ndarray  # number of samples closer than the clearance
     min_distance: np.ndarray  # smallest sampled distance
     min_q: np.ndarray  # (M, dof) where it was seen
@@ -172,6 +239,7 @@ class CollisionMatrix:
     clearance: float
     always_fraction: float
     q_default: np.ndarray
+    method: str = "exact"
     seconds: dict[str, float] = field(default_factory=dict)
 
     def index(self, a: str, b: str) -> int:
@@ -206,7 +274,12 @@ class CollisionMatrix:
         lines = [
             f"{self.robot_name}: {len(self.pair_names)} body pairs, {self.n_samples:,} samples "
             f"(seed {self.seed}), clearance {self.clearance:.4f} m, Always at >= "
-            f"{self.always_fraction:.0%}",
+            f"{self.always_fraction:.0%}; distances {self.method}"
+            + (
+                " (min sampled = capsule lower bound; colliding = certain .. possible)"
+                if self.method == "bounds"
+                else ""
+            ),
             "  " + ", ".join(f"{r} {c}" for r, c in self.counts().items()),
             f"  {'pair':<24} {'reason':<9} {'colliding':>9} {'min sampled':>12} {'adversarial':>12}",
         ]
@@ -222,9 +295,11 @@ class CollisionMatrix:
                 if (a, b) in self.flagged
                 else ""
             )
+            frac = f"{self.fraction[k]:9.2%}"
+            if self.fraction_hi[k] != self.fraction[k]:
+                frac += f" .. {self.fraction_hi[k]:.2%}"
             lines.append(
-                f"  {a + '-' + b:<24} {r:<9} {self.fraction[k]:9.2%} {self.min_distance[k]:12.4f} "
-                f"{adv_s}{flag}"
+                f"  {a + '-' + b:<24} {r:<9} {frac:>9} {self.min_distance[k]:12.4f} {adv_s}{flag}"
             )
         return "\n".join(lines)
 
@@ -321,31 +396,40 @@ def _pair_table(robot: Robot, full: Robot) -> tuple[list[tuple[str, str]], np.nd
     return names, np.asarray(where, np.int64)
 
 
-def _stats_chunk(idx, valid, robot, key, lo, span, clearance):
-    d = _distances(robot, _sample_q(key, lo, span, idx))  # (chunk, P)
+def _stats_chunk(idx, valid, lower, upper, key, lo, span, clearance):
+    q = _sample_q(key, lo, span, idx)
+    d = _distances(lower, q)  # (chunk, P) exact, or a lower bound
+    du = d if upper is lower else _distances(upper, q)  # exact, or an upper bound
     v = valid[:, None]
     dm = jnp.where(v, d, jnp.inf)
-    # NaN distances (not expected from valid q) count as in collision and as near: fail-safe.
-    coll = ((d < 0) | jnp.isnan(d)) & v
+    # NaN distances (not expected from valid q) count as near (keeps the pair checked) but not as
+    # certainly colliding (which could disable it as Always): fail-safe both ways.
+    coll = (du < 0) & v
+    coll_hi = ((d < 0) | jnp.isnan(d)) & v
     near = ((d < clearance) | jnp.isnan(d)) & v
     k = jnp.argmin(dm, axis=0)
     return {}, {
         "colliding": jnp.sum(coll.astype(jnp.int32), axis=0),
+        "colliding_hi": jnp.sum(coll_hi.astype(jnp.int32), axis=0),
         "within": jnp.sum(near.astype(jnp.int32), axis=0),
         "min_d": jnp.min(dm, axis=0),
         "min_idx": idx[k],
     }
 
 
-_STATS_RED = {"colliding": "sum", "within": "sum", "min_d": "min", "min_idx": "argmin:min_d"}
+_STATS_RED = {
+    "colliding": "sum",
+    "colliding_hi": "sum",
+    "within": "sum",
+    "min_d": "min",
+    "min_idx": "argmin:min_d",
+}
 _sample_q_jit = jax.jit(_sample_q)
 
 
-def _sample_stats(
-    full: Robot, n: int, seed: int, clearance: float, chunk: int, mesh, progress: bool
-):
-    key, lo, span = sampler_args(full, seed)
-    args = (full, key, lo, span, jnp.asarray(clearance, lo.dtype))
+def _sample_stats(lower, upper, n: int, seed: int, clearance: float, chunk: int, mesh, progress):
+    key, lo, span = sampler_args(lower, seed)
+    args = (lower, upper, key, lo, span, jnp.asarray(clearance, lo.dtype))
     r = map_chunks(_stats_chunk, n, args=args, chunk=chunk, reductions=_STATS_RED, mesh=mesh,
                    progress=progress, desc="collision matrix")  # fmt: skip
     idx = jnp.asarray(r.reduced["min_idx"], jnp.int32)
@@ -448,6 +532,7 @@ def collision_matrix(
     control_period: float = DEFAULT_PERIOD,
     margin: float = DEFAULT_MARGIN,
     adversarial: bool = True,
+    method: str = "auto",
     n_seeds: int = 32,
     steps: int = 200,
     chunk: int = 65536,
@@ -464,6 +549,9 @@ def collision_matrix(
         (monitor's largest threshold at ``control_period`` + ``margin``).
       always_fraction: ``Always`` if at least this fraction of samples collides.
       adversarial: run the gradient search on every ``Never`` candidate (``n_seeds``, ``steps``).
+      method: ``"exact"`` (the robot's exact kernels), ``"bounds"`` (closed-form capsule bounds
+        below and above every cylinder, see :func:`bound_robots`; every decision stays
+        conservative) or ``"auto"`` (bounds if the robot has cylinders).
       chunk, mesh, progress: passed to :func:`jaxcollide.sharding.map_chunks`.
 
     Returns:
@@ -492,6 +580,7 @@ def collision_matrix(
 
     q_def = default_configuration(robot)
     fraction = np.full(M, np.nan)
+    fraction_hi = np.full(M, np.nan)
     within = np.zeros(M, np.int64)
     min_d = np.full(M, np.nan)
     min_q = np.full((M, dof), np.nan)
@@ -501,15 +590,20 @@ def collision_matrix(
     reason = ["Adjacent" if w < 0 else "" for w in where]
     flagged: list[tuple[str, str]] = []
     ev = where >= 0
+    used = "exact" if bound_robots(full, method)[0] is full else "bounds"
     if len(full.pairs):
         t0 = time.perf_counter()
-        dd = np.asarray(
-            jax.jit(lambda q: _distances(full, q))(jnp.asarray(q_def, jnp.result_type(float)))
-        )
+        lower, upper = bound_robots(full, method)
+        used = "exact" if lower is upper else "bounds"
+        qd = jnp.asarray(q_def, jnp.result_type(float))
+        # Default must be certain (it disables the pair): the upper bound must collide.
+        dd = np.asarray(_distances_jit(upper, qd))
         d_def[ev] = dd[where[ev]]
-        r, mq = _sample_stats(full, n_samples, seed, clearance, chunk, mesh, progress)
+        r, mq = _sample_stats(lower, upper, n_samples, seed, clearance, chunk, mesh, progress)
         times["sampling"] = time.perf_counter() - t0
+        # Always must be certain too: count only samples whose upper bound collides.
         fraction[ev] = r.reduced["colliding"][where[ev]] / n_samples
+        fraction_hi[ev] = r.reduced["colliding_hi"][where[ev]] / n_samples
         within[ev] = r.reduced["within"][where[ev]]
         min_d[ev] = r.reduced["min_d"][where[ev]]
         min_q[ev] = mq[where[ev]]
@@ -525,8 +619,9 @@ def collision_matrix(
         cand = [k for k in range(M) if reason[k] == "Never"]
         if adversarial and cand:
             t0 = time.perf_counter()
+            # On the lower bound: if even the bound stays beyond the clearance, so does the truth.
             dmin, qmin = adversarial_search(
-                full, where[cand], min_q[cand], n_seeds=n_seeds, steps=steps, seed=seed
+                lower, where[cand], min_q[cand], n_seeds=n_seeds, steps=steps, seed=seed
             )
             times["adversarial"] = time.perf_counter() - t0
             for j, k in enumerate(cand):
@@ -540,6 +635,7 @@ def collision_matrix(
         pair_names=names,
         reason=reason,
         fraction=fraction,
+        fraction_hi=fraction_hi,
         within=within,
         min_distance=min_d,
         min_q=min_q,
@@ -552,6 +648,7 @@ def collision_matrix(
         clearance=clearance,
         always_fraction=float(always_fraction),
         q_default=q_def,
+        method=used,
         seconds=times,
     )
 
@@ -592,6 +689,9 @@ def add_cli(subparsers) -> None:
     p.add_argument("--always", type=_cli_float(1e-12), default=0.95,
                    help="'Always' = colliding in at least this fraction of samples (default 0.95)")  # fmt: skip
     p.add_argument("--no-adversarial", action="store_true", help="skip the gradient search")
+    p.add_argument("--method", choices=METHODS, default="auto",
+                   help="exact kernels, or closed-form capsule bounds (conservative decisions); "
+                   "auto = bounds when the robot has cylinders (default)")  # fmt: skip
     p.add_argument(
         "--chunk", type=_cli_int(1), default=65536, help="configurations per compiled call"
     )
@@ -648,6 +748,7 @@ def _run_acm(args) -> int:
             always_fraction=args.always,
             control_period=args.period,
             adversarial=not args.no_adversarial,
+            method=args.method,
             chunk=args.chunk,
             progress=not args.quiet,
         )

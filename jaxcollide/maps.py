@@ -51,6 +51,7 @@ class JointSlice(NamedTuple):
     q: ``(dof,)`` the configuration the other joints are held at.
     joints: ``(2,)`` the swept joints, 0-based indices into ``q``.
     joint_names: the two joints' names. pair_names: ``(P, 2)`` body names. robot_name: str.
+    method: ``"exact"`` or ``"lower"`` (capsule lower bounds, see :func:`joint_slice`).
     """
 
     min_distance: np.ndarray
@@ -65,6 +66,7 @@ class JointSlice(NamedTuple):
     joint_names: tuple[str, str]
     pair_names: np.ndarray
     robot_name: str
+    method: str = "exact"
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the arrays and names to ``path`` (``.npz``)."""
@@ -96,6 +98,7 @@ class WorkspaceMap(NamedTuple):
     body: str
     point: np.ndarray
     robot_name: str
+    method: str = "exact"
 
     @property
     def collision_fraction(self) -> np.ndarray:
@@ -133,9 +136,11 @@ def load_map(path: str | os.PathLike) -> JointSlice | WorkspaceMap:
         vals = {}
         for f in cls._fields:
             if f not in z:
+                if f == "method":
+                    continue
                 raise ValueError(f"{path}: missing array {f!r}")
             v = z[f]
-            if f in ("robot_name", "body"):
+            if f in ("robot_name", "body", "method"):
                 v = str(v)
             elif f == "joint_names":
                 v = tuple(str(s) for s in v)
@@ -175,6 +180,21 @@ def _res2(res: Any) -> tuple[int, int]:
     if len(r) != 2 or any(int(x) != x or int(x) < 2 for x in r):
         raise ValueError(f"res: expected an integer >= 2 or two of them, got {res!r}")
     return int(r[0]), int(r[1])
+
+
+def _method_robot(robot, method: str):
+    """``(used, robot to evaluate)`` for ``method`` in ``("exact", "lower", "auto")``."""
+    from jaxcollide.collision_matrix import has_cylinders
+
+    if method not in ("exact", "lower", "auto"):
+        raise ValueError(f"method must be 'exact', 'lower' or 'auto', got {method!r}")
+    if method == "auto":
+        method = "lower" if has_cylinders(robot) else "exact"
+    if method == "lower" and has_cylinders(robot):
+        from jaxcollide.monitor import capsule_bound_robot
+
+        return "lower", capsule_bound_robot(robot)
+    return "exact", robot
 
 
 def _pair_d(robot, q):
@@ -239,6 +259,7 @@ def joint_slice(
     *,
     ranges: Sequence[Sequence[float]] | None = None,
     thresholds: Sequence[float] | None = None,
+    method: str = "exact",
     chunk: int = 65536,
     mesh: Any = None,
     out_dir: str | os.PathLike | None = None,
@@ -255,6 +276,9 @@ def joint_slice(
         ([-π, π] for unlimited joints). Both ends are included.
       thresholds: optional ``(P,)`` per-pair thresholds (e.g. :func:`jaxcollide.monitor.pair_thresholds`);
         then ``abort_margin[i, j] = min_p (d_p - D_p)`` is computed too (< 0 where the monitor aborts).
+      method: ``"exact"``, ``"lower"`` (every cylinder replaced by its capsule: closed form, much
+        faster, distances are lower bounds, so clearance is under-reported and collisions
+        over-reported, never the other way) or ``"auto"`` (lower if the robot has cylinders).
       chunk, mesh, progress: see :func:`jaxcollide.sharding.map_chunks`.
       out_dir: stream the per-cell arrays to ``.npy`` files there (then the fields are memmaps).
 
@@ -297,7 +321,8 @@ def joint_slice(
     qf = jnp.asarray(q_fixed, dtype)
     thr_j = None if thr is None else jnp.asarray(thr, dtype)
 
-    args = (robot, qf, a0, a1, thr_j, Static((j0, j1)))
+    used, eval_robot = _method_robot(robot, method)
+    args = (eval_robot, qf, a0, a1, thr_j, Static((j0, j1)))
     r = map_chunks(_slice_chunk, n0 * n1, args=args, chunk=chunk, mesh=mesh, out_dir=out_dir,
                    progress=progress, desc="joint slice")  # fmt: skip
     per = r.per_config
@@ -318,6 +343,7 @@ def joint_slice(
         joint_names=(robot.joint_names[j0], robot.joint_names[j1]),
         pair_names=np.array(robot.pair_names, dtype=np.str_).reshape(-1, 2),
         robot_name=robot.name,
+        method=used,
     )
 
 
@@ -356,6 +382,7 @@ def workspace_map(
     res: int | Sequence[int] = 48,
     bounds: Sequence[Sequence[float]] | None = None,
     seed: int = 0,
+    method: str = "exact",
     chunk: int = 65536,
     mesh: Any = None,
     out_dir: str | os.PathLike | None = None,
@@ -371,6 +398,7 @@ def workspace_map(
       bounds: ``((x0, x1), (y0, y1), (z0, z1))`` world box; default the cube of half-width
         :func:`reach_bound` around the base origin (nothing falls outside).
       seed: sampling seed (same samples as :func:`jaxcollide.collision_matrix.sampler`).
+      method: ``"exact"``, ``"lower"`` or ``"auto"``, as in :func:`joint_slice`.
       chunk, mesh, progress: see :func:`jaxcollide.sharding.map_chunks`.
       out_dir: also stream every sample's ``position (n, 3)`` and ``min_distance (n,)`` to ``.npy``.
 
@@ -407,7 +435,8 @@ def workspace_map(
     pt_j = jnp.asarray(pt, dtype)
 
     key, lo_q, span_q = sampler_args(robot, seed, dtype)
-    args = (robot, key, lo_q, span_q, pt_j, lo_j, inv, Static((frame, r3)))
+    used, eval_robot = _method_robot(robot, method)
+    args = (eval_robot, key, lo_q, span_q, pt_j, lo_j, inv, Static((frame, r3)))
     r = map_chunks(_workspace_chunk, n_samples, args=args, chunk=chunk, reductions=_WS_RED,
                    mesh=mesh, out_dir=out_dir, keep=False, progress=progress,
                    desc="workspace map")  # fmt: skip
@@ -427,6 +456,7 @@ def workspace_map(
         body=body,
         point=pt,
         robot_name=robot.name,
+        method=used,
     )
 
 
@@ -470,8 +500,9 @@ def plot_joint_slice(
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.4), constrained_layout=True)
     ax = axes[0]
     finite = d[np.isfinite(d)]
-    vmax = float(np.percentile(finite, 99)) if finite.size else 1.0
-    vmin = float(min(finite.min(), 0.0)) if finite.size else 0.0
+    # Collisions are painted over in red, so the colour scale covers the clearances only.
+    vmax = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
+    vmin = 0.0
     im = ax.imshow(
         d, origin="lower", extent=extent, aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax,
         interpolation="nearest",
@@ -533,7 +564,8 @@ def plot_joint_slice(
     ax.set_title("closest pair")
     others = [i for i in range(len(m.q)) if i not in (int(m.joints[0]), int(m.joints[1]))]
     fixed = ", ".join(f"q{i + 1}={np.degrees(m.q[i]):.0f}°" for i in others)
-    fig.suptitle(title or f"{m.robot_name}: joint-space slice ({fixed})", fontsize=11)
+    note = "; capsule lower bound of the distances" if m.method == "lower" else ""
+    fig.suptitle(title or f"{m.robot_name}: joint-space slice ({fixed}){note}", fontsize=11)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -589,7 +621,7 @@ def plot_workspace(
                 fig.colorbar(im, ax=ax, label=lab, shrink=0.9)
     fig.suptitle(
         f"{m.robot_name}: workspace of {m.body} (point {np.round(m.point, 3).tolist()} in its frame), "
-        f"{m.n_samples:,} samples",
+        f"{m.n_samples:,} samples" + ("; capsule lower bound" if m.method == "lower" else ""),
         fontsize=11,
     )
     fig.savefig(path, dpi=100)
@@ -635,6 +667,9 @@ def add_cli(subparsers) -> None:
                    "write --at-deg=-10,20,... when the list starts with a minus sign")  # fmt: skip
     j.add_argument("--period", type=_cli_pos, default=0.1,
                    help="control period (s) for the monitor-threshold contour (default 0.1)")  # fmt: skip
+    j.add_argument("--method", choices=("auto", "exact", "lower"), default="auto",
+                   help="exact distances, or capsule lower bounds (closed form, conservative); "
+                   "auto = lower when the robot has cylinders (default)")  # fmt: skip
     j.add_argument("--out", required=True, help="output .png (picture) or .npz (arrays)")
     j.add_argument(
         "--chunk", type=_cli_int(1), default=65536, help="configurations per compiled call"
@@ -660,6 +695,8 @@ def add_cli(subparsers) -> None:
     )
     w.add_argument("--res", type=_cli_int(1), default=48, help="voxels per axis (default 48)")
     w.add_argument("--seed", type=_cli_int(0), default=0, help="sampling seed (default 0)")
+    w.add_argument("--method", choices=("auto", "exact", "lower"), default="auto",
+                   help="exact distances, or capsule lower bounds; auto = lower with cylinders")  # fmt: skip
     w.add_argument("--out", required=True, help="output .png (picture) or .npz (arrays)")
     w.add_argument(
         "--chunk", type=_cli_int(1), default=65536, help="configurations per compiled call"
@@ -742,7 +779,7 @@ def _run_joints(args) -> int:
     except ValueError:
         thr = None  # no velocity limits: no threshold contour
     m = joint_slice(robot, (j0 - 1, j1 - 1), res=args.res, q=q, thresholds=thr, chunk=args.chunk,
-                    progress=not args.quiet)  # fmt: skip
+                    method=args.method, progress=not args.quiet)  # fmt: skip
     if kind == "npz":
         m.save(args.out)
     else:
@@ -772,7 +809,7 @@ def _run_workspace(args) -> int:
     if args.samples > 2**31 - 1:
         raise UsageError(f"--samples: at most {2**31 - 1} per run, got {args.samples}")
     m = workspace_map(robot, args.samples, body=body, point=point, res=args.res, seed=args.seed,
-                      chunk=args.chunk, progress=not args.quiet)  # fmt: skip
+                      chunk=args.chunk, method=args.method, progress=not args.quiet)  # fmt: skip
     if kind == "npz":
         m.save(args.out)
     else:
