@@ -8,8 +8,60 @@ from jaxcollide._xla import configure_xla_flags
 
 configure_xla_flags()
 
-from jaxcollide.geometry import Box, Capsule, Cylinder, Shape, Sphere  # noqa: E402
+from jaxcollide.check import (  # noqa: E402
+    CollisionReport,
+    min_distance,
+    min_distance_chunked,
+    self_collision,
+)
+from jaxcollide.geometry import (  # noqa: E402
+    Box,
+    Capsule,
+    ClosestPoints,
+    Cylinder,
+    Shape,
+    Sphere,
+    closest_points,
+    intersects,
+    signed_distance,
+)
+from jaxcollide.kinematics import Joint, Kinematics, fk, from_dh  # noqa: E402
+from jaxcollide.model_file import load_robot, save_robot  # noqa: E402
+from jaxcollide.monitor import (  # noqa: E402
+    Decision,
+    Monitor,
+    pair_thresholds,
+    scalar_threshold,
+)
+from jaxcollide.robot import Body, Robot  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["Box", "Capsule", "Cylinder", "Shape", "Sphere", "__version__"]
+__all__ = [
+    "Body",
+    "Box",
+    "Capsule",
+    "ClosestPoints",
+    "CollisionReport",
+    "Cylinder",
+    "Decision",
+    "Joint",
+    "Kinematics",
+    "Monitor",
+    "Robot",
+    "Shape",
+    "Sphere",
+    "__version__",
+    "closest_points",
+    "fk",
+    "from_dh",
+    "intersects",
+    "load_robot",
+    "min_distance",
+    "min_distance_chunked",
+    "pair_thresholds",
+    "save_robot",
+    "scalar_threshold",
+    "self_collision",
+    "signed_distance",
+]

@@ -106,15 +106,16 @@ def _segment_box_separated(
     T = jnp.sort(jnp.concatenate([jnp.zeros(1, v.dtype), jnp.ones(1, v.dtype), jnp.clip(bp, 0, 1)]))
     lo, hi = T[:-1], T[1:]
     mid = 0.5 * (lo + hi)
-    qm = q0 + mid[:, None] * v  # (7, 3)
-    b = jnp.where(qm > e, e, jnp.where(qm < -e, -e, 0.0))
-    w = (jnp.abs(qm) > e).astype(v.dtype)
-    num = -jnp.sum(w * v * (q0 - b), axis=1)
-    den = jnp.sum(w * v * v, axis=1)
+    E, V, Q0 = e[None, :], v[None, :], q0[None, :]
+    qm = Q0 + mid[:, None] * V  # (7, 3)
+    b = jnp.where(qm > E, E, jnp.where(qm < -E, -E, 0.0))
+    w = (jnp.abs(qm) > E).astype(v.dtype)
+    num = -jnp.sum(w * V * (Q0 - b), axis=1)
+    den = jnp.sum(w * V * V, axis=1)
     ts = jnp.clip(safe_div(num, den, 0.0) + jnp.where(den > 0, 0.0, mid), lo, hi)
     ts = jax.lax.stop_gradient(ts)  # envelope theorem: the value's gradient needs no dt/dinput
-    qs = q0 + ts[:, None] * v
-    f = jnp.sum((qs - jnp.clip(qs, -e, e)) ** 2, axis=1)
+    qs = Q0 + ts[:, None] * V
+    f = jnp.sum((qs - jnp.clip(qs, -E, E)) ** 2, axis=1)
     k = jnp.argmin(f)
     t = ts[k]
     q = q0 + t * v
@@ -133,7 +134,7 @@ def segment_box(p0: Array, p1: Array, c: Array, R: Array, e: Array) -> tuple[Arr
     x_sep = p0 + t * (p1 - p0)
     d = p1 - p0
     dhat = safe_normalize(d, R[:, 0])
-    U = jnp.concatenate([R.T, _unit_rows(jnp.cross(dhat[None, :], R.T), R.T)])
+    U = jnp.concatenate([R.T, _unit_rows(jnp.cross(jnp.broadcast_to(dhat, (3, 3)), R.T), R.T)])
     sym = 0.5 * jnp.abs(U @ d) + jax.vmap(lambda u: _box_sym(R, e, u))(U)
     m = 0.5 * (p0 + p1)
     sat, n_sat = _sat_best(c - m, U, sym)
@@ -174,15 +175,17 @@ def _box_edges(c: Array, R: Array, e: Array) -> tuple[Array, Array]:
     p0s, p1s = [], []
     for k in range(3):
         i, j = (k + 1) % 3, (k + 2) % 3
-        off = c + (_EDGE_SIGNS[:, :1] * e[i]) * R[:, i] + (_EDGE_SIGNS[:, 1:] * e[j]) * R[:, j]
-        p0s.append(off - e[k] * R[:, k])
-        p1s.append(off + e[k] * R[:, k])
+        sg = jnp.asarray(_EDGE_SIGNS, e.dtype)
+        off = c[None, :] + (sg[:, :1] * e[i]) * R[None, :, i]
+        off = off + (sg[:, 1:] * e[j]) * R[None, :, j]
+        p0s.append(off - e[k] * R[None, :, k])
+        p1s.append(off + e[k] * R[None, :, k])
     return jnp.concatenate(p0s), jnp.concatenate(p1s)
 
 
 def _box_vertices(c: Array, R: Array, e: Array) -> Array:
     """The 8 vertices of a box, ``(8, 3)``."""
-    return c + (_VERTEX_SIGNS * e) @ R.T
+    return c[None, :] + (jnp.asarray(_VERTEX_SIGNS, e.dtype) * e[None, :]) @ R.T
 
 
 def box_box(
@@ -210,12 +213,14 @@ def box_box(
     y_sep = jnp.where(use_e, y_e[ke], vb[kv])
 
     A, B = Ra.T, Rb.T  # rows are the local axes
-    cross = jnp.cross(A[:, None, :], B[None, :, :]).reshape(9, 3)
+    cross = jnp.cross(jnp.repeat(A, 3, axis=0), jnp.tile(B, (3, 1)))
     U = jnp.concatenate([A, B, _unit_rows(cross, jnp.repeat(A, 3, axis=0))])
     sym = jnp.abs(U @ Ra) @ ea + jnp.abs(U @ Rb) @ eb
     sat, n_sat = _sat_best(cb - ca, U, sym)
 
-    separated = jnp.minimum(d_e[ke], d_v[kv]) > 0
+    # The 15 axes decide separation exactly for two boxes; the feature enumeration above is the
+    # distance only when they are apart (crossing boxes can have no A edge in B, no B vertex in A).
+    separated = sat > 0
     n_sep = safe_normalize(y_sep - x_sep, n_sat)
     x_pen = ca + Ra @ (ea * jnp.sign(n_sat @ Ra))
     return (
@@ -223,3 +228,129 @@ def box_box(
         jnp.where(separated, n_sep, n_sat),
         jnp.where(separated, x_sep, x_pen),
     )
+
+
+# --------------------------------------------------------------------------------------------------
+# cylinder–box (the paper's cylinder–cuboid, Sec. II-D)
+
+_GOLDEN = 0.6180339887498949
+_ARC_SAMPLES = 8  # coarse samples per quarter arc before the golden-section polish
+_ARC_ITERS = 30  # golden-section steps: the bracket shrinks by 0.618^30 ~ 5e-7
+
+
+def _cyl_sym(a: Array, hl: Array, r: Array, n: Array) -> Array:
+    """Symmetric part of the cylinder support function for unit ``n``: ``hl|a·n| + r|P_a n|``."""
+    an = n @ a
+    return hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+
+
+def _rim_edge_arcs(D: Array, a: Array, hl: Array, r: Array, R: Array, e: Array):
+    """Critical directions of the rim-against-box-edge pieces (1-D minimisations).
+
+    For the box edges parallel to axis k (signs ``s_i, s_j`` of the two other axes) the normals of the
+    rim ⊕ edge surface lie on the quarter arc ``n(φ) = s_i cos φ R_i + s_j sin φ R_j``, φ in [0, π/2],
+    where ``h_K(n(φ)) = A cos φ + B sin φ + hl|α·n| + r sqrt(1 - (α·n)^2)``. Each arc is sampled, then
+    the best sample's bracket is polished by golden-section search (robust to the |α·n| kink, whose
+    own minimum ``a x R_k`` is a separate candidate). Returns the 12 arc directions ``(12, 3)``.
+    """
+    ks, i_s, j_s, si, sj = [], [], [], [], []
+    for k in range(3):
+        for s1, s2 in _EDGE_SIGNS:
+            ks.append(k)
+            i_s.append((k + 1) % 3)
+            j_s.append((k + 2) % 3)
+            si.append(s1)
+            sj.append(s2)
+    i_s, j_s = np.array(i_s), np.array(j_s)
+    si, sj = jnp.asarray(np.array(si), D.dtype), jnp.asarray(np.array(sj), D.dtype)
+    Ri, Rj = R[:, i_s].T, R[:, j_s].T  # (12, 3)
+    # D = c_C - c_B here: h_K(n) = D·n + cylinder part + box part.
+    A = si * (Ri @ D) + e[i_s]
+    B = sj * (Rj @ D) + e[j_s]
+    al1 = si * (Ri @ a)
+    al2 = sj * (Rj @ a)
+
+    def f(phi):
+        c, s = jnp.cos(phi), jnp.sin(phi)
+        an = al1 * c + al2 * s
+        return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+
+    step = (0.5 * jnp.pi) / (_ARC_SAMPLES - 1)
+    grid = jnp.arange(_ARC_SAMPLES, dtype=D.dtype) * step  # (S,)
+    vals = jax.vmap(f)(grid)  # (S, 12)
+    best = jnp.argmin(vals, axis=0)
+    lo = jnp.maximum(grid[best] - step, 0.0)
+    hi = jnp.minimum(grid[best] + step, 0.5 * jnp.pi)
+
+    def body(_, st):
+        lo, hi = st
+        x1 = hi - _GOLDEN * (hi - lo)
+        x2 = lo + _GOLDEN * (hi - lo)
+        left = f(x1) < f(x2)
+        return jnp.where(left, lo, x1), jnp.where(left, x2, hi)
+
+    lo, hi = jax.lax.fori_loop(0, _ARC_ITERS, body, (lo, hi))
+    phi = jax.lax.stop_gradient(0.5 * (lo + hi))  # envelope theorem: no dφ/dinput needed
+    return (si * jnp.cos(phi))[:, None] * Ri + (sj * jnp.sin(phi))[:, None] * Rj
+
+
+def cylinder_box(
+    p0: Array, p1: Array, radius: Array, c: Array, R: Array, e: Array
+) -> tuple[Array, Array, Array]:
+    """Cylinder (A) against box (B): exact signed distance, separated and penetrating.
+
+    ``sd = max`` over candidate directions ``n`` of ``-(h_C(n) + h_B(-n))`` (each a valid lower
+    bound). The candidates are the normals at every kind of boundary piece of the Minkowski difference
+    ``K = C ⊕ (-B)``, so the nearest boundary point's normal, the minimiser, is always among them:
+
+    * box face against anything (and the cylinder rim against a box face): the box axes ``±R_i``;
+    * cylinder end face against a box vertex or edge: ``±a``;
+    * cylinder side against a box edge: ``±(a x R_k)/|a x R_k|``;
+    * cylinder side against a box vertex: on the circle ``a·n = 0`` the support is ``r + w_s·n``
+      for the vertex with signs ``s``, minimised at ``n = -P_a w_s / |P_a w_s|`` (8 vertices);
+    * rim against a box edge: 1-D minimisation on 12 quarter arcs (:func:`_rim_edge_arcs`);
+    * separated only, rim against a box vertex (an edge of K): the closest rim point ``x`` to the
+      vertex ``v`` in closed form, ``n = (v - x)/|v - x|`` (2 rims x 8 vertices).
+
+    The witness returned is the cylinder's support point along ``n`` (the contact point when it is
+    unique; ``closest_points`` refines it).
+    """
+    axis = p1 - p0
+    length = safe_norm(axis)
+    a = safe_normalize(axis, R[:, 2])
+    hl = 0.5 * length
+    r = radius
+    cc = 0.5 * (p0 + p1)
+    D = c - cc  # centre offset, from the cylinder (A) to the box (B)
+
+    # Symmetric candidates (both signs of the axis are tried; the better one is kept).
+    U = jnp.concatenate(
+        [R.T, a[None, :], _unit_rows(jnp.cross(jnp.broadcast_to(a, (3, 3)), R.T), R.T)]
+    )
+    sym = jax.vmap(lambda u: _cyl_sym(a, hl, r, u) + _box_sym(R, e, u))(U)
+    v_sym, n_sym = _sat_best(D, U, sym)
+
+    # Directed candidates: side–vertex, rim–edge arcs, rim–vertex.
+    Pa = jnp.eye(3, dtype=a.dtype) - jnp.outer(a, a)
+    w = (
+        -D[None, :] + (jnp.asarray(_VERTEX_SIGNS, e.dtype) * e[None, :]) @ R.T
+    )  # (8, 3): c_C - c_B + R (s * e)
+    n_side = _unit_rows(-(w @ Pa), jnp.broadcast_to(n_sym, (8, 3)))
+    n_arc = _rim_edge_arcs(-D, a, hl, r, R, e)
+    verts = _box_vertices(c, R, e)  # (8, 3)
+    rims = jnp.stack([cc - hl * a, cc + hl * a])  # (2, 3)
+    rel = jnp.concatenate([verts - rims[0][None, :], verts - rims[1][None, :]])  # (16, 3)
+    radial = _unit_rows(rel @ Pa, jnp.broadcast_to(n_sym, (16, 3)))
+    x_rim = jnp.repeat(rims, 8, axis=0) + r * radial
+    n_rimv = _unit_rows(verts[jnp.tile(jnp.arange(8), 2)] - x_rim, jnp.broadcast_to(n_sym, (16, 3)))
+    N = jnp.concatenate([n_side, n_arc, n_rimv])
+    vals = N @ D - jax.vmap(lambda u: _cyl_sym(a, hl, r, u) + _box_sym(R, e, u))(N)
+    k = jnp.argmax(vals)
+    better = vals[k] > v_sym
+    sd = jnp.where(better, vals[k], v_sym)
+    n = jnp.where(better, N[k], n_sym)
+
+    # The cylinder's support point along n: end-face centre side, then out to the rim.
+    an = jnp.dot(a, n)
+    x = cc + hl * jnp.sign(an) * a + r * safe_normalize(n - an * a, jnp.zeros_like(n))
+    return sd, n, x

@@ -57,6 +57,7 @@ def _kernels() -> dict[tuple[str, str], tuple[Kernel, bool]]:
         ("sphere", "box"): (_box.sphere_box, True),
         ("capsule", "box"): (_box.capsule_box, True),
         ("box", "box"): (_box.box_box, True),
+        ("cylinder", "box"): (_box.cylinder_box, False),
     }
     try:
         from jaxcollide.geometry import cylinder as _cyl
@@ -69,8 +70,6 @@ def _kernels() -> dict[tuple[str, str], tuple[Kernel, bool]]:
     ):
         if hasattr(_cyl, name):
             table[pair] = (_with_witness(getattr(_cyl, name)), False)
-    if hasattr(_box, "cylinder_box"):
-        table[("cylinder", "box")] = (_box.cylinder_box, False)
     return table
 
 
@@ -123,16 +122,46 @@ def _project(kind: str, fields: list[Array], x: Array) -> Array:
     return p0 + jnp.clip(t, 0.0, length) * a + w
 
 
-def _refine_witness(ka, fa, kb, fb, sd, n, p_a, iters: int = 16) -> Array:
-    """A point of A that, moved by ``sd * n``, lies on B: alternating exact projections onto A and
-    onto B shifted by ``-sd * n`` (which touches A). Starts from the kernel's witness when it has one,
-    else from the midpoint of the two centres' projections."""
+def _face_project(kind: str, fields: list[Array], n: Array, x: Array, tol: float) -> Array:
+    """Project ``x`` onto the support face of a shape along unit ``n`` (the points maximising
+    ``n·x``), treating directions within ``tol`` of perpendicular to an axis as exactly so: a box
+    face, edge or vertex; a cylinder end disc, side segment or rim point; a capsule's segment or end
+    point pushed out by ``r n``. The result always lies in the shape."""
+    if kind == "sphere":
+        return fields[0] + fields[1] * n
+    if kind == "box":
+        c, R, e = fields
+        rn = n @ R
+        q = jnp.clip((x - c) @ R, -e, e)
+        return c + R @ jnp.where(jnp.abs(rn) > tol, e * jnp.sign(rn), q)
+    p0, p1, r = fields
+    d = p1 - p0
+    hl = 0.5 * _prim.safe_norm(d)
+    a = _prim.safe_normalize(d, jnp.array([0.0, 0.0, 1.0], x.dtype))
+    m = 0.5 * (p0 + p1)
+    an = jnp.dot(a, n)
+    t = jnp.where(jnp.abs(an) > tol, hl * jnp.sign(an), jnp.clip(jnp.dot(x - m, a), -hl, hl))
+    if kind == "capsule":
+        return m + t * a + r * n
+    pn = n - an * a
+    w = (x - m) - jnp.dot(x - m, a) * a
+    disc = w * jnp.minimum(1.0, _prim.safe_div(r, _prim.safe_norm(w), 1.0))
+    ring = r * _prim.safe_normalize(pn, jnp.zeros_like(pn))
+    return m + t * a + jnp.where(_prim.safe_norm(pn) > tol, ring, disc)
+
+
+def _refine_witness(ka, fa, kb, fb, sd, n, p_a, iters: int = 8) -> Array:
+    """A point of A that, moved by ``sd * n``, lies on B. Both lie on their shape's support face
+    (A along ``n``, B along ``-n``); after translating B by ``-sd * n`` the two faces are coplanar
+    and overlap, and alternating projections between them (a vertex, segment, disc or rectangle
+    each) find a common point. The result is always a point of A."""
+    tol = 1e-7 if n.dtype == jnp.float64 else 1e-4
     shift = sd * n
-    start = 0.5 * (_project(ka, fa, _centre(kb, fb) - shift) + _centre(ka, fa))
-    z = jnp.where(jnp.all(jnp.isfinite(p_a)), p_a, start)
+    z = _face_project(ka, fa, n, jnp.where(jnp.all(jnp.isfinite(p_a)), p_a, _centre(ka, fa)), tol)
 
     def body(_, z):
-        return _project(ka, fa, _project(kb, fb, z + shift) - shift)
+        y = _face_project(kb, fb, -n, z + shift, tol) - shift
+        return _face_project(ka, fa, n, y, tol)
 
     return jax.lax.fori_loop(0, iters, body, z)
 

@@ -1,0 +1,331 @@
+"""Box pair kernels (sphere–box, capsule–box, box–box, cylinder–box) through the public API.
+
+Three independent checks: hand-constructed contacts whose signed distance is known by construction
+(face–face, edge–edge, vertex–face, end face–face, side–edge, rim–face, concentric deep penetration,
+exact touching; many random instances each), the support-function oracle of tests/reference (float64,
+random separated and penetrating pairs), and float32 against float64.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcollide as jc
+from tests.reference.support import reference_signed_distance
+
+TOL64_SEP, TOL64_PEN, TOL32 = 1e-7, 1e-6, 1e-4
+N = 24  # random instances per constructed case
+
+
+def _rot(rng):
+    q = rng.normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _perp(n, rng):
+    """A random unit vector perpendicular to n."""
+    return _unit(np.cross(n, rng.normal(size=3)))
+
+
+def _frame_with(n, u):
+    """Rotation whose columns are u, and two unit vectors splitting the edge normal cone about n:
+    the edge of a box with these axes that is parallel to u and has local signs (-, -) on the other
+    two axes has -n strictly inside its normal cone."""
+    g = 0.25 * np.pi
+    c1 = np.cos(g) * n + np.sin(g) * np.cross(n, u)
+    return np.stack([u, c1, np.cross(u, c1)], axis=1)  # right-handed; -n.c1 < 0, -n.c2 < 0
+
+
+def _sd(a, b):
+    return np.asarray(_jit_sd(a, b), dtype=np.float64)
+
+
+_jit_sd = jax.jit(jc.signed_distance)
+
+
+def _stack(shapes):
+    return jax.tree.map(lambda *x: jnp.stack(x), *shapes)
+
+
+def _gaps(rng, n=N):
+    g = rng.uniform(-0.004, 0.3, n)
+    g[:4] = 0.0  # exact touching
+    return g
+
+
+# --------------------------------------------------------------------------------------------------
+# hand-constructed contacts, float64
+
+
+def _face_face(rng, g):
+    ea = rng.uniform(0.05, 0.5, 3)
+    eb = rng.uniform(0.02, 0.5, 3)
+    Rb = np.eye(3)
+    th = rng.uniform(0, 2 * np.pi)
+    Rb[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+    xy = rng.uniform(-0.9, 0.9, 2) * ea[:2]
+    cb = np.array([*xy, ea[2] + g + eb[2]])
+    return (np.zeros(3), np.eye(3), ea), (cb, Rb, eb)
+
+
+def _vertex_face(rng, g):
+    ea = rng.uniform(0.05, 0.5, 3)
+    eb = rng.uniform(0.02, 0.5, 3)
+    Rb = _rot(rng)
+    signs = np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
+    verts = (signs * eb) @ Rb.T
+    low = verts[np.argmin(verts[:, 2])]
+    target = np.array([*(rng.uniform(-0.9, 0.9, 2) * ea[:2]), ea[2] + g])
+    return (np.zeros(3), np.eye(3), ea), (target - low, Rb, eb)
+
+
+def _edge_edge(rng, g):
+    ea = rng.uniform(0.05, 0.5, 3)
+    eb = rng.uniform(0.02, 0.5, 3)
+    beta = rng.uniform(0.2, np.pi / 2 - 0.2)
+    n = np.array([0.0, np.cos(beta), np.sin(beta)])  # inside the normal cone of A's (+y,+z) edge
+    P = np.array([rng.uniform(-0.9, 0.9) * ea[0], ea[1], ea[2]])
+    u = _perp(n, rng)
+    Rb = _frame_with(n, u)
+    # B's edge along u with local signs (-, -) on its other two axes is its support set along -n.
+    cb = P + g * n + eb[1] * Rb[:, 1] + eb[2] * Rb[:, 2]
+    return (np.zeros(3), np.eye(3), ea), (cb, Rb, eb)
+
+
+def _global(rng, box_a, box_b):
+    """The same random rigid motion applied to both boxes (so no case is axis-aligned)."""
+    R, t = _rot(rng), rng.normal(size=3)
+    return [(R @ c + t, R @ Rr, e) for c, Rr, e in (box_a, box_b)]
+
+
+@pytest.mark.parametrize("case", [_face_face, _vertex_face, _edge_edge])
+def test_box_box_constructed(case, x64):
+    rng = np.random.default_rng(hash(case.__name__) % 2**32)
+    g = _gaps(rng)
+    if case is _vertex_face or case is _edge_edge:
+        g = np.abs(g)  # constructed distance holds for separated/touching pairs only
+    pairs = [_global(rng, *case(rng, gi)) for gi in g]
+    A = jc.Box(*[np.stack([p[0][i] for p in pairs]) for i in range(3)])
+    B = jc.Box(*[np.stack([p[1][i] for p in pairs]) for i in range(3)])
+    np.testing.assert_allclose(_sd(A, B), g, atol=TOL64_SEP, rtol=0)
+    np.testing.assert_allclose(_sd(B, A), g, atol=TOL64_SEP, rtol=0)
+
+
+def _cylinder_pose(rng):
+    a = _unit(rng.normal(size=3))
+    L = rng.uniform(0.05, 3.0)
+    r = rng.uniform(0.02, 0.5)
+    c = rng.normal(size=3)
+    return c, a, L, r
+
+
+def _end_face(rng, g):
+    c, a, L, r = _cylinder_pose(rng)
+    e = rng.uniform(0.02, 0.5, 3)
+    Rb = _frame_with(-a, _perp(a, rng))
+    Rb = np.stack([Rb[:, 0], np.cross(a, Rb[:, 0]), a], axis=1)  # local z along the axis
+    off = rng.uniform(-0.9, 0.9) * e[0] * Rb[:, 0] + rng.uniform(-0.9, 0.9) * e[1] * Rb[:, 1]
+    cb = c + 0.5 * L * a + g * a + e[2] * a + off
+    return (c - 0.5 * L * a, c + 0.5 * L * a, r), (cb, Rb, e)
+
+
+def _side_edge(rng, g):
+    c, a, L, r = _cylinder_pose(rng)
+    e = rng.uniform(0.02, 0.5, 3)
+    n = _perp(a, rng)
+    u = _unit(np.cross(n, rng.normal(size=3)))
+    Rb = _frame_with(n, u)
+    M = c + rng.uniform(-0.9, 0.9) * 0.5 * L * a + (r + g) * n
+    cb = M + e[1] * Rb[:, 1] + e[2] * Rb[:, 2]
+    return (c - 0.5 * L * a, c + 0.5 * L * a, r), (cb, Rb, e)
+
+
+def _rim_face(rng, g):
+    c, a, L, r = _cylinder_pose(rng)
+    e = rng.uniform(0.02, 0.5, 3)
+    n = _unit(_perp(a, rng) + rng.uniform(0.2, 3.0) * rng.choice([-1, 1]) * a)
+    an = a @ n
+    X = c + 0.5 * L * np.sign(an) * a + r * _unit(n - an * a)  # the unique support point along n
+    u = _perp(n, rng)
+    Rb = np.stack([u, np.cross(n, u), n], axis=1)
+    off = rng.uniform(-0.9, 0.9) * e[0] * u + rng.uniform(-0.9, 0.9) * e[1] * Rb[:, 1]
+    cb = X + (g + e[2]) * n + off
+    return (c - 0.5 * L * a, c + 0.5 * L * a, r), (cb, Rb, e)
+
+
+@pytest.mark.parametrize("case", [_end_face, _side_edge, _rim_face])
+def test_cylinder_box_constructed(case, x64):
+    rng = np.random.default_rng(hash(case.__name__) % 2**32)
+    g = _gaps(rng)
+    if case is _side_edge:
+        g = np.abs(g)
+    pairs = [case(rng, gi) for gi in g]
+    C = jc.Cylinder(*[np.stack([p[0][i] for p in pairs]) for i in range(3)])
+    B = jc.Box(*[np.stack([p[1][i] for p in pairs]) for i in range(3)])
+    np.testing.assert_allclose(_sd(C, B), g, atol=TOL64_SEP, rtol=0)
+    np.testing.assert_allclose(_sd(B, C), g, atol=TOL64_SEP, rtol=0)
+
+
+def test_concentric_deep_penetration(x64):
+    """A shape centred in a box along its local z axis: the depth is the cheapest of the three axis
+    escapes (shown on paper: h_K(n) >= min over the axes for every unit n)."""
+    rng = np.random.default_rng(7)
+    R = np.stack([_rot(rng) for _ in range(N)])
+    c = rng.normal(size=(N, 3))
+    e = rng.uniform(0.02, 0.5, (N, 3))
+    hl = rng.uniform(0.025, 1.5, N)
+    r = rng.uniform(0.02, 0.5, N)
+    z = R[:, :, 2]
+    box = jc.Box(c, R, e)
+    p0, p1 = c - hl[:, None] * z, c + hl[:, None] * z
+    escape_xy = np.minimum(e[:, 0], e[:, 1]) + r
+    want_cyl = -np.minimum(escape_xy, e[:, 2] + hl)
+    want_cap = -np.minimum(escape_xy, e[:, 2] + hl + r)
+    e2 = rng.uniform(0.02, 0.5, (N, 3))
+    want_box = -np.min(e + e2, axis=1)
+    for a, b, want in [
+        (jc.Cylinder(p0, p1, r), box, want_cyl),
+        (jc.Capsule(p0, p1, r), box, want_cap),
+        (jc.Sphere(c, r), box, -(np.min(e, axis=1) + r)),
+        (jc.Box(c, R, e2), box, want_box),
+    ]:
+        np.testing.assert_allclose(_sd(a, b), want, atol=TOL64_PEN, rtol=0)
+        np.testing.assert_allclose(_sd(b, a), want, atol=TOL64_PEN, rtol=0)
+
+
+# --------------------------------------------------------------------------------------------------
+# against the support-function oracle (float64), random separated and penetrating pairs
+
+
+def _random_shape(kind, rng, centre):
+    if kind == "sphere":
+        return jc.Sphere(centre, rng.uniform(0.02, 0.5))
+    if kind == "box":
+        return jc.Box(centre, _rot(rng), rng.uniform(0.02, 0.5, 3))
+    a = _unit(rng.normal(size=3))
+    L = rng.uniform(0.05, 3.0)
+    cls = jc.Capsule if kind == "capsule" else jc.Cylinder
+    return cls(centre - 0.5 * L * a, centre + 0.5 * L * a, rng.uniform(0.02, 0.5))
+
+
+ORACLE_COUNTS = {"sphere": 4, "capsule": 6, "box": 6, "cylinder": 8}
+
+
+@pytest.mark.parametrize("kind", ["sphere", "capsule", "box", "cylinder"])
+def test_box_pairs_vs_oracle(kind, x64):
+    rng = np.random.default_rng({"sphere": 1, "capsule": 2, "box": 3, "cylinder": 4}[kind])
+    m = ORACLE_COUNTS[kind]
+    # Half near contact or penetrating (centres close), half well separated.
+    scale = np.where(np.arange(m) < m // 2, 0.3, 1.2)
+    A = [_random_shape(kind, rng, np.zeros(3)) for _ in range(m)]
+    B = [_random_shape("box", rng, rng.normal(size=3) * s) for s in scale]
+    got = _sd(_stack(A), _stack(B))
+    got_swapped = _sd(_stack(B), _stack(A))
+    want = np.array(
+        [reference_signed_distance(a, b, samples=2000) for a, b in zip(A, B, strict=True)]
+    )
+    assert (want < 0).sum() >= 2 and (want > 0).sum() >= 2, "both regimes must be exercised"
+    tol = np.where(want > 0, TOL64_SEP, TOL64_PEN)
+    assert np.all(np.abs(got - want) <= tol), np.abs(got - want).max()
+    np.testing.assert_allclose(got, got_swapped, rtol=0, atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------------
+# float32, gradients, witnesses
+
+
+def _random_batch(kind, rng, n, spread):
+    shapes = [_random_shape(kind, rng, rng.normal(size=3) * spread) for _ in range(n)]
+    return jax.tree.map(lambda *x: np.stack(x), *shapes)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "capsule", "box", "cylinder"])
+def test_float32_matches_float64(kind, x64):
+    """float32 inputs compute in float32 (also with x64 on) and stay within 1e-4 m of float64."""
+    rng = np.random.default_rng(11)
+    A = _random_batch(kind, rng, 64, 0.4)
+    B = _random_batch("box", rng, 64, 0.4)
+    f64 = _sd(A, B)
+    to32 = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), t)  # noqa: E731
+    out32 = _jit_sd(to32(A), to32(B))
+    assert out32.dtype == jnp.float32
+    assert np.abs(np.asarray(out32, np.float64) - f64).max() <= TOL32
+    assert (f64 < 0).any() and (f64 > 0).any()
+
+
+def _grad_sd(a, b):
+    return jax.grad(jc.signed_distance, argnums=(0, 1))(a, b)
+
+
+_jit_grad = jax.jit(jax.vmap(_grad_sd))
+
+
+def _finite_tree(t):
+    return all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(t))
+
+
+def test_gradients_finite_at_degenerate_contacts():
+    """Coincident boxes, axes parallel to box axes, exact touching, a sphere centre exactly on a
+    face or at the centre, a capsule along a box edge or through the centre."""
+    I = np.eye(3)
+    e = np.array([0.2, 0.3, 0.4])
+    box = jc.Box(np.zeros(3), I, e)
+    cases = [
+        (jc.Box(np.zeros(3), I, e), box),  # coincident
+        (jc.Box([0.0, 0.0, 0.8], I, e), box),  # face-face touching, all axes parallel
+        (jc.Box([0.4, 0.6, 0.8], I, e), box),  # vertex-vertex touching
+        (jc.Sphere([0.0, 0.0, 0.4], 0.1), box),  # centre on a face
+        (jc.Sphere([0.0, 0.0, 0.0], 0.1), box),  # centre at the centre
+        (jc.Sphere([0.2, 0.3, 0.5], 0.1), box),  # touching a vertex region
+        (jc.Capsule([0.2, 0.3, -0.4], [0.2, 0.3, 0.4], 0.1), box),  # along an edge
+        (jc.Capsule([0.0, 0.0, -1.0], [0.0, 0.0, 1.0], 0.1), box),  # through the centre
+        (jc.Capsule([-1.0, 0.0, 0.5], [1.0, 0.0, 0.5], 0.1), box),  # touching a face, parallel
+        (jc.Cylinder([0.0, 0.0, -0.1], [0.0, 0.0, 0.1], 0.1), box),  # concentric, coaxial
+        (jc.Cylinder([0.0, 0.0, 0.4], [0.0, 0.0, 1.0], 0.1), box),  # end face on a face
+        (jc.Cylinder([-1.0, 0.0, 0.5], [1.0, 0.0, 0.5], 0.1), box),  # side touching a face
+        (jc.Cylinder([0.3, 0.4, -1.0], [0.3, 0.4, 1.0], 0.1), box),  # side along an edge
+    ]
+    for a, b in cases:
+        ga, gb = _grad_sd(a, b)
+        assert _finite_tree(ga) and _finite_tree(gb), (a, b)
+        ga, gb = _grad_sd(b, a)
+        assert _finite_tree(ga) and _finite_tree(gb), (a, b)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "capsule", "box", "cylinder"])
+def test_gradients_match_finite_differences(kind, x64):
+    rng = np.random.default_rng(21)
+    n = 16
+    A = _random_batch(kind, rng, n, 0.5)
+    B = _random_batch("box", rng, n, 0.5)
+    ga, gb = _jit_grad(A, B)
+    la, lb = jax.tree.leaves(A), jax.tree.leaves(B)
+    da = [rng.normal(size=x.shape) for x in la]
+    db = [rng.normal(size=x.shape) for x in lb]
+    dA = jax.tree.unflatten(jax.tree.structure(A), da)
+    dB = jax.tree.unflatten(jax.tree.structure(B), db)
+    h = 1e-6
+
+    def moved(t, d, s):
+        return jax.tree.map(lambda x, y: x + s * y, t, d)
+
+    fd = (_sd(moved(A, dA, h), moved(B, dB, h)) - _sd(moved(A, dA, -h), moved(B, dB, -h))) / (2 * h)
+    ad = sum(
+        np.sum(np.asarray(g) * d, axis=tuple(range(1, np.ndim(d))))
+        for g, d in zip(jax.tree.leaves(ga) + jax.tree.leaves(gb), da + db, strict=True)
+    )
+    np.testing.assert_allclose(ad, fd, rtol=1e-4, atol=1e-6)
