@@ -228,3 +228,85 @@ def test_bad_input(tmp_path, arm):
         collision_matrix(arm, n_samples=10, clearance=0.0, always_fraction=1.5)
     with pytest.raises(ValueError, match="n_samples"):
         collision_matrix(arm, n_samples=0, clearance=0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# The paper's arm (flat-capped cylinders: the conservative capsule-bounds method)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    from jaxcollide.model_file import load_robot
+
+    return load_robot("paper")
+
+
+@pytest.fixture(scope="module")
+def paper_acm(paper):
+    return collision_matrix(paper, n_samples=4096, seed=1, n_seeds=8, steps=60, chunk=4096)
+
+
+def test_paper_classes(paper, paper_acm):
+    m = paper_acm
+    assert m.method == "bounds"  # auto: the arm is made of cylinders
+    adjacent = {frozenset(p) for p, why in paper.excluded.items() if why == "adjacent"}
+    assert {frozenset(p) for p in m.pair_names if m.reason_of(*p) == "Adjacent"} == adjacent
+    ev = np.array([r != "Adjacent" for r in m.reason])
+    assert np.all(m.fraction[ev] <= m.fraction_hi[ev])
+    # Fig. 10's pair comes within ~0.16 m, inside the default clearance: it must stay checked.
+    assert m.clearance > 0.2
+    assert m.reason_of("L6", "L8") == "Checked"
+    assert m.min_distance[m.index("L6", "L8")] < m.clearance
+    for k, r in enumerate(m.reason):
+        if r == "Never":  # never within the clearance, by sampling and by the search
+            assert m.min_distance[k] >= m.clearance and m.adversarial_min[k] >= m.clearance
+    # The model's own exclusions (constant-distance pairs) are classified, not assumed.
+    for a, b in [p for p, why in paper.excluded.items() if why == "model"]:
+        assert m.reason_of(a, b) in ("Never", "Checked", "Always", "Default")
+
+
+def test_paper_bounds_sandwich_the_exact_distance(paper):
+    """Outer capsules <= exact (reference oracle) <= inner shapes, on the real cylinders."""
+    from reference.support import reference_signed_distance
+
+    from jaxcollide.check import pair_distances
+    from jaxcollide.collision_matrix import all_pairs_robot, bound_robots
+
+    full = all_pairs_robot(paper)
+    lower, upper = bound_robots(full, "bounds")
+    q = np.radians([[89.0, -74, 180, 180, 34, -73, 153], [-97.0, -11, -137, 91, 9, 6, 20]])
+    lo = np.asarray(pair_distances(lower, q))
+    hi = np.asarray(pair_distances(upper, q))
+    shapes = full.world_shapes(q)
+    for pair in [("L6", "L8"), ("L0", "L4"), ("L5", "L8")]:
+        k = full.pair_names.index(pair)
+        ia, ib = (full.body_index(n) for n in pair)
+        for c in range(len(q)):
+            exact = min(
+                reference_signed_distance(
+                    jax_tree_index(sa, c), jax_tree_index(sb, c), samples=1500, seeds=3
+                )
+                for sa in shapes[ia]
+                for sb in shapes[ib]
+            )
+            assert lo[c, k] <= exact + 1e-5 <= hi[c, k] + 2e-5, (pair, c, lo[c, k], exact, hi[c, k])
+
+
+def jax_tree_index(shape, c):
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[c], shape)
+
+
+def test_paper_never_with_small_clearance(paper):
+    # At a 5 cm clearance some pairs are Never; each survived the adversarial search on the
+    # lower bound, which may not go below the bound's own sampled minimum.
+    m = collision_matrix(paper, n_samples=4096, seed=1, clearance=0.05, n_seeds=8, steps=60,
+                         chunk=4096)  # fmt: skip
+    never = [k for k, r in enumerate(m.reason) if r == "Never"]
+    assert never
+    for k in never:
+        assert m.adversarial_min[k] >= 0.05
+        assert (
+            m.adversarial_min[k] <= m.min_distance[k] + 1e-4
+        )  # the search starts at the best sample
