@@ -30,6 +30,7 @@ _COMMAND_MODULES: list[str] = [
     "jaxcollide.urdf",
     "jaxcollide.collision_matrix",
     "jaxcollide.maps",
+    "planners.cli",
 ]
 
 # Options whose value is a comma-separated list that may start with a minus sign ("-49,-13,...").
