@@ -1,0 +1,299 @@
+"""Batched checking: the paper's figures against the independent oracle, the fast exact minimum against
+the full report, NaN fail-safe, base pose, gradients, chunking and recompilation.
+
+Run as a script to print the per-figure table of docs/paper_arm.md:
+``.venv/bin/python tests/test_check.py``.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from reference.support import RefShape, reference_signed_distance
+
+import jaxcollide as jc
+from jaxcollide import check
+from jaxcollide.kinematics import from_dh
+from jaxcollide.robot import WORLD, Body, Robot
+
+# The paper's figure configurations (degrees) and the pair each figure says is closest.
+FIGURES = {
+    10: ([89, -74, 180, 180, 34, -73, 153], ("L6", "L8")),
+    11: ([-49, -13, 69, 180, -15, -174, -180], ("L5", "L8")),
+    12: ([-17, 51, -29, 169, 9, 6, 0], ("L0", "L8")),
+    13: ([-97, -11, -137, 91, 9, 6, 20], ("L0", "L4")),
+}
+REPRODUCED = (10, 13)
+
+# --- an independent model of the paper arm: textbook DH products and hand-placed cylinders ----
+D = [0.6, 0.5, 0.5, 0.1, 0.5, 0.5, 0.6]
+A = [0.0, 0.0, 5.0, 5.0, 0.0, 0.0, 0.0]
+ALPHA = np.radians([90, 90, 0, 0, -90, 90, 0])
+OFFSET = np.radians([-90, 0, 0, -90, -90, -90, 0])
+
+
+def _dh(theta, d, a, alpha):
+    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    return np.array(
+        [
+            [ct, -st * ca, st * sa, a * ct],
+            [st, ct * ca, -ct * sa, a * st],
+            [0, sa, ca, d],
+            [0, 0, 0, 1],
+        ]
+    )
+
+
+def independent_cylinders(q):
+    """Body name -> world cylinders of the reconstruction (docs/paper_arm.md), from O_i and z_i."""
+    T = [np.eye(4)]
+    for i in range(7):
+        T.append(T[-1] @ _dh(q[i] + OFFSET[i], D[i], A[i], ALPHA[i]))
+    O = [t[:3, 3] for t in T]
+    z = [t[:3, 2] for t in T]
+
+    def cyl(p0, p1, r):
+        return RefShape("cylinder", p0=p0, p1=p1, radius=r)
+
+    J = [None] + [cyl(O[i - 1], O[i - 1] + D[i - 1] * z[i - 1], 0.2) for i in range(1, 8)]
+    return {
+        "L0": [cyl(O[0] - 1.0 * z[0], O[0], 0.3)],
+        "L1": [J[1]],
+        "L2": [J[2]],
+        "L3": [J[3]],
+        "L4": [cyl(O[2] + D[2] * z[2], O[3], 0.15), J[4]],
+        "L5": [cyl(O[3] + D[3] * z[3], O[4], 0.15)],
+        "L6": [J[5], J[6]],
+        "L7": [J[7]],
+        "L8": [cyl(O[7], O[7] + 0.6 * z[7], 0.2)],
+    }
+
+
+def oracle_pair(q, a, b):
+    bodies = independent_cylinders(q)
+    return min(reference_signed_distance(x, y) for x in bodies[a] for y in bodies[b])
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return jc.load_robot("paper")
+
+
+@pytest.fixture(scope="module")
+def figures(paper):
+    qs = np.radians(np.array([v[0] for v in FIGURES.values()], np.float64)).astype(np.float32)
+    return qs, jc.self_collision(paper, qs)
+
+
+def test_paper_figures_against_oracle(paper, figures):
+    qs, rep = figures
+    assert rep.distances.shape == (4, 25) and rep.distances.dtype == jnp.float32
+    names = rep.closest_names()
+    for k, (fig, (_, paper_pair)) in enumerate(FIGURES.items()):
+        q64 = qs[k].astype(np.float64)
+        closest = tuple(names[k])
+        d_ours = float(rep.min_distance[k])
+        d_ref = oracle_pair(q64, *closest)
+        # float32 floor 1e-4 m, and never a clearance above the truth by more than that
+        assert abs(d_ours - d_ref) <= 1e-4, (fig, closest, d_ours, d_ref)
+        # the paper's pair: its distance from the report against the oracle too
+        d_pp = float(rep.distances[k, paper.pair_index(*paper_pair)])
+        assert abs(d_pp - oracle_pair(q64, *paper_pair)) <= 1e-4
+        if fig in REPRODUCED:
+            assert closest == paper_pair, fig
+        else:
+            assert closest != paper_pair, f"Fig {fig} now reproduces: update docs/paper_arm.md"
+    # the values the docs quote (Fig 10 ≈ 0.159 m, Fig 13 ≈ 0.042 m), checked by the oracle above
+    assert abs(float(rep.min_distance[0]) - 0.1585) < 5e-4
+    assert abs(float(rep.min_distance[3]) - 0.0423) < 5e-4
+    assert not np.any(np.asarray(rep.in_collision))
+    np.testing.assert_array_equal(rep.closest_pair, np.argmin(rep.distances, axis=-1))
+
+
+def test_fast_min_equals_report_on_paper(paper, figures):
+    qs, rep = figures
+    np.testing.assert_allclose(jc.min_distance(paper, qs), rep.min_distance, atol=2e-6)
+    # random configurations, some in collision: the lower-bound driven minimum is the exact one
+    rng = np.random.default_rng(0)
+    qr = rng.uniform(-math.pi, math.pi, size=(4, 7)).astype(np.float32)
+    full = jc.self_collision(paper, qr)
+    np.testing.assert_allclose(jc.min_distance(paper, qr), full.min_distance, atol=2e-6)
+
+
+# --- a cheap synthetic robot (capsules and spheres: closed-form kernels, fast compiles) ---------
+
+
+@pytest.fixture(scope="module")
+def snake():
+    rows = [(0.1, 0.6, 0.0), (0.0, 0.6, math.pi / 2), (0.0, 0.6, 0.0), (0.0, 0.5, -math.pi / 2)]
+    kin = from_dh(rows, lower=[-3] * 4, upper=[3] * 4, velocity=[1] * 4)
+    bodies = [Body("base", "O0", jc.Sphere([0, 0, 0], 0.15))]
+    for i in range(1, 5):
+        length = rows[i - 1][1]
+        bodies.append(Body(f"link{i}", f"O{i}", jc.Capsule([-length, 0, 0], [0, 0, 0], 0.05)))
+    bodies.append(Body("tip", "O4", jc.Sphere([0.1, 0, 0], 0.06)))
+    bodies.append(Body("ball", WORLD, jc.Sphere([0.8, 0.3, 0.2], 0.1)))
+    return Robot(kin, bodies, name="snake")
+
+
+def _brute_min(robot, q, base_pose=None):
+    """Min over every checked pair by calling signed_distance on each shape pair directly."""
+    ws = robot.world_shapes(q, base_pose)
+    out = []
+    for i, j in robot.pairs:
+        out.append(jnp.min(jnp.stack([jc.signed_distance(a, b) for a in ws[i] for b in ws[j]]), 0))
+    return jnp.min(jnp.stack(out, -1), -1)
+
+
+B = 256  # one batch size for the synthetic robot's tests: each jitted function compiles once
+
+
+@pytest.fixture(scope="module")
+def snake_qs():
+    return np.random.default_rng(1).uniform(-3, 3, size=(B, 4)).astype(np.float32)
+
+
+def test_snake_report_and_fast_min(snake, snake_qs):
+    rep = jc.self_collision(snake, snake_qs)
+    assert rep.distances.shape == (B, len(snake.pairs))
+    np.testing.assert_allclose(rep.min_distance, _brute_min(snake, snake_qs), atol=1e-6)
+    fast = jc.min_distance(snake, snake_qs)
+    np.testing.assert_allclose(fast, rep.min_distance, atol=1e-6)
+    assert np.any(rep.in_collision) and not np.all(rep.in_collision)
+    np.testing.assert_array_equal(rep.in_collision, ~(np.asarray(rep.min_distance) > 0))
+
+
+def test_nan_is_fail_safe(snake, snake_qs):
+    qs = snake_qs.copy()
+    qs[1, 2] = np.nan
+    rep = jc.self_collision(snake, qs)
+    dmin = np.asarray(rep.min_distance)
+    assert np.isnan(dmin[1]) and bool(rep.in_collision[1])
+    assert np.isnan(np.asarray(rep.distances[1])).any()
+    assert np.all(np.isfinite(np.delete(dmin, 1)))
+    md = np.asarray(jc.min_distance(snake, qs))
+    assert np.isnan(md[1]) and np.all(np.isfinite(np.delete(md, 1)))
+
+
+def _poses(n):
+    """Alternating identity and a fixed non-trivial base pose, (n, 7)."""
+    pose = np.array([0.5, -0.2, 0.1, math.cos(0.4), 0, 0, math.sin(0.4)], np.float32)
+    out = np.tile(np.array([0, 0, 0, 1, 0, 0, 0], np.float32), (n, 1))
+    out[1::2] = pose
+    return out
+
+
+def test_base_pose_moves_only_against_world(snake, snake_qs):
+    poses = _poses(B)
+    rep = jc.self_collision(snake, snake_qs, poses)
+    d = np.asarray(rep.distances)
+    d0 = np.asarray(jc.self_collision(snake, snake_qs).distances)
+    world = np.array(["ball" in p for p in snake.pair_names])
+    np.testing.assert_allclose(d[0::2], d0[0::2], atol=1e-6)  # identity pose
+    np.testing.assert_allclose(d[1::2][:, ~world], d0[1::2][:, ~world], atol=2e-5)
+    assert np.abs(d[1::2][:, world] - d0[1::2][:, world]).max() > 0.05
+    np.testing.assert_allclose(jc.min_distance(snake, snake_qs, poses), rep.min_distance, atol=1e-6)
+    # batch axes of q and base pose broadcast: (3, 2, dof) with (2, 7)
+    Ts = snake.fk(np.zeros((3, 2, 4), np.float32), poses[:2])
+    assert Ts.shape == (3, 2, len(snake.frame_names), 4, 4)
+
+
+def test_gradients_snake(x64, snake):
+    f = lambda q: jc.min_distance(snake, q).sum()  # noqa: E731
+    # folded back on itself (parallel, overlapping links), stretched straight (collinear), random
+    q = np.random.default_rng(3).uniform(-2, 2, size=(6, 4))
+    q[0] = [0.0, 0.0, math.pi, 0.0]
+    q[1] = [0.0, 0.0, 0.0, 0.0]
+    q = jnp.asarray(q)
+    g = jax.grad(f)(q)
+    assert np.all(np.isfinite(g))
+    h = 1e-6
+    fd = np.stack(
+        [(jc.min_distance(snake, q.at[:, i].add(h)) - jc.min_distance(snake, q.at[:, i].add(-h)))
+         / (2 * h) for i in range(4)], -1
+    )  # fmt: skip
+    np.testing.assert_allclose(g[2:], fd[2:], rtol=1e-4, atol=1e-6)  # smooth at the random ones
+
+
+def test_gradients_paper_finite_and_match_fd(x64, paper):
+    q = jnp.asarray(
+        np.stack([np.radians(FIGURES[13][0]), np.zeros(7)])  # Fig 13, and the all-zero pose
+    )
+    f = lambda q: jc.min_distance(paper, q).sum()  # noqa: E731
+    g = jax.grad(f)(q)
+    assert np.all(np.isfinite(g))
+    h = 1e-6
+    fd = np.array([(f(q.at[0, i].add(h)) - f(q.at[0, i].add(-h))) / (2 * h) for i in range(7)])
+    np.testing.assert_allclose(g[0], fd, rtol=1e-4, atol=1e-6)
+
+
+def test_chunked_matches_and_pads(snake, snake_qs):
+    n = B + 44  # two chunks, the second padded with 212 copies of its first row
+    qs = np.concatenate([snake_qs, snake_qs[:44] + 0.25])
+    chunked = np.asarray(jc.min_distance_chunked(snake, qs, chunk=B))
+    assert chunked.shape == (n,)
+    ref = jc.self_collision(snake, np.concatenate([qs[B:], qs[: 2 * B - n]])).min_distance
+    np.testing.assert_allclose(chunked[:B], jc.min_distance(snake, snake_qs), atol=1e-6)
+    np.testing.assert_allclose(chunked[B:], ref[: n - B], atol=1e-6)
+    poses = _poses(n)
+    with_pose = jc.min_distance_chunked(snake, qs, poses, chunk=B)
+    np.testing.assert_allclose(
+        with_pose[:B], jc.min_distance(snake, snake_qs, poses[:B]), atol=1e-6
+    )
+    with pytest.raises(ValueError, match=f"expected one pose or {n} poses"):
+        jc.min_distance_chunked(snake, qs, poses[:5], chunk=B)
+    with pytest.raises(ValueError, match="chunk"):
+        jc.min_distance_chunked(snake, qs, chunk=0)
+
+
+def test_no_recompile_and_report_through_jit(snake, snake_qs):
+    jc.self_collision(snake, snake_qs)
+    n = check._report_jit._cache_size()
+    jc.self_collision(snake, snake_qs + 0.5)
+    jc.min_distance(snake, snake_qs)
+    m = check._min_distance_jit._cache_size()
+    jc.min_distance(snake, snake_qs - 0.5)
+    assert check._report_jit._cache_size() == n and check._min_distance_jit._cache_size() == m
+    rep = jax.jit(lambda q: jc.self_collision(snake, q))(snake_qs)
+    assert isinstance(rep, check.CollisionReport) and rep.pair_names == tuple(snake.pair_names)
+
+
+def test_bad_input(snake):
+    with pytest.raises(ValueError, match=r"q: expected shape \(\.\.\., 4\)"):
+        jc.self_collision(snake, np.zeros(5))
+    with pytest.raises(ValueError, match="unit norm"):
+        jc.min_distance(snake, np.zeros(4), [0, 0, 0, 2.0, 0, 0, 0])
+    with pytest.raises(ValueError, match="robot: expected a Robot"):
+        jc.self_collision("paper", np.zeros(4))
+
+
+def figure_table() -> str:
+    """The per-figure table of docs/paper_arm.md, float64, with the oracle beside our numbers."""
+    jax.config.update("jax_enable_x64", True)
+    robot = jc.load_robot("paper")
+    qs = np.radians(np.array([v[0] for v in FIGURES.values()], np.float64))
+    rep = jc.self_collision(robot, qs)
+    lines = [
+        "| Fig. | q (deg) | closest pair (ours) | distance (m) | oracle (m) | paper's pair | its distance (m) | oracle (m) | reproduced |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for k, (fig, (deg, pp)) in enumerate(FIGURES.items()):
+        c = tuple(rep.closest_names()[k])
+        dpp = float(rep.distances[k, robot.pair_index(*pp)])
+        lines.append(
+            f"| {fig} | {deg} | {c[0]}–{c[1]} | {float(rep.min_distance[k]):.4f} | "
+            f"{oracle_pair(qs[k], *c):.4f} | {pp[0]}–{pp[1]} | {dpp:.4f} | "
+            f"{oracle_pair(qs[k], *pp):.4f} | {'yes' if c == pp else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(figure_table())
