@@ -14,6 +14,7 @@ from jaxcollide.check import (  # noqa: E402
     min_distance_chunked,
     self_collision,
 )
+from jaxcollide.collision_matrix import CollisionMatrix, collision_matrix  # noqa: E402
 from jaxcollide.geometry import (  # noqa: E402
     Box,
     Capsule,
@@ -26,6 +27,7 @@ from jaxcollide.geometry import (  # noqa: E402
     signed_distance,
 )
 from jaxcollide.kinematics import Joint, Kinematics, fk, from_dh  # noqa: E402
+from jaxcollide.maps import joint_slice, load_map, workspace_map  # noqa: E402
 from jaxcollide.model_file import load_robot, save_robot  # noqa: E402
 from jaxcollide.monitor import (  # noqa: E402
     Decision,
@@ -42,6 +44,7 @@ __all__ = [
     "Box",
     "Capsule",
     "ClosestPoints",
+    "CollisionMatrix",
     "CollisionReport",
     "Cylinder",
     "Decision",
@@ -53,9 +56,12 @@ __all__ = [
     "Sphere",
     "__version__",
     "closest_points",
+    "collision_matrix",
     "fk",
     "from_dh",
     "intersects",
+    "joint_slice",
+    "load_map",
     "load_robot",
     "min_distance",
     "min_distance_chunked",
@@ -64,4 +70,5 @@ __all__ = [
     "scalar_threshold",
     "self_collision",
     "signed_distance",
+    "workspace_map",
 ]
