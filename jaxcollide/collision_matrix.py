@@ -228,9 +228,9 @@ class CollisionMatrix:
     fraction: np.ndarray  # fraction of samples certainly in collision (exact: in collision)
     fraction_hi: np.ndarray  # fraction possibly in collision (= fraction when exact)
     within: np.ndarray  # number of samples closer than the clearance
-    min_distance: np.ndarray  # smallest sampled distance
+    min_distance: np.ndarray  # smallest sampled distance (the lower bound if "bounds")
     min_q: np.ndarray  # (M, dof) where it was seen
-    default_distance: np.ndarray  # at the default configuration
+    default_distance: np.ndarray  # at the default configuration (the upper bound if "bounds")
     adversarial_min: np.ndarray  # smallest distance found by the adversarial search
     adversarial_q: np.ndarray  # (M, dof) where
     flagged: list[tuple[str, str]]  # sampling said Never, the search came within the clearance

@@ -226,3 +226,18 @@ def test_cli_bad_arguments(argv, msg, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and msg in err, err
+
+
+def test_cli_acm_writes_srdf(tmp_path, robot_toml, capsys):
+    out = tmp_path / "arm.srdf"
+    rc = main(["acm", "--robot", robot_toml, "--samples", "2000", "--clearance", "0",
+               "--no-adversarial", "--srdf", str(out), "--quiet"])  # fmt: skip
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "hub-knuckle" in text and "Default" in text
+    from jaxcollide.collision_matrix import read_srdf_disabled
+
+    disabled = {frozenset(p[:2]): p[2] for p in read_srdf_disabled(out)}
+    assert disabled[frozenset(("hub", "knuckle"))] == "Default"
+    assert disabled[frozenset(("post", "tip"))] == "Never"
+    assert frozenset(("hub", "upper")) not in disabled  # collides sometimes: checked
