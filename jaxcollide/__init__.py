@@ -36,6 +36,7 @@ from jaxcollide.monitor import (  # noqa: E402
     scalar_threshold,
 )
 from jaxcollide.robot import Body, Robot  # noqa: E402
+from jaxcollide.urdf import from_urdf  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -59,6 +60,7 @@ __all__ = [
     "collision_matrix",
     "fk",
     "from_dh",
+    "from_urdf",
     "intersects",
     "joint_slice",
     "load_map",
