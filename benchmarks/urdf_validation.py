@@ -7,6 +7,9 @@ exactly the body pairs our Robot checks:
    envelope —, one capsule per mesh as pyroki builds it, our tighter capsule, 3 cylinders per mesh)
    against pinocchio + coal's ``computeCollisions`` on the ORIGINAL meshes, per (configuration, pair):
    false alarms (we say collision, coal does not) and misses (coal says collision, we do not);
+   Decisions are computed in float64; the same decisions in float32 are reported beside them
+   (float32 results of the cylinder-cylinder kernel were found to depend on the batch they are
+   evaluated in, see the report of this run);
 2. throughput: our batched float32 check (jit, compiled before timing, ``block_until_ready``) and
    pinocchio + coal (``computeCollisions`` over all pairs, one configuration at a time, C++ loop
    driven from Python) on the same configurations.
@@ -148,9 +151,11 @@ def coal_distances(model, gmodel, groups, Qp: np.ndarray) -> tuple[np.ndarray, f
     return out, t / max(len(Qp), 1)
 
 
-def our_decisions(robot, Q: np.ndarray, chunk: int = 20000) -> tuple[np.ndarray, float]:
-    """``(N, P)`` bool ``distance < 0`` from our batched float32 check; seconds per configuration
-    (compile excluded: a warm-up call on a chunk of the same shape comes first)."""
+def our_decisions(robot, Q: np.ndarray, chunk: int = 20000, dtype=np.float64):
+    """``(N, P)`` bool ``distance < 0`` from our batched check, and seconds per configuration
+    (compile excluded: a warm-up call on a chunk of the same shape comes first). float64 needs
+    ``jax_enable_x64``; the decisions reported by :func:`main` are float64 (see its note on float32).
+    """
     import jax
     import jax.numpy as jnp
 
@@ -160,7 +165,7 @@ def our_decisions(robot, Q: np.ndarray, chunk: int = 20000) -> tuple[np.ndarray,
     n = len(Q)
     chunk = min(chunk, n)
     pad = (-n) % chunk
-    Qf = np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(np.float32)
+    Qf = np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(dtype)
     f(jnp.asarray(Qf[:chunk])).block_until_ready()
     out = []
     t0 = time.perf_counter()
@@ -188,10 +193,13 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=100_000)
     ap.add_argument("--robots", default="panda,ur5,kinova")
     ap.add_argument("--fits", default="cylinder,pyroki_capsule,capsule,cylinders")
+    ap.add_argument("--n-f32", type=int, default=20_000, help="configurations for float32 timing")
     args = ap.parse_args(argv)
     import jax
 
     import jaxcollide  # noqa: F401  (XLA flags before JAX starts)
+
+    jax.config.update("jax_enable_x64", True)  # float64 decisions; timing below is float32
 
     print(f"# {platform.processor() or platform.machine()}, jax {jax.__version__}, {jax.devices()}")
     print(f"# N = {args.n} random configurations per robot (uniform in joint limits, seed 0)")
@@ -212,24 +220,30 @@ def main(argv=None) -> int:
                 ref, t_coal = coal_collisions(model, gmodel, groups, Qp)
                 ref_pairs = list(robot.pair_names)
             assert list(robot.pair_names) == ref_pairs
-            ours, t_ours = our_decisions(robot, Q)
+            ours, _ = our_decisions(robot, Q, dtype=np.float64)
+            m = min(len(Q), args.n_f32)
+            ours32, t_ours = our_decisions(robot, Q[:m], dtype=np.float32)
             c = confusion(ours, ref)
+            c32 = confusion(ours32, ref[:m])
             vol = sum(m.volume for m in imp.fits.values())
             hull = sum(m.hull_volume for m in imp.fits.values())
             row = dict(robot=name, fit=fit, pairs=len(robot.pairs), shape_pairs=robot.n_shape_pairs,
                        volume_ratio=vol / hull, t_ours_us=t_ours * 1e6, t_coal_us=t_coal * 1e6,
-                       load_s=t_load, **c)  # fmt: skip
+                       load_s=t_load, f32_false_alarms=c32["false_alarms"],
+                       f32_misses=c32["misses"], **c)  # fmt: skip
             rows.append(row)
             print(row, flush=True)
     print()
     print("| robot | fit | pairs (shape pairs) | fit vol / hull vol | coal collisions (pair, config) "
-          "| false alarms (pair, config) | misses (pair, config) | ours µs/config | coal µs/config |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| false alarms (pair, config) | misses (pair, config) | float32 on the first n_f32: false alarms, misses (pair) "
+          "| ours float32 µs/config | coal µs/config |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['robot']} | {r['fit']} | {r['pairs']} ({r['shape_pairs']}) | {r['volume_ratio']:.2f} "
             f"| {r['pairs_ref']}, {r['configs_ref']} | {r['false_alarms']}, {r['config_false_alarms']} "
-            f"| {r['misses']}, {r['config_misses']} | {r['t_ours_us']:.2f} | {r['t_coal_us']:.1f} |"
+            f"| {r['misses']}, {r['config_misses']} | {r['f32_false_alarms']}, {r['f32_misses']} "
+            f"| {r['t_ours_us']:.2f} | {r['t_coal_us']:.1f} |"
         )
     return 0
 

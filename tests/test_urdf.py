@@ -288,14 +288,14 @@ def test_fits_contain_the_meshes_as_coal_loads_them(which, panda_meshes):
         assert mf.ratio >= 1.0
 
 
-def test_mesh_fit_decisions_have_no_misses_against_coal(panda_meshes):
+def test_mesh_fit_decisions_have_no_misses_against_coal(panda_meshes, x64):
     # Small-count version of benchmarks/urdf_validation.py: 300 configurations.
     imp, model, gmodel = panda_meshes
     robot = imp.robot
     groups = V.set_pairs(model, gmodel, robot)
     Q = V.random_configs(robot, 300, seed=4)
     ref, _ = V.coal_collisions(model, gmodel, groups, V.pin_configs(model, robot, Q))
-    ours, _ = V.our_decisions(robot, Q)
+    ours, _ = V.our_decisions(robot, Q, dtype=np.float64)
     c = V.confusion(ours, ref)
     assert c["pairs_ref"] > 0  # the sample does contain mesh collisions
     assert c["misses"] == 0, c
