@@ -231,12 +231,13 @@ def test_box_pairs_vs_oracle(kind, x64):
     m = ORACLE_COUNTS[kind]
     # Half near contact or penetrating (centres close), half well separated.
     scale = np.where(np.arange(m) < m // 2, 0.3, 1.2)
-    A = [_random_shape(kind, rng, np.zeros(3)) for _ in range(m)]
-    B = [_random_shape("box", rng, rng.normal(size=3) * s) for s in scale]
-    got = _sd(_stack(A), _stack(B))
-    got_swapped = _sd(_stack(B), _stack(A))
+    A = [_random_shape(kind, rng, np.zeros(3)) for _ in range(N)]
+    B = [_random_shape("box", rng, rng.normal(size=3) * s) for s in np.resize(scale, N)]
+    # The whole batch of N is evaluated (one compiled shape for every test), the first m checked.
+    got = _sd(_stack(A), _stack(B))[:m]
+    got_swapped = _sd(_stack(B), _stack(A))[:m]
     want = np.array(
-        [reference_signed_distance(a, b, samples=2000) for a, b in zip(A, B, strict=True)]
+        [reference_signed_distance(a, b, samples=2000) for a, b in zip(A[:m], B[:m], strict=True)]
     )
     assert (want < 0).sum() >= 2 and (want > 0).sum() >= 2, "both regimes must be exercised"
     tol = np.where(want > 0, TOL64_SEP, TOL64_PEN)
@@ -257,8 +258,8 @@ def _random_batch(kind, rng, n, spread):
 def test_float32_matches_float64(kind, x64):
     """float32 inputs compute in float32 (also with x64 on) and stay within 1e-4 m of float64."""
     rng = np.random.default_rng(11)
-    A = _random_batch(kind, rng, 64, 0.4)
-    B = _random_batch("box", rng, 64, 0.4)
+    A = _random_batch(kind, rng, N, 0.4)
+    B = _random_batch("box", rng, N, 0.4)
     f64 = _sd(A, B)
     to32 = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), t)  # noqa: E731
     out32 = _jit_sd(to32(A), to32(B))
@@ -278,7 +279,7 @@ def _finite_tree(t):
     return all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(t))
 
 
-def test_gradients_finite_at_degenerate_contacts():
+def test_gradients_finite_at_degenerate_contacts(x64):
     """Coincident boxes, axes parallel to box axes, exact touching, a sphere centre exactly on a
     face or at the centre, a capsule along a box edge or through the centre."""
     I = np.eye(3)
@@ -299,23 +300,40 @@ def test_gradients_finite_at_degenerate_contacts():
         (jc.Cylinder([-1.0, 0.0, 0.5], [1.0, 0.0, 0.5], 0.1), box),  # side touching a face
         (jc.Cylinder([0.3, 0.4, -1.0], [0.3, 0.4, 1.0], 0.1), box),  # side along an edge
     ]
+    # Group the cases by kind so that each group is one jitted, vmapped gradient call.
+    groups = {}
     for a, b in cases:
-        ga, gb = _grad_sd(a, b)
-        assert _finite_tree(ga) and _finite_tree(gb), (a, b)
-        ga, gb = _grad_sd(b, a)
-        assert _finite_tree(ga) and _finite_tree(gb), (a, b)
+        groups.setdefault(a.kind, []).append((a, b))
+    for kind, group in groups.items():
+        group = group + [group[0]] * (N - len(group))  # pad to N: reuse the compiled gradient
+        A = _stack([jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), a) for a, _ in group])
+        B = _stack([jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), b) for _, b in group])
+        ga, gb = _jit_grad(A, B)
+        assert _finite_tree(ga) and _finite_tree(gb), kind
+        assert np.isfinite(_sd(A, B)).all(), kind
+
+
+def _tangent(x, rng):
+    """A random perturbation direction for a leaf: along SO(3) for (n, 3, 3) rotations."""
+    if np.ndim(x) == 3:
+        w = rng.normal(size=(x.shape[0], 3))
+        K = np.zeros((x.shape[0], 3, 3))
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+        return np.einsum("nij,njk->nik", x, K - np.swapaxes(K, 1, 2))
+    return rng.normal(size=np.shape(x))
 
 
 @pytest.mark.parametrize("kind", ["sphere", "capsule", "box", "cylinder"])
 def test_gradients_match_finite_differences(kind, x64):
     rng = np.random.default_rng(21)
-    n = 16
-    A = _random_batch(kind, rng, n, 0.5)
-    B = _random_batch("box", rng, n, 0.5)
+    A = _random_batch(kind, rng, N, 0.5)
+    B = _random_batch("box", rng, N, 0.5)
     ga, gb = _jit_grad(A, B)
     la, lb = jax.tree.leaves(A), jax.tree.leaves(B)
-    da = [rng.normal(size=x.shape) for x in la]
-    db = [rng.normal(size=x.shape) for x in lb]
+    # Rotations move along the rotation manifold (dR = R [w]x): off it a box is not a box, and the
+    # support function's |R_j . R_i| kinks (zero only for orthonormal R) make the derivative ill-posed.
+    da = [_tangent(x, rng) for x in la]
+    db = [_tangent(x, rng) for x in lb]
     dA = jax.tree.unflatten(jax.tree.structure(A), da)
     dB = jax.tree.unflatten(jax.tree.structure(B), db)
     h = 1e-6

@@ -241,7 +241,9 @@ _ARC_ITERS = 30  # golden-section steps: the bracket shrinks by 0.618^30 ~ 5e-7
 def _cyl_sym(a: Array, hl: Array, r: Array, n: Array) -> Array:
     """Symmetric part of the cylinder support function for unit ``n``: ``hl|a·n| + r|P_a n|``."""
     an = n @ a
-    return hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+    s2 = 1.0 - an * an
+    ok = s2 > 0  # n = ±a exactly (end-face contacts): sqrt has an infinite slope at 0
+    return hl * jnp.abs(an) + r * jnp.where(ok, jnp.sqrt(jnp.where(ok, s2, 1.0)), 0.0)
 
 
 def _rim_edge_arcs(D: Array, a: Array, hl: Array, r: Array, R: Array, e: Array):
