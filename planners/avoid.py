@@ -133,3 +133,35 @@ def make_filter(
         return FilterResult(velocity=x, distances=d, active=lam > 0, scale=scale)
 
     return step
+
+
+def simulate(
+    step: Callable[[Array, Array], FilterResult] | None,
+    distances_fn: Callable[[Array], Array],
+    q0: Array,
+    goal: Array,
+    v_max: Array,
+    control_period: float,
+    steps: int,
+    gain: float = 1.0,
+) -> tuple[Array, Array, Array]:
+    """Closed loop: command ``u = clip(gain (goal - q), -v_max, v_max)``, filter it (``step``; None =
+    unfiltered), integrate ``q += T x`` for ``steps`` control periods (``lax.scan``; jittable).
+
+    Returns ``(qs (steps+1, dof), distances (steps+1, P), commanded (steps, dof))``.
+    """
+    v_max = jnp.asarray(v_max, q0.dtype)
+
+    def body(q, _):
+        u = jnp.clip(gain * (goal - q), -v_max, v_max)
+        if step is None:
+            x, d = u, distances_fn(q)
+        else:
+            r = step(q, u)
+            x, d = r.velocity, r.distances
+        return q + control_period * x, (q, d, u)
+
+    q_end, (qs, ds, us) = jax.lax.scan(body, q0, None, length=steps)
+    qs = jnp.concatenate([qs, q_end[None]], axis=0)
+    ds = jnp.concatenate([ds, distances_fn(q_end)[None]], axis=0)
+    return qs, ds, us

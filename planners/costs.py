@@ -136,3 +136,25 @@ def capsule_clearance(robot) -> Callable[[Array], Array]:
         return sd
 
     return clearance
+
+
+def capsule_pair_lower_bound(robot) -> Callable[[Array], Array]:
+    """Per checked *body* pair, a proven lower bound of the exact distance: ``q (dof,) -> (P,)``.
+
+    The minimum over each pair's shape pairs of :func:`capsule_clearance` (capsules contain the
+    cylinders, and a signed distance can only decrease when a body grows).
+    """
+    import numpy as np
+
+    per_shape = capsule_clearance(robot)
+    owner = []
+    for p, (a, b) in enumerate(robot.pairs):
+        owner += [p] * (len(robot.bodies[a].shapes) * len(robot.bodies[b].shapes))
+    owner = np.asarray(owner, np.int64)
+    n_pairs = len(robot.pairs)
+
+    def bound(q: Array) -> Array:
+        sd = per_shape(q)
+        return jnp.full((n_pairs,), jnp.inf, sd.dtype).at[owner].min(sd)
+
+    return bound

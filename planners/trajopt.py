@@ -43,17 +43,18 @@ class TrajOptOptions(NamedTuple):
         n_waypoints: N, waypoints including start and goal.
         substeps: collision samples per segment in the cost (1 = waypoints only).
         max_iterations / min_iterations: bounds on the optax loop.
-        learning_rate: Adam's initial step (radians), cosine-decayed to 10 % over max_iterations.
+        learning_rate: Adam's initial step (metres of motion with the planner's joint scale, radians
+            without one), cosine-decayed to 10 % over max_iterations.
         buffer: the optimiser aims for ``margin + buffer`` (metres) so that the exact, densely
             verified clearance ends above ``margin`` despite the surrogate and the sampling.
         smooth_weight, acc_weight, clearance_weight, limit_weight: cost weights.
     """
 
-    n_waypoints: int = 24
-    substeps: int = 3
-    max_iterations: int = 300
+    n_waypoints: int = 16
+    substeps: int = 2
+    max_iterations: int = 200
     min_iterations: int = 20
-    learning_rate: float = 0.03
+    learning_rate: float = 0.1
     buffer: float = 0.05
     smooth_weight: float = 1.0
     acc_weight: float = 0.1
@@ -65,7 +66,7 @@ class TrajOptState(NamedTuple):
     """State of the optimisation loop.
 
     Attributes:
-        q_inner: ``(N-2, dof)`` interior waypoints (the decision variable).
+        q_inner: ``(N-2, dof)`` interior waypoints times the joint scale (the decision variable).
         opt_state: optax state of the Adam transform.
         iteration: number of updates done (int32 scalar).
         feasible: whether the last evaluated trajectory met the surrogate stopping test.
@@ -133,6 +134,7 @@ def make_optimizer(
     q_lower: Array,
     q_upper: Array,
     options: TrajOptOptions | None = None,
+    joint_scale: Array | None = None,
 ) -> Callable[[Array, Array, Array, Array], tuple[Array, Array, Array]]:
     """Build the jittable ``optimise(start, goal, q_init, margin) -> (q, iterations, feasible)``.
 
@@ -140,20 +142,32 @@ def make_optimizer(
     rows are replaced by start and goal); ``margin`` a scalar in metres. Returns the optimised
     ``(N, dof)`` trajectory, the iteration count and the surrogate feasibility flag. Pure and
     traceable: vmap it over problems and seeds, and jit it once.
+
+    ``joint_scale`` ``(dof,)`` (metres per joint unit, default 1): Adam runs on ``z = q * scale``, so
+    ``learning_rate`` is a step in metres of motion rather than in radians. With the largest
+    distance of any body from each joint's axis as the scale, one step moves no point of the arm by
+    much more than the learning rate whichever joint moves (a 0.03 rad step of a base joint swings
+    a 12 m boom tip by 0.36 m, the same step of a wrist joint moves 0.2 m of end effector by 6 mm).
     """
     options = TrajOptOptions() if options is None else options
     cost = make_cost(clearance_fn, q_lower, q_upper, options)
     schedule = optax.cosine_decay_schedule(options.learning_rate, options.max_iterations, alpha=0.1)
     tx = optax.adam(schedule)
-    value_and_grad = jax.value_and_grad(cost, has_aux=True)
     q_lower = jnp.asarray(q_lower)
     q_upper = jnp.asarray(q_upper)
+    scale = jnp.ones_like(q_lower) if joint_scale is None else jnp.asarray(joint_scale)
+
+    def scaled_cost(z_inner, start, goal, margin):
+        return cost(z_inner / scale[None, :], start, goal, margin)
+
+    value_and_grad = jax.value_and_grad(scaled_cost, has_aux=True)
 
     def optimise(start, goal, q_init, margin):
-        q_inner0 = q_init[1:-1]
+        q_inner0 = q_init[1:-1] * scale[None, :]  # the optimiser's variable z = q * scale
         stop_at = margin + 0.5 * options.buffer
 
-        def feasible_of(q_inner, dmin):
+        def feasible_of(z_inner, dmin):
+            q_inner = z_inner / scale[None, :]
             inside = jnp.all((q_inner >= q_lower[None, :]) & (q_inner <= q_upper[None, :]))
             return (dmin >= stop_at) & inside
 
@@ -187,7 +201,8 @@ def make_optimizer(
             )
 
         final = jax.lax.while_loop(cond, body, state)
-        q = jnp.concatenate([start[None], final.q_inner, goal[None]], axis=0)
+        q_inner = final.q_inner / scale[None, :]
+        q = jnp.concatenate([start[None], q_inner, goal[None]], axis=0)
         return q, final.iteration, final.feasible
 
     return optimise
@@ -265,14 +280,15 @@ def _validate_joint_vector(robot, name: str, q) -> np.ndarray:
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{name}: joint values must be finite, got {v.tolist()}")
     lo, hi = np.asarray(robot.q_lower), np.asarray(robot.q_upper)
-    bad = np.flatnonzero((v < lo) | (v > hi))
+    # A float32 round-off of a value on the limit (1e-6 rad) is not an error; it is clipped below.
+    bad = np.flatnonzero((v < lo - 1e-6) | (v > hi + 1e-6))
     if len(bad):
         j = int(bad[0])
         raise ValueError(
             f"{name}: joint {robot.joint_names[j]!r} = {v[j]:.6g} is outside its limits "
             f"[{lo[j]:.6g}, {hi[j]:.6g}]"
         )
-    return v
+    return np.clip(v, lo, hi)
 
 
 class Planner:
@@ -285,7 +301,11 @@ class Planner:
         n_seeds: trajectories optimised in parallel per problem (seed 0 starts from the straight line,
             the others from random via-point paths); the best verified one is returned.
         seed_spread: half-width (radians) of the random via-point offsets.
-        verify_samples: samples of the exact dense verification per trajectory.
+        verify_samples: samples of the dense verification per trajectory.
+        exact_samples: of those, how many get the exact cylinder distances (the ones where the
+            capsule lower bound is smallest); the others use the capsule bound, which is never above
+            the exact distance, so the certificate stays a proven lower bound.
+        batch: problems per compiled call (``plan`` pads to it, ``plan_many`` chunks by it).
 
     Example:
         >>> import jaxcollide, numpy as np
@@ -307,6 +327,8 @@ class Planner:
         n_seeds: int = 4,
         seed_spread: float = 1.5,
         verify_samples: int = 4096,
+        exact_samples: int = 64,
+        batch: int = 1,
     ):
         from jaxcollide.check import pair_distances
         from jaxcollide.monitor import motion_radii
@@ -332,26 +354,48 @@ class Planner:
         self.n_seeds = int(n_seeds)
         self.seed_spread = float(seed_spread)
         self.verify_samples = int(verify_samples)
+        self.batch = int(batch)
+        self.exact_samples = int(exact_samples)
+        if self.batch < 1:
+            raise ValueError(f"batch: must be >= 1, got {batch!r}")
         self.reach = motion_radii(robot)  # (P, dof), the monitor's eq. 3 radii
         dt = jnp.result_type(float)
         q_lower, q_upper = jnp.asarray(lo, dt), jnp.asarray(hi, dt)
         reach = jnp.asarray(self.reach, dt)
-        optimise = make_optimizer(costs.capsule_clearance(robot), q_lower, q_upper, options)
+        # Joint scale: the largest reach of any checked body about each joint (metres / radian).
+        self.joint_scale = np.maximum(self.reach.max(axis=0, initial=0.0), 0.1)
+        optimise = make_optimizer(
+            costs.capsule_clearance(robot),
+            q_lower,
+            q_upper,
+            options,
+            joint_scale=jnp.asarray(self.joint_scale, dt),
+        )
 
         def exact(qs):
             return pair_distances(robot, qs)
 
+        lower = jax.vmap(costs.capsule_pair_lower_bound(robot))
+
         def check(q):
             return verify.verify_path(
-                exact, reach, q, q_lower, q_upper, margin, n_samples=self.verify_samples
+                exact,
+                reach,
+                q,
+                q_lower,
+                q_upper,
+                margin,
+                n_samples=self.verify_samples,
+                lower_fn=lower,
+                n_exact=self.exact_samples,
             )
 
         def solve_lane(start, goal, q_init):
-            q, iters, _ = optimise(start, goal, q_init, margin)
+            q, iters, feasible = optimise(start, goal, q_init, margin)
             # Project the interior into the limits (the hinge leaves it at most slightly outside);
             # start and goal are inside already.
             q = q.at[1:-1].set(jnp.clip(q[1:-1], q_lower[None, :], q_upper[None, :]))
-            return q, iters
+            return q, iters, feasible
 
         def solve(starts, goals, keys):
             # starts, goals (B, dof); keys (B, 2) -> lanes (B, n_seeds).
@@ -363,16 +407,17 @@ class Planner:
             B, S = inits.shape[:2]
             flat = inits.reshape(B * S, *inits.shape[2:])
             rep = lambda x: jnp.repeat(x, S, axis=0)  # noqa: E731
-            q, iters = jax.vmap(solve_lane)(rep(starts), rep(goals), flat)
-            # Verification lane by lane (lax.map) bounds memory: one lane is verify_samples configs.
-            ver = jax.lax.map(check, q)
+            q, iters, feasible = jax.vmap(solve_lane)(rep(starts), rep(goals), flat)
             length = jax.vmap(costs.path_length)(q)
             t = jax.vmap(lambda qq: time_parameterise(qq, jnp.asarray(v, dt)))(q)
             unflat = lambda x: x.reshape(B, S, *x.shape[1:])  # noqa: E731
-            return jax.tree.map(unflat, (q, t, iters, ver, length))
+            return jax.tree.map(unflat, (q, t, iters, feasible, length))
 
         self._solve = jax.jit(solve)
         self._check = jax.jit(check)
+        # One lane per problem per round, lane by lane (lax.map bounds memory: one lane is
+        # verify_samples configurations).
+        self._check_batch = jax.jit(lambda qs: jax.lax.map(check, qs))
         self._dtype = dt
 
     # -- public -------------------------------------------------------------------------
@@ -380,16 +425,16 @@ class Planner:
     def verify(self, q) -> verify.Verification:
         """Certify any piecewise-linear trajectory ``q`` ``(K, dof)`` with the exact checker.
 
-        Trajectories shorter than ``options.n_waypoints`` are padded by repeating the last row (a
-        zero-length segment changes nothing) so that one compiled function serves them all; longer
-        ones compile once per length.
+        Trajectories are padded to a multiple of ``options.n_waypoints`` rows by repeating the last
+        row (a zero-length segment changes nothing), so few lengths are ever compiled.
         """
         q = np.asarray(q, np.float64)
         if q.ndim != 2 or q.shape[1] != self.robot.dof or q.shape[0] < 2:
             raise ValueError(f"q: expected (K >= 2, {self.robot.dof}) waypoints, got {q.shape}")
         n = self.options.n_waypoints
-        if q.shape[0] < n:
-            q = np.concatenate([q, np.repeat(q[-1:], n - q.shape[0], axis=0)])
+        target = -(-q.shape[0] // n) * n  # round up to a multiple of N: few compiled lengths
+        if q.shape[0] < target:
+            q = np.concatenate([q, np.repeat(q[-1:], target - q.shape[0], axis=0)])
         return self._check(jnp.asarray(q, self._dtype))
 
     def plan(self, start, goal, key: Array | int = 0) -> PlanResult:
@@ -397,72 +442,112 @@ class Planner:
         return self.plan_many(np.asarray(start)[None], np.asarray(goal)[None], key)[0]
 
     def plan_many(self, starts, goals, key: Array | int = 0) -> list[PlanResult]:
-        """Plan B problems at once (vmap over problems and seeds): ``starts``, ``goals`` ``(B, dof)``.
+        """Plan B problems (vmap over problems and seeds): ``starts``, ``goals`` ``(B, dof)``.
 
-        The wall time of the batched call is reported per problem as ``time_s / B`` in each result's
-        ``time_s`` (amortised).
+        Problems run ``batch`` at a time through one compiled function (the last group padded by
+        repetition). Each result's ``time_s`` is its group's wall time divided by the number of
+        real problems in the group (amortised).
         """
+        starts = np.atleast_2d(np.asarray(starts, dtype=np.float64))
+        goals = np.atleast_2d(np.asarray(goals, dtype=np.float64))
+        if isinstance(key, int):
+            key = jax.random.PRNGKey(key)
+        out: list[PlanResult] = []
+        for c, lo in enumerate(range(0, starts.shape[0], self.batch)):
+            s, g = starts[lo : lo + self.batch], goals[lo : lo + self.batch]
+            n = s.shape[0]
+            if n < self.batch:
+                s = np.concatenate([s, np.repeat(s[-1:], self.batch - n, axis=0)])
+                g = np.concatenate([g, np.repeat(g[-1:], self.batch - n, axis=0)])
+            res = self._plan_group(s, g, jax.random.fold_in(key, c))
+            out.extend(r._replace(time_s=r.time_s * self.batch / n) for r in res[:n])
+        return out
+
+    def _plan_group(self, starts, goals, key) -> list[PlanResult]:
         import time
 
         starts = np.atleast_2d(np.asarray(starts, dtype=np.float64))
         goals = np.atleast_2d(np.asarray(goals, dtype=np.float64))
         if starts.shape != goals.shape:
             raise ValueError(f"starts/goals: shapes differ, {starts.shape} vs {goals.shape}")
+        if starts.ndim != 2 or starts.shape[1] != self.robot.dof:
+            raise ValueError(f"starts: expected (B, {self.robot.dof}), got {starts.shape}")
         for b in range(starts.shape[0]):
-            _validate_joint_vector(self.robot, f"start[{b}]", starts[b])
-            _validate_joint_vector(self.robot, f"goal[{b}]", goals[b])
-        if isinstance(key, int):
-            key = jax.random.PRNGKey(key)
+            starts[b] = _validate_joint_vector(self.robot, f"start[{b}]", starts[b])
+            goals[b] = _validate_joint_vector(self.robot, f"goal[{b}]", goals[b])
         keys = jax.random.split(key, starts.shape[0])
         t0 = time.perf_counter()
         out = self._solve(jnp.asarray(starts, self._dtype), jnp.asarray(goals, self._dtype), keys)
-        q, t, iters, ver, length = jax.device_get(out)
-        elapsed = time.perf_counter() - t0
-        return [
-            _select(
-                self.robot,
-                q[b],
-                t[b],
-                iters[b],
-                ver,
-                b,
-                length[b],
-                self.margin,
-                elapsed / starts.shape[0],
+        q, t, iters, feasible, length = jax.device_get(out)
+        B, S = q.shape[:2]
+        # Verify lanes in order of promise (surrogate-feasible first, then shorter), one lane per
+        # unsolved problem per round, until each problem has a verified lane or none is left.
+        order = [np.lexsort((length[b], ~feasible[b])) for b in range(B)]
+        tried: list[list[tuple[int, verify.Verification]]] = [[] for _ in range(B)]
+        solved = np.zeros(B, bool)
+        for r in range(S):
+            todo = [b for b in range(B) if not solved[b]]
+            if not todo:
+                break
+            lanes = np.array([order[b][r] for b in range(B)])
+            ver = jax.device_get(
+                self._check_batch(jnp.asarray(q[np.arange(B), lanes], self._dtype))
             )
-            for b in range(starts.shape[0])
-        ]
+            for b in todo:
+                v = jax.tree.map(lambda x, b=b: x[b], ver)
+                tried[b].append((int(lanes[b]), v))
+                solved[b] = bool(v.ok)
+        elapsed = time.perf_counter() - t0
+        results = []
+        for b in range(B):
+            ok_lanes = [(k, v) for k, v in tried[b] if bool(v.ok)]
+            k, v = (
+                ok_lanes[0] if ok_lanes else max(tried[b], key=lambda kv: _finite(kv[1].clearance))
+            )
+            results.append(
+                _result(
+                    self.robot,
+                    q[b, k],
+                    t[b, k],
+                    iters[b, k],
+                    v,
+                    length[b, k],
+                    self.margin,
+                    elapsed / B,
+                )
+            )
+        return results
 
 
-def _select(robot, q, t, iters, ver, b, length, margin, time_s) -> PlanResult:
-    """Pick the best lane of problem b: the shortest verified one, else the best clearance."""
-    ok = np.asarray(ver.ok[b])
-    clearance = np.asarray(ver.clearance[b])
-    if ok.any():
-        k = int(np.flatnonzero(ok)[np.argmin(length[ok])])
-        msg = ""
-    else:
-        k = int(np.nanargmax(np.where(np.isnan(clearance), -np.inf, clearance)))
-        step = float(ver.max_step[b][k])
-        if not bool(ver.within_limits[b][k]):
+def _finite(x) -> float:
+    x = float(x)
+    return x if np.isfinite(x) else -np.inf
+
+
+def _result(robot, q, t, iters, v, length, margin, time_s) -> PlanResult:
+    """A PlanResult from one lane and its verification."""
+    ok = bool(v.ok)
+    msg = ""
+    if not ok:
+        step = float(v.max_step)
+        if not bool(v.within_limits):
             msg = "no verified trajectory: joint limits violated"
         elif step > margin:
             msg = f"no verified trajectory: verification step {step:.3g} m exceeds the margin"
         else:
             msg = (
-                f"no verified trajectory: best certified clearance {clearance[k]:.4g} m "
+                f"no verified trajectory: best certified clearance {float(v.clearance):.4g} m "
                 f"< margin {margin:.4g} m"
             )
-    pair = robot.pair_names[int(ver.worst_pair[b][k])]
     return PlanResult(
-        q=np.asarray(q[k]),
-        t=np.asarray(t[k]),
-        success=bool(ok[k]),
-        clearance=float(clearance[k]),
-        iterations=int(iters[k]),
+        q=np.asarray(q),
+        t=np.asarray(t),
+        success=ok,
+        clearance=float(v.clearance),
+        iterations=int(iters),
         time_s=float(time_s),
-        path_length=float(length[k]),
-        worst_pair=tuple(pair),
+        path_length=float(length),
+        worst_pair=tuple(robot.pair_names[int(v.worst_pair)]),
         message=msg,
     )
 

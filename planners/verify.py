@@ -104,7 +104,7 @@ def certified_lower_bound(d: Array, S: Array) -> Array:
 
 
 def verify_path(
-    distances_fn: Callable[[Array], Array],
+    distances_fn: Callable[[Array], Array] | None,
     reach: Array,
     q: Array,
     q_lower: Array,
@@ -112,6 +112,8 @@ def verify_path(
     margin: float | Array,
     n_samples: int = 2048,
     max_step: float | Array | None = None,
+    lower_fn: Callable[[Array], Array] | None = None,
+    n_exact: int = 0,
 ) -> Verification:
     """Certify a piecewise-linear joint path with the exact per-pair distances.
 
@@ -123,6 +125,12 @@ def verify_path(
         margin: required clearance in metres.
         n_samples: M, samples along the path (static).
         max_step: largest allowed motion bound between samples (metres); default ``margin``.
+        lower_fn: optional cheap per-pair *lower bound* of the exact distances, batched like
+            ``distances_fn`` (e.g. capsules around the cylinders). When given, it is evaluated at
+            every sample and the exact ``distances_fn`` only at the ``n_exact`` samples where the
+            bound is smallest; the certificate stays valid because it is monotone in the sample
+            distances and every value used is at most the exact one.
+        n_exact: number of exact evaluations with ``lower_fn`` (static).
     Returns:
         a :class:`Verification`. Traceable; no host round-trip.
     """
@@ -133,7 +141,17 @@ def verify_path(
     q_upper = jnp.asarray(q_upper, q.dtype)
     step_limit = margin if max_step is None else jnp.asarray(max_step, q.dtype)
     qs, S = dense_samples(q, reach, n_samples)
-    d = distances_fn(qs)  # (M, P)
+    if lower_fn is None:
+        d = distances_fn(qs)  # (M, P)
+    else:
+        d = lower_fn(qs)  # (M, P), <= exact
+        if n_exact > 0 and distances_fn is not None:
+            # Exact distances where the bound is closest to failing; max() keeps the larger of
+            # two values that are both at most the truth (up to the exact kernel's tolerance).
+            score = jnp.min(d, axis=1)
+            score = jnp.where(jnp.isnan(score), -jnp.inf, score)
+            _, idx = jax.lax.top_k(-score, min(n_exact, n_samples))
+            d = d.at[idx].set(jnp.maximum(d[idx], distances_fn(qs[idx])))
     lb = certified_lower_bound(d, S)  # (M-1, P)
     flat = jnp.argmin(lb)
     i, p = jnp.divmod(flat, lb.shape[1])

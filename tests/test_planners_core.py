@@ -17,6 +17,8 @@ RADIUS = 0.5
 LOWER = jnp.array([-2.0, -2.0])
 UPPER = jnp.array([2.0, 2.0])
 REACH = jnp.ones((1, 2))
+# No joint scale for the point: a 0.03 step (metres = radians here) over 24 waypoints.
+POINT_OPTIONS = trajopt.TrajOptOptions(n_waypoints=24, substeps=3, learning_rate=0.03)
 
 
 def point_distance(q):
@@ -105,20 +107,20 @@ def test_dense_samples_metric_and_endpoints():
 
 @pytest.fixture(scope="module")
 def point_optimizer():
-    opt = trajopt.make_optimizer(point_distance, LOWER, UPPER, trajopt.TrajOptOptions())
+    opt = trajopt.make_optimizer(point_distance, LOWER, UPPER, POINT_OPTIONS)
     return jax.jit(opt)
 
 
 def test_optimizer_repairs_a_colliding_line_and_does_not_recompile(point_optimizer, verify_point):
     start, goal = jnp.array([-1.0, 0.01]), jnp.array([1.0, 0.0])
-    q0 = trajopt.straight_line(start, goal, trajopt.TrajOptOptions().n_waypoints)
+    q0 = trajopt.straight_line(start, goal, POINT_OPTIONS.n_waypoints)
     assert not bool(verify_point(q0, 0.05).ok)
     q, iters, _ = point_optimizer(start, goal, q0, 0.05)
     r = verify_point(q, 0.05)
     assert bool(r.ok), r
     np.testing.assert_allclose(q[0], start)
     np.testing.assert_allclose(q[-1], goal)
-    assert 0 < int(iters) <= trajopt.TrajOptOptions().max_iterations
+    assert 0 < int(iters) <= POINT_OPTIONS.max_iterations
     size = point_optimizer._cache_size()
     point_optimizer(goal, start, q0[::-1], 0.05)
     assert point_optimizer._cache_size() == size

@@ -1,0 +1,211 @@
+"""Planning on the paper arm: repair of a colliding line, verification, batching, RRT, the CLI.
+
+Every claim of the planner is re-checked here independently of its own certificate: the exact
+per-pair distances on a much denser sampling of the returned path, the joint limits, and the joint
+velocities implied by the returned time stamps. One Planner (the CLI's: same robot object, same
+options) is compiled once for the whole module.
+"""
+
+import numpy as np
+import pytest
+
+import jaxcollide  # noqa: F401  (XLA flags first)
+from jaxcollide import cli
+from jaxcollide.check import min_distance_chunked, pair_distances
+from planners import costs, rrt_plan
+from planners.trajopt import get_planner
+
+MARGIN = 0.05
+# A start-goal pair of the paper arm whose straight joint-space line self-collides (exact distance
+# about -0.12 m in the middle) while both ends are more than 0.15 m clear. Found by a seeded search
+# (random starts in +-150 deg, goals within +-60 deg, q4 on one side of the folded-elbow wall).
+START_DEG = [-6.0, -44.0, 18.0, 7.0, -30.0, -55.0, 12.0]
+GOAL_DEG = [-17.0, -101.0, -26.0, -27.0, -58.0, -37.0, -37.0]
+START, GOAL = np.radians(START_DEG), np.radians(GOAL_DEG)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return cli.load_preset("paper")  # the CLI's Robot object: shares compiled functions with it
+
+
+@pytest.fixture(scope="module")
+def planner(robot):
+    return get_planner(robot, margin=MARGIN, n_seeds=4)  # the CLI's defaults
+
+
+@pytest.fixture(scope="module")
+def planned(planner):
+    return planner.plan(START, GOAL)
+
+
+# Exact distances in chunks of 32 configurations (37 cylinder pairs each): the batched cylinder
+# kernel currently disagrees with itself above ~4096 pairs per call (reported by R2 in c7031f5).
+CHUNK = 32
+
+
+def dense_exact_min(robot, q, factor=16):
+    """Exact min distance on ``factor`` points per segment (independent of the certificate)."""
+    qs = np.asarray(costs.upsample(np.asarray(q, np.float32), factor))
+    return float(np.min(np.asarray(min_distance_chunked(robot, qs, chunk=CHUNK))))
+
+
+def test_the_straight_line_collides_and_the_certificate_says_so(robot, planner):
+    line = np.linspace(START, GOAL, 16)
+    ends = np.asarray(pair_distances(robot, np.stack([START, GOAL])))
+    assert ends.min() > 0.15  # both ends clear
+    assert dense_exact_min(robot, line) < 0.0  # the line passes through a body
+    v = planner.verify(line)
+    assert not bool(v.ok)
+    assert float(v.clearance) < 0.0
+
+
+def test_verification_catches_tunnelling_between_two_clear_samples(robot, planner):
+    # Two waypoints only: a check of the samples alone sees two clear configurations.
+    two = np.stack([START, GOAL])
+    assert np.asarray(pair_distances(robot, two)).min() > 0.15
+    v = planner.verify(two)
+    assert not bool(v.ok)
+    assert float(v.clearance) < 0.0
+    assert float(v.max_step) <= MARGIN
+
+
+def test_colliding_line_is_repaired_and_independently_clear(robot, planned):
+    res = planned
+    assert res.success, res.message
+    assert res.clearance >= MARGIN
+    np.testing.assert_allclose(res.q[0], START, atol=1e-6)
+    np.testing.assert_allclose(res.q[-1], GOAL, atol=1e-6)
+    # The certified clearance is a lower bound of the exact clearance on a 16x denser sampling.
+    dense = dense_exact_min(robot, res.q)
+    assert dense >= res.clearance - 1e-4
+    assert dense >= MARGIN
+    # Joint limits and velocity limits from the time stamps.
+    assert np.all(res.q >= robot.q_lower - 1e-6) and np.all(res.q <= robot.q_upper + 1e-6)
+    dt = np.diff(res.t)
+    assert np.all(dt > 0)
+    speed = np.abs(np.diff(res.q, axis=0)) / dt[:, None]
+    assert np.all(speed <= robot.velocity_limits[None, :] * (1 + 1e-5))
+
+
+def test_certificate_is_below_the_dense_truth_on_the_arm(robot, planner, planned):
+    v = planner.verify(planned.q)
+    assert float(v.clearance) <= dense_exact_min(robot, planned.q, 64) + 1e-4
+    assert float(v.min_sample_distance) >= float(v.clearance)
+
+
+def test_second_plan_does_not_recompile(planner, planned):
+    size = planner._solve._cache_size()
+    res = planner.plan(GOAL, START, key=3)
+    assert planner._solve._cache_size() == size
+    assert res.success, res.message
+
+
+def test_plan_many_matches_single_problems(robot, planner):
+    res = planner.plan_many(np.stack([START, GOAL]), np.stack([GOAL, START]), key=1)
+    assert len(res) == 2 and all(r.success for r in res)
+    for r, (s, g) in zip(res, [(START, GOAL), (GOAL, START)], strict=True):
+        np.testing.assert_allclose(r.q[0], s, atol=1e-6)
+        np.testing.assert_allclose(r.q[-1], g, atol=1e-6)
+        assert dense_exact_min(robot, r.q) >= MARGIN
+
+
+def test_bad_inputs_raise_value_errors(planner):
+    with pytest.raises(ValueError, match="outside its limits"):
+        planner.plan(START + np.array([0, 0, 0, 0, 0, 0, 10.0]), GOAL)
+    with pytest.raises(ValueError, match="finite"):
+        planner.plan(START * np.nan, GOAL)
+    with pytest.raises(ValueError, match="7 joint values"):
+        planner.plan(START[:6], GOAL)
+    with pytest.raises(ValueError, match="margin"):
+        type(planner)(planner.robot, margin=-1.0)
+
+
+def test_rrt_baseline_finds_a_verified_path(robot, planner):
+    res = rrt_plan(robot, START, GOAL, margin=MARGIN, planner=planner, time_limit=10.0)
+    assert res.success, res.message
+    np.testing.assert_allclose(res.q[0], START, atol=1e-9)
+    np.testing.assert_allclose(res.q[-1], GOAL, atol=1e-9)
+    assert dense_exact_min(robot, res.q) >= MARGIN
+
+
+def _deg(v):
+    return ",".join(f"{x:g}" for x in v)
+
+
+def test_cli_plan_writes_a_verified_npz_and_plot(tmp_path, robot, planned, capsys):
+    out, png = tmp_path / "traj.npz", tmp_path / "traj.png"
+    argv = ["plan", "--robot", "paper", "--start-deg", _deg(START_DEG)]
+    argv += ["--goal-deg", _deg(GOAL_DEG), "--out", str(out), "--plot", str(png)]
+    assert cli.main(argv) == 0
+    data = np.load(out)
+    assert data["q"].shape[1] == 7 and data["t"].shape == (data["q"].shape[0],)
+    np.testing.assert_allclose(data["q"][0], START, atol=1e-6)
+    np.testing.assert_allclose(data["q"][-1], GOAL, atol=1e-6)
+    assert bool(data["success"]) and float(data["clearance"]) >= MARGIN
+    assert dense_exact_min(robot, data["q"]) >= MARGIN
+    assert png.stat().st_size > 10_000
+    assert "plan verified" in capsys.readouterr().out
+
+
+def test_cli_exit_1_when_no_verified_plan(tmp_path, capsys):
+    # q4 = -90 deg folds the lower boom back onto the upper boom: every configuration there
+    # self-collides, so no path can cross it (the planner must say so, not report a success).
+    start = [0.0, 30.0, 60.0, -60.0, 0.0, 0.0, 0.0]
+    goal = [0.0, 30.0, 60.0, -120.0, 0.0, 0.0, 0.0]
+    out = tmp_path / "none.npz"
+    argv = ["plan", "--start-deg", _deg(start), "--goal-deg", _deg(goal), "--out", str(out)]
+    assert cli.main(argv) == 1
+    assert not bool(np.load(out)["success"])
+    assert "NOT verified" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "start, message",
+    [
+        ("0,0,0,0,0,0,400", "outside its limits"),
+        ("0,0,0,0,0,0", "7 joints, got 6"),
+        ("0,0,nan,0,0,0,0", "not a finite number"),
+        ("0,0,x,0,0,0,0", "cannot parse"),
+    ],
+)
+def test_cli_bad_input_exit_2(tmp_path, capsys, start, message):
+    argv = ["plan", "--start-deg", start, "--goal-deg", _deg(GOAL_DEG)]
+    argv += ["--out", str(tmp_path / "x.npz")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_avoidance_filter_completes_a_motion_the_monitor_aborts(robot):
+    import jax
+    import jax.numpy as jnp
+
+    from jaxcollide.monitor import Monitor, pair_thresholds
+    from planners import avoid
+    from planners.costs import capsule_pair_lower_bound
+
+    T = 0.1
+    mon = Monitor(robot, control_period=T)
+    thr = pair_thresholds(robot, T)
+    d_safe = thr + 0.02
+    lower = capsule_pair_lower_bound(robot)  # <= exact: keeping it above d_safe keeps the exact too
+    v = jnp.asarray(robot.velocity_limits, jnp.float32)
+    step = avoid.make_filter(lower, jnp.asarray(d_safe, jnp.float32), v, T)
+    s, g = jnp.asarray(START, jnp.float32), jnp.asarray(GOAL, jnp.float32)
+    run = jax.jit(lambda f: avoid.simulate(f, lower, s, g, v, T, 600, gain=0.5), static_argnums=0)
+    qs0, _, _ = run(None)
+    qs, ds, _ = run(step)
+    qs0, qs, ds = np.asarray(qs0), np.asarray(qs), np.asarray(ds)
+    # Without the filter the monitor (exact distances, eq. 3 thresholds) aborts on the way.
+    aborts = [k for k in range(len(qs0)) if mon.step(qs0[k]).abort]
+    assert aborts, "the unfiltered motion should be aborted by the monitor"
+    # With it: the goal is reached, no step aborts, every pair stays above d_safe (exact check).
+    assert np.degrees(np.abs(qs[-1] - GOAL)).max() < 0.1
+    assert not any(mon.step(q).abort for q in qs)
+    exact = np.concatenate(
+        [np.asarray(pair_distances(robot, qs[k : k + CHUNK])) for k in range(0, len(qs), CHUNK)]
+    )
+    # 1e-4 m: float32 round-off and the O(T^2) term of the discrete step (module docstring).
+    assert np.all(ds >= d_safe[None, :] - 1e-4)
+    assert np.all(exact >= d_safe[None, :] - 1e-4)
