@@ -59,6 +59,13 @@ The monitor
 compiles, copies one small array device → host and returns a :class:`Decision`. :meth:`Monitor.run`
 checks a whole trajectory in one batched call and returns the first aborting step (s4) or None.
 Fail-safe: a NaN or inf in q, in the base pose or in any distance aborts.
+
+Cheap where it can be, exact where it matters: ``step`` first evaluates every pair on the robot's
+*capsule twin* (each cylinder replaced by the capsule with the same axis and radius, which contains
+it, so its distances are lower bounds: closed form, several times cheaper). Only when some bound is
+below its pair's threshold (or NaN) does it run the exact cylinder kernels, inside a ``lax.cond``.
+The abort decision is therefore always the exact one; ``Decision.exact`` says whether the reported
+distances are exact or the (lower) capsule bounds.
 """
 
 from __future__ import annotations
