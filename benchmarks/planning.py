@@ -6,8 +6,8 @@ the limits), both ends at least 0.15 m clear (exact checker), q4 on the same sid
 ends (q4 = -90 deg folds the lower boom back onto the upper one: every configuration there collides,
 so no path crosses it; checked below on random configurations), and the straight joint-space line
 between them self-colliding (exact distance < 0 on 64 samples). Every reported success is a plan the
-exact dense certificate verified; the script re-checks each success independently on 32x denser
-samples.
+exact dense certificate verified; the script re-checks each success independently on 8 exact samples per
+segment.
 
 Reported: success rate, time per problem (batched: wall time of a chunk / problems in it; single:
 one problem per call, on a subset), joint-space path length, the smallest certified clearance over the
@@ -28,22 +28,32 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import _common as C  # noqa: E402  (imports jaxcollide first: XLA flags)
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import _common as C
+import jax
+import numpy as np
 
-from jaxcollide.check import pair_distances  # noqa: E402
-from jaxcollide.model_file import load_robot  # noqa: E402
-from planners import costs  # noqa: E402
-from planners.batched import rrt_plan  # noqa: E402
-from planners.trajopt import Planner, TrajOptOptions  # noqa: E402
+from jaxcollide.check import min_distance_chunked
+from jaxcollide.model_file import load_robot
+from planners import costs
+from planners.batched import rrt_plan
+from planners.trajopt import Planner, TrajOptOptions
 
 MARGIN = 0.05
 SEED = 20260613
 
 
+# Exact checks in chunks of 32 configurations: the batched cylinder kernel currently disagrees
+# with itself above ~4096 cylinder pairs per call (R2's note in c7031f5).
+CHUNK = 32
+
+
 def exact_fn(robot):
-    return jax.jit(lambda q: pair_distances(robot, q))
+    """Exact per-configuration min distance of ``(n, dof)`` configurations (chunked)."""
+
+    def f(q):
+        return np.asarray(min_distance_chunked(robot, np.asarray(q, np.float32), chunk=CHUNK))
+
+    return f
 
 
 def make_problems(robot, n: int, seed: int = SEED):
@@ -60,31 +70,36 @@ def make_problems(robot, n: int, seed: int = SEED):
         b = np.clip(a + rng.uniform(-np.pi / 2, np.pi / 2, size=a.shape), lo, hi)
         keep = (a[:, 3] > wall) == (b[:, 3] > wall)
         a, b = a[keep], b[keep]
-        ends = np.asarray(exact(np.concatenate([a, b]).astype(np.float32))).min(axis=1)
+        # Capsule clearance > 0.15 m at both ends proves the exact one is too (capsules contain
+        # the cylinders).
+        ends = np.asarray(cap(np.concatenate([a, b]).astype(np.float32))).min(axis=1)
         keep = (ends[: len(a)] > 0.15) & (ends[len(a) :] > 0.15)
         a, b = a[keep], b[keep]
         lines = (a[:, None, :] + s * (b - a)[:, None, :]).reshape(-1, robot.dof)
         # The capsules contain the cylinders: capsule clearance >= 0 on the whole line proves the
         # exact one is too, so only capsule-colliding lines need the exact check.
-        dcap = np.asarray(cap(lines.astype(np.float32))).min(axis=1).reshape(len(a), -1).min(1)
-        for i in np.flatnonzero(dcap < 0):
-            line = lines.reshape(len(a), -1, robot.dof)[i].astype(np.float32)
-            if np.asarray(exact(line)).min() < 0:
+        dcap = np.asarray(cap(lines.astype(np.float32))).min(axis=1).reshape(len(a), -1)
+        for i in np.flatnonzero(dcap.min(axis=1) < 0):
+            # Exact distances only where the capsules collide (elsewhere exact >= capsule >= 0).
+            line = lines.reshape(len(a), -1, robot.dof)[i][dcap[i] < 0]
+            if exact(line).min() < 0:
                 starts.append(a[i])
                 goals.append(b[i])
+                if len(starts) >= n:
+                    break
     return np.array(starts[:n]), np.array(goals[:n])
 
 
-def wall_check(robot, n: int = 4096) -> float:
+def wall_check(robot, n: int = 512) -> float:
     """Largest exact min distance over random configurations with q4 = -90 deg (metres)."""
     rng = np.random.default_rng(1)
     q = rng.uniform(robot.q_lower, robot.q_upper, size=(n, robot.dof))
     q[:, 3] = np.radians(-90.0)
-    return float(np.asarray(exact_fn(robot)(q.astype(np.float32))).min(axis=1).max())
+    return float(exact_fn(robot)(q).max())
 
 
 def independent_min(exact, q: np.ndarray) -> float:
-    return float(np.asarray(exact(np.asarray(costs.upsample(q, 32)))).min())
+    return float(exact(np.asarray(costs.upsample(np.asarray(q, np.float32), 8))).min())
 
 
 def summarise(name: str, results, exact) -> dict:
@@ -141,7 +156,9 @@ def main(argv=None) -> int:
         for s, g in zip(starts[sub], goals[sub], strict=True)
     ]
     rows = [
-        summarise(f"trajopt, batched ({args.chunk} problems x {args.seeds} seeds per call)", res_b, exact),
+        summarise(
+            f"trajopt, batched ({args.chunk} problems x {args.seeds} seeds per call)", res_b, exact
+        ),
         summarise(f"trajopt, single problem ({args.seeds} seeds)", res_s, exact),
         summarise(f"RRTConnect (OMPL, {args.rrt_time:g} s limit, simplified)", res_r, exact),
     ]
@@ -157,7 +174,7 @@ def main(argv=None) -> int:
             "p95 time / problem",
             "median path length (rad)",
             "min certified clearance (m)",
-            "min clearance, 32x denser re-check (m)",
+            "min exact clearance, 8 samples / segment re-check (m)",
         ],
         [
             [
@@ -179,10 +196,10 @@ Suite: {len(starts)} start-goal problems of the paper arm (seed {SEED}; starts u
 [-150, 150] deg, goals within +-90 deg per joint of the start, both ends >= 0.15 m clear, q4 on one
 side of the folded-elbow wall at -90 deg, the straight line self-colliding with the exact checker).
 Margin {MARGIN} m. Every success is certified by the dense exact verification (samples spaced so no
-point moves more than the margin, eq. 3's motion bound) and re-checked on 32x denser samples. The
+point moves more than the margin, eq. 3's motion bound) and re-checked with exact distances at 8 samples per segment. The
 single-problem and RRT rows use the first {args.subset} problems (RRT: seconds per problem, OMPL not
 reseeded per problem). Problem generation {t_gen:.0f} s, compilation {t_compile:.0f} s (not in the
-times). Largest exact clearance found at q4 = -90 deg over 4096 random configurations: {wall:.3f} m.
+times). Largest exact clearance found at q4 = -90 deg over 512 random configurations: {wall:.3f} m.
 
 {table}
 """

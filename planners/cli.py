@@ -115,17 +115,16 @@ def run_plan(args: argparse.Namespace) -> int:
     return 0 if res.success else 1
 
 
-def plot_trajectory(robot, planner, res, path: str, samples: int = 400) -> None:
+def plot_trajectory(robot, planner, res, path: str, samples: int = 200) -> None:
     """PNG: joint angles (degrees) over time, and the exact minimum clearance over time with the
     margin and the certified bound."""
-    import jax.numpy as jnp
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from jaxcollide.check import pair_distances
+    from jaxcollide.check import min_distance_chunked
 
     q, t = np.asarray(res.q), np.asarray(res.t)
     # Dense samples uniform in time on the piecewise-linear path (t is uniform per segment).
@@ -135,8 +134,9 @@ def plot_trajectory(robot, planner, res, path: str, samples: int = 400) -> None:
         if t[-1] > 0
         else (np.repeat(q[:1], samples, axis=0))
     )
-    d = np.asarray(pair_distances(robot, jnp.asarray(qs, planner._dtype)))
-    dmin = d.min(axis=1)
+    # Chunks of 32 configurations: the batched cylinder kernel currently disagrees with itself
+    # above ~4096 cylinder pairs per call (see the report of c7031f5).
+    dmin = np.asarray(min_distance_chunked(robot, np.asarray(qs, np.float32), chunk=32))
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for j in range(q.shape[1]):
         ax1.plot(ts, np.degrees(qs[:, j]), label=robot.joint_names[j])

@@ -98,8 +98,8 @@ def via_point_path(start: Array, goal: Array, via: Array, n_waypoints: int) -> A
     s = jnp.linspace(0.0, 1.0, n_waypoints, dtype=start.dtype)[:, None] * total
     l1c = jnp.maximum(l1, 1e-9)
     l2c = jnp.maximum(l2, 1e-9)
-    leg1 = start + jnp.clip(s / l1c, 0.0, 1.0) * (via - start)
-    leg2 = via + jnp.clip((s - l1) / l2c, 0.0, 1.0) * (goal - via)
+    leg1 = start[None, :] + jnp.clip(s / l1c, 0.0, 1.0) * (via - start)[None, :]
+    leg2 = via[None, :] + jnp.clip((s - l1) / l2c, 0.0, 1.0) * (goal - via)[None, :]
     return jnp.where(s <= l1, leg1, leg2)
 
 

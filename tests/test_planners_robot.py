@@ -209,3 +209,17 @@ def test_avoidance_filter_completes_a_motion_the_monitor_aborts(robot):
     # 1e-4 m: float32 round-off and the O(T^2) term of the discrete step (module docstring).
     assert np.all(ds >= d_safe[None, :] - 1e-4)
     assert np.all(exact >= d_safe[None, :] - 1e-4)
+
+
+def test_capsule_bound_is_below_the_exact_distance(robot):
+    import jax
+
+    from planners.costs import capsule_pair_lower_bound
+
+    rng = np.random.default_rng(3)
+    q = rng.uniform(robot.q_lower, robot.q_upper, size=(CHUNK, robot.dof)).astype(np.float32)
+    bound = np.asarray(jax.vmap(capsule_pair_lower_bound(robot))(q))
+    exact = np.asarray(pair_distances(robot, q))
+    assert bound.shape == exact.shape
+    assert np.all(bound <= exact + 1e-5)
+    assert np.mean(exact - bound) < 0.3  # a useful bound, not just -inf

@@ -1,0 +1,81 @@
+"""Plan a verified trajectory for the paper arm, then steer the same motion with the avoidance filter.
+
+    .venv/bin/python examples/plan_paper.py [--out out/plan]
+
+1. The straight joint-space line between two clear configurations passes through the arm; the
+   trajectory optimiser repairs it and the exact dense verification certifies the result
+   (writes ``traj.npz`` and ``traj.png``: joint angles and clearance over time).
+2. A proportional joint-velocity command along the same line is aborted by the monitor (eq. 3
+   thresholds); with the control-barrier filter the arm slides past and reaches the goal without
+   the monitor ever aborting.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxcollide  # noqa: F401  (XLA flags before JAX starts)
+from jaxcollide.model_file import load_robot
+from jaxcollide.monitor import Monitor, pair_thresholds
+from planners import avoid
+from planners.cli import plot_trajectory
+from planners.costs import capsule_pair_lower_bound
+from planners.trajopt import get_planner
+
+START = np.radians([-6.0, -44.0, 18.0, 7.0, -30.0, -55.0, 12.0])
+GOAL = np.radians([-17.0, -101.0, -26.0, -27.0, -58.0, -37.0, -37.0])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/plan")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = load_robot("paper")
+
+    # 1. Trajectory optimisation with verification.
+    planner = get_planner(robot, margin=0.05)
+    line = planner.verify(np.stack([START, GOAL]))
+    print(
+        f"straight line: certified clearance {float(line.clearance):.3f} m (verified: {bool(line.ok)})"
+    )
+    res = planner.plan(START, GOAL)
+    a, b = res.worst_pair
+    print(
+        f"planned: success={res.success}, certified clearance {res.clearance:.3f} m ({a}-{b}), "
+        f"{res.q.shape[0]} waypoints over {res.t[-1]:.1f} s, {res.iterations} iterations"
+    )
+    np.savez(out / "traj.npz", q=res.q, t=res.t)
+    plot_trajectory(robot, planner, res, str(out / "traj.png"))
+
+    # 2. Real-time avoidance: the same motion as a velocity command, filtered.
+    T = 0.1
+    mon = Monitor(robot, control_period=T)
+    d_safe = pair_thresholds(robot, T) + 0.02
+    lower = capsule_pair_lower_bound(robot)  # a lower bound of the exact distances
+    v = jnp.asarray(robot.velocity_limits, jnp.float32)
+    step = avoid.make_filter(lower, jnp.asarray(d_safe, jnp.float32), v, T)
+    s, g = jnp.asarray(START, jnp.float32), jnp.asarray(GOAL, jnp.float32)
+    run = jax.jit(lambda f: avoid.simulate(f, lower, s, g, v, T, 600, gain=0.5), static_argnums=0)
+    raw = np.asarray(run(None)[0])
+    first = next((k for k in range(len(raw)) if mon.step(raw[k]).abort), None)
+    print(f"unfiltered command: the monitor aborts at step {first} (t = {first * T:.1f} s)")
+    qs = np.asarray(run(step)[0])
+    aborted = [k for k in range(len(qs)) if mon.step(qs[k]).abort]
+    err = np.degrees(np.abs(qs[-1] - GOAL)).max()
+    print(
+        f"filtered command: {len(qs) - 1} steps, monitor aborts: {len(aborted)}, "
+        f"final joint error {err:.2g} deg"
+    )
+    print(f"wrote {out / 'traj.npz'} and {out / 'traj.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
