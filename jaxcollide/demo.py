@@ -119,14 +119,18 @@ def run_demo(
         f"{np.degrees(robot.velocity_limits[1]):g} deg/s, through the Fig 13 configuration "
         f"(step {TRAJ_AT_FIG13})"
     )
+    echo(
+        "  (distances marked 'capsule bound' are the prefilter's lower bounds: every bound cleared"
+    )
+    echo("   its threshold, so the exact kernels were skipped; the decision is the exact one)")
     abort_step = None
     for k, q in enumerate(traj):
         dec = monitor.step(q)
         if dec.abort or k % 5 == 0:
             echo(
                 f"  step {k:3d}  t = {k * control_period:5.2f} s  deciding pair {'-'.join(dec.pair):<6} "
-                f"distance {dec.distance:7.4f} m  threshold {dec.threshold:.4f} m  "
-                f"{'ABORT (s4)' if dec.abort else 'ok'}"
+                f"distance {dec.distance:7.4f} m{' (capsule bound)' if not dec.exact else ''}  "
+                f"threshold {dec.threshold:.4f} m  {'ABORT (s4)' if dec.abort else 'ok'}"
             )
         if dec.abort:
             abort_step = k
