@@ -84,14 +84,14 @@ def _perp_basis(a: Array) -> tuple[Array, Array]:
 
 
 def _h(n, d, a, al, ra, b, be, rb):
-    """Support function of A - B at unit ``n`` (any trailing batch of directions); |a x n| rather than
+    """Support function of A - B at unit directions ``n`` (k, 3); |a x n| rather than
     sqrt(1 - (a.n)^2) keeps it accurate (and its gradient zero, not NaN) at the poles n = +-a."""
     return (
-        _dot(d, n)
-        + al * jnp.abs(_dot(a, n))
-        + ra * safe_norm(jnp.cross(a, n))
-        + be * jnp.abs(_dot(b, n))
-        + rb * safe_norm(jnp.cross(b, n))
+        n @ d
+        + al * jnp.abs(n @ a)
+        + ra * safe_norm(jnp.cross(a[None], n))
+        + be * jnp.abs(n @ b)
+        + rb * safe_norm(jnp.cross(b[None], n))
     )
 
 
@@ -273,18 +273,19 @@ def _solve(d, a, al, ra, b, be, rb):
     # h(-n) with d -> -d, so solve B's circle with the roles swapped and flip the direction back).
     cands += _circle_candidates(d, a, b, be, rb)
     cands += [-n for n in _circle_candidates(-d, b, a, al, ra)]
-    # Sampled directions: the best is itself a candidate and seeds the rim-rim Newton of each pattern.
-    dirs = _fibonacci(_SPHERE_SAMPLES, dtype)
-    dn, an, bn = dirs @ d, dirs @ a, dirs @ b
-    lat = ra * safe_norm(jnp.cross(a, dirs)) + rb * safe_norm(jnp.cross(b, dirs))
-    hs = dn + al * jnp.abs(an) + be * jnp.abs(bn) + lat
-    cands.append(dirs[jnp.argmin(hs)])
+    # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
+    # each sign pattern's best seeds its rim-rim Newton.
     sg = lax.stop_gradient
+    dirs = jnp.concatenate([_fibonacci(_SPHERE_SAMPLES, dtype), sg(jnp.stack(cands))])
+    dn, an, bn = dirs @ d, dirs @ a, dirs @ b
+    lat = ra * safe_norm(jnp.cross(a[None], dirs)) + rb * safe_norm(jnp.cross(b[None], dirs))
+    hs = dn + al * jnp.abs(an) + be * jnp.abs(bn) + lat
+    cands.append(sg(dirs[jnp.argmin(hs)]))
     for sa in (1.0, -1.0):
         for sb in (1.0, -1.0):
             q = d + sa * al * a + sb * be * b
             f = dn + sa * al * an + sb * be * bn + lat
-            n0 = dirs[jnp.argmin(f)]
+            n0 = sg(dirs[jnp.argmin(f)])
             cands.append(sg(_rim_newton(*(sg(z) for z in (q, a, ra, b, rb)), n0)))
     # Centre to centre.
     cands.append(safe_normalize(-d, u_a))
