@@ -106,13 +106,17 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 1000, 1_000_000])
     ap.add_argument("--coal-pairs", type=int, default=2000)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument(
+        "--pairs", nargs="+", help="only these pairs, e.g. capsule-capsule (implies --no-write)"
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     sd = jax.jit(jc.signed_distance)
     limit = C.load_json("machine_limit") or {}
     peak = limit.get("peak_flops")
     rows = []
-    for ka, kb in PAIRS:
+    pairs = [tuple(p.split("-")) for p in args.pairs] if args.pairs else PAIRS
+    for ka, kb in pairs:
         nmax = max(args.sizes)
         A = random_shapes(ka, nmax, rng, 0.0)
         B = random_shapes(kb, nmax, rng, 0.6)
@@ -168,7 +172,7 @@ def main() -> None:
             "kernels — cylinder pairs — are undercounted). " + peak_txt,
         ]
     )
-    if not args.no_write:
+    if not (args.no_write or args.pairs):
         C.write_section(TITLE, body)
     print(body)
 

@@ -272,28 +272,39 @@ def _rim_edge_arcs(D: Array, a: Array, hl: Array, r: Array, R: Array, e: Array):
     al1 = si * (Ri @ a)
     al2 = sj * (Rj @ a)
 
-    def f(phi):
-        c, s = jnp.cos(phi), jnp.sin(phi)
+    def f(tau):
+        # Chord parametrisation n ∝ (1 - τ) e_i + τ e_j, τ in [0, 1]: monotone in φ, and a square
+        # root is much cheaper than the cos/sin pair on CPU.
+        inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
+        c, s = (1.0 - tau) * inv, tau * inv
         an = al1 * c + al2 * s
         return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
 
-    step = (0.5 * jnp.pi) / (_ARC_SAMPLES - 1)
+    step = 1.0 / (_ARC_SAMPLES - 1)
     grid = jnp.arange(_ARC_SAMPLES, dtype=D.dtype) * step  # (S,)
     vals = jax.vmap(f)(grid)  # (S, 12)
     best = jnp.argmin(vals, axis=0)
     lo = jnp.maximum(grid[best] - step, 0.0)
-    hi = jnp.minimum(grid[best] + step, 0.5 * jnp.pi)
+    hi = jnp.minimum(grid[best] + step, 1.0)
+    x1 = hi - _GOLDEN * (hi - lo)
+    x2 = lo + _GOLDEN * (hi - lo)
 
     def body(_, st):
-        lo, hi = st
-        x1 = hi - _GOLDEN * (hi - lo)
-        x2 = lo + _GOLDEN * (hi - lo)
-        left = f(x1) < f(x2)
-        return jnp.where(left, lo, x1), jnp.where(left, x2, hi)
+        # Golden-section search reusing one of the two interior values per step.
+        lo, hi, x1, x2, f1, f2 = st
+        left = f1 < f2
+        lo, hi = jnp.where(left, lo, x1), jnp.where(left, x2, hi)
+        x_new = jnp.where(left, hi - _GOLDEN * (hi - lo), lo + _GOLDEN * (hi - lo))
+        f_new = f(x_new)
+        x1, x2 = jnp.where(left, x_new, x2), jnp.where(left, x1, x_new)
+        f1, f2 = jnp.where(left, f_new, f2), jnp.where(left, f1, f_new)
+        return lo, hi, x1, x2, f1, f2
 
-    lo, hi = jax.lax.fori_loop(0, _ARC_ITERS, body, (lo, hi))
-    phi = jax.lax.stop_gradient(0.5 * (lo + hi))  # envelope theorem: no dφ/dinput needed
-    return (si * jnp.cos(phi))[:, None] * Ri + (sj * jnp.sin(phi))[:, None] * Rj
+    lo, hi, *_ = jax.lax.fori_loop(0, _ARC_ITERS, body, (lo, hi, x1, x2, f(x1), f(x2)))
+    tau = jax.lax.stop_gradient(0.5 * (lo + hi))  # envelope theorem: no dτ/dinput needed
+    inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
+    phi_c, phi_s = (1.0 - tau) * inv, tau * inv
+    return (si * phi_c)[:, None] * Ri + (sj * phi_s)[:, None] * Rj
 
 
 def cylinder_box(
