@@ -1,0 +1,312 @@
+"""Cylinder kernels against the independent oracle (tests/reference/support.py), per named case.
+
+Each named case (the paper's Sec. II-A: skew / intersecting / parallel axes; side-side, side-end face,
+end face-end face; plus rim-rim, near-parallel, touching, deep, disc- and needle-like) draws random
+instances at arm scale (lengths 0.05-5 m, radii 0.02-0.5 m). Floors: float64 |err| <= 1e-7 m
+separated, <= 1e-6 m penetrating; float32 |err| <= 1e-4 m; never a clearance above the truth by more
+than the tolerance.
+"""
+
+from functools import cache
+
+import jax
+import numpy as np
+import pytest
+
+from jaxcollide.geometry.cylinder import capsule_cylinder, cylinder_cylinder, sphere_cylinder
+from tests.reference.support import RefShape, reference_signed_distance
+
+PER_CASE = 12
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _perp(rng, a):
+    return _unit(np.cross(a, rng.normal(size=3)))
+
+
+def _cyl(c, a, length, r):
+    return (c - 0.5 * length * a, c + 0.5 * length * a, float(r))
+
+
+def _draw(case: str, rng):
+    """One random instance ((p0, p1, r) of A, of B) of a named case."""
+    L1, L2 = rng.uniform(0.05, 5.0, 2)
+    r1, r2 = rng.uniform(0.02, 0.5, 2)
+    a = _unit(rng.normal(size=3))
+    sign = rng.choice([-1.0, 1.0])
+    if case == "skew":
+        b, off = _unit(rng.normal(size=3)), 0.7 * rng.normal(size=3)
+    elif case == "parallel":  # side by side, overlapping or offset along the axis
+        b = sign * a
+        off = _perp(rng, a) * rng.uniform(0, 1.2) * (r1 + r2)
+        off = off + a * rng.uniform(-1.2, 1.2) * (L1 + L2) / 2
+    elif case == "coaxial":  # end face against end face
+        b, off = sign * a, a * sign * rng.uniform(0.8, 1.2) * (L1 + L2) / 2
+    elif case == "t_shape":  # intersecting axes, B's end face against A's side
+        b = _perp(rng, a)
+        off = a * rng.uniform(-0.5, 0.5) * L1 + b * sign * (L2 / 2 + r1 * rng.uniform(0.7, 1.5))
+    elif case == "rim_rim":
+        b = _unit(sign * a + 0.3 * rng.normal(size=3))
+        off = _perp(rng, a) * (r1 + r2) * rng.uniform(1.05, 1.5)
+        off = off + a * rng.choice([-1, 1]) * ((L1 + L2) / 2 + rng.uniform(0.01, 0.3))
+    elif case == "near_parallel":  # 1e-4 rad
+        b = _unit(a + 1e-4 * _perp(rng, a))
+        off = _perp(rng, a) * rng.uniform(0.8, 1.2) * (r1 + r2)
+        off = off + a * rng.uniform(-1, 1) * (L1 + L2) / 2
+    elif case == "deep":
+        b, off = _unit(rng.normal(size=3)), 0.3 * min(r1, r2) * rng.normal(size=3)
+    elif case == "disc":  # length << radius
+        L1, L2 = rng.uniform(0.005, 0.05, 2)
+        r1, r2 = rng.uniform(0.3, 0.5, 2)
+        b, off = _unit(rng.normal(size=3)), 0.5 * rng.normal(size=3)
+    elif case == "needle":  # radius << length
+        L1, L2 = rng.uniform(2, 5, 2)
+        r1, r2 = rng.uniform(0.02, 0.03, 2)
+        b, off = _unit(rng.normal(size=3)), 0.5 * rng.normal(size=3)
+    else:
+        raise ValueError(case)
+    ca = rng.normal(size=3)
+    return _cyl(ca, a, L1, r1), _cyl(ca + off, b, L2, r2)
+
+
+def _ref(kind, s):
+    if kind == "sphere":
+        return RefShape("sphere", center=s[0], radius=s[1])
+    return RefShape(kind, p0=s[0], p1=s[1], radius=s[2])
+
+
+CASES = (
+    "skew",
+    "parallel",
+    "coaxial",
+    "t_shape",
+    "rim_rim",
+    "near_parallel",
+    "deep",
+    "disc",
+    "needle",
+    "touching",
+)
+
+
+@cache
+def _instances(case: str):
+    """PER_CASE instances and their oracle distances (computed once per case in this process)."""
+    rng = np.random.default_rng(100 + CASES.index(case))
+    pairs, want = [], []
+    for _ in range(PER_CASE):
+        if case == "touching":
+            A, B = _draw(rng.choice(["skew", "parallel", "t_shape", "rim_rim"]), rng)
+            sd, n = reference_signed_distance(
+                _ref("cylinder", A), _ref("cylinder", B), return_normal=True
+            )
+            B = (B[0] - sd * n, B[1] - sd * n, B[2])  # translate B into exact contact
+            sd = 0.0
+        else:
+            A, B = _draw(case, rng)
+            sd = reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
+        pairs.append((A, B))
+        want.append(sd)
+    return pairs, np.array(want)
+
+
+# One jitted, vmapped function per kernel, always called with PER_CASE pairs (padded), so each
+# compiles once per dtype: compiling the kernel is the slow part of this file.
+_VMAPPED = {k: jax.jit(jax.vmap(k)) for k in (cylinder_cylinder, capsule_cylinder, sphere_cylinder)}
+_GRADS = {
+    k: jax.jit(jax.vmap(jax.grad(lambda *x, k=k: k(*x)[0], argnums=(0, 1, 2, 3, 4, 5))))
+    for k in (cylinder_cylinder, capsule_cylinder)
+}
+
+
+def _pad(rows):
+    return [*rows, *[rows[-1]] * (-len(rows) % PER_CASE)]
+
+
+def _stack(pairs, dtype):
+    return [np.array([P[i][j] for P in pairs], dtype) for i in range(2) for j in range(3)]
+
+
+def _batched(kernel, pairs, dtype):
+    out_sd, out_n = [], []
+    padded = _pad(list(pairs))
+    for k in range(0, len(padded), PER_CASE):
+        sd, n = _VMAPPED[kernel](*_stack(padded[k : k + PER_CASE], dtype))
+        out_sd.append(np.asarray(sd, np.float64))
+        out_n.append(np.asarray(n, np.float64))
+    return np.concatenate(out_sd)[: len(pairs)], np.concatenate(out_n)[: len(pairs)]
+
+
+def _batched_grad(kernel, pairs, dtype):
+    padded = _pad(list(pairs))
+    gs = [
+        _GRADS[kernel](*_stack(padded[k : k + PER_CASE], dtype))
+        for k in range(0, len(padded), PER_CASE)
+    ]
+    return [
+        np.concatenate([np.asarray(g[i], np.float64) for g in gs])[: len(pairs)] for i in range(6)
+    ]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_cylinder_cylinder_float64_matches_oracle(case, x64):
+    pairs, want = _instances(case)
+    sd, n = _batched(cylinder_cylinder, pairs, np.float64)
+    tol = np.where(want > 0, 1e-7, 1e-6)
+    err = sd - want
+    assert np.all(np.abs(err) <= tol), (case, err)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_cylinder_cylinder_float32_matches_oracle(case):
+    pairs, want = _instances(case)
+    sd, _ = _batched(cylinder_cylinder, pairs, np.float32)
+    err = sd - want
+    assert np.all(np.abs(err) <= 1e-4), (case, err)
+
+
+@pytest.mark.parametrize("case", ["skew", "t_shape", "deep"])
+def test_normal_points_from_a_to_b_and_separates(case, x64):
+    """Moving B by -sd * n brings the pair into contact (sd of the moved pair ~ 0)."""
+    pairs, _ = _instances(case)
+    sd, n = _batched(cylinder_cylinder, pairs, np.float64)
+    moved = [
+        (A, (B[0] - s * m, B[1] - s * m, B[2])) for (A, B), s, m in zip(pairs, sd, n, strict=True)
+    ]
+    sd2, _ = _batched(cylinder_cylinder, moved, np.float64)
+    assert np.all(np.abs(sd2) < 1e-6)
+
+
+def test_swapping_a_and_b_flips_the_normal(x64):
+    pairs, _ = _instances("skew")
+    sd, n = _batched(cylinder_cylinder, pairs, np.float64)
+    sd2, n2 = _batched(cylinder_cylinder, [(B, A) for A, B in pairs], np.float64)
+    np.testing.assert_allclose(sd, sd2, atol=1e-9)
+    np.testing.assert_allclose(n, -n2, atol=1e-6)
+
+
+@pytest.mark.parametrize("case", ["skew", "deep", "parallel"])
+def test_capsule_and_sphere_against_cylinder_match_oracle(case, x64):
+    pairs, _ = _instances(case)
+    pairs = pairs[:6]
+    sd, _ = _batched(capsule_cylinder, pairs, np.float64)
+    want = [reference_signed_distance(_ref("capsule", A), _ref("cylinder", B)) for A, B in pairs]
+    assert np.all(np.abs(sd - want) <= 1e-6), sd - want
+    spheres = [(0.5 * (A[0] + A[1]), A[2]) for A, _ in pairs]
+    args = [np.array([s[j] for s in spheres]) for j in range(2)]
+    args += [np.array([B[j] for _, B in pairs]) for j in range(3)]
+    sd, _ = _VMAPPED[sphere_cylinder](*args)
+    want = [
+        reference_signed_distance(_ref("sphere", s), _ref("cylinder", B))
+        for s, (_, B) in zip(spheres, pairs, strict=True)
+    ]
+    assert np.all(np.abs(np.asarray(sd) - want) <= 1e-9), np.asarray(sd) - want
+
+
+# Hand-made cases, worked out on paper: (A, B, sd).
+PAPER = {
+    "coaxial_gap": (([0, 0, 0], [0, 0, 1], 0.2), ([0, 0, 1.3], [0, 0, 2], 0.5), 0.3),
+    "coaxial_pen": (([0, 0, 0], [0, 0, 1], 0.2), ([0, 0, 0.9], [0, 0, 2], 0.5), -0.1),
+    "side_by_side": (([0, 0, 0], [0, 0, 1], 0.2), ([0.5, 0, 0.3], [0.5, 0, 2], 0.2), 0.1),
+    "t_shape": (([0, 0, 0], [0, 0, 1], 0.2), ([0.5, 0, 0.5], [1.5, 0, 0.5], 0.1), 0.3),
+    "skew": (([-1, 0, 0], [1, 0, 0], 0.1), ([0, -1, 0.5], [0, 1, 0.5], 0.15), 0.25),
+    "crossing": (([-1, 0, 0], [1, 0, 0], 0.1), ([0, -1, 0], [0, 1, 0], 0.15), -0.25),
+    "rim_rim": (([0, 0, 0], [0, 0, 1], 0.2), ([0.6, 0, 1.3], [0.6, 0, 2], 0.1), np.hypot(0.3, 0.3)),
+}
+
+
+def test_paper_cases():
+    names = sorted(PAPER)
+    pairs = [
+        tuple((np.array(A[0], float), np.array(A[1], float), A[2]) for A in PAPER[k][:2])
+        for k in names
+    ]
+    sd, n = _batched(cylinder_cylinder, pairs, np.float32)
+    want = np.array([PAPER[k][2] for k in names])
+    assert np.all(np.abs(sd - want) < 1e-5), dict(zip(names, sd - want, strict=True))
+    np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-6)
+
+
+# Degenerate configurations for the gradient: (name, A, B).
+DEGENERATE = {
+    "parallel": (([0, 0, 0], [0, 0, 1], 0.2), ([0.5, 0, 0.3], [0.5, 0, 2], 0.2)),
+    "coaxial": (([0, 0, 0], [0, 0, 1], 0.2), ([0, 0, 1.3], [0, 0, 2], 0.5)),
+    "coincident_centres": (([0, 0, -1], [0, 0, 1], 0.2), ([-1, 0, 0], [1, 0, 0], 0.3)),
+    "identical": (([0, 0, 0], [0, 0, 1], 0.2), ([0, 0, 0], [0, 0, 1], 0.2)),
+    "exact_contact": (([-1, 0, 0], [1, 0, 0], 0.1), ([0, -1, 0.25], [0, 1, 0.25], 0.15)),
+    "axes_intersect": (([0, 0, 0], [0, 0, 1], 0.2), ([0, 0, 0.5], [1, 0, 0.5], 0.1)),
+}
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_gradients_finite_in_degenerate_configurations(dtype, x64):
+    names = sorted(DEGENERATE)
+    pairs = [DEGENERATE[k] for k in names]
+    kernels = (cylinder_cylinder, capsule_cylinder) if dtype == np.float64 else (cylinder_cylinder,)
+    for kernel in kernels:
+        for g in _batched_grad(kernel, pairs, dtype):
+            bad = [k for k, row in zip(names, g, strict=True) if not np.all(np.isfinite(row))]
+            assert not bad, (kernel.__name__, bad)
+
+
+def test_sphere_gradient_finite_on_the_axis_and_at_the_centre(x64):
+    grad = jax.jit(jax.vmap(jax.grad(lambda *x: sphere_cylinder(*x)[0], argnums=(0, 1, 2, 3, 4))))
+    centres = np.array([[0, 0, 0.5], [0, 0, 0.0], [0, 0, 1.3], [0.2, 0, 1.0], [0.0, 0.2, 0.5]])
+    k = len(centres)
+    args = (
+        centres,
+        np.full(k, 0.1),
+        np.zeros((k, 3)),
+        np.tile([0, 0, 1.0], (k, 1)),
+        np.full(k, 0.2),
+    )
+    for g in grad(*args):
+        assert np.all(np.isfinite(np.asarray(g)))
+
+
+@pytest.mark.parametrize("case", ["skew", "rim_rim", "t_shape", "deep"])
+def test_gradients_match_central_differences(case, x64):
+    """Where sd is smooth, jax.grad equals central differences (float64, rel 1e-4)."""
+    pairs, _ = _instances(case)
+    pairs = pairs[:2]
+    g = _batched_grad(cylinder_cylinder, pairs, np.float64)
+    h = 1e-6
+    for p, (A, B) in enumerate(pairs):
+        base = [np.asarray(x, np.float64) for x in (*A, *B)]
+        probes, where = [], []
+        for k, x in enumerate(base):
+            for idx in np.ndindex(np.shape(x)):
+                for sign in (1.0, -1.0):
+                    args = [np.array(y, copy=True) for y in base]
+                    args[k] = np.array(args[k], copy=True)
+                    args[k][idx] += sign * h
+                    probes.append(
+                        ((args[0], args[1], float(args[2])), (args[3], args[4], float(args[5])))
+                    )
+                where.append((k, idx))
+        sd, _ = _batched(cylinder_cylinder, probes, np.float64)
+        fd = (sd[0::2] - sd[1::2]) / (2 * h)
+        an = np.array([g[k][p][idx] for k, idx in where])
+        assert np.all(np.abs(an - fd) <= 1e-4 * np.maximum(1.0, np.abs(fd))), (case, an - fd)
+
+
+def test_nan_in_nan_out():
+    base = [np.array(x, np.float32) for x in ([0, 0, 0], [0, 0, 1], 0.2, [1, 0, 0], [1, 0, 1], 0.2)]
+    pairs = []
+    for k in range(6):
+        args = [np.array(x, copy=True) for x in base]
+        args[k] = args[k] * np.nan
+        pairs.append(((args[0], args[1], args[2]), (args[3], args[4], args[5])))
+    for kernel in (cylinder_cylinder, capsule_cylinder):
+        sd, _ = _batched(kernel, pairs, np.float32)
+        assert np.all(np.isnan(sd)), (kernel.__name__, sd)
+    sd, _ = _VMAPPED[sphere_cylinder](
+        np.full((1, 3), np.nan, np.float32),
+        np.full(1, 0.1, np.float32),
+        *(x[None] for x in base[3:]),
+    )
+    assert np.isnan(np.asarray(sd)).all()
