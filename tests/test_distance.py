@@ -242,7 +242,7 @@ def test_broadcasting_over_batch_axes():
         np.testing.assert_allclose(got[i, j], one, atol=1e-6)
     r = jc.closest_points(s, c)
     assert r.p_a.shape == r.p_b.shape == r.normal.shape == (4, 3, 3)
-    assert jax.vmap(jc.signed_distance, in_axes=(0, None))(s, c).shape == (4, 1, 3)
+    assert jax.vmap(jc.signed_distance, in_axes=(0, None))(s, c).shape == (4, 3)
 
 
 def test_closed_form_gradients_finite_at_degenerate_configurations():
