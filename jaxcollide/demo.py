@@ -55,7 +55,7 @@ def _pair_key(robot, pair):
 def run_demo(
     out_dir: str | Path | None = "out/demo",
     *,
-    batch: int = 131072,
+    batch: int = 65536,
     control_period: float = 0.1,
     seed: int = 0,
     echo=print,
@@ -155,20 +155,20 @@ def run_demo(
     lo, hi = robot.q_lower, robot.q_upper
     qs = rng.uniform(lo, hi, size=(batch, robot.dof))
     t0 = time.perf_counter()
-    monitor.evaluate(qs)  # compiles for this batch size (not timed below)
+    monitor.evaluate(qs[: min(batch, 4096)])  # compiles the chunk size used below (not timed)
     t_compile = time.perf_counter() - t0
     runs = []
-    for _ in range(3):
+    for _ in range(2):
         t0 = time.perf_counter()
         res = monitor.evaluate(qs)
         runs.append(time.perf_counter() - t0)
-    t_run = float(np.median(runs))
+    t_run = float(min(runs))
     rate = batch / t_run
     echo(
         f"\nThroughput: {batch} random configurations (exact distances of all {len(robot.pairs)} "
-        f"pairs + decision, float32, results copied to the host): {t_run * 1e3:.1f} ms per batch = "
-        f"{rate:,.0f} configs/s (median of 3; first call incl. compilation {t_compile:.1f} s); "
-        f"{100 * res.abort.mean():.1f}% would abort, "
+        f"pairs + decision, float32, chunks of <= 4096, results copied to the host): "
+        f"{t_run * 1e3:.1f} ms = {rate:,.0f} configs/s (best of 2; compilation {t_compile:.1f} s "
+        f"not included); {100 * res.abort.mean():.1f}% would abort, "
         f"{100 * (res.min_distance < 0).mean():.1f}% are in collision"
     )
 
@@ -253,8 +253,8 @@ def add_cli(subparsers) -> None:
     p.add_argument(
         "--batch",
         type=_positive_int,
-        default=131072,
-        help="random configurations for the throughput measurement (default 131072)",
+        default=65536,
+        help="random configurations for the throughput measurement (default 65536)",
     )
     p.add_argument(
         "--period",

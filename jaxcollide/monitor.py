@@ -503,6 +503,9 @@ def _batch_fn(robot, qs, bases, thr):
 _batch_jit = jax.jit(_batch_fn)
 # Batches are padded to a power of two, at least this: few distinct shapes, few compilations.
 _MIN_BUCKET = 64
+# Longer batches run in chunks of this many rows (the demo's 131072 configurations in one call
+# took over 9 GB on the CPU).
+_MAX_CHUNK = 4096
 
 
 class Monitor:
@@ -664,7 +667,8 @@ class Monitor:
 
         Returns:
           a :class:`Trace` of NumPy arrays. The batch is padded to a power of two >= 64 (repeating
-          the last row) so that trajectories of similar length share one compiled function.
+          the last row) and runs in chunks of at most 4096 rows (bounded memory); trajectories of
+          similar length share one compiled function.
         """
         qs = np.asarray(trajectory, self._np_dtype)
         if qs.ndim != 2 or qs.shape[1] != self.dof or qs.shape[0] < 1:
@@ -684,12 +688,20 @@ class Monitor:
                 raise ValueError(
                     f"base_poses: expected one pose or one per step ({n}), got shape {bases.shape}"
                 )
-        size = max(_MIN_BUCKET, 1 << (n - 1).bit_length())
-        if size > n:
-            qs = np.concatenate([qs, np.repeat(qs[-1:], size - n, axis=0)])
-            bases = np.concatenate([bases, np.repeat(bases[-1:], size - n, axis=0)])
-        out = _batch_jit(self.robot, qs, bases, self._thr_device)
-        abort, d, crit, dmin = jax.device_get(out)
+        # Pad to a power of two (at most _MAX_CHUNK) and run fixed-size chunks: few compilations,
+        # bounded memory (one chunk's intermediates) however long the trajectory.
+        size = min(max(_MIN_BUCKET, 1 << (n - 1).bit_length()), _MAX_CHUNK)
+        total = -(-n // size) * size
+        if total > n:
+            qs = np.concatenate([qs, np.repeat(qs[-1:], total - n, axis=0)])
+            bases = np.concatenate([bases, np.repeat(bases[-1:], total - n, axis=0)])
+        parts = [
+            jax.device_get(
+                _batch_jit(self.robot, qs[lo : lo + size], bases[lo : lo + size], self._thr_device)
+            )
+            for lo in range(0, total, size)
+        ]
+        abort, d, crit, dmin = (np.concatenate(x) for x in zip(*parts, strict=True))
         crit = np.asarray(crit[:n], np.int64)
         return Trace(
             abort=np.asarray(abort[:n], bool),
