@@ -46,8 +46,10 @@ def _cylinder_mesh(p0, p1, radius, n: int = 24):
     u, v = _orthonormal_frame(axis)
     t = np.linspace(0.0, 2.0 * np.pi, n)
     ring = np.cos(t)[:, None] * u + np.sin(t)[:, None] * v  # (n, 3)
-    s = np.array([0.0, 1.0])
-    side = p0 + s[None, :, None] * d + radius * ring[:, None, :]  # (n, 2, 3)
+    # Rows every ~5 cm along the axis, so that a zoomed view (axlim_clip drops every face with a
+    # vertex outside the limits) still shows the part of a long boom inside it.
+    s = np.linspace(0.0, 1.0, int(np.clip(np.linalg.norm(d) / 0.05, 1, 200)) + 1)
+    side = p0 + s[None, :, None] * d + radius * ring[:, None, :]  # (n, rows, 3)
     rr = np.array([0.0, radius])
     caps = [c + rr[None, :, None] * ring[:, None, :] for c in (p0, p1)]
     return [side, *caps]
