@@ -104,7 +104,13 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--no-sharded", action="store_true")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--from-json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.from_json:  # rewrite the section from the last run's numbers (no new measurement)
+        d = C.load_json("maps")
+        cmd = d.get("command", ".venv/bin/python benchmarks/maps.py")
+        write(d["single"], d["sharded"], d.get("load", "load average not recorded"), cmd)
+        return
     if args.child:
         print(json.dumps(run_jobs(args.samples, sharded=True)))
         return
@@ -117,7 +123,13 @@ def main() -> None:
         p = subprocess.run([sys.executable, __file__, "--child", "--samples", str(args.samples)],
                            env=env, capture_output=True, text=True, check=True)  # fmt: skip
         sharded = json.loads(p.stdout.strip().splitlines()[-1])
-    C.save_json("maps", dict(single=single, sharded=sharded))
+    command = C.command_line()
+    C.save_json("maps", dict(single=single, sharded=sharded, load=load, command=command))
+    write(single, sharded, load, command)
+
+
+def write(single: dict, sharded: dict | None, load: str, command: str) -> None:
+    """Write the RESULTS.md section from the measured numbers."""
 
     def rate(d):
         return f"{d['n'] / d['seconds']:,.0f}"
@@ -125,8 +137,7 @@ def main() -> None:
     rows = [
         ["collision matrix, sampling (bounds: 2 capsule twins, 28 pairs)", f"{single['acm']['n']:,}",
          C.fmt_s(single["acm"]["seconds"]), rate(single["acm"])],
-        ["collision matrix, adversarial search (all Never candidates)", "-",
-         C.fmt_s(single["acm"]["adversarial"] or 0.0), "-"],
+        ["collision matrix, adversarial search (all Never candidates)", "-", "", "-"],
         ["joint slice q2 x q3 (capsule lower bound)", f"{single['slice']['n']:,}",
          C.fmt_s(single["slice"]["seconds"]), rate(single["slice"])],
         ["joint slice q2 x q3, EXACT cylinder kernels", f"{single['slice_exact']['n']:,}",
@@ -144,7 +155,20 @@ def main() -> None:
              C.fmt_s(sharded["workspace"]["seconds"]), rate(sharded["workspace"])],
         ]  # fmt: skip
     acm = single["acm"]
-    body = f"""Command: `{C.command_line()}` — device {single["devices"][0]}, float32, chunk {CHUNK};
+    gap = single["slice_exact"]["lower_minus_exact_max"]
+    if gap <= 1e-4:
+        bound_note = "<= 0 up to float32 round-off: the lower bound stayed below the exact kernel"
+    else:
+        bound_note = (
+            "POSITIVE: on some cells the exact kernel reported a smaller distance than the capsule "
+            "lower bound, which is impossible for exact values (a capsule contains its cylinder); "
+            "the exact cylinder kernel needs checking there"
+        )
+    per_1e6 = acm["seconds"] * 1e6 / acm["n"]
+    floor = f"{'met' if per_1e6 <= 10 else 'NOT met'} here ({per_1e6:.0f} s per 1e6 samples)"
+    adv = acm["adversarial"]
+    rows[1][2] = C.fmt_s(adv) if adv else "- (no Never candidate)"
+    body = f"""Command: `{command}` — device {single["devices"][0]}, float32, chunk {CHUNK};
 {load}. Times exclude compilation (a first run on one chunk compiles the cached chunk step; the
 first-run times are in out/bench/maps.json). 4 forced host devices share the same physical cores, so
 they show that the sharded path runs, not a speed-up.
@@ -153,9 +177,8 @@ they show that the sharded path runs, not a speed-up.
 
 Collision matrix at {acm["n"]:,} samples: clearance {acm["clearance"]:.3f} m (largest monitor
 threshold at T = 0.1 s + 0.05 m); classes {acm["counts"]}; flagged by the adversarial search:
-{acm["flagged"] or "none"}. Floor asked for: 1e6 samples in <= 10 s. Exact-kernel slice vs lower
-bound on the 32 x 32 grid: max(lower - exact) = {single["slice_exact"]["lower_minus_exact_max"]:.2e} m
-(<= 0 up to float32: the bound never exceeds the exact value). Streaming wrote
+{acm["flagged"] or "none"}. Floor asked for: 1e6 samples in <= 10 s — {floor}. Exact-kernel slice vs lower
+bound on the 32 x 32 grid: max(lower - exact) = {gap:.3g} m ({bound_note}). Streaming wrote
 {single["stream"]["bytes"] / 2**20:.0f} MiB; peak RSS of the whole benchmark process
 {single["stream"]["peak_rss_mib"]:.0f} MiB.
 """
