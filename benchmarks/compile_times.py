@@ -152,7 +152,7 @@ def _cell(r: dict, key: str) -> str:
     if "timeout" in r:
         return f"> {r['timeout']:.0f} s (killed)" if key == "compile_s" else "—"
     if "error" in r:
-        msg = r["error"] if r["error"] == "not run" else f"error: {r['error']}"
+        msg = r["error"] if r["error"].startswith("not run") else f"error: {r['error']}"
         return msg if key == "compile_s" else "—"
     return C.fmt_s(r[key])
 
@@ -218,6 +218,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--n", type=int, default=1000, help=argparse.SUPPRESS)
     ap.add_argument("--tiny", action="store_true", help="tiny sizes, emitters-off only cases")
     ap.add_argument("--limit", type=float, default=60.0, help="seconds per case before killing it")
+    ap.add_argument("--budget", type=float, default=150.0, help="seconds for all cases together")
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of cases")
     ap.add_argument("--results", type=Path, default=None, help="markdown file to update")
     ap.add_argument("--no-write", action="store_true", help="print only; touch no file")
@@ -230,13 +231,16 @@ def main(argv=None) -> dict:
     sizes = {"N": 16, "B": 4} if args.tiny else {"N": 10_000, "B": 1_000}
     cases = [c for c in args.cases.split(",") if c]
     results: dict = {v: {} for v in VARIANTS}
-    for v in VARIANTS:
-        for name in CASES:
-            if name not in cases:
-                results[v][name] = {"case": name, "error": "not run"}
+    t0 = time.perf_counter()
+    for name in CASES:  # both variants of a case back to back, so a spent budget cuts whole rows
+        for v in VARIANTS:
+            left = args.budget - (time.perf_counter() - t0)
+            if name not in cases or left < 10:
+                why = "not run" if name not in cases else "not run (time budget spent)"
+                results[v][name] = {"case": name, "error": why}
                 continue
             n = sizes["N"] if name.startswith("sd_cyl") else sizes["B"]
-            r = run_case(v, name, n, args.limit)
+            r = run_case(v, name, n, min(args.limit, left))
             results[v][name] = r
             print(f"[compile_times] {v:3s} {name:18s} {r}", flush=True)
     text = markdown(results, sizes, args.limit, C.command_line())

@@ -48,6 +48,8 @@ TITLE = "Peers side by side"
 SEED = 7
 CHUNK = 10_000  # batches above this run as calls of the CHUNK executable
 CONTROL_PERIOD = 0.1  # seconds; the abort thresholds are the Monitor's eq. 3 per-pair values
+# Compiled executables of our rows, reused (agreement checks, cost analysis) to save compiles.
+EXECUTABLES: dict[tuple[str, int], Any] = {}
 
 # VAMP, quoted (not measured by us): a hand-built copy measured on this machine, reported to us.
 VAMP_QUOTE = (
@@ -409,7 +411,12 @@ def _chunks(q: jax.Array, n: int) -> list[jax.Array]:
     return [q[i : i + CHUNK] for i in range(0, n, CHUNK)] if n > CHUNK else [q[:n]]
 
 
-def jaxcollide_rows(robot, q_all: np.ndarray, sizes: list[int], thr: np.ndarray, log) -> dict:
+def jaxcollide_rows(
+    robot, q_all: np.ndarray, sizes: list[int], thr: np.ndarray, log, max_big_s: float = 30.0
+) -> dict:
+    """Our rows; a batch above CHUNK whose estimated pass (from the previous size's rate) exceeds
+    ``max_big_s`` seconds is reported as not run rather than blowing the time budget."""
+    fmt = C.fmt_n
     from jaxcollide.check import min_distance, pair_distances
 
     thr_d = jnp.asarray(thr, jnp.float32)
@@ -432,9 +439,18 @@ def jaxcollide_rows(robot, q_all: np.ndarray, sizes: list[int], thr: np.ndarray,
             row: dict = {"n": n}
             if m not in exe:
                 exe[m], row["compile_s"] = C.compile_fn(fn, q_dev[:m])
+                EXECUTABLES[(name, m)] = exe[m]
                 row["xla_mib"] = C.xla_buffer_mib(exe[m])
             f = exe[m]
             parts = _chunks(q_dev, n)
+            if len(parts) > 1:  # a batch above CHUNK: skip it when it would take too long
+                prev = out[name][-1]["per_config_s"] if out.get(name) else math.inf
+                est = prev * n
+                if est > max_big_s:
+                    row["skipped"] = f"not run: ~{est:.0f} s per pass at the {fmt(m)} rate"
+                    out.setdefault(name, []).append(row)
+                    log(f"jaxcollide {name} n={n}: {row}")
+                    continue
             if len(parts) == 1:
                 t = C.time_fn(f, parts[0], repeats=7, min_time=0.3, max_time=15)
             else:
@@ -442,7 +458,7 @@ def jaxcollide_rows(robot, q_all: np.ndarray, sizes: list[int], thr: np.ndarray,
                 def all_chunks(f=f, parts=parts):
                     return [f(p) for p in parts]
 
-                t = C.time_fn(all_chunks, repeats=3, min_time=0, max_time=60)
+                t = C.time_fn(all_chunks, repeats=3, min_time=0, max_time=max_big_s, warmup=0)
                 row["chunked"] = len(parts)
             row["median_s"] = t["median"]
             row["per_config_s"] = t["median"] / n
@@ -464,7 +480,8 @@ def operation_counts(robot) -> dict:
         "min distance": lambda q: min_distance(robot, q),
     }.items():
         ops = C.jaxpr_ops(fn, q1)
-        xla = C.xla_cost(jax.jit(fn).lower(qb).compile())
+        exe = EXECUTABLES.get((name, CHUNK)) or jax.jit(fn).lower(qb).compile()
+        xla = C.xla_cost(exe)
         res[name] = {
             "jaxpr": ops,
             "xla_flops": xla.get("flops", math.nan) / CHUNK,
@@ -472,6 +489,17 @@ def operation_counts(robot) -> dict:
             "xla_bytes": xla.get("bytes", math.nan) / CHUNK,
         }
     return res
+
+
+def _our_distances(robot, q_all: np.ndarray, n: int) -> np.ndarray:
+    """Our pair distances of the first n configurations, with an executable already compiled
+    for the rows when there is one large enough (its result is sliced)."""
+    from jaxcollide.check import pair_distances
+
+    for (name, m), exe in sorted(EXECUTABLES.items(), key=lambda kv: kv[0][1]):
+        if name == "pair distances" and m >= n and m <= len(q_all):
+            return np.asarray(exe(jnp.asarray(q_all[:m])))[:n]
+    return np.asarray(jax.jit(lambda q: pair_distances(robot, q))(jnp.asarray(q_all[:n])))
 
 
 def peer_rows(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray, log) -> dict:
@@ -497,9 +525,8 @@ def peer_rows(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray, log) -> di
         out["python-fcl distance in a Python loop"] = f"not installed ({err})"
     log(f"peers: {out}")
     # Agreement of the pinocchio model with ours (same robot?): separated pairs, same configs.
-    from jaxcollide.check import pair_distances
 
-    ours = np.asarray(jax.jit(lambda q: pair_distances(robot, q))(jnp.asarray(q_all[:n_peer])))
+    ours = _our_distances(robot, q_all, n_peer)
     theirs = np.stack([pm.distances(q) for q in qs])
     sep = (theirs > 1e-3) & (ours > 1e-3)
     out["_agreement"] = {
@@ -514,7 +541,6 @@ def peer_rows(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray, log) -> di
 
 def mjx_rows(robot, q_all: np.ndarray, sizes: list[int], log) -> dict:
     """MJX timings at each batch size, and its distances against ours on the largest batch."""
-    from jaxcollide.check import pair_distances
 
     out: dict = {}
     try:
@@ -539,7 +565,7 @@ def mjx_rows(robot, q_all: np.ndarray, sizes: list[int], log) -> dict:
             out[kind] = {"error": f"{type(err).__name__}: {str(err)[:160]}", "rows": rows}
             log(f"mjx {kind}: {out[kind]}")
             continue
-        ours = np.asarray(jax.jit(lambda q: pair_distances(robot, q))(jnp.asarray(q_all[:m])))
+        ours = _our_distances(robot, q_all, m)
         err = theirs - ours
         sep = ours > 1e-3
         out[kind] = {
@@ -558,6 +584,9 @@ def markdown(res: dict, command: str) -> str:
     rows = []
     for name, rs in ours.items():
         for r in rs:
+            if "skipped" in r:
+                rows.append([name, fn(r["n"]), "—", r["skipped"], "—", "—", "—"])
+                continue
             note = f" ({r['chunked']} × 1e4 calls)" if "chunked" in r else ""
             rows.append(
                 [
@@ -603,7 +632,7 @@ def markdown(res: dict, command: str) -> str:
             "",
         ]
     # Peers table with ratios.
-    best = {k: min(r["per_config_s"] for r in v) for k, v in ours.items()}
+    best = {k: min(r.get("per_config_s", math.inf) for r in v) for k, v in ours.items()}
     one = {
         k: next((r["per_config_s"] for r in v if r["n"] == 1), math.nan) for k, v in ours.items()
     }
@@ -631,7 +660,9 @@ def markdown(res: dict, command: str) -> str:
         if "error" in e:
             prow.append([label, f"did not run: {e['error']}", "—", "—", "pair distances"])
         for r in e.get("rows", []):
-            o = next((x["per_config_s"] for x in ours["pair distances"] if x["n"] == r["n"]), None)
+            o = next(
+                (x.get("per_config_s") for x in ours["pair distances"] if x["n"] == r["n"]), None
+            )
             prow.append(
                 [
                     f"{label}, batch {fn(r['n'])}",
@@ -746,6 +777,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--sizes", default="1,100,10000,1000000", help="jaxcollide batch sizes")
     ap.add_argument("--peer-configs", type=int, default=500, help="configurations for the peers")
     ap.add_argument("--mjx-sizes", default="10000", help="MJX batch sizes ('' to skip)")
+    ap.add_argument("--budget", type=float, default=200.0, help="seconds; MJX is skipped past it")
+    ap.add_argument(
+        "--max-big-s", type=float, default=30.0, help="skip a 1e6 row whose pass would take longer"
+    )
     ap.add_argument("--results", type=Path, default=None, help="markdown file to update")
     ap.add_argument("--no-write", action="store_true", help="print only; touch no file")
     args = ap.parse_args(argv)
@@ -776,10 +811,16 @@ def main(argv=None) -> dict:
     lat = C.time_each(lambda q: mon.step(q).abort, list(q_all[: max(200, min(n_max, 3000))]))
     res["monitor"] = {**lat, "build_s": build_s}
     log(f"monitor: {res['monitor']}")
-    res["jaxcollide"] = jaxcollide_rows(robot, q_all, sizes, thr, log)
+    res["jaxcollide"] = jaxcollide_rows(robot, q_all, sizes, thr, log, args.max_big_s)
     res["peers"] = peer_rows(robot, q_all, n_peer, thr, log)
-    if mjx_sizes:
+    spent = time.perf_counter() - t0
+    if mjx_sizes and spent < args.budget - 60:
         res["mjx"] = mjx_rows(robot, q_all, mjx_sizes, log)
+    elif mjx_sizes:
+        res["mjx"] = {
+            k: {"error": f"not run: {spent:.0f} s of the {args.budget:.0f} s budget spent"}
+            for k in ("cylinder", "capsule")
+        }
     res["machine"] = C.load_json("machine_limit")
     res["ops"] = operation_counts(robot) if not args.tiny else None
     text = markdown(res, C.command_line())
