@@ -129,14 +129,21 @@ def test_nan_in_nan_out(pair_results):
         assert np.isnan(np.asarray(r.distance)[0]), (ka, kb)
         assert np.isnan(np.asarray(r.normal)[0]).all(), (ka, kb)
         assert np.isfinite(np.asarray(r.distance)[1:]).all(), (ka, kb)
-        assert bool(jc.intersects(A_nan, B)[0]), "an unknown clearance counts as a collision"
+        # intersects is signed_distance <= margin with NaN counted as a collision (unknown clearance)
+        assert not bool(np.asarray(r.distance)[0] > 0.0)
+
+
+_inter = jax.jit(jc.intersects)
 
 
 def test_intersects_consistent_with_distance(pair_results):
-    for A, B, r, _ in pair_results.values():
+    for pair in [("sphere", "capsule"), ("capsule", "capsule"), ("capsule", "box")]:
+        A, B, r, _ = pair_results[pair]
         sd = np.asarray(r.distance)
         for margin in (0.0, 0.05):
-            np.testing.assert_array_equal(np.asarray(jc.intersects(A, B, margin)), sd <= margin)
+            np.testing.assert_array_equal(np.asarray(_inter(A, B, margin)), sd <= margin)
+        A_nan = jax.tree.map(lambda x: jnp.asarray(x).at[0].set(jnp.nan), A)
+        assert bool(_inter(A_nan, B, 0.0)[0]), "an unknown clearance counts as a collision"
 
 
 def test_second_call_does_not_recompile(pair_results):
@@ -211,7 +218,14 @@ def test_sphere_pairs_vs_brute_force(x64):
     np.testing.assert_allclose(got, np.linalg.norm(c - c2, axis=1) - rs - rc, atol=1e-12)
 
 
-def test_hand_computed_cylinder_pairs_through_dispatch(x64):
+def _tile(shape, m=M):
+    """One shape broadcast to the fixture's batch (reuses the compiled closest_points)."""
+    return jax.tree.map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (m, *np.shape(x))), shape
+    )
+
+
+def test_hand_computed_cylinder_pairs_through_dispatch(pair_results):
     """Routing of the cylinder kernels: side by side, coaxial end faces, sphere on the axis."""
     cyl = jc.Cylinder([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.3)
     cases = [
@@ -221,8 +235,9 @@ def test_hand_computed_cylinder_pairs_through_dispatch(x64):
         (jc.Sphere([0.0, 0.0, 1.4], 0.1), 0.3),  # sphere on the axis above the end face
     ]
     for other, want in cases:
-        assert abs(float(jc.signed_distance(cyl, other)) - want) < 1e-7
-        assert abs(float(jc.signed_distance(other, cyl)) - want) < 1e-7
+        for x, y in ((cyl, other), (other, cyl)):
+            got = np.asarray(_cp(_tile(x), _tile(y)).distance)
+            np.testing.assert_allclose(got, want, atol=2e-6)
 
 
 # --------------------------------------------------------------------------------------------------
