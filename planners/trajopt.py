@@ -468,10 +468,13 @@ class Planner:
 
         starts = np.atleast_2d(np.asarray(starts, dtype=np.float64))
         goals = np.atleast_2d(np.asarray(goals, dtype=np.float64))
+        for name, x in (("start", starts), ("goal", goals)):
+            if x.ndim != 2 or x.shape[1] != self.robot.dof:
+                raise ValueError(
+                    f"{name}: expected {self.robot.dof} joint values per problem, got shape {x.shape}"
+                )
         if starts.shape != goals.shape:
             raise ValueError(f"starts/goals: shapes differ, {starts.shape} vs {goals.shape}")
-        if starts.ndim != 2 or starts.shape[1] != self.robot.dof:
-            raise ValueError(f"starts: expected (B, {self.robot.dof}), got {starts.shape}")
         for b in range(starts.shape[0]):
             starts[b] = _validate_joint_vector(self.robot, f"start[{b}]", starts[b])
             goals[b] = _validate_joint_vector(self.robot, f"goal[{b}]", goals[b])

@@ -151,7 +151,13 @@ def verify_path(
             score = jnp.min(d, axis=1)
             score = jnp.where(jnp.isnan(score), -jnp.inf, score)
             _, idx = jax.lax.top_k(-score, min(n_exact, n_samples))
-            d = d.at[idx].set(jnp.maximum(d[idx], distances_fn(qs[idx])))
+
+            def refine(d):
+                return d.at[idx].set(jnp.maximum(d[idx], distances_fn(qs[idx])))
+
+            # The exact kernel runs only when the bound alone does not certify the path.
+            enough = jnp.min(certified_lower_bound(d, S)) >= margin
+            d = jax.lax.cond(enough, lambda d: d, refine, d)
     lb = certified_lower_bound(d, S)  # (M-1, P)
     flat = jnp.argmin(lb)
     i, p = jnp.divmod(flat, lb.shape[1])

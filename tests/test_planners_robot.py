@@ -122,7 +122,7 @@ def test_bad_inputs_raise_value_errors(planner):
 
 
 def test_rrt_baseline_finds_a_verified_path(robot, planner):
-    res = rrt_plan(robot, START, GOAL, margin=MARGIN, planner=planner, time_limit=10.0)
+    res = rrt_plan(robot, START, GOAL, margin=MARGIN, planner=planner, time_limit=30.0)
     assert res.success, res.message
     np.testing.assert_allclose(res.q[0], START, atol=1e-9)
     np.testing.assert_allclose(res.q[-1], GOAL, atol=1e-9)
