@@ -55,7 +55,7 @@ def _pair_key(robot, pair):
 def run_demo(
     out_dir: str | Path | None = "out/demo",
     *,
-    batch: int = 65536,
+    batch: int = 8192,
     control_period: float = 0.1,
     seed: int = 0,
     echo=print,
@@ -253,8 +253,8 @@ def add_cli(subparsers) -> None:
     p.add_argument(
         "--batch",
         type=_positive_int,
-        default=65536,
-        help="random configurations for the throughput measurement (default 65536)",
+        default=8192,
+        help="random configurations for the throughput measurement (default 8192)",
     )
     p.add_argument(
         "--period",
