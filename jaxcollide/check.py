@@ -204,6 +204,55 @@ def _segment_lower_bound(A, B) -> Array:
     return dist - 64 * jnp.finfo(a.dtype).eps * scale
 
 
+def _cylinder_sat_lower_bound(A, B) -> Array:
+    """Separating-axis lower bound of two cylinders' signed distance (SoA, ``(*batch, G)``).
+
+    With ``h(n)`` the support function of ``A - B`` (see :mod:`jaxcollide.geometry.cylinder`),
+    ``-h(n) <= sd`` for ANY unit ``n``, separated or penetrating. Three candidates, each in closed
+    form: the end-face normals ``a`` and ``b`` and the cross direction ``a x b`` (the sign of each
+    chosen so that ``d.n <= 0``). Where the closest features are end faces (the capsule bound's
+    worst case, off by up to a radius) one of them is usually exact. For (near-)parallel axes the
+    third direction is the part of the centre offset across the axes (side by side). Never
+    differentiated (only :func:`_select` uses it)."""
+    (p0, p1, ra), (q0, q1, rb) = A, B
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    ua = [p1[c] - p0[c] for c in range(3)]
+    ub = [q1[c] - q0[c] for c in range(3)]
+    la, lb = jnp.sqrt(dot(ua, ua)), jnp.sqrt(dot(ub, ub))
+    a = [ua[c] / la for c in range(3)]
+    b = [ub[c] / lb for c in range(3)]
+    d = [0.5 * (p0[c] + p1[c] - q0[c] - q1[c]) for c in range(3)]
+
+    def neg_h(n):  # max over the sign of n of -h(n)
+        an, bn = dot(a, n), dot(b, n)
+        lat = ra * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+        lat = lat + rb * jnp.sqrt(jnp.maximum(1.0 - bn * bn, 0.0))
+        return jnp.abs(dot(d, n)) - 0.5 * la * jnp.abs(an) - 0.5 * lb * jnp.abs(bn) - lat
+
+    w = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    wl = jnp.sqrt(dot(w, w))
+    ok = wl > 1e-6
+    # (Near-)parallel axes: the side-by-side direction is the part of d across the axes (coaxial:
+    # fall back to a).
+    da = dot(d, a)
+    dp = [d[c] - da * a[c] for c in range(3)]
+    dl = jnp.sqrt(dot(dp, dp))
+    okp = dl > 1e-9
+    wn = [
+        jnp.where(
+            ok, w[c] / jnp.where(ok, wl, 1.0), jnp.where(okp, dp[c] / jnp.where(okp, dl, 1.0), a[c])
+        )
+        for c in range(3)
+    ]
+    best = jnp.maximum(jnp.maximum(neg_h(a), neg_h(b)), neg_h(wn))
+    # Same round-off slack as the capsule bound, so that the bound stays a bound in float32.
+    scale = la + lb + jnp.sqrt(dot(d, d)) + ra + rb
+    return best - 64 * jnp.finfo(la.dtype).eps * scale
+
+
 # ----------------------------------------------------------------------------------------------
 # Exact distances of every pair (the report)
 
@@ -267,7 +316,11 @@ def _select(robot: Robot, q, base_pose):
     nan = jnp.zeros(w.batch, bool)
     for gi, grp in enumerate(robot._groups):
         G = len(grp)
-        lb = _segment_lower_bound(w.segments(grp.kind_a, grp.ia), w.segments(grp.kind_b, grp.ib))
+        A, B = w.segments(grp.kind_a, grp.ia), w.segments(grp.kind_b, grp.ib)
+        lb = _segment_lower_bound(A, B)
+        if grp.kind_a == grp.kind_b == "cylinder":
+            # A tighter (still safe) bound: fewer configurations need another exact round.
+            lb = jnp.maximum(lb, _cylinder_sat_lower_bound(A, B))
         lb = jnp.moveaxis(lb, 0, -1)  # (*batch, G)
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
         order = jnp.argsort(lb, axis=-1).astype(jnp.int32)  # NaN sorts last
