@@ -452,7 +452,7 @@ def jaxcollide_rows(
                     log(f"jaxcollide {name} n={n}: {row}")
                     continue
             if len(parts) == 1:
-                t = C.time_fn(f, parts[0], repeats=7, min_time=0.3, max_time=15)
+                t = C.time_fn(f, parts[0], repeats=7, min_time=0.3, max_time=6)
             else:
 
                 def all_chunks(f=f, parts=parts):
@@ -777,7 +777,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--sizes", default="1,100,10000,1000000", help="jaxcollide batch sizes")
     ap.add_argument("--peer-configs", type=int, default=500, help="configurations for the peers")
     ap.add_argument("--mjx-sizes", default="10000", help="MJX batch sizes ('' to skip)")
-    ap.add_argument("--budget", type=float, default=200.0, help="seconds; MJX is skipped past it")
+    ap.add_argument("--budget", type=float, default=290.0, help="seconds; MJX is skipped past it")
     ap.add_argument(
         "--max-big-s", type=float, default=30.0, help="skip a 1e6 row whose pass would take longer"
     )

@@ -51,7 +51,7 @@ LIMITS = {
     "geometry.py": 100,
     "robot_throughput.py": 100,
     "monitor_latency.py": 70,
-    "peers.py": 220,
+    "peers.py": 320,
     "compile_times.py": 170,
     "urdf_validation.py": 120,
     "maps.py": 120,
