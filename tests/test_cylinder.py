@@ -310,3 +310,23 @@ def test_nan_in_nan_out():
         *(x[None] for x in base[3:]),
     )
     assert np.isnan(np.asarray(sd)).all()
+
+
+def test_float32_large_batch_leaves_pole_seeds():
+    """Regression: in float32 at batch scale, 1 - (a.n)^2 rounds to 0 at a pole seed, and an exact
+    (infinitely stiff) rim model kept Newton there: errors of up to 6.5 cm (safe side) on these pairs,
+    depending on the batch size. Checked against the oracle inside an 8192-pair batch."""
+    rng = np.random.default_rng(0)
+    n = 8192
+    p0a = rng.normal(size=(n, 3))
+    p1a = p0a + rng.normal(size=(n, 3))
+    ra = rng.uniform(0.05, 0.4, n)
+    p0b = rng.normal(size=(n, 3))
+    p1b = p0b + rng.normal(size=(n, 3))
+    rb = rng.uniform(0.05, 0.4, n)
+    args = [np.asarray(x, np.float32) for x in (p0a, p1a, ra, p0b, p1b, rb)]
+    sd = np.asarray(jax.jit(jax.vmap(cylinder_cylinder))(*args)[0], np.float64)
+    for i in (6568, 3677, 1565, 4835, 5727, 7319):
+        A = RefShape("cylinder", p0=p0a[i], p1=p1a[i], radius=ra[i])
+        B = RefShape("cylinder", p0=p0b[i], p1=p1b[i], radius=rb[i])
+        assert abs(sd[i] - reference_signed_distance(A, B)) <= 1e-4, i

@@ -55,6 +55,10 @@ __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
 # Sampled sphere directions and Riemannian Newton iterations for the rim-rim case.
 _SPHERE_SAMPLES = 32
 _NEWTON_2D = 12
+# The quadratic model of the rim term |a x n| is clamped at |a x n|^2 >= _POLE_CLAMP: at a pole the
+# cone kink makes the exact model infinitely stiff and Newton could never leave a pole seed (seen in
+# float32, where 1 - (a.n)^2 rounds to 0). Steps are still accepted only if the true value drops.
+_POLE_CLAMP = 1e-4
 
 
 def _dot(x: Array, y: Array) -> Array:
@@ -223,8 +227,8 @@ def _rim_newton(q, a, ra, b, rb, n0):
         an, bn = _dot(a, n), _dot(b, n)
         a1, a2 = _dot(a, t1), _dot(a, t2)
         b1, b2 = _dot(b, t1), _dot(b, t2)
-        sa2 = jnp.maximum(1.0 - an * an, 1e-12)
-        sb2 = jnp.maximum(1.0 - bn * bn, 1e-12)
+        sa2 = jnp.maximum(1.0 - an * an, _POLE_CLAMP)
+        sb2 = jnp.maximum(1.0 - bn * bn, _POLE_CLAMP)
         ka, kb = ra * lax.rsqrt(sa2), rb * lax.rsqrt(sb2)
         g1 = _dot(q, t1) - ka * an * a1 - kb * bn * b1
         g2 = _dot(q, t2) - ka * an * a2 - kb * bn * b2
