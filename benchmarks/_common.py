@@ -88,7 +88,8 @@ def time_fn(
 
     Each sample times ``n`` back-to-back calls, with ``n`` chosen so that one sample lasts at least
     ``min_time / repeats`` seconds (so that microsecond calls are not dominated by timer resolution);
-    ``repeats`` samples are taken, or fewer if ``max_time`` would be exceeded (never fewer than 3).
+    ``repeats`` samples are taken, or fewer if ``max_time`` would be exceeded (never fewer than
+    ``min(3, repeats)``).
     Returns seconds per call: ``median``, ``min``, ``max`` (over samples), ``samples``, ``calls``.
     """
     for _ in range(warmup):
@@ -107,7 +108,9 @@ def time_fn(
         n = max(2 * n, min(16 * n, int(n * target / max(dt, 1e-9)) + 1))
     per = [dt / n]
     start = time.perf_counter()
-    while len(per) < repeats and (len(per) < 3 or time.perf_counter() - start < max_time):
+    while len(per) < repeats and (
+        len(per) < min(3, repeats) or time.perf_counter() - start < max_time
+    ):
         t0 = time.perf_counter()
         for _ in range(n):
             out = fn(*args)

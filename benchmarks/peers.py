@@ -451,7 +451,10 @@ def jaxcollide_rows(
                     out.setdefault(name, []).append(row)
                     log(f"jaxcollide {name} n={n}: {row}")
                     continue
-            if len(parts) == 1:
+            prev = out[name][-1]["per_config_s"] if out.get(name) else 0.0
+            if len(parts) == 1 and prev * n > 2.0:  # a slow call (seconds): two timed calls
+                t = C.time_fn(f, parts[0], repeats=2, min_time=0, warmup=0)
+            elif len(parts) == 1:
                 t = C.time_fn(f, parts[0], repeats=7, min_time=0.3, max_time=6)
             else:
 
@@ -658,7 +661,8 @@ def markdown(res: dict, command: str) -> str:
         if not e:
             continue
         if "error" in e:
-            prow.append([label, f"did not run: {e['error']}", "—", "—", "pair distances"])
+            msg = e["error"] if e["error"].startswith("not run") else f"did not run: {e['error']}"
+            prow.append([label, msg, "—", "—", "pair distances"])
         for r in e.get("rows", []):
             o = next(
                 (x.get("per_config_s") for x in ours["pair distances"] if x["n"] == r["n"]), None
@@ -674,6 +678,8 @@ def markdown(res: dict, command: str) -> str:
             )
     lines += [
         "### Peers on the same robot and configurations",
+        "",
+        "Ratios are our time per configuration over theirs: above 1, we are slower.",
         "",
         C.table(
             [
@@ -776,7 +782,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--tiny", action="store_true", help="tiny sizes (smoke test)")
     ap.add_argument("--sizes", default="1,100,10000,1000000", help="jaxcollide batch sizes")
     ap.add_argument("--peer-configs", type=int, default=500, help="configurations for the peers")
-    ap.add_argument("--mjx-sizes", default="10000", help="MJX batch sizes ('' to skip)")
+    ap.add_argument("--mjx-sizes", default="1000", help="MJX batch sizes ('' to skip)")
     ap.add_argument("--budget", type=float, default=290.0, help="seconds; MJX is skipped past it")
     ap.add_argument(
         "--max-big-s", type=float, default=30.0, help="skip a 1e6 row whose pass would take longer"
