@@ -222,11 +222,6 @@ def test_gradients_snake(x64, snake):
     np.testing.assert_allclose(g[2:], fd[2:], rtol=1e-4, atol=1e-6)  # smooth at the random ones
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="cylinder_cylinder's own gradient disagrees with finite differences at Fig 13's L0-L4 "
-    "pair (kernel bug reported to G1; min_distance's JVP machinery is verified on the snake)",
-)
 def test_gradients_paper_finite_and_match_fd(x64, paper):
     q = jnp.asarray(
         np.stack([np.radians(FIGURES[13][0]), np.zeros(7)])  # Fig 13, and the all-zero pose

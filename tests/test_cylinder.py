@@ -204,7 +204,9 @@ def test_capsule_and_sphere_against_cylinder_match_oracle(case, x64):
         reference_signed_distance(_ref("sphere", s), _ref("cylinder", B))
         for s, (_, B) in zip(spheres, pairs, strict=True)
     ]
-    assert np.all(np.abs(np.asarray(sd) - want) <= 1e-9), np.asarray(sd) - want
+    # The issue's float64 floors (1e-7 m separated, 1e-6 m penetrating).
+    tol = np.where(np.asarray(want) > 0, 1e-7, 1e-6)
+    assert np.all(np.abs(np.asarray(sd) - want) <= tol), np.asarray(sd) - want
 
 
 # Hand-made cases, worked out on paper: (A, B, sd).
@@ -273,6 +275,17 @@ def test_gradients_match_central_differences(case, x64):
     """Where sd is smooth, jax.grad equals central differences (float64, rel 1e-4)."""
     pairs, _ = _instances(case)
     pairs = pairs[:2]
+    if case == "t_shape":
+        # An exact T (B's flat end face parallel to A's axis) is a kink of sd in A's axis direction:
+        # tilting either way brings a rim point closer. Tilt B's axis by ~0.1 rad so that one rim
+        # point is the witness and sd is smooth, as this test requires.
+        rng = np.random.default_rng(7)
+        tilted = []
+        for A, (p0, p1, r) in pairs:
+            c, half = 0.5 * (p0 + p1), 0.5 * (p1 - p0)
+            axis = _unit(_unit(half) + 0.1 * rng.normal(size=3)) * np.linalg.norm(half)
+            tilted.append((A, (c - axis, c + axis, r)))
+        pairs = tilted
     g = _batched_grad(cylinder_cylinder, pairs, np.float64)
     h = 1e-6
     for p, (A, B) in enumerate(pairs):

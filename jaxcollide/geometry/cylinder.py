@@ -55,9 +55,10 @@ __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
 # Sampled sphere directions and Riemannian Newton iterations for the rim-rim case.
 _SPHERE_SAMPLES = 32
 _NEWTON_2D = 12
-# The quadratic model of the rim term |a x n| is clamped at |a x n|^2 >= _POLE_CLAMP: at a pole the
-# cone kink makes the exact model infinitely stiff and Newton could never leave a pole seed (seen in
-# float32, where 1 - (a.n)^2 rounds to 0). Steps are still accepted only if the true value drops.
+# The quadratic model of the rim term |a x n| is clamped at |a x n|^2 >= _POLE_CLAMP * 10^-k in Newton
+# iteration k: at a pole the cone kink makes the exact model infinitely stiff and Newton could never
+# leave a pole seed (seen in float32, where 1 - (a.n)^2 rounds to 0); the clamp then shrinks so that
+# minima near a pole still converge. Steps are accepted only if the true value drops.
 _POLE_CLAMP = 1e-4
 
 
@@ -221,14 +222,16 @@ def _rim_newton(q, a, ra, b, rb, n0):
             + rb * jnp.sqrt(jnp.maximum(1.0 - bn * bn, 0.0))
         )
 
-    def body(_, state):
+    def body(it, state):
         n, f, radius = state
         t1, t2 = _perp_basis(n)
         an, bn = _dot(a, n), _dot(b, n)
         a1, a2 = _dot(a, t1), _dot(a, t2)
         b1, b2 = _dot(b, t1), _dot(b, t2)
-        sa2 = jnp.maximum(1.0 - an * an, _POLE_CLAMP)
-        sb2 = jnp.maximum(1.0 - bn * bn, _POLE_CLAMP)
+        # Continuation: a soft pole model first (to leave a pole seed), the exact one after.
+        clamp = jnp.maximum(_POLE_CLAMP * 0.1 ** it.astype(q.dtype), 10 * jnp.finfo(q.dtype).eps)
+        sa2 = jnp.maximum(1.0 - an * an, clamp)
+        sb2 = jnp.maximum(1.0 - bn * bn, clamp)
         ka, kb = ra * lax.rsqrt(sa2), rb * lax.rsqrt(sb2)
         g1 = _dot(q, t1) - ka * an * a1 - kb * bn * b1
         g2 = _dot(q, t2) - ka * an * a2 - kb * bn * b2
@@ -295,8 +298,12 @@ def _solve(d, a, al, ra, b, be, rb):
     cands.append(safe_normalize(-d, u_a))
     n_all = jnp.stack(cands)
     h_all = _h(n_all, d, a, al, ra, b, be, rb)
+    # h_all[argmin], not jnp.min: min's gradient is shared among tied candidates, and a tie between a
+    # structural candidate (which follows a kink minimum, so its gradient is the total derivative) and
+    # a held-constant refined copy of it would halve the part of the gradient that moves the kink.
+    # argmin takes the first of tied entries, and the structural candidates come first.
     i = jnp.argmin(h_all)
-    return jnp.min(h_all), n_all[i]
+    return h_all[i], n_all[i]
 
 
 def _axis(p0, p1):
