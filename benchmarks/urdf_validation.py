@@ -25,13 +25,15 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
+import sysconfig
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARE = ROOT / ".venv/lib/python3.11/site-packages/cmeel.prefix/share"
+# example-robot-data installs its files under the running interpreter's site-packages.
+SHARE = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share"
 ERD = SHARE / "example-robot-data/robots"
 
 ROBOTS = {

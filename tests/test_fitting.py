@@ -4,6 +4,7 @@ volumes against the convex hull and against trimesh's independent minimum_cylind
 from __future__ import annotations
 
 import itertools
+import sysconfig
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +13,8 @@ import trimesh
 
 from jaxcollide import fitting
 
-ROBOTS = (
-    Path(__file__).resolve().parents[1]
-    / ".venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots"
-)
+# example-robot-data installs its files under the running interpreter's site-packages.
+ROBOTS = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share/example-robot-data/robots"
 MESHES = [
     "panda_description/meshes/collision/link1.stl",
     "panda_description/meshes/collision/hand.stl",
