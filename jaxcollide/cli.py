@@ -163,6 +163,21 @@ def joint_values_from_args(args: argparse.Namespace, dof: int) -> list[float]:
     return rad
 
 
+def int_at_least(minimum: int):
+    """argparse type: an integer >= ``minimum`` (``1e6`` notation accepted), with a one-line error."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(float(text)) if "e" in text.lower() else int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"cannot parse {text!r} as an integer") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
+        return v
+
+    return parse
+
+
 def _positive(text: str) -> float:
     try:
         v = float(text)

@@ -659,6 +659,8 @@ def collision_matrix(
 
 def add_cli(subparsers) -> None:
     """Add ``jaxcollide acm --robot NAME|FILE [--samples N] [--srdf OUT.srdf] ...``."""
+    from jaxcollide.cli import int_at_least
+
     p = subparsers.add_parser(
         "acm",
         help="classify every body pair (Adjacent/Default/Always/Never/Checked); write an SRDF",
@@ -673,11 +675,11 @@ def add_cli(subparsers) -> None:
                    help="directory package:// URIs resolve against (URDF only; repeatable)")  # fmt: skip
     p.add_argument(
         "--samples",
-        type=_cli_int(1),
+        type=int_at_least(1),
         default=1_000_000,
         help="sampled configurations (default 1e6)",
     )
-    p.add_argument("--seed", type=_cli_int(0), default=0, help="sampling seed (default 0)")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="sampling seed (default 0)")
     p.add_argument(
         "--srdf", dest="srdf_out", default=None, help="write the disabled pairs to this SRDF file"
     )
@@ -693,25 +695,10 @@ def add_cli(subparsers) -> None:
                    help="exact kernels, or closed-form capsule bounds (conservative decisions); "
                    "auto = bounds when the robot has cylinders (default)")  # fmt: skip
     p.add_argument(
-        "--chunk", type=_cli_int(1), default=65536, help="configurations per compiled call"
+        "--chunk", type=int_at_least(1), default=65536, help="configurations per compiled call"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_acm)
-
-
-def _cli_int(minimum: int):
-    import argparse
-
-    def parse(text: str) -> int:
-        try:
-            v = int(float(text)) if "e" in text.lower() else int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"cannot parse {text!r} as an integer") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
-        return v
-
-    return parse
 
 
 def _cli_float(minimum: float):

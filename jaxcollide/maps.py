@@ -636,7 +636,7 @@ _PICTURE_EXT = (".png", ".pdf", ".svg")
 
 def add_cli(subparsers) -> None:
     """Add ``jaxcollide map joints ...`` and ``jaxcollide map workspace ...``."""
-    from jaxcollide.cli import add_robot_options
+    from jaxcollide.cli import _positive, add_robot_options, int_at_least
 
     p = subparsers.add_parser(
         "map",
@@ -660,19 +660,19 @@ def add_cli(subparsers) -> None:
     add_robot_options(j)
     j.add_argument("--joints", required=True, help="two 1-based joint numbers, e.g. 3,4")
     j.add_argument(
-        "--res", type=_cli_int(2), default=256, help="grid points per joint (default 256)"
+        "--res", type=int_at_least(2), default=256, help="grid points per joint (default 256)"
     )
     j.add_argument("--at-deg", dest="at_deg", default=None,
                    help="all joint values in degrees (the swept two are ignored); default all zero; "
                    "write --at-deg=-10,20,... when the list starts with a minus sign")  # fmt: skip
-    j.add_argument("--period", type=_cli_pos, default=0.1,
+    j.add_argument("--period", type=_positive, default=0.1,
                    help="control period (s) for the monitor-threshold contour (default 0.1)")  # fmt: skip
     j.add_argument("--method", choices=("auto", "exact", "lower"), default="auto",
                    help="exact distances, or capsule lower bounds (closed form, conservative); "
                    "auto = lower when the robot has cylinders (default)")  # fmt: skip
     j.add_argument("--out", required=True, help="output .png (picture) or .npz (arrays)")
     j.add_argument(
-        "--chunk", type=_cli_int(1), default=65536, help="configurations per compiled call"
+        "--chunk", type=int_at_least(1), default=65536, help="configurations per compiled call"
     )
     j.add_argument("--quiet", action="store_true", help="no progress bar")
     j.set_defaults(func=_run_joints)
@@ -687,49 +687,22 @@ def add_cli(subparsers) -> None:
     )
     add_robot_options(w)
     w.add_argument(
-        "--samples", type=_cli_int(1), default=1_000_000, help="configurations (default 1e6)"
+        "--samples", type=int_at_least(1), default=1_000_000, help="configurations (default 1e6)"
     )
     w.add_argument("--body", default=None, help="body name (default: the last body)")
     w.add_argument(
         "--point", default="0,0,0", help="the point in the body's frame, metres (default 0,0,0)"
     )
-    w.add_argument("--res", type=_cli_int(1), default=48, help="voxels per axis (default 48)")
-    w.add_argument("--seed", type=_cli_int(0), default=0, help="sampling seed (default 0)")
+    w.add_argument("--res", type=int_at_least(1), default=48, help="voxels per axis (default 48)")
+    w.add_argument("--seed", type=int_at_least(0), default=0, help="sampling seed (default 0)")
     w.add_argument("--method", choices=("auto", "exact", "lower"), default="auto",
                    help="exact distances, or capsule lower bounds; auto = lower with cylinders")  # fmt: skip
     w.add_argument("--out", required=True, help="output .png (picture) or .npz (arrays)")
     w.add_argument(
-        "--chunk", type=_cli_int(1), default=65536, help="configurations per compiled call"
+        "--chunk", type=int_at_least(1), default=65536, help="configurations per compiled call"
     )
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=_run_workspace)
-
-
-def _cli_int(minimum: int):
-    import argparse
-
-    def parse(text: str) -> int:
-        try:
-            v = int(float(text)) if "e" in text.lower() else int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"cannot parse {text!r} as an integer") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
-        return v
-
-    return parse
-
-
-def _cli_pos(text: str) -> float:
-    import argparse
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"cannot parse {text!r} as a number") from None
-    if not (np.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return v
 
 
 def _out_kind(out: str) -> str:
