@@ -189,6 +189,45 @@ def synthetic_robot() -> Robot:
 # Thresholds
 
 
+def _two_link_arm(velocity_j: float) -> Robot:
+    """Base sphere, link l (1 m capsule, joint j about z) and link m (0.5 m capsule, joint k 1 m along
+    l's x axis, 0.25 rad/s); only b-m is checked."""
+    kin = Kinematics(
+        [
+            Joint(
+                "j",
+                "revolute",
+                "base",
+                "l",
+                np.eye(4),
+                (0, 0, 1),
+                lower=-1,
+                upper=1,
+                velocity=velocity_j,
+            ),
+            Joint(
+                "k",
+                "revolute",
+                "l",
+                "m",
+                transform((1, 0, 0)),
+                (0, 0, 1),
+                lower=-1,
+                upper=1,
+                velocity=0.25,
+            ),
+        ]
+    )
+    return Robot(
+        kin,
+        [
+            Body("b", "base", Sphere([0, 0, -2.0], 0.2)),
+            Body("l", "l", Capsule([0, 0, 0], [1, 0, 0], 0.1)),
+            Body("m", "m", Capsule([0, 0, 0], [0.5, 0, 0], 0.1)),
+        ],
+    )
+
+
 def test_radii_hand_computed():
     """A one-joint arm: a capsule of length 1 and radius 0.1 turning about z through the origin.
     Its farthest point from the axis is the far cap: 1 + 0.1; the base sphere does not move."""
@@ -205,32 +244,7 @@ def test_radii_hand_computed():
     )
     # base and l are adjacent (one joint apart): nothing to check; add a second link.
     assert robot.pair_names == []
-    kin = Kinematics(
-        [
-            Joint(
-                "j", "revolute", "base", "l", np.eye(4), (0, 0, 1), lower=-1, upper=1, velocity=0.5
-            ),
-            Joint(
-                "k",
-                "revolute",
-                "l",
-                "m",
-                transform((1, 0, 0)),
-                (0, 0, 1),
-                lower=-1,
-                upper=1,
-                velocity=0.25,
-            ),
-        ]
-    )
-    robot = Robot(
-        kin,
-        [
-            Body("b", "base", Sphere([0, 0, -2.0], 0.2)),
-            Body("l", "l", Capsule([0, 0, 0], [1, 0, 0], 0.1)),
-            Body("m", "m", Capsule([0, 0, 0], [0.5, 0, 0], 0.1)),
-        ],
-    )
+    robot = _two_link_arm(velocity_j=0.5)
     assert robot.pair_names == [("b", "m")]
     rho = motion_radii(robot)
     # about j: m's origin is 1 from the axis, then at most 0.5 + 0.1 further; about k: 0.5 + 0.1.
@@ -296,32 +310,7 @@ def test_threshold_errors(paper):
         scalar_threshold(paper, float("nan"))
     with pytest.raises(ValueError, match="base_speed"):
         pair_thresholds(paper, 0.1, base_speed=-1.0)
-    kin = Kinematics(
-        [
-            Joint(
-                "j", "revolute", "base", "l", np.eye(4), (0, 0, 1), lower=-1, upper=1
-            ),  # no velocity limit
-            Joint(
-                "k",
-                "revolute",
-                "l",
-                "m",
-                transform((1, 0, 0)),
-                (0, 0, 1),
-                lower=-1,
-                upper=1,
-                velocity=0.25,
-            ),
-        ]
-    )
-    robot = Robot(
-        kin,
-        [
-            Body("b", "base", Sphere([0, 0, -2.0], 0.2)),
-            Body("l", "l", Capsule([0, 0, 0], [1, 0, 0], 0.1)),
-            Body("m", "m", Capsule([0, 0, 0], [0.5, 0, 0], 0.1)),
-        ],
-    )
+    robot = _two_link_arm(velocity_j=math.inf)  # j has no velocity limit
     with pytest.raises(ValueError, match=r"'j'.*velocity"):
         pair_thresholds(robot, 0.1)
     assert math.isfinite(scalar_threshold(robot, 0.1))
