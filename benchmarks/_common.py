@@ -125,6 +125,37 @@ def time_fn(
     }
 
 
+def time_sized(
+    fn: Callable,
+    *args: Any,
+    single_above: float = 1.0,
+    repeats: int = 5,
+    min_time: float = 0.2,
+    max_time: float = 10.0,
+) -> dict:
+    """Time an already compiled ``fn(*args)``, sized to what one call costs.
+
+    The first call is timed on its own. If it took ``single_above`` seconds or more, that single
+    call is the result (``samples == 1``, ``single`` True): a large batch of a slow kernel is timed
+    by one warm run (compiled beforehand, so no compile in it) rather than not at all. Otherwise it
+    served as the warm-up and :func:`time_fn` takes the median of ``repeats`` samples.
+    """
+    t0 = time.perf_counter()
+    block(fn(*args))
+    first = time.perf_counter() - t0
+    if first >= single_above:
+        return {
+            "median": first,
+            "min": first,
+            "max": first,
+            "samples": 1,
+            "calls": 1,
+            "single": True,
+        }
+    out = time_fn(fn, *args, repeats=repeats, min_time=min_time, max_time=max_time, warmup=0)
+    return {**out, "single": False}
+
+
 def time_each(fn: Callable, inputs: Sequence[Any], warmup: int = 20) -> dict:
     """Per-call latencies of ``fn(x)`` for each ``x`` in ``inputs`` (one timer pair per call).
 
@@ -152,6 +183,72 @@ def time_each(fn: Callable, inputs: Sequence[Any], warmup: int = 20) -> dict:
         "max": lat[-1],
         "n": n,
     }
+
+
+# ----------------------------------------------------------------------------------------------
+# Time budget of a script
+# ----------------------------------------------------------------------------------------------
+
+
+def process_age() -> float:
+    """Seconds since this process started (``/proc/self/stat``; since import of this module if that
+    cannot be read), so that a budget counts the interpreter's and JAX's start-up too."""
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
+    return time.perf_counter() - _IMPORTED
+
+
+_IMPORTED = time.perf_counter()
+
+
+class Budget:
+    """The wall-clock seconds a script allows itself, counted from its process start.
+
+    ``make bench`` (benchmarks/run_all.py) kills a script at its time limit; a script that checks
+    :meth:`fits` before each optional step instead stops starting steps that would end past its own
+    budget (set below that limit) and reports them as not run, with :meth:`why`.
+    """
+
+    def __init__(self, seconds: float | None):
+        self.seconds = None if seconds is None or seconds <= 0 else float(seconds)
+        self._t0 = time.perf_counter() - process_age()
+
+    def spent(self) -> float:
+        return time.perf_counter() - self._t0
+
+    def left(self) -> float:
+        return float("inf") if self.seconds is None else self.seconds - self.spent()
+
+    def fits(self, estimate: float = 0.0) -> bool:
+        """True when a step estimated to take ``estimate`` seconds would end inside the budget."""
+        return estimate <= self.left()
+
+    def why(
+        self, estimate: float | None = None, flag: str = "--budget", short: bool = False
+    ) -> str:
+        """The reason for a step not run, e.g. "not run: ~40 s needed, 12 s left of the 60 s budget"
+        (``short``: "not run (budget)", for table cells whose section explains the budget)."""
+        if short:
+            return "not run (budget)"
+        need = (
+            f"~{estimate:.0f} s needed, " if estimate is not None and estimate == estimate else ""
+        )
+        left = max(0.0, self.left())
+        return (
+            f"not run: {need}{left:.0f} s left of the script's {self.seconds:.0f} s budget "
+            f"(`{flag}` to change)"
+        )
+
+
+PARTIAL_NOTE = (
+    "> **Partial: written while the script was still running; it stopped (time limit or error) "
+    "before the rows marked pending were measured.**"
+)
+PENDING = "pending"
 
 
 # ----------------------------------------------------------------------------------------------
