@@ -1,14 +1,22 @@
 """Batched ``signed_distance`` for every kind pair, against coal's distance on the same pairs.
 
-For each of the 10 unordered kind pairs: float32, ``jax.jit``, warm, ``block_until_ready``, median
-of several runs, at 1, 1e3 and 1e6 pairs (compile time reported apart, for the 1e6 shape); coal's
-``coal.distance`` on the same pairs called from a Python loop (so the coal figure includes Python
-call overhead, stated in the table), and the ratio. XLA's static flop count per pair (the jitted
-executable's cost analysis; loops counted once per body, so the iterative kernels are undercounted)
-is put against the measured peak of ``machine_limit.py`` when its JSON exists.
+For each of the 10 unordered kind pairs: float32, ``jax.jit``, warm, ``block_until_ready``, at 1 and
+1e6 pairs by default (``--sizes``; compile time reported apart, for the largest shape): the median of
+5 runs, or, for a call that takes over a second (the iterative kernels at 1e6), one timed run of the
+already compiled executable. coal's ``coal.distance`` on the same pairs called from a Python loop (so
+the coal figure includes Python call overhead, stated in the table), and the ratio. XLA's static
+flop count per pair (the jitted executable's cost analysis; loops counted once per body, so the
+iterative kernels are undercounted) is put against the measured peak of ``machine_limit.py`` when
+its JSON exists.
 
-Run: ``.venv/bin/python benchmarks/geometry.py`` (``--sizes 1 1000`` for a quick run,
-``--no-write`` to leave RESULTS.md alone).
+Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the largest size is measured
+first for every pair (the issue asks per-pair time at 1e6), then the smaller sizes while the
+``--budget`` (75 s from the process start) allows; a cell that would end past it says "not run". The
+section is rewritten after every pair, so a run killed part-way leaves the rows measured so far
+(marked partial).
+
+Run: ``.venv/bin/python benchmarks/geometry.py`` (``--sizes 1 1000 1000000 --budget 0`` for the
+full table without a budget, ``--no-write`` to leave RESULTS.md alone).
 """
 
 from __future__ import annotations
@@ -89,6 +97,8 @@ def time_coal(A, B, count):
 
     import coal
 
+    # Only the first ``count`` shapes (converting the full 1e6-shape arrays per pair took minutes).
+    A, B = (jax.tree.map(lambda x: np.asarray(x)[:count], s) for s in (A, B))
     objs = [(_coal_geometry(A, i), _coal_geometry(B, i)) for i in range(count)]
     req, res = coal.DistanceRequest(), coal.DistanceResult()
     best = float("inf")
@@ -101,80 +111,150 @@ def time_coal(A, B, count):
     return best
 
 
+DEFAULT_BUDGET = 100.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+
+
+def _cell(t: dict | str | None) -> str:
+    if t is None:
+        return C.PENDING
+    if isinstance(t, str):
+        return t
+    return C.fmt_s(t["median"]) + (" (1 run)" if t.get("single") else "")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 1000, 1_000_000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 1_000_000])
     ap.add_argument("--coal-pairs", type=int, default=2000)
+    ap.add_argument(
+        "--budget",
+        type=float,
+        default=DEFAULT_BUDGET,
+        help="seconds from process start; smaller sizes past it are not run (0: no budget)",
+    )
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument(
         "--pairs", nargs="+", help="only these pairs, e.g. capsule-capsule (implies --no-write)"
     )
     args = ap.parse_args()
+    budget = C.Budget(args.budget)
     rng = np.random.default_rng(0)
     sd = jax.jit(jc.signed_distance)
     limit = C.load_json("machine_limit") or {}
     peak = limit.get("peak_flops")
-    rows = []
     pairs = [tuple(p.split("-")) for p in args.pairs] if args.pairs else PAIRS
-    for ka, kb in pairs:
-        nmax = max(args.sizes)
-        A = random_shapes(ka, nmax, rng, 0.0)
-        B = random_shapes(kb, nmax, rng, 0.6)
-        per, compile_s, flops = {}, None, None
-        for n in args.sizes:
-            a, b = jax.tree.map(lambda x, n=n: x[:n], A), jax.tree.map(lambda x, n=n: x[:n], B)
-            exe, cs = C.compile_fn(sd, a, b)
-            if n == nmax:
-                compile_s = cs
-                cost = C.xla_cost(exe)
-                flops = cost.get("flops", float("nan")) / n
-            per[n] = C.time_fn(exe, a, b, repeats=5, max_time=30.0)["median"] / n
-        coal_s = time_coal(A, B, min(args.coal_pairs, nmax))
-        big = per[nmax]
-        rate = flops / big if flops == flops else float("nan")
-        rows.append(
-            [
-                f"{ka}–{kb}",
-                *(C.fmt_s(per[n]) for n in args.sizes),
-                C.fmt_s(compile_s),
-                C.fmt_s(coal_s),
-                f"{coal_s / big:.1f}×",
-                f"{flops:.0f}",
-                f"{rate / 1e9:.1f}" + (f" ({100 * rate / peak:.0f}% of peak)" if peak else ""),
-            ]
+    sizes = sorted(set(args.sizes))
+    nmax = sizes[-1]
+    small = sizes[:-1]
+    write = not (args.no_write or args.pairs)
+    res: dict = {}  # pair -> {"times": {n: dict | str}, "compile": {n: s}, "coal", "flops"}
+
+    def body(final: bool) -> str:
+        rows = []
+        for ka, kb in pairs:
+            r = res.get((ka, kb))
+            if r is None:
+                rows.append([f"{ka}–{kb}", *(C.PENDING for _ in sizes), *(["—"] * 5)])
+                continue
+            t = r["times"]
+            big = t.get(nmax)
+            big_s = big["median"] / nmax if isinstance(big, dict) else float("nan")
+            rate = r["flops"] / big_s if r["flops"] == r["flops"] else float("nan")
+            rows.append(
+                [
+                    f"{ka}–{kb}",
+                    *(
+                        _cell({**t[n], "median": t[n]["median"] / n})
+                        if isinstance(t.get(n), dict)
+                        else _cell(t.get(n))
+                        for n in sizes
+                    ),
+                    C.fmt_s(r["compile"]),
+                    C.fmt_s(r["coal"]),
+                    f"{r['coal'] / big_s:.1f}×",
+                    f"{r['flops']:.0f}",
+                    f"{rate / 1e9:.1f}" + (f" ({100 * rate / peak:.0f}% of peak)" if peak else ""),
+                ]
+            )
+        labels = [C.fmt_n(n) for n in sizes]
+        headers = [
+            "pair",
+            *(f"per pair @ {s}" for s in labels),
+            f"compile ({labels[-1]})",
+            "coal.distance per pair (Python loop)",
+            f"coal / ours @ {labels[-1]}",
+            "XLA flops/pair",
+            f"GFLOP/s @ {labels[-1]}",
+        ]
+        peak_txt = (
+            f"Peak: {peak / 1e9:.1f} GFLOP/s, the best rate measured by `machine_limit.py`."
+            if peak
+            else "No machine_limit.json found: run `benchmarks/machine_limit.py` for the peak."
         )
-        print(rows[-1], flush=True)
-    sizes = [C.fmt_n(n) for n in args.sizes]
-    headers = [
-        "pair",
-        *(f"per pair @ {s}" for s in sizes),
-        f"compile ({sizes[-1]})",
-        "coal.distance per pair (Python loop)",
-        f"coal / ours @ {sizes[-1]}",
-        "XLA flops/pair",
-        f"GFLOP/s @ {sizes[-1]}",
-    ]
-    peak_txt = (
-        f"Peak: {peak / 1e9:.1f} GFLOP/s, the best rate measured by `machine_limit.py`."
-        if peak
-        else "No machine_limit.json found: run `benchmarks/machine_limit.py` for the peak."
-    )
-    body = "\n\n".join(
-        [
+        info = C.machine_info()
+        budget_txt = (
+            f"The {labels[-1]} column is measured for every pair first; the smaller sizes then run "
+            f"while the script's budget ({budget.seconds:.0f} s from its start, `--budget`) allows; "
+            'a cell that would have ended past it says "not run (budget)".'
+            if budget.seconds
+            else "No time budget (`--budget 0`)."
+        )
+        parts = [
             f"Command: `{C.command_line()}`",
-            f"{C.cpu_model()}, {C.machine_info()['cores']} cores, {C.load_note()}, "
-            f"{C.machine_info()['date']}. float32, `jax.jit(jaxcollide.signed_distance)`, warm, "
-            "`block_until_ready`, median of 5 runs, time per pair = batch time / batch size. "
-            "Random arm-scale pairs (about half penetrating). coal 3 is called once per pair from "
-            "a Python loop over the same pairs (its time includes Python call overhead; best of 3).",
+            *([] if final else [C.PARTIAL_NOTE]),
+            f"{C.cpu_model()}, {info['cores']} cores, {C.load_note()}, {info['date']}. float32, "
+            "`jax.jit(jaxcollide.signed_distance)`, warm (compiled beforehand), "
+            "`block_until_ready`, time per pair = batch time / batch size: the median of 5 runs, "
+            'or one timed run where a single call takes over 1 s (marked "1 run"). '
+            f"{budget_txt} Random arm-scale pairs (about half penetrating). coal 3 is called once "
+            "per pair from a Python loop over the same pairs (its time includes Python call "
+            "overhead; best of 3).",
             C.table(headers, rows),
             "XLA flops/pair is XLA's static estimate (loops counted once per body, so the iterative "
             "kernels — cylinder pairs — are undercounted). " + peak_txt,
         ]
-    )
-    if not (args.no_write or args.pairs):
-        C.write_section(TITLE, body)
-    print(body)
+        return "\n\n".join(parts)
+
+    def flush(final: bool = False) -> None:
+        text = body(final)
+        if write:
+            C.write_section(TITLE, text)
+        if final:
+            print(text)
+
+    # Pass 1: the largest size (the issue's per-pair figure) for every pair, and coal.
+    shapes = {}
+    for ka, kb in pairs:
+        A = random_shapes(ka, nmax, rng, 0.0)
+        B = random_shapes(kb, nmax, rng, 0.6)
+        exe, cs = C.compile_fn(sd, A, B)
+        flops = C.xla_cost(exe).get("flops", float("nan")) / nmax
+        t = C.time_sized(exe, A, B, repeats=5, max_time=10.0)
+        del exe
+        coal_s = time_coal(A, B, min(args.coal_pairs, nmax))
+        res[(ka, kb)] = {"times": {nmax: t}, "compile": cs, "coal": coal_s, "flops": flops,
+                         "compile_small": []}  # fmt: skip
+        if small:
+            m = small[-1]
+            shapes[(ka, kb)] = jax.tree.map(lambda x, m=m: x[:m], (A, B))
+        print(f"{ka}–{kb} @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
+        flush()
+    # Pass 2: the smaller sizes, while the budget allows (estimate: this pair's compile + 1 s).
+    for n in reversed(small):
+        for ka, kb in pairs:
+            r = res[(ka, kb)]
+            est = max([r["compile"] * 0.8, *r["compile_small"]]) + 1.0
+            if not budget.fits(est):
+                r["times"][n] = budget.why(est, short=True)
+                continue
+            A, B = shapes[(ka, kb)]
+            a, b = jax.tree.map(lambda x, n=n: x[:n], A), jax.tree.map(lambda x, n=n: x[:n], B)
+            exe, cs = C.compile_fn(sd, a, b)
+            r["compile_small"].append(cs)
+            r["times"][n] = C.time_sized(exe, a, b, repeats=5, max_time=10.0)
+            print(f"{ka}–{kb} @ {C.fmt_n(n)}: compile {cs:.2f} s, {r['times'][n]}", flush=True)
+            flush()
+    flush(final=True)
 
 
 if __name__ == "__main__":
