@@ -3,14 +3,15 @@
 The paper's arm (``load_robot("paper")``: 25 checked body pairs, 37 cylinder pairs), float32, the
 same random configurations (uniform within the joint limits, fixed seed) for every implementation:
 
-* **jaxcollide**, batched at 1, 1e2, 1e4 and 1e6 configurations: per-pair distances
-  (``check.pair_distances``), the minimum distance (``check.min_distance``), the boolean abort
-  (any pair below its eq. 3 threshold, the Monitor's rule) and the value and gradient of the minimum
-  distance (``vmap(value_and_grad(min_distance))``). Compile time is separate (``lower().compile()``);
-  run time is the median of warm runs; memory is XLA's buffer estimate of the executable (arguments +
-  outputs + temporaries) and this process's peak RSS. 1e6 runs as 100 calls of the 1e4 executable
-  on device-resident slices (bounded memory, no extra compile). Plus the single-configuration
-  ``Monitor.step`` from a NumPy array in to a Python bool out.
+* **jaxcollide**, batched (``--sizes``, default 1 and 1e2 configurations; 1e4 and 1e6 on request):
+  per-pair distances (``check.pair_distances``), the boolean abort (any pair below its eq. 3
+  threshold, the Monitor's rule), the minimum distance (``check.min_distance``) and, on request
+  (``--ops``), the value and gradient of the minimum distance (``vmap(value_and_grad(min_distance))``).
+  Compile time is separate (``lower().compile()``); run time is the median of warm runs; memory is
+  XLA's buffer estimate of the executable (arguments + outputs + temporaries) and this process's
+  peak RSS. A batch above 1e4 runs as calls of the 1e4 executable on device-resident slices
+  (bounded memory, no extra compile). ``--monitor`` adds the single-configuration ``Monitor.step``
+  (NumPy in, Python bool out), which ``monitor_latency.py`` measures anyway.
 * **pinocchio + coal** (C++): ``computeDistances`` and ``computeCollisions(stop_at_first_collision)``
   per configuration from Python, on a pinocchio model built from the same joint tree and the same 37
   cylinders (coal's security margin set to each pair's threshold, so the boolean is the same abort).
@@ -28,7 +29,16 @@ Then ratios (ours / theirs) and the machine's limit: operations per configuratio
 jaxpr (loops times trip counts) and by XLA's cost analysis, against the measured peak of
 ``machine_limit.py`` (run it first; ``run_all.py`` does).
 
-Run: ``.venv/bin/python benchmarks/peers.py`` (``--tiny`` for a smoke run; ``--sizes 1,100,10000``).
+Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the peers run first (on
+``--peer-configs`` 100 configurations: the slow Python loops), then our pair distances and abort
+rows (the peers' references), then MJX and the minimum distance while the ``--budget``
+(``DEFAULT_BUDGET`` seconds from the process start, about 70 % of that limit) allows; what would end
+past it says "not run" with its estimate. The section is rewritten after every row. Every executable
+is compiled once and reused (agreement checks, cost analysis).
+
+Run: ``.venv/bin/python benchmarks/peers.py`` (``--tiny`` for a smoke run; the full table:
+``--sizes 1,100,10000,1000000 --ops pair,abort,min,grad --peer-configs 500 --mjx-sizes 1000
+--monitor --budget 0``).
 """
 
 from __future__ import annotations
@@ -36,6 +46,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -411,16 +422,19 @@ def _chunks(q: jax.Array, n: int) -> list[jax.Array]:
     return [q[i : i + CHUNK] for i in range(0, n, CHUNK)] if n > CHUNK else [q[:n]]
 
 
-def jaxcollide_rows(
-    robot, q_all: np.ndarray, sizes: list[int], thr: np.ndarray, log, max_big_s: float = 30.0
-) -> dict:
-    """Our rows; a batch above CHUNK whose estimated pass (from the previous size's rate) exceeds
-    ``max_big_s`` seconds is reported as not run rather than blowing the time budget."""
-    fmt = C.fmt_n
+OPS = {  # --ops key -> row name
+    "pair": "pair distances",
+    "min": "min distance",
+    "abort": "abort (any pair < its threshold)",
+    "grad": "min distance: value and gradient",
+}
+
+
+def _our_fns(robot, thr: np.ndarray) -> dict:
     from jaxcollide.check import min_distance, pair_distances
 
     thr_d = jnp.asarray(thr, jnp.float32)
-    fns = {
+    return {
         "pair distances": lambda q: pair_distances(robot, q),
         "min distance": lambda q: min_distance(robot, q),
         "abort (any pair < its threshold)": lambda q: jnp.any(
@@ -430,28 +444,63 @@ def jaxcollide_rows(
             jax.value_and_grad(lambda q: min_distance(robot, q))
         ),
     }
+
+
+def jaxcollide_rows(
+    robot,
+    q_all: np.ndarray,
+    sizes: list[int],
+    thr: np.ndarray,
+    log,
+    max_big_s: float = 30.0,
+    names: list[str] | None = None,
+    budget: C.Budget | None = None,
+    out: dict | None = None,
+    flush=None,
+    force_first: bool = True,
+) -> dict:
+    """Our rows (into ``out``, by operation name); a batch above CHUNK whose estimated pass (from
+    the previous size's rate) exceeds ``max_big_s`` seconds is reported as not run rather than
+    blowing the time budget, and so is any row whose estimated compile + run does not fit
+    ``budget`` (the first operation's rows always run if ``force_first``). ``flush()`` is called
+    after every row."""
+    fmt = C.fmt_n
+    fns = _our_fns(robot, thr)
+    names = list(fns) if names is None else names
+    budget = budget or C.Budget(None)
     q_dev = jnp.asarray(q_all)
-    out: dict = {}
-    for name, fn in fns.items():
+    out = {} if out is None else out
+    for name in names:
+        fn = fns[name]
         exe: dict[int, Any] = {}
         for n in sizes:
             m = min(n, CHUNK)
             row: dict = {"n": n}
-            if m not in exe:
-                exe[m], row["compile_s"] = C.compile_fn(fn, q_dev[:m])
-                EXECUTABLES[(name, m)] = exe[m]
-                row["xla_mib"] = C.xla_buffer_mib(exe[m])
-            f = exe[m]
             parts = _chunks(q_dev, n)
+            prev = out[name][-1].get("per_config_s", math.inf) if out.get(name) else math.inf
             if len(parts) > 1:  # a batch above CHUNK: skip it when it would take too long
-                prev = out[name][-1]["per_config_s"] if out.get(name) else math.inf
                 est = prev * n
                 if est > max_big_s:
                     row["skipped"] = f"not run: ~{est:.0f} s per pass at the {fmt(m)} rate"
                     out.setdefault(name, []).append(row)
                     log(f"jaxcollide {name} n={n}: {row}")
                     continue
-            prev = out[name][-1]["per_config_s"] if out.get(name) else 0.0
+            seen = [r["compile_s"] for rs in out.values() for r in rs if "compile_s" in r]
+            if (name != names[0] or not force_first) and seen:
+                est = (0.0 if m in exe else max(seen)) + (0.0 if prev == math.inf else prev * n)
+                if not budget.fits(est):
+                    row["skipped"] = budget.why(est)
+                    out.setdefault(name, []).append(row)
+                    log(f"jaxcollide {name} n={n}: {row}")
+                    if flush:
+                        flush()
+                    continue
+            if m not in exe:
+                exe[m], row["compile_s"] = C.compile_fn(fn, q_dev[:m])
+                EXECUTABLES[(name, m)] = exe[m]
+                row["xla_mib"] = C.xla_buffer_mib(exe[m])
+            f = exe[m]
+            prev = 0.0 if prev == math.inf else prev
             if len(parts) == 1 and prev * n > 2.0:  # a slow call (seconds): two timed calls
                 t = C.time_fn(f, parts[0], repeats=2, min_time=0, warmup=0)
             elif len(parts) == 1:
@@ -468,28 +517,32 @@ def jaxcollide_rows(
             row["rss_mib"] = C.peak_rss_mib()
             out.setdefault(name, []).append(row)
             log(f"jaxcollide {name} n={n}: {row}")
+            if flush:
+                flush()
     return out
 
 
 def operation_counts(robot) -> dict:
-    """Operations per configuration of min_distance and pair distances (jaxpr walk and XLA)."""
+    """Operations per configuration of min_distance and pair distances: the jaxpr walk (tracing
+    only) and XLA's cost analysis of the largest executable compiled for the rows (none: no XLA
+    figures; nothing is compiled for this table)."""
     from jaxcollide.check import min_distance, pair_distances
 
     q1 = jnp.zeros((1, robot.dof), jnp.float32)
-    qb = jnp.zeros((CHUNK, robot.dof), jnp.float32)
     res = {}
     for name, fn in {
         "pair distances": lambda q: pair_distances(robot, q),
         "min distance": lambda q: min_distance(robot, q),
     }.items():
         ops = C.jaxpr_ops(fn, q1)
-        exe = EXECUTABLES.get((name, CHUNK)) or jax.jit(fn).lower(qb).compile()
-        xla = C.xla_cost(exe)
+        have = sorted(m for (k, m) in EXECUTABLES if k == name)
+        xla = C.xla_cost(EXECUTABLES[(name, have[-1])]) if have else {}
+        m = have[-1] if have else 1
         res[name] = {
             "jaxpr": ops,
-            "xla_flops": xla.get("flops", math.nan) / CHUNK,
-            "xla_transcendentals": xla.get("transcendentals", math.nan) / CHUNK,
-            "xla_bytes": xla.get("bytes", math.nan) / CHUNK,
+            "xla_flops": xla.get("flops", math.nan) / m,
+            "xla_transcendentals": xla.get("transcendentals", math.nan) / m,
+            "xla_bytes": xla.get("bytes", math.nan) / m,
         }
     return res
 
@@ -505,7 +558,8 @@ def _our_distances(robot, q_all: np.ndarray, n: int) -> np.ndarray:
     return np.asarray(jax.jit(lambda q: pair_distances(robot, q))(jnp.asarray(q_all[:n])))
 
 
-def peer_rows(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray, log) -> dict:
+def peer_timings(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray, log) -> dict:
+    """Seconds per configuration of each peer on the first ``n_peer`` configurations."""
     out: dict = {}
     pm = PinocchioModel(robot, thr)
     qs = [pm.q(q) for q in q_all[:n_peer].astype(np.float64)]
@@ -527,31 +581,50 @@ def peer_rows(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray, log) -> di
     except ImportError as err:
         out["python-fcl distance in a Python loop"] = f"not installed ({err})"
     log(f"peers: {out}")
-    # Agreement of the pinocchio model with ours (same robot?): separated pairs, same configs.
+    return out
 
+
+def peer_agreement(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray) -> dict:
+    """Same robot? pinocchio + coal against our pair distances on the peers' configurations
+    (separated pairs), and the abort decisions."""
+    pm = PinocchioModel(robot, thr)
+    qs = [pm.q(q) for q in q_all[:n_peer].astype(np.float64)]
     ours = _our_distances(robot, q_all, n_peer)
     theirs = np.stack([pm.distances(q) for q in qs])
     sep = (theirs > 1e-3) & (ours > 1e-3)
-    out["_agreement"] = {
+    return {
         "max_abs_diff_separated": float(np.max(np.abs(ours - theirs)[sep])) if sep.any() else None,
         "pairs_compared": int(sep.sum()),
         "abort_agree": float(
             np.mean(np.any(ours < thr, axis=1) == np.array([pm.collides(q) for q in qs]))
         ),
     }
+
+
+def peer_rows(robot, q_all: np.ndarray, n_peer: int, thr: np.ndarray, log) -> dict:
+    """:func:`peer_timings` and, under ``_agreement``, :func:`peer_agreement`."""
+    out = peer_timings(robot, q_all, n_peer, thr, log)
+    out["_agreement"] = peer_agreement(robot, q_all, n_peer, thr)
     return out
 
 
-def mjx_rows(robot, q_all: np.ndarray, sizes: list[int], log) -> dict:
-    """MJX timings at each batch size, and its distances against ours on the largest batch."""
+def mjx_rows(robot, q_all: np.ndarray, sizes: list[int], log, budget=None) -> dict:
+    """MJX timings at each batch size, and its distances against ours on the largest batch (the
+    capsule model is not built when ``budget`` has no time left after the cylinder one)."""
 
     out: dict = {}
+    budget = budget or C.Budget(None)
+    spent: list[float] = []
     try:
         from mujoco import mjx  # noqa: F401
     except ImportError as err:
         return {"error": f"mujoco-mjx not installed ({err})"}
     for kind in ("cylinder", "capsule"):
         rows = []
+        if spent and not budget.fits(spent[-1]):
+            out[kind] = {"error": budget.why(spent[-1]), "rows": rows}
+            continue
+        t_kind = time.perf_counter()
         try:
             mm = MJXModel(robot, kind)
             for n in sizes:
@@ -578,12 +651,15 @@ def mjx_rows(robot, q_all: np.ndarray, sizes: list[int], log) -> dict:
             "err_max_below": float(-np.min(err[sep])) if sep.any() else None,
             "err_median_abs": float(np.median(np.abs(err[sep]))) if sep.any() else None,
         }
+        spent.append(time.perf_counter() - t_kind)
     return out
 
 
-def markdown(res: dict, command: str) -> str:
+def markdown(res: dict, command: str, partial: bool = False) -> str:
+    """The section's text from the results; ``partial``: written while the run is in progress
+    (parts not measured yet say pending)."""
     fs, fn = C.fmt_s, C.fmt_n
-    ours = res["jaxcollide"]
+    ours = res.get("jaxcollide", {})
     rows = []
     for name, rs in ours.items():
         for r in rs:
@@ -610,6 +686,8 @@ def markdown(res: dict, command: str) -> str:
         f"{res['n_peer']}). Abort thresholds: the Monitor's per-pair eq. 3 values for T = "
         f"{CONTROL_PERIOD} s. CPU only (no GPU rows: none was available).",
         "",
+        *([C.PARTIAL_NOTE, ""] if partial else []),
+        *([res["sizing"], ""] if res.get("sizing") else []),
         "### jaxcollide, batched",
         "",
         C.table(
@@ -634,11 +712,16 @@ def markdown(res: dict, command: str) -> str:
             f"the Monitor (AOT compile) took {fs(mon['build_s'])}.",
             "",
         ]
+    elif res.get("monitor_note"):
+        lines += [res["monitor_note"], ""]
     # Peers table with ratios.
     best = {k: min(r.get("per_config_s", math.inf) for r in v) for k, v in ours.items()}
     one = {
-        k: next((r["per_config_s"] for r in v if r["n"] == 1), math.nan) for k, v in ours.items()
+        k: next((r.get("per_config_s", math.nan) for r in v if r["n"] == 1), math.nan)
+        for k, v in ours.items()
     }
+    one = defaultdict(lambda: math.nan, one)
+    best = defaultdict(lambda: math.inf, best)
     same = {
         "pinocchio + coal computeDistances": "pair distances",
         "pinocchio + coal computeCollisions (stop at first)": "abort (any pair < its threshold)",
@@ -646,14 +729,25 @@ def markdown(res: dict, command: str) -> str:
         "python-fcl distance in a Python loop": "pair distances",
     }
     prow = []
-    for name, v in res["peers"].items():
+    if "peers" not in res:
+        prow.append(["pinocchio, coal, python-fcl", C.PENDING, "—", "—", "—"])
+    for name, v in res.get("peers", {}).items():
         if name.startswith("_"):
             continue
         ref = same[name]
         if isinstance(v, str):
             prow.append([name, v, "—", "—", ref])
             continue
-        prow.append([name, fs(v), f"{one[ref] / v:.2g}", f"{best[ref] / v:.2g}", f"our {ref} row"])
+        r1, rb = one[ref] / v, best[ref] / v
+        prow.append(
+            [
+                name,
+                fs(v),
+                f"{r1:.2g}" if math.isfinite(r1) else "—",
+                f"{rb:.2g}" if math.isfinite(rb) else "—",
+                f"our {ref} row",
+            ]
+        )
     mj = res.get("mjx", {})
     for kind in ("cylinder", "capsule"):
         e = mj.get(kind)
@@ -665,7 +759,8 @@ def markdown(res: dict, command: str) -> str:
             prow.append([label, msg, "—", "—", "pair distances"])
         for r in e.get("rows", []):
             o = next(
-                (x.get("per_config_s") for x in ours["pair distances"] if x["n"] == r["n"]), None
+                (x.get("per_config_s") for x in ours.get("pair distances", []) if x["n"] == r["n"]),
+                None,
             )
             prow.append(
                 [
@@ -693,7 +788,7 @@ def markdown(res: dict, command: str) -> str:
         ),
         "",
     ]
-    ag = res["peers"].get("_agreement", {})
+    ag = res.get("peers", {}).get("_agreement", {})
     if ag:
         mad = ag["max_abs_diff_separated"]
         lines += [
@@ -729,7 +824,7 @@ def markdown(res: dict, command: str) -> str:
             flops = (
                 j["flops"] + j["transcendentals"] * 20
             )  # ~20 flops per vectorised transcendental
-            t = best[name]
+            t = best[name] if math.isfinite(best[name]) else None
             peak = ml.get("peak_flops") if ml else None
             bw = ml.get("peak_bw") if ml else None
             floor = None
@@ -740,11 +835,13 @@ def markdown(res: dict, command: str) -> str:
                     name,
                     f"{'≥ ' if j['unknown_loops'] else ''}{j['flops']:.3g} + "
                     f"{j['transcendentals']:.3g} transc.",
-                    f"{o['xla_flops']:.3g} + {o['xla_transcendentals']:.3g} transc.",
-                    f"{o['xla_bytes']:.3g}",
-                    fs(t),
+                    f"{o['xla_flops']:.3g} + {o['xla_transcendentals']:.3g} transc."
+                    if o["xla_flops"] == o["xla_flops"]
+                    else "— (no executable of this operation was compiled)",
+                    f"{o['xla_bytes']:.3g}" if o["xla_bytes"] == o["xla_bytes"] else "—",
+                    fs(t) if t else "not run",
                     fs(floor) if floor else "—",
-                    f"{floor / t * 100:.2g} %" if floor else "—",
+                    f"{floor / t * 100:.2g} %" if floor and t else "—",
                 ]
             )
         lines += [
@@ -777,13 +874,28 @@ def markdown(res: dict, command: str) -> str:
     return "\n".join(lines)
 
 
+DEFAULT_BUDGET = 84.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tiny", action="store_true", help="tiny sizes (smoke test)")
-    ap.add_argument("--sizes", default="1,100,10000,1000000", help="jaxcollide batch sizes")
-    ap.add_argument("--peer-configs", type=int, default=500, help="configurations for the peers")
-    ap.add_argument("--mjx-sizes", default="1000", help="MJX batch sizes ('' to skip)")
-    ap.add_argument("--budget", type=float, default=290.0, help="seconds; MJX is skipped past it")
+    ap.add_argument("--sizes", default="1,100", help="jaxcollide batch sizes (e.g. 1,100,10000)")
+    ap.add_argument(
+        "--ops",
+        default="pair,abort,min",
+        help=f"our operations, in this order ({','.join(OPS)}); the first always runs",
+    )
+    ap.add_argument("--peer-configs", type=int, default=100, help="configurations for the peers")
+    ap.add_argument("--mjx-sizes", default="100", help="MJX batch sizes ('' to skip)")
+    ap.add_argument("--monitor", action="store_true", help="also time Monitor.step here")
+    ap.add_argument(
+        "--budget",
+        type=float,
+        default=DEFAULT_BUDGET,
+        help="seconds from process start; rows and MJX that would end past it are not run "
+        "(0: no budget)",
+    )
     ap.add_argument(
         "--max-big-s", type=float, default=30.0, help="skip a 1e6 row whose pass would take longer"
     )
@@ -791,45 +903,89 @@ def main(argv=None) -> dict:
     ap.add_argument("--no-write", action="store_true", help="print only; touch no file")
     args = ap.parse_args(argv)
     from jaxcollide.model_file import load_robot
-    from jaxcollide.monitor import Monitor
+    from jaxcollide.monitor import pair_thresholds
+
+    budget = C.Budget(args.budget)
 
     def log(msg):
-        print(f"[peers] {msg}", flush=True)
+        print(f"[peers] {msg:.600s} ({budget.spent():.0f} s)", flush=True)
 
     if args.tiny:
         sizes, n_peer, mjx_sizes = [1, 4], 4, []
     else:
-        sizes = [int(s) for s in args.sizes.split(",") if s]
+        sizes = [int(float(s)) for s in args.sizes.split(",") if s]
         n_peer = args.peer_configs
-        mjx_sizes = [int(s) for s in args.mjx_sizes.split(",") if s]
+        mjx_sizes = [int(float(s)) for s in args.mjx_sizes.split(",") if s]
+    ops = [OPS[k] for k in args.ops.split(",") if k]
     robot = load_robot("paper")
     n_max = max([*sizes, n_peer, *mjx_sizes])
     q_all = C.random_configs(robot, n_max, seed=SEED)
-    t0 = time.perf_counter()
-    mon = Monitor(robot, control_period=CONTROL_PERIOD)
-    build_s = time.perf_counter() - t0
-    thr = np.asarray(mon.thresholds)
+    thr = np.asarray(pair_thresholds(robot, CONTROL_PERIOD))  # = Monitor(...).thresholds
+    command = C.command_line()
     res: dict = {
         "robot": f"{len(robot.pairs)} checked body pairs, {robot.n_shape_pairs} shape pairs",
         "n_max": n_max,
         "n_peer": n_peer,
+        "machine": C.load_json("machine_limit"),
+        "sizing": (
+            f"Sizing: our operations {', '.join(ops)} (`--ops`; the others: not run), "
+            f"at batch {', '.join(C.fmt_n(n) for n in sizes)} (`--sizes`), "
+            f"peers on {n_peer} configurations (`--peer-configs`), MJX at batch "
+            f"{', '.join(C.fmt_n(n) for n in mjx_sizes) or '— (skipped)'} (`--mjx-sizes`); "
+            + (
+                f"after the first operation, rows that would end past the script's budget "
+                f"({budget.seconds:.0f} s from its start, `--budget`) say not run."
+                if budget.seconds
+                else "no time budget (`--budget 0`)."
+            )
+        ),
     }
-    lat = C.time_each(lambda q: mon.step(q).abort, list(q_all[: max(200, min(n_max, 3000))]))
-    res["monitor"] = {**lat, "build_s": build_s}
-    log(f"monitor: {res['monitor']}")
-    res["jaxcollide"] = jaxcollide_rows(robot, q_all, sizes, thr, log, args.max_big_s)
-    res["peers"] = peer_rows(robot, q_all, n_peer, thr, log)
-    spent = time.perf_counter() - t0
-    if mjx_sizes and spent < args.budget - 60:
-        res["mjx"] = mjx_rows(robot, q_all, mjx_sizes, log)
-    elif mjx_sizes:
-        res["mjx"] = {
-            k: {"error": f"not run: {spent:.0f} s of the {args.budget:.0f} s budget spent"}
-            for k in ("cylinder", "capsule")
-        }
-    res["machine"] = C.load_json("machine_limit")
+
+    def flush(final: bool = False) -> None:
+        if args.no_write:
+            return
+        C.write_section(TITLE, markdown(res, command, partial=not final), args.results or C.RESULTS)
+
+    if args.monitor:
+        from jaxcollide.monitor import Monitor
+
+        t0 = time.perf_counter()
+        mon = Monitor(robot, control_period=CONTROL_PERIOD)
+        build_s = time.perf_counter() - t0
+        lat = C.time_each(lambda q: mon.step(q).abort, list(q_all[: max(200, min(n_max, 3000))]))
+        res["monitor"] = {**lat, "build_s": build_s}
+        log(f"monitor: {res['monitor']}")
+    else:
+        res["monitor_note"] = (
+            "`Monitor.step` latency is not timed here by default (`--monitor` adds it): the "
+            "Monitor latency section (`benchmarks/monitor_latency.py`) measures it."
+        )
+    # The peers first (cheap), then our rows, then MJX and our optional rows while the budget allows.
+    res["peers"] = peer_timings(robot, q_all, n_peer, thr, log)
+    flush()
+    mine: dict = {}
+    res["jaxcollide"] = mine
+    for name in OPS.values():
+        if name not in ops:
+            mine[name] = [{"n": n, "skipped": "not run (`--ops`)"} for n in sizes]
+    first, rest = ops[:2], ops[2:]  # pair distances and abort: the peers' references
+    jaxcollide_rows(robot, q_all, sizes, thr, log, args.max_big_s, first, budget, mine, flush)
+    res["peers"]["_agreement"] = peer_agreement(robot, q_all, n_peer, thr)
+    flush()
+    if mjx_sizes:
+        # Estimate: two models, each about 15 s here (import, compile, a few calls, agreement).
+        est = 2 * 15.0
+        if budget.fits(est):
+            res["mjx"] = mjx_rows(robot, q_all, mjx_sizes, log, budget)
+        else:
+            res["mjx"] = {k: {"error": budget.why(est)} for k in ("cylinder", "capsule")}
+        flush()
+    jaxcollide_rows(
+        robot, q_all, sizes, thr, log, args.max_big_s, rest, budget, mine, flush, force_first=False
+    )
+    res["jaxcollide"] = {k: mine[k] for k in OPS.values() if k in mine}
     res["ops"] = operation_counts(robot) if not args.tiny else None
-    text = markdown(res, C.command_line())
+    text = markdown(res, command)
     print(f"## {TITLE}\n\n{text}")
     if not args.no_write:
         C.save_json("peers", res)
