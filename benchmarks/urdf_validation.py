@@ -3,18 +3,26 @@
 For each robot (Panda, UR5, Kinova Jaco j2s6s200), with the SRDF's disabled pairs on both sides and
 exactly the body pairs our Robot checks:
 
-1. in-collision decisions of our fitted models (one minimal cylinder per mesh — the paper's
-   envelope —, one capsule per mesh as pyroki builds it, our tighter capsule, 3 cylinders per mesh)
-   against pinocchio + coal's ``computeCollisions`` on the ORIGINAL meshes, per (configuration, pair):
-   false alarms (we say collision, coal does not) and misses (coal says collision, we do not);
-   Decisions are computed in float64; the same decisions in float32 are reported beside them
-   (float32 results of the cylinder-cylinder kernel were found to depend on the batch they are
-   evaluated in, see the report of this run);
+1. in-collision decisions of our fitted models (``--fits``: one minimal cylinder per mesh — the
+   paper's envelope —, one capsule per mesh as pyroki builds it; also available: our tighter
+   capsule, 3 cylinders per mesh) against pinocchio + coal's ``computeCollisions`` on the ORIGINAL
+   meshes, per (configuration, pair): false alarms (we say collision, coal does not) and misses
+   (coal says collision, we do not). Decisions are float32 (one compiled check per model, also the
+   one timed); ``--f64`` computes them in float64 as well and reports the float32 decisions beside
+   them (float32 results of the cylinder-cylinder kernel were once found to depend on the batch
+   they are evaluated in; fixed since, and ``benchmarks/accuracy_cylinder.py`` checks it);
 2. throughput: our batched float32 check (jit, compiled before timing, ``block_until_ready``) and
    pinocchio + coal (``computeCollisions`` over all pairs, one configuration at a time, C++ loop
    driven from Python) on the same configurations.
 
+Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): 5,000 configurations per robot
+(the issue asks for 100,000: ``--n 100000``), robots in order while the ``--budget``
+(``DEFAULT_BUDGET`` seconds from the process start, about 70 % of that limit) allows; a robot that
+would end past it is listed as not run. The section ``## URDF robots`` of benchmarks/RESULTS.md is
+rewritten after every robot.
+
 Run:  .venv/bin/python benchmarks/urdf_validation.py [--n 100000] [--robots panda,ur5,kinova]
+      [--fits cylinder,pyroki_capsule,capsule,cylinders] [--f64] [--budget 0] [--no-write]
 
 The helpers (``pin_models``, ``pin_configs``, ``set_pairs``, ``coal_*``) are also used by
 tests/test_urdf.py.
@@ -23,6 +31,7 @@ tests/test_urdf.py.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import sysconfig
@@ -155,7 +164,7 @@ def coal_distances(model, gmodel, groups, Qp: np.ndarray) -> tuple[np.ndarray, f
 
 def our_decisions(robot, Q: np.ndarray, chunk: int = 20000, dtype=np.float64):
     """``(N, P)`` bool ``distance < 0`` from our batched check, and seconds per configuration
-    (compile excluded: a warm-up call on a chunk of the same shape comes first). float64 needs
+    (compile excluded: compiled ahead of time for the chunk's shape). float64 needs
     ``jax_enable_x64``; the decisions reported by :func:`main` are float64 (see its note on float32).
     """
     import jax
@@ -163,12 +172,12 @@ def our_decisions(robot, Q: np.ndarray, chunk: int = 20000, dtype=np.float64):
 
     from jaxcollide.check import pair_distances
 
-    f = jax.jit(lambda q: pair_distances(robot, q) < 0.0)
     n = len(Q)
     chunk = min(chunk, n)
     pad = (-n) % chunk
     Qf = np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(dtype)
-    f(jnp.asarray(Qf[:chunk])).block_until_ready()
+    # Compiled ahead of time for the chunk's shape (no warm-up run of a whole chunk).
+    f = jax.jit(lambda q: pair_distances(robot, q) < 0.0).lower(jnp.asarray(Qf[:chunk])).compile()
     out = []
     t0 = time.perf_counter()
     for s in range(0, len(Qf), chunk):
@@ -190,23 +199,149 @@ def confusion(ours: np.ndarray, ref: np.ndarray) -> dict:
     )
 
 
+TITLE = "URDF robots"
+DEFAULT_BUDGET = 49.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+LABEL = {"panda": "Panda", "ur5": "UR5", "kinova": "Kinova j2s6s200"}
+
+
+def markdown(rows: list, args, command: str, budget, skipped: dict, final: bool) -> str:
+    import _common as C
+
+    f64 = args.f64
+    head = [
+        "robot",
+        "fit",
+        "pairs (shape pairs)",
+        "fit vol / hull vol",
+        "coal collisions (pair, config)",
+        "false alarms (pair, config)",
+        "misses (pair, config)",
+    ]
+    if f64:
+        head.append("float32: false alarms, misses (pair)")
+    head += ["ours float32 µs/config", "coal µs/config"]
+    table = []
+    for r in rows:
+        line = [
+            LABEL.get(r["robot"], r["robot"]),
+            r["fit"],
+            f"{r['pairs']} ({r['shape_pairs']})",
+            f"{r['volume_ratio']:.2f}",
+            f"{r['pairs_ref']}, {r['configs_ref']}",
+            f"{r['false_alarms']}, {r['config_false_alarms']}",
+            f"{r['misses']}, {r['config_misses']}",
+        ]
+        if f64:
+            line.append(f"{r['f32_false_alarms']}, {r['f32_misses']}")
+        line += [f"{r['t_ours_us']:.3g}", f"{r['t_coal_us']:.3g}"]
+        table.append(line)
+    done = {r["robot"] for r in rows}
+    for name in args.robots.split(","):
+        if name not in done:
+            why = skipped.get(name, C.PENDING)
+            table.append([LABEL.get(name, name), args.fits, why, *(["—"] * (len(head) - 3))])
+    misses = sum(r["misses"] for r in rows)
+    fa = {}
+    for r in rows:
+        fa.setdefault(r["robot"], {})[r["fit"]] = r["config_false_alarms"]
+    comp = [
+        f"{LABEL.get(k, k)}: {v['cylinder']:,} vs {v['pyroki_capsule']:,}"
+        for k, v in fa.items()
+        if "cylinder" in v and "pyroki_capsule" in v
+    ]
+    dec = (
+        "float64 (`--f64`; the float32 column: the float32 check on the same configurations)"
+        if f64
+        else "float32 (`--f64` adds float64 decisions beside them)"
+    )
+    parts = [
+        f"Command: `{command}`",
+        *([] if final else [C.PARTIAL_NOTE]),
+        f"{C.cpu_model()}, {len(os.sched_getaffinity(0))} cores, {C.load_note()}. {args.n:,} random "
+        "configurations per robot (uniform within the joint limits, seed 0; the issue asks for "
+        "100,000: `--n 100000`). "
+        + (
+            f"Robots run in order while the script's budget ({budget.seconds:.0f} s from its "
+            "start, `--budget`) allows."
+            if budget.seconds
+            else "No time budget (`--budget 0`)."
+        ),
+        "Our in-collision decisions (body-pair signed distance < 0) against pinocchio + coal "
+        "`computeCollisions` on the ORIGINAL meshes, over exactly the body pairs our Robot checks "
+        f"(adjacent and SRDF-disabled pairs excluded on both sides). Decisions in {dec}.",
+        C.table(head, table),
+        (
+            f"Misses: {misses} in total"
+            + (
+                " (none, as there must be none when the fit contains the mesh)."
+                if misses == 0
+                else " — a miss means a fit does NOT contain its mesh somewhere: investigate."
+            )
+        )
+        + (
+            " Configurations falsely flagged, minimal cylinders vs pyroki capsules: "
+            + "; ".join(comp)
+            + "."
+            if comp
+            else ""
+        )
+        + " Throughput (last two columns): ours is one jitted batched float32 call per chunk of "
+        "up to 20,000 configurations (compiled before timing, `block_until_ready`); coal is "
+        "`computeCollisions` over all pairs, one configuration per call.",
+    ]
+    return "\n\n".join(parts)
+
+
 def main(argv=None) -> int:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import _common as C
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=100_000)
+    ap.add_argument("--n", type=int, default=5_000)
     ap.add_argument("--robots", default="panda,ur5,kinova")
-    ap.add_argument("--fits", default="cylinder,pyroki_capsule,capsule,cylinders")
-    ap.add_argument("--n-f32", type=int, default=20_000, help="configurations for float32 timing")
+    ap.add_argument("--fits", default="cylinder,pyroki_capsule")
+    ap.add_argument("--f64", action="store_true", help="decisions in float64 too (2nd compile)")
+    ap.add_argument(
+        "--budget",
+        type=float,
+        default=DEFAULT_BUDGET,
+        help="seconds from process start; robots that would end past it are not run (0: none)",
+    )
+    ap.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
     args = ap.parse_args(argv)
+    budget = C.Budget(args.budget)
     import jax
 
     import jaxcollide  # noqa: F401  (XLA flags before JAX starts)
 
-    jax.config.update("jax_enable_x64", True)  # float64 decisions; timing below is float32
+    if args.f64:
+        jax.config.update("jax_enable_x64", True)  # float64 decisions; timing below is float32
 
+    command = (
+        C.command_line()
+        if argv is None
+        else C.command_line(["benchmarks/urdf_validation.py", *argv])
+    )
     print(f"# {platform.processor() or platform.machine()}, jax {jax.__version__}, {jax.devices()}")
     print(f"# N = {args.n} random configurations per robot (uniform in joint limits, seed 0)")
-    rows = []
+    rows: list = []
+    skipped: dict = {}
+    per_robot: list[float] = []
+
+    def flush(final=False):
+        text = markdown(rows, args, command, budget, skipped, final)
+        if not args.no_write:
+            C.write_section(TITLE, text)
+        if final:
+            print(text)
+
     for name in args.robots.split(","):
+        est = max(per_robot, default=0.0)
+        if not budget.fits(est):
+            skipped[name] = budget.why(est)
+            flush()
+            continue
+        t_robot = time.perf_counter()
         urdf, _ = ROBOTS[name]
         model, gmodel = pin_models(urdf)
         ref = None
@@ -222,11 +357,10 @@ def main(argv=None) -> int:
                 ref, t_coal = coal_collisions(model, gmodel, groups, Qp)
                 ref_pairs = list(robot.pair_names)
             assert list(robot.pair_names) == ref_pairs
-            ours, _ = our_decisions(robot, Q, dtype=np.float64)
-            m = min(len(Q), args.n_f32)
-            ours32, t_ours = our_decisions(robot, Q[:m], dtype=np.float32)
+            ours32, t_ours = our_decisions(robot, Q, dtype=np.float32)
+            ours = our_decisions(robot, Q, dtype=np.float64)[0] if args.f64 else ours32
             c = confusion(ours, ref)
-            c32 = confusion(ours32, ref[:m])
+            c32 = confusion(ours32, ref)
             vol = sum(m.volume for m in imp.fits.values())
             hull = sum(m.hull_volume for m in imp.fits.values())
             row = dict(robot=name, fit=fit, pairs=len(robot.pairs), shape_pairs=robot.n_shape_pairs,
@@ -235,18 +369,9 @@ def main(argv=None) -> int:
                        f32_misses=c32["misses"], **c)  # fmt: skip
             rows.append(row)
             print(row, flush=True)
-    print()
-    print("| robot | fit | pairs (shape pairs) | fit vol / hull vol | coal collisions (pair, config) "
-          "| false alarms (pair, config) | misses (pair, config) | float32 on the first n_f32: false alarms, misses (pair) "
-          "| ours float32 µs/config | coal µs/config |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(
-            f"| {r['robot']} | {r['fit']} | {r['pairs']} ({r['shape_pairs']}) | {r['volume_ratio']:.2f} "
-            f"| {r['pairs_ref']}, {r['configs_ref']} | {r['false_alarms']}, {r['config_false_alarms']} "
-            f"| {r['misses']}, {r['config_misses']} | {r['f32_false_alarms']}, {r['f32_misses']} "
-            f"| {r['t_ours_us']:.2f} | {r['t_coal_us']:.1f} |"
-        )
+        per_robot.append(time.perf_counter() - t_robot)
+        flush()
+    flush(final=True)
     return 0
 
 
