@@ -15,6 +15,12 @@ Compile = trace + lower + XLA compile (``jax.jit(f).lower(...).compile()``); run
 calls of the compiled executable, on the same inputs, so the variants' run speeds compare too.
 A case that exceeds the per-case limit is killed and reported as "> limit".
 
+Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): every cell is a fresh process
+that compiles from scratch, so the run is bounded by ``--budget`` (``DEFAULT_BUDGET`` seconds for all
+cells, about 70 % of that limit) and ``--limit`` (40 s per cell); both variants of a case run back to
+back, so a spent budget cuts whole rows, which then say "not run (time budget spent)". Every case:
+``--budget 400 --limit 120``.
+
 Run: ``.venv/bin/python benchmarks/compile_times.py`` (``--tiny`` for a smoke run, ``--limit S``).
 """
 
@@ -43,6 +49,7 @@ VARIANTS = {
     "on": "emitters on (XLA's default; `JAXCOLLIDE_KEEP_XLA_FLAGS=1`)",
 }
 FLAG = "--xla_cpu_use_fusion_emitters"
+DEFAULT_BUDGET = 42.0  # seconds for all cells: ~70 % of run_all.LIMITS[this script]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -217,8 +224,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--child", choices=(*CASES, "noop"), help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, default=1000, help=argparse.SUPPRESS)
     ap.add_argument("--tiny", action="store_true", help="tiny sizes, emitters-off only cases")
-    ap.add_argument("--limit", type=float, default=60.0, help="seconds per case before killing it")
-    ap.add_argument("--budget", type=float, default=150.0, help="seconds for all cases together")
+    ap.add_argument("--limit", type=float, default=40.0, help="seconds per case before killing it")
+    ap.add_argument(
+        "--budget", type=float, default=DEFAULT_BUDGET, help="seconds for all cases together"
+    )
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of cases")
     ap.add_argument("--results", type=Path, default=None, help="markdown file to update")
     ap.add_argument("--no-write", action="store_true", help="print only; touch no file")
@@ -232,16 +241,22 @@ def main(argv=None) -> dict:
     cases = [c for c in args.cases.split(",") if c]
     results: dict = {v: {} for v in VARIANTS}
     t0 = time.perf_counter()
+    walls: list[float] = []
     for name in CASES:  # both variants of a case back to back, so a spent budget cuts whole rows
         for v in VARIANTS:
             left = args.budget - (time.perf_counter() - t0)
-            if name not in cases or left < 10:
+            # Do not start a cell the budget would cut short: it needs about as long as the
+            # other variant of the same case (or the longest cell so far), and 10 s at least.
+            other = results["off"].get(name, {}).get("wall_s") if v == "on" else None
+            need = max(10.0, other or 0.0, 0.0 if other else max(walls, default=0.0))
+            if name not in cases or left < need:
                 why = "not run" if name not in cases else "not run (time budget spent)"
                 results[v][name] = {"case": name, "error": why}
                 continue
             n = sizes["N"] if name.startswith("sd_cyl") else sizes["B"]
             r = run_case(v, name, n, min(args.limit, left))
             results[v][name] = r
+            walls.append(r.get("wall_s", r.get("timeout", 0.0)))
             print(f"[compile_times] {v:3s} {name:18s} {r}", flush=True)
     text = markdown(results, sizes, args.limit, C.command_line())
     print(f"## {TITLE}\n\n{text}")
