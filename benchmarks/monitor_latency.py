@@ -6,7 +6,11 @@ configurations, and the same with ``prefilter=False`` (always exact). Reports th
 max over many calls, the number of XLA compilations and traces during the timed calls (must be 0),
 the compile time of the monitor, and the raw executable call without the Python Decision around it.
 
-    .venv/bin/python benchmarks/monitor_latency.py [--calls 3000] [--no-write]
+    .venv/bin/python benchmarks/monitor_latency.py [--calls 1000] [--no-write]
+
+Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): most of the time is the two
+monitors' ahead-of-time compiles; 1000 timed calls per case keep the p99 meaningful (10 calls above
+it).
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ def time_steps(monitor: Monitor, qs: np.ndarray, calls: int):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--calls", type=int, default=3000, help="timed step() calls per case")
+    ap.add_argument("--calls", type=int, default=1000, help="timed step() calls per case")
     ap.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
     args = ap.parse_args()
 
@@ -115,7 +119,7 @@ def main() -> None:
     device = str(jax.devices()[0])
     body = "\n".join(
         [
-            f"`{C.command_line()}`",
+            f"Command: `{C.command_line()}`",
             "",
             f"Device: {device}, {C.cpu_model()}, {len(__import__('os').sched_getaffinity(0))} "
             f"cores; {C.load_note()}. Paper arm (25 pairs, 37 cylinder pairs), float32, control "
