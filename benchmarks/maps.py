@@ -1,6 +1,6 @@
 """Throughput of the collision matrix and the self-collision maps on the paper's arm.
 
-    .venv/bin/python benchmarks/maps.py [--samples 1000000] [--no-sharded]
+    .venv/bin/python benchmarks/maps.py [--samples 1000000] [--sharded]
 
 Measures, on the default device (this machine's CPU): configurations per second of
 
@@ -9,9 +9,14 @@ Measures, on the default device (this machine's CPU): configurations per second 
 - a joint-space slice of ``--samples`` cells (a square grid) and a workspace map of ``--samples``
   samples, both with the capsule lower bound (``method="lower"``);
 - a small exact-kernel joint slice, for the cost of the exact cylinder kernel;
-- the same collision-matrix and workspace runs sharded over 4 forced host devices
-  (``XLA_FLAGS=--xla_force_host_platform_device_count=4``, in a subprocess), and a streamed run to
-  disk with its peak RSS.
+- a streamed run to disk with its peak RSS, and with ``--sharded`` the same collision-matrix and
+  workspace runs sharded over 4 forced host devices
+  (``XLA_FLAGS=--xla_force_host_platform_device_count=4``, in a subprocess that compiles everything
+  again).
+
+Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): ``--samples`` defaults to
+131,072 (two chunks), and the floor asked for (1e6 samples in <= 10 s) is judged from the measured
+rate; ``--samples 1000000`` runs the issue's size. The sharded rows are opt-in (``--sharded``).
 
 Compile time is separated from run time: every job runs once on a small count with the same chunk
 size first (the compiled chunk step is cached), then the timed run reuses it. Writes the section
@@ -101,8 +106,11 @@ def run_jobs(n: int, sharded: bool) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=1_000_000)
-    ap.add_argument("--no-sharded", action="store_true")
+    ap.add_argument("--samples", type=int, default=2 * CHUNK)
+    ap.add_argument("--sharded", action="store_true", help="also 4 forced host devices")
+    ap.add_argument(
+        "--no-sharded", action="store_true", help="(the default; kept for old commands)"
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--from-json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -117,7 +125,7 @@ def main() -> None:
     load = C.load_note()
     single = run_jobs(args.samples, sharded=False)
     sharded = None
-    if not args.no_sharded:
+    if args.sharded and not args.no_sharded:
         env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
         env.pop("JAXCOLLIDE_KEEP_XLA_FLAGS", None)
         p = subprocess.run([sys.executable, __file__, "--child", "--samples", str(args.samples)],
@@ -147,6 +155,11 @@ def write(single: dict, sharded: dict | None, load: str, command: str) -> None:
         ["workspace map streamed to .npy (positions + distances)", f"{single['stream']['n']:,}",
          C.fmt_s(single["stream"]["seconds"]), rate(single["stream"])],
     ]  # fmt: skip
+    if not sharded:
+        rows += [
+            [f"{job}, 4 forced host devices", "-", "not run (`--sharded` runs it)", "-"]
+            for job in ("collision matrix sampling", "workspace map")
+        ]
     if sharded:
         rows += [
             ["collision matrix sampling, 4 forced host devices", f"{sharded['acm']['n']:,}",
@@ -165,7 +178,10 @@ def write(single: dict, sharded: dict | None, load: str, command: str) -> None:
             "the exact cylinder kernel needs checking there"
         )
     per_1e6 = acm["seconds"] * 1e6 / acm["n"]
-    floor = f"{'met' if per_1e6 <= 10 else 'NOT met'} here ({per_1e6:.0f} s per 1e6 samples)"
+    floor = f"{'met' if per_1e6 <= 10 else 'NOT met'} here ({per_1e6:.0f} s per 1e6 samples"
+    if acm["n"] != 1_000_000:
+        floor += f", from the rate on {acm['n']:,} samples; `--samples 1000000` times the full size"
+    floor += ")"
     adv = acm["adversarial"]
     rows[1][2] = C.fmt_s(adv) if adv else "- (no Never candidate)"
     body = f"""Command: `{command}` — device {single["devices"][0]}, float32, chunk {CHUNK};
