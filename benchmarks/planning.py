@@ -14,7 +14,15 @@ one problem per call, on a subset), joint-space path length, the smallest certif
 successes, and the same for RRTConnect (OMPL 2, exact checker as validity test, certified edges,
 OMPL's path simplification) on the same subset.
 
-Usage: ``.venv/bin/python benchmarks/planning.py [--problems 200] [--subset 40] [--rrt-time 5]``
+Sizing: the issue's suite is 200 problems; ``make bench`` (limit: ``run_all.LIMITS``) runs the first
+10 of the same suite, RRT on the first 3 with a 1 s limit, and the single-problem row only if it
+fits the ``--budget`` (``DEFAULT_BUDGET`` seconds from the process start, about 70 % of the limit;
+rows that would end past it say not run). The issue's size: ``.venv/bin/python
+benchmarks/planning.py --problems 200 --subset 40 --rrt-time 5 --budget 0``. The section is
+rewritten after every row.
+
+Usage: ``.venv/bin/python benchmarks/planning.py [--problems 200] [--subset 40] [--rrt-time 5]
+[--chunk 25] [--budget 0] [--no-write]``
 """
 
 from __future__ import annotations
@@ -120,15 +128,54 @@ def summarise(name: str, results, exact) -> dict:
     }
 
 
+DEFAULT_BUDGET = 77.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+HEADERS = [
+    "planner",
+    "problems",
+    "success",
+    "median time / problem",
+    "p95 time / problem",
+    "median path length (rad)",
+    "min certified clearance (m)",
+    "min exact clearance, 8 samples / segment re-check (m)",
+]
+
+
+def _row(r) -> list:
+    if isinstance(r, list):  # [name, note]: not measured
+        return [r[0], "—", r[1], *(["—"] * 5)]
+    return [
+        r["name"],
+        r["n"],
+        f"{100 * r['success']:.1f} % ({r['n_success']})",
+        C.fmt_s(r["median_s"]),
+        C.fmt_s(r["p95_s"]),
+        f"{r['length']:.2f}",
+        f"{r['min_clearance']:.4f}",
+        f"{r['indep_min']:.4f}",
+    ]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--problems", type=int, default=200)
-    ap.add_argument("--subset", type=int, default=40, help="problems for single and RRT runs")
-    ap.add_argument("--chunk", type=int, default=25, help="problems per batched call")
+    ap.add_argument("--problems", type=int, default=10, help="the issue's suite: 200")
+    ap.add_argument("--subset", type=int, default=3, help="problems for single and RRT runs")
+    ap.add_argument("--chunk", type=int, default=25, help="problems per batched call (at most)")
     ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--rrt-time", type=float, default=5.0)
+    ap.add_argument("--rrt-time", type=float, default=1.0)
+    ap.add_argument(
+        "--budget",
+        type=float,
+        default=DEFAULT_BUDGET,
+        help="seconds from process start; rows that would end past it are not run (0: none)",
+    )
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
+    budget = C.Budget(args.budget)
+    command = C.command_line(argv if argv is None else ["benchmarks/planning.py", *argv])
+
+    def log(msg):
+        print(f"[planning {budget.spent():5.0f} s] {msg}", flush=True)
 
     robot = load_robot("paper")
     exact = exact_fn(robot)
@@ -136,76 +183,94 @@ def main(argv=None) -> int:
     starts, goals = make_problems(robot, args.problems)
     t_gen = time.perf_counter() - t0
     wall = wall_check(robot)
-    print(f"{len(starts)} problems in {t_gen:.1f} s; max clearance at q4=-90 deg: {wall:.3f} m")
+    log(f"{len(starts)} problems in {t_gen:.1f} s; max clearance at q4=-90 deg: {wall:.3f} m")
+    chunk = min(args.chunk, len(starts))
+    subset = min(args.subset, len(starts))
+    sub = slice(0, subset)
     options = TrajOptOptions()
-    batched = Planner(robot, margin=MARGIN, options=options, n_seeds=args.seeds, batch=args.chunk)
-    single = Planner(robot, margin=MARGIN, options=options, n_seeds=args.seeds, batch=1)
+    batched = Planner(robot, margin=MARGIN, options=options, n_seeds=args.seeds, batch=chunk)
+    names = {
+        "batched": f"trajopt, batched ({chunk} problems x {args.seeds} seeds per call)",
+        "sub": "trajopt, batched, same subset",
+        "single": f"trajopt, single problem ({args.seeds} seeds)",
+        "rrt": f"RRTConnect (OMPL, {args.rrt_time:g} s limit, simplified)",
+    }
+    rows: dict = {k: [v, C.PENDING] for k, v in names.items()}
+    t_compile: dict = {}
 
-    # Compile (and warm) once on the first problems, outside the timings.
-    t0 = time.perf_counter()
-    batched.plan_many(starts[: args.chunk], goals[: args.chunk])
-    single.plan(starts[0], goals[0])
-    t_compile = time.perf_counter() - t0
-
-    res_b = batched.plan_many(starts, goals, key=1)
-    sub = slice(0, args.subset)
-    res_s = [single.plan(s, g, key=1) for s, g in zip(starts[sub], goals[sub], strict=True)]
-    rrt_plan(robot, starts[0], goals[0], margin=MARGIN, planner=single, time_limit=1.0)  # warm
-    res_r = [
-        rrt_plan(robot, s, g, margin=MARGIN, planner=single, time_limit=args.rrt_time)
-        for s, g in zip(starts[sub], goals[sub], strict=True)
-    ]
-    rows = [
-        summarise(
-            f"trajopt, batched ({args.chunk} problems x {args.seeds} seeds per call)", res_b, exact
-        ),
-        summarise(f"trajopt, single problem ({args.seeds} seeds)", res_s, exact),
-        summarise(f"RRTConnect (OMPL, {args.rrt_time:g} s limit, simplified)", res_r, exact),
-    ]
-    sub_b = summarise("trajopt, batched, same subset", res_b[sub], exact)
-    for r in rows:
-        print(r)
-    table = C.table(
-        [
-            "planner",
-            "problems",
-            "success",
-            "median time / problem",
-            "p95 time / problem",
-            "median path length (rad)",
-            "min certified clearance (m)",
-            "min exact clearance, 8 samples / segment re-check (m)",
-        ],
-        [
-            [
-                r["name"],
-                r["n"],
-                f"{100 * r['success']:.1f} % ({r['n_success']})",
-                C.fmt_s(r["median_s"]),
-                C.fmt_s(r["p95_s"]),
-                f"{r['length']:.2f}",
-                f"{r['min_clearance']:.4f}",
-                f"{r['indep_min']:.4f}",
-            ]
-            for r in [*rows[:1], sub_b, *rows[1:]]
-        ],
-    )
-    body = f"""Command: `{C.command_line(argv)}` — CPU only ({C.cpu_model()}), float32.
+    def flush(final=False):
+        compile_txt = ", ".join(f"{k} {v:.0f} s" for k, v in t_compile.items()) or "—"
+        sizing = (
+            f"Sizing: {len(starts)} of the issue's 200 problems (`--problems 200 --subset 40 "
+            "--rrt-time 5 --budget 0` runs the issue's size); "
+            + (
+                f"rows that would end past the script's budget ({budget.seconds:.0f} s from its "
+                "start, `--budget`) say not run."
+                if budget.seconds
+                else "no time budget."
+            )
+        )
+        body = f"""Command: `{command}` — CPU only ({C.cpu_model()}), float32; {C.load_note()}.
+{"" if final else chr(10) + C.PARTIAL_NOTE + chr(10)}
+{sizing}
 
 Suite: {len(starts)} start-goal problems of the paper arm (seed {SEED}; starts uniform in
 [-150, 150] deg, goals within +-90 deg per joint of the start, both ends >= 0.15 m clear, q4 on one
 side of the folded-elbow wall at -90 deg, the straight line self-colliding with the exact checker).
 Margin {MARGIN} m. Every success is certified by the dense exact verification (samples spaced so no
-point moves more than the margin, eq. 3's motion bound) and re-checked with exact distances at 8 samples per segment. The
-single-problem and RRT rows use the first {args.subset} problems (RRT: seconds per problem, OMPL not
-reseeded per problem). Problem generation {t_gen:.0f} s, compilation {t_compile:.0f} s (not in the
-times). Largest exact clearance found at q4 = -90 deg over 512 random configurations: {wall:.3f} m.
+point moves more than the margin, eq. 3's motion bound) and re-checked with exact distances at 8
+samples per segment. The single-problem and RRT rows use the first {subset} problems (RRT: seconds
+per problem, OMPL not reseeded per problem; it shares the batched planner's verifier). Problem
+generation {t_gen:.0f} s; compilation and warm-up (not in the times): {compile_txt}. Largest exact
+clearance found at q4 = -90 deg over 512 random configurations: {wall:.3f} m.
 
-{table}
+{C.table(HEADERS, [_row(rows[k]) for k in ("batched", "sub", "single", "rrt")])}
 """
-    print(body)
-    if not args.no_write:
-        C.write_section("Planning", body)
+        if not args.no_write:
+            C.write_section("Planning", body)
+        if final:
+            print(body)
+
+    # Batched: compile (and warm) on the first chunk, outside the timings; then the whole suite.
+    t0 = time.perf_counter()
+    batched.plan_many(starts[:chunk], goals[:chunk])
+    t_compile["batched"] = time.perf_counter() - t0
+    res_b = batched.plan_many(starts, goals, key=1)
+    rows["batched"] = summarise(names["batched"], res_b, exact)
+    rows["sub"] = summarise(names["sub"], res_b[sub], exact)
+    log(rows["batched"])
+    flush()
+
+    # RRTConnect on the subset (certified edges, the batched planner's verifier).
+    per = args.rrt_time + 2.0
+    est = 0.8 * t_compile["batched"] + per * (subset + 1)
+    if budget.fits(est):
+        t0 = time.perf_counter()
+        rrt_plan(robot, starts[0], goals[0], margin=MARGIN, planner=batched, time_limit=1.0)
+        t_compile["RRT checker"] = time.perf_counter() - t0
+        res_r = [
+            rrt_plan(robot, s, g, margin=MARGIN, planner=batched, time_limit=args.rrt_time)
+            for s, g in zip(starts[sub], goals[sub], strict=True)
+        ]
+        rows["rrt"] = summarise(names["rrt"], res_r, exact)
+        log(rows["rrt"])
+    else:
+        rows["rrt"] = [names["rrt"], budget.why(est)]
+    flush()
+
+    # Single problem per call: another compile (batch 1).
+    est = t_compile["batched"] + 2.0 * subset
+    if budget.fits(est):
+        single = Planner(robot, margin=MARGIN, options=options, n_seeds=args.seeds, batch=1)
+        t0 = time.perf_counter()
+        single.plan(starts[0], goals[0])
+        t_compile["single"] = time.perf_counter() - t0
+        res_s = [single.plan(s, g, key=1) for s, g in zip(starts[sub], goals[sub], strict=True)]
+        rows["single"] = summarise(names["single"], res_s, exact)
+        log(rows["single"])
+    else:
+        rows["single"] = [names["single"], budget.why(est)]
+    flush(final=True)
     return 0
 
 
