@@ -2,8 +2,13 @@
 
 float64: the kernel against ``tests/reference/support.py`` on N random arm-scale pairs (centres in a
 2 m box, lengths 0.05–3 m, radii 0.02–0.5 m). float32: the kernel inside one 8192-pair batch against
-the float64 kernel on the same pairs (the batch where the pole-seed bug showed). Writes the section
-``## Geometry: cylinder accuracy`` of benchmarks/RESULTS.md.
+the float64 kernel on the same pairs (the batch where the pole-seed bug showed). The N oracle pairs
+are evaluated in the same float64 call as the 8192 pairs (one compile fewer; the kernel's result
+does not depend on its batch). Writes the section ``## Geometry: cylinder accuracy`` of
+benchmarks/RESULTS.md.
+
+Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the oracle costs about 0.25 s
+per pair on this machine, so the default is N = 60; the README's figures came from ``--n 300``.
 """
 
 from __future__ import annotations
@@ -49,7 +54,7 @@ def main(argv=None):
     kernel = jax.jit(jax.vmap(cylinder_cylinder))
 
     pairs = _random_pairs(np.random.default_rng(args.seed), args.n)
-    sd = np.asarray(kernel(*[jnp.asarray(np.array([p[k] for p in pairs])) for k in range(6)])[0])
+    oracle_cols = [np.array([p[k] for p in pairs], np.float64) for k in range(6)]
     ref = np.array(
         [
             reference_signed_distance(
@@ -59,8 +64,6 @@ def main(argv=None):
             for p in pairs
         ]
     )
-    err, sep = sd - ref, ref > 0
-
     rng = np.random.default_rng(0)
     n = 8192
     p0a = rng.normal(size=(n, 3))
@@ -70,7 +73,13 @@ def main(argv=None):
     p1b = p0b + rng.normal(size=(n, 3))
     rb = rng.uniform(0.05, 0.4, n)
     cols = (p0a, p1a, ra, p0b, p1b, rb)
-    s64 = np.asarray(kernel(*[jnp.asarray(x) for x in cols])[0])
+    both = np.asarray(
+        kernel(
+            *[jnp.asarray(np.concatenate([x, o])) for x, o in zip(cols, oracle_cols, strict=True)]
+        )[0]
+    )
+    s64, sd = both[:n], both[n:]
+    err, sep = sd - ref, ref > 0
     s32 = np.asarray(kernel(*[jnp.asarray(x, jnp.float32) for x in cols])[0], np.float64)
     e32 = s32 - s64
 
