@@ -96,8 +96,33 @@ def test_run_all_order_lists_every_script():
     assert names.index("machine_limit.py") < names.index("peers.py")
 
 
+def test_run_all_limits_fit_the_budget_and_script_budgets_fit_the_limits():
+    import re
+
+    present = run_all.scripts(BENCH)
+    total = sum(run_all.LIMITS.get(s, run_all.DEFAULT_LIMIT) for s in present)
+    assert total <= run_all.BUDGET  # every script gets its whole limit
+    for s in present:
+        m = re.search(r"^DEFAULT_BUDGET = ([0-9.]+)", (BENCH / s).read_text(), re.M)
+        if m:  # a script's own budget leaves >= 25 % of its make-bench limit as margin
+            assert float(m.group(1)) <= 0.75 * run_all.LIMITS[s], s
+
+
 # ----------------------------------------------------------------------------------------------
 # helpers
+
+
+def test_budget_and_sized_timing():
+    import time
+
+    b = C.Budget(100.0)
+    assert 0 < b.spent() < 100 and b.fits(1.0) and not b.fits(1e9)
+    assert "not run" in b.why(5.0) and "100 s budget" in b.why(5.0)
+    assert C.Budget(0).fits(1e9) and C.Budget(None).left() == float("inf")
+    one = C.time_sized(lambda: time.sleep(0.02), single_above=0.01)
+    assert one["single"] and one["samples"] == 1 and one["median"] >= 0.02
+    many = C.time_sized(lambda: None, single_above=1.0, repeats=3, min_time=0.0)
+    assert not many["single"] and many["samples"] == 3
 
 
 def test_write_section_replaces_in_place(tmp_path):
