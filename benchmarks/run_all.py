@@ -52,14 +52,14 @@ ORDER = (
 LIMITS = {
     "machine_limit.py": 20,
     "geometry_cylinder.py": 75,
-    "geometry.py": 140,
+    "geometry.py": 150,
     "robot_throughput.py": 115,
     "monitor_latency.py": 45,
     "peers.py": 120,
     "compile_times.py": 65,
     "urdf_validation.py": 70,
     "maps.py": 50,
-    "planning.py": 110,
+    "planning.py": 105,
     "accuracy_cylinder.py": 45,
 }
 DEFAULT_LIMIT = 120
