@@ -54,12 +54,12 @@ LIMITS = {
     "geometry_cylinder.py": 75,
     "geometry.py": 150,
     "robot_throughput.py": 115,
-    "monitor_latency.py": 45,
-    "peers.py": 120,
-    "compile_times.py": 65,
+    "monitor_latency.py": 42,
+    "peers.py": 115,
+    "compile_times.py": 60,
     "urdf_validation.py": 70,
     "maps.py": 50,
-    "planning.py": 105,
+    "planning.py": 118,
     "accuracy_cylinder.py": 45,
 }
 DEFAULT_LIMIT = 120
