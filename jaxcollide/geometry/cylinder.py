@@ -36,6 +36,13 @@ are fixed (no data-dependent control flow). Gradients: the refined directions ar
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
 is exact where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on
 an axis). NaN in gives NaN out.
+
+Layout: inside the kernels a 3-vector is a tuple of three arrays of the batch shape (structure of
+arrays), never an array with a trailing axis of 3. Every operation is then elementwise over the
+batch, which XLA's CPU backend vectorises; the same code on ``(..., 3)`` inputs with a trailing
+axis (vmapped 3-vectors, ``n @ d`` over stacked candidates) ran 15-20x slower, in tiny reductions
+and batched matrix-vector products. The public kernels take and return ``(..., 3)`` arrays and
+convert at the boundary.
 """
 
 from __future__ import annotations
@@ -44,9 +51,11 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
-from jaxcollide.geometry.primitives import safe_div, safe_norm, safe_normalize
+from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry.primitives import safe_div
 
 Array = jax.Array
 
@@ -54,58 +63,48 @@ __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
 
 # Sampled sphere directions and Riemannian Newton iterations for the rim-rim case.
 _SPHERE_SAMPLES = 32
-_NEWTON_2D = 12
+_NEWTON_2D = 12  # float64
+_NEWTON_2D_F32 = 8  # float32: within its tolerance (benchmarks/accuracy_cylinder.py)
+_ELLIPSE_ITERS_F32 = 14
 # The quadratic model of the rim term |a x n| is clamped at |a x n|^2 >= _POLE_CLAMP * 10^-k in Newton
 # iteration k: at a pole the cone kink makes the exact model infinitely stiff and Newton could never
 # leave a pole seed (seen in float32, where 1 - (a.n)^2 rounds to 0); the clamp then shrinks so that
 # minima near a pole still converge. Steps are accepted only if the true value drops.
 _POLE_CLAMP = 1e-4
 
-
-def _dot(x: Array, y: Array) -> Array:
-    return jnp.sum(x * y, axis=-1)
+_perp_basis = v3.perp_basis
 
 
-def _perp_basis(a: Array) -> tuple[Array, Array]:
-    """Two unit vectors completing the unit vector ``a`` to a right-handed orthonormal frame; smooth
-    in ``a`` away from the (harmless) switch of the helper axis."""
-    ax, ay, az = jnp.abs(a[..., 0]), jnp.abs(a[..., 1]), jnp.abs(a[..., 2])
-    use_x = (ax <= ay) & (ax <= az)
-    use_y = ~use_x & (ay <= az)
-    zero = jnp.zeros_like(ax)
-    one = jnp.ones_like(ax)
-    e = jnp.stack(
-        [
-            jnp.where(use_x, one, zero),
-            jnp.where(use_y, one, zero),
-            jnp.where(use_x | use_y, zero, one),
-        ],
-        axis=-1,
-    )
-    # |a x e| >= sqrt(2/3) for the least aligned coordinate axis: the division is always safe.
-    u = jnp.cross(a, e)
-    u = u * lax.rsqrt(_dot(u, u))[..., None]
-    return u, jnp.cross(a, u)
+def _fibonacci(count: int) -> list[tuple[float, float, float]]:
+    """``count`` near-uniform unit directions (a Fibonacci lattice), as Python floats: constants
+    folded into the elementwise code."""
+    i = np.arange(count, dtype=np.float64) + 0.5
+    z = 1.0 - 2.0 * i / count
+    rho = np.sqrt(1.0 - z * z)
+    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
+    return [
+        (float(x), float(y), float(w))
+        for x, y, w in zip(rho * np.cos(phi), rho * np.sin(phi), z, strict=True)
+    ]
+
+
+_SAMPLES = _fibonacci(_SPHERE_SAMPLES)
+
+
+def _lateral(a, ra, b, rb, n):
+    """``ra |a x n| + rb |b x n|``: the rim terms of the support function (``|a x n|`` rather than
+    ``sqrt(1 - (a.n)^2)`` keeps it accurate, and its gradient zero, not NaN, at the poles)."""
+    return ra * v3.safe_norm(v3.cross(a, n)) + rb * v3.safe_norm(v3.cross(b, n))
 
 
 def _h(n, d, a, al, ra, b, be, rb):
-    """Support function of A - B at unit directions ``n`` (k, 3); |a x n| rather than
-    sqrt(1 - (a.n)^2) keeps it accurate (and its gradient zero, not NaN) at the poles n = +-a."""
+    """Support function of A - B at the unit direction ``n``."""
     return (
-        n @ d
-        + al * jnp.abs(n @ a)
-        + ra * safe_norm(jnp.cross(a[None], n))
-        + be * jnp.abs(n @ b)
-        + rb * safe_norm(jnp.cross(b[None], n))
+        v3.dot(n, d)
+        + al * jnp.abs(v3.dot(n, a))
+        + be * jnp.abs(v3.dot(n, b))
+        + _lateral(a, ra, b, rb, n)
     )
-
-
-def _fibonacci(count: int, dtype) -> Array:
-    i = jnp.arange(count, dtype=dtype) + 0.5
-    z = 1.0 - 2.0 * i / count
-    rho = jnp.sqrt(1.0 - z * z)
-    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
-    return jnp.stack([rho * jnp.cos(phi), rho * jnp.sin(phi), z], axis=-1)
 
 
 def _ellipse_normal(q0, q1, e0, e1, iters):
@@ -147,37 +146,41 @@ def _ellipse_normal(q0, q1, e0, e1, iters):
 def _ellipse_polish(q0, q1, e0, e1, m0, m1, iters=5):
     """Newton in the angle p of e = (cos p, sin p) on g(p) = sqrt(e0^2 cos^2 + e1^2 sin^2) - q.e,
     from the unit direction (m0, m1): finds the local minimum near the seed (for a point inside the
-    ellipse, the second local minimum on the other side of the major axis)."""
+    ellipse, the second local minimum on the other side of the major axis). The angle is never
+    formed: a step dp turns (cos p, sin p) by atan(dp) (one rsqrt, no trigonometric functions, which
+    cost 10-30x a multiply-add on this CPU); near the minimum atan(dp) = dp to third order."""
     k = e1 * e1 - e0 * e0
 
-    def body(_, p):
-        c, s = jnp.cos(p), jnp.sin(p)
+    def body(_, cs):
+        c, s = cs
         r = jnp.sqrt(jnp.maximum(e0 * e0 * c * c + e1 * e1 * s * s, 1e-30))
         r1 = k * s * c / r
         r2 = (k * (c * c - s * s) - r1 * r1) / r
         g1 = r1 + q0 * s - q1 * c
         g2 = r2 + q0 * c + q1 * s
-        step = jnp.where(g2 > 0, -safe_div(g1, g2), -0.1 * jnp.sign(g1))
-        return p + jnp.clip(step, -0.3, 0.3)
+        step = jnp.clip(jnp.where(g2 > 0, -safe_div(g1, g2), -0.1 * jnp.sign(g1)), -0.3, 0.3)
+        inv = lax.rsqrt(1.0 + step * step)
+        return (c - s * step) * inv, (s + c * step) * inv
 
-    p = lax.fori_loop(0, iters, body, jnp.arctan2(m1, m0))
-    return jnp.cos(p), jnp.sin(p)
+    return lax.fori_loop(0, iters, body, (m0, m1))
 
 
-def _circle_candidates(d, a, b, be, rb):
-    """Candidate directions on the kink circle a.n = 0 (the side of A against the rim or side of B).
+def _circle_problems(d, a, b, be, rb):
+    """The 2-D problems on the kink circle a.n = 0 (the side of A against the rim or side of B).
 
     On the circle, n = cos t u + sin t v and, on each smooth branch sigma = sign(b.n),
     h = (d + sigma be b).n + r_A + rb sqrt(1 - (b.n)^2): a linear term plus the support function of
     the ellipse that B's disc projects to in the plane of the circle (semi-axes rb along a x b and
     rb |a.b| along the projection of b). Its minimum over the circle is minus the signed distance from
     the point -(d + sigma be b) to that ellipse, attained at the ellipse's outward normal at the closest
-    boundary point: solved globally (outside or inside) by :func:`_ellipse_normal`. The direction is
-    held constant for the gradient; the circle's frame (u, v) stays differentiable, so n stays
-    exactly on the circle."""
+    boundary point: solved globally (outside or inside) by :func:`_ellipse_normal`.
+
+    Returns the circle's frame ``(u, v)``, the ellipse frame ``(wh, bh)`` in (u, v) coordinates, the
+    semi-axes ``(e0, e1)`` and the point ``q = (q0, q1)`` of each branch (held constant for the
+    gradient; the circle's frame stays differentiable, so a candidate stays exactly on the circle)."""
     sg = lax.stop_gradient
     u, v = _perp_basis(a)
-    bu, bv = sg(_dot(b, u)), sg(_dot(b, v))
+    bu, bv = sg(v3.dot(b, u)), sg(v3.dot(b, v))
     bl2 = bu * bu + bv * bv
     ok = bl2 > 1e-30
     inv = lax.rsqrt(jnp.where(ok, bl2, 1.0))
@@ -186,25 +189,56 @@ def _circle_candidates(d, a, b, be, rb):
     bh = (jnp.where(ok, bu * inv, 1.0), jnp.where(ok, bv * inv, 0.0))
     wh = (-bh[1], bh[0])
     e0 = sg(rb)
-    e1 = sg(rb * jnp.abs(_dot(a, b)))
-    iters = 24 if d.dtype == jnp.float64 else 14
-    out = []
+    e1 = sg(rb * jnp.abs(v3.dot(a, b)))
+    du, dv = sg(v3.dot(d, u)), sg(v3.dot(d, v))
+    qs = []
     for sign in (1.0, -1.0):
-        pu = sg(_dot(d, u) + sign * be * _dot(b, u))
-        pv = sg(_dot(d, v) + sign * be * _dot(b, v))
+        pu = du + sign * sg(be) * bu
+        pv = dv + sign * sg(be) * bv
         # q = -P in the ellipse frame.
-        q0 = -(pu * wh[0] + pv * wh[1])
-        q1 = -(pu * bh[0] + pv * bh[1])
-        sols = [_ellipse_normal(q0, q1, e0, e1, iters)]
-        # Penetration (q inside the ellipse): the minimum on this branch's side of the major axis may
-        # be the second local minimum; seed it from the reflected point and polish.
-        r0, r1 = _ellipse_normal(q0, -q1, e0, e1, iters)
-        sols.append(_ellipse_polish(q0, q1, e0, e1, r0, r1))
-        for m0, m1 in sols:
-            cu = m0 * wh[0] + m1 * bh[0]
-            cv = m0 * wh[1] + m1 * bh[1]
-            out.append(cu * u + cv * v)
-    return out
+        qs.append((-(pu * wh[0] + pv * wh[1]), -(pu * bh[0] + pv * bh[1])))
+    return (u, v), (wh, bh), (e0, e1), qs
+
+
+def _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype):
+    """Candidate directions on both kink circles: a.n = 0 (A's side against B) and b.n = 0 (B's side
+    against A; h(n) for B - A is h(-n) with d -> -d, so that circle is solved with the roles swapped
+    and its directions flipped back). Per circle and branch: the ellipse normal at the closest point,
+    and, for penetration (q inside the ellipse), where the minimum on this branch's side of the major
+    axis may be the second local minimum, one seeded from the reflected point and polished. All
+    eight ellipse problems are solved in one stacked loop, the four polishes in another (one
+    ``while`` per stage keeps the program small; many sibling loops also drew a miscompiled
+    gradient from XLA's CPU backend, measured on jax 0.10)."""
+    circles = [_circle_problems(d, a, b, be, rb), _circle_problems(v3.neg(d), b, a, al, ra)]
+    iters = 24 if dtype == jnp.float64 else _ELLIPSE_ITERS_F32
+
+    def stack(xs):
+        return jnp.stack([jnp.broadcast_to(x, batch) for x in xs], 0)
+
+    # Problem k: circle k // 4, branch (k // 2) % 2, reflected if k is odd.
+    q0 = stack([q[0] for c in circles for q in c[3] for _ in (0, 1)])
+    q1 = stack([q[1] * s for c in circles for q in c[3] for s in (1.0, -1.0)])
+    e0 = stack([c[2][0] for c in circles for _ in range(4)])
+    e1 = stack([c[2][1] for c in circles for _ in range(4)])
+    m0, m1 = _ellipse_normal(q0, q1, e0, e1, iters)
+    # Polish the reflected seeds against the unreflected points.
+    r = slice(1, None, 2)
+    p0, p1 = _ellipse_polish(q0[r], -q1[r], e0[r], e1[r], m0[r], m1[r])
+    m0 = m0.at[r].set(p0)
+    m1 = m1.at[r].set(p1)
+    out, coef = [], []
+    for k in range(8):
+        (u, v), (wh, bh), _, _ = circles[k // 4]
+        cu = m0[k] * wh[0] + m1[k] * bh[0]
+        cv = m0[k] * wh[1] + m1[k] * bh[1]
+        out.append(_on_circle(u, v, cu, cv, flip=k >= 4))
+        coef.append((cu, cv))
+    return out, coef
+
+
+def _on_circle(u, v, cu, cv, flip: bool):
+    n = v3.add(v3.scale(cu, u), v3.scale(cv, v))
+    return v3.neg(n) if flip else n
 
 
 def _rim_newton(q, a, ra, b, rb, n0):
@@ -213,11 +247,13 @@ def _rim_newton(q, a, ra, b, rb, n0):
     Hessian in a tangent basis (t1, t2) is T^T H T - F I. A step is kept only if it lowers F (the
     poles n = +-a, +-b are cone-like kinks next to which the quadratic model overshoots); the trust
     radius doubles after a success and shrinks fourfold after a failure."""
+    dtype = jnp.result_type(q[0])
+    tiny_clamp = 10 * jnp.finfo(dtype).eps
 
     def value(n):
-        an, bn = _dot(a, n), _dot(b, n)
+        an, bn = v3.dot(a, n), v3.dot(b, n)
         return (
-            _dot(q, n)
+            v3.dot(q, n)
             + ra * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
             + rb * jnp.sqrt(jnp.maximum(1.0 - bn * bn, 0.0))
         )
@@ -225,16 +261,16 @@ def _rim_newton(q, a, ra, b, rb, n0):
     def body(it, state):
         n, f, radius = state
         t1, t2 = _perp_basis(n)
-        an, bn = _dot(a, n), _dot(b, n)
-        a1, a2 = _dot(a, t1), _dot(a, t2)
-        b1, b2 = _dot(b, t1), _dot(b, t2)
+        an, bn = v3.dot(a, n), v3.dot(b, n)
+        a1, a2 = v3.dot(a, t1), v3.dot(a, t2)
+        b1, b2 = v3.dot(b, t1), v3.dot(b, t2)
         # Continuation: a soft pole model first (to leave a pole seed), the exact one after.
-        clamp = jnp.maximum(_POLE_CLAMP * 0.1 ** it.astype(q.dtype), 10 * jnp.finfo(q.dtype).eps)
+        clamp = jnp.maximum(_POLE_CLAMP * 0.1 ** it.astype(dtype), tiny_clamp)
         sa2 = jnp.maximum(1.0 - an * an, clamp)
         sb2 = jnp.maximum(1.0 - bn * bn, clamp)
         ka, kb = ra * lax.rsqrt(sa2), rb * lax.rsqrt(sb2)
-        g1 = _dot(q, t1) - ka * an * a1 - kb * bn * b1
-        g2 = _dot(q, t2) - ka * an * a2 - kb * bn * b2
+        g1 = v3.dot(q, t1) - ka * an * a1 - kb * bn * b1
+        g2 = v3.dot(q, t2) - ka * an * a2 - kb * bn * b2
         h11 = ka * (1.0 - a1 * a1 / sa2) + kb * (1.0 - b1 * b1 / sb2) - f
         h22 = ka * (1.0 - a2 * a2 / sa2) + kb * (1.0 - b2 * b2 / sb2) - f
         h12 = -ka * a1 * a2 / sa2 - kb * b1 * b2 / sb2
@@ -243,120 +279,242 @@ def _rim_newton(q, a, ra, b, rb, n0):
         inv = safe_div(1.0, det)
         n1 = jnp.where(pd, -(h22 * g1 - h12 * g2) * inv, -g1)
         n2 = jnp.where(pd, -(h11 * g2 - h12 * g1) * inv, -g2)
-        scale = jnp.minimum(1.0, radius * lax.rsqrt(jnp.maximum(n1 * n1 + n2 * n2, 1e-30)))
-        m = n + scale * (n1 * t1 + n2 * t2)
-        m = m * lax.rsqrt(_dot(m, m))
+        step = jnp.minimum(1.0, radius * lax.rsqrt(jnp.maximum(n1 * n1 + n2 * n2, 1e-30)))
+        m = v3.add(n, v3.add(v3.scale(step * n1, t1), v3.scale(step * n2, t2)))
+        m = v3.scale(lax.rsqrt(v3.dot(m, m)), m)
         fm = value(m)
         better = fm < f
-        n = jnp.where(better, m, n)
+        n = v3.where(better, m, n)
         f = jnp.where(better, fm, f)
         radius = jnp.where(better, jnp.minimum(2.0 * radius, 0.5), 0.25 * radius)
         return n, f, radius
 
-    n, _, _ = lax.fori_loop(0, _NEWTON_2D, body, (n0, value(n0), jnp.asarray(0.3, q.dtype)))
+    radius0 = jnp.full_like(value(n0), 0.3)
+    iters = _NEWTON_2D if dtype == jnp.float64 else _NEWTON_2D_F32
+    n, _, _ = lax.fori_loop(0, iters, body, (n0, value(n0), radius0))
     return n
 
 
-def _solve(d, a, al, ra, b, be, rb):
-    """min over unit n of h(n) for A - B (A: axis a, half length al, radius ra; B likewise; d = c_A -
-    c_B). Returns (h_min, n_min). ``ra = 0`` gives a segment, ``al = ra = 0`` a point."""
-    dtype = d.dtype
-    cands = []
-    # End faces (poles): the better sign of each axis.
-    cands.append(jnp.where(_dot(d, a) >= 0, -a, a))
-    cands.append(jnp.where(_dot(d, b) >= 0, -b, b))
+def _stack(vs, batch, dtype):
+    """List of K 3-vectors (arrays of the batch shape or Python floats) → a 3-vector of ``(K, *batch)``
+    arrays. Candidates are compared by a reduction over this leading axis: a chain of pairwise
+    ``where`` selections instead makes XLA's CPU fusion recompute the whole chain for every
+    consumer (measured: 20x the flops)."""
+    return tuple(
+        jnp.stack([jnp.broadcast_to(jnp.asarray(v[c], dtype), batch) for v in vs], 0)
+        for c in range(3)
+    )
+
+
+def _pick(x, i):
+    """``x[i[...], ...]`` along the leading axis (the gradient reaches the picked entry only)."""
+    return jnp.take_along_axis(x, i[None], axis=0)[0]
+
+
+# Candidate kinds, in the order of _search's list (the structural ones first: they win ties).
+_POLE_A, _POLE_B, _CROSS = 0, 1, 2
+_CIRCLE_A = range(3, 7)  # on a.n = 0
+_CIRCLE_B = range(7, 11)  # on b.n = 0
+_REFINED = range(11, 16)  # best sample and the four rim-rim Newton results: held constant
+_CENTRE = 16
+
+
+def _structural(d, a, b, dtype):
+    """The candidates that are closed-form functions of the geometry: the end-face poles, the cross
+    direction and the centre-to-centre direction."""
+    pole_a = v3.where(v3.dot(d, a) >= 0, v3.neg(a), a)
+    pole_b = v3.where(v3.dot(d, b) >= 0, v3.neg(b), b)
     # Side against side (skew or intersecting axes): n = a x b, built as a x (b - (a.b) a) so that it
     # stays exactly perpendicular to a for near-parallel axes; parallel axes fall back to a circle
     # direction (any unit n is still a valid bound).
-    b_perp = b - _dot(a, b) * a
+    b_perp = v3.axpy(b, -v3.dot(a, b), a)
     eps = 100.0 * jnp.finfo(dtype).eps
-    u_a, _ = _perp_basis(a)
-    bp2 = _dot(b_perp, b_perp)
+    u_a, v_a = _perp_basis(a)
+    bp2 = v3.dot(b_perp, b_perp)
     ok = bp2 > eps * eps
-    bp_unit = jnp.where(ok, b_perp * lax.rsqrt(jnp.where(ok, bp2, 1.0)), jnp.cross(a, u_a))
-    w = jnp.cross(a, bp_unit)
-    cands.append(jnp.where(_dot(d, w) >= 0, -w, w))
-    # Kink circles: the side of A against B, and the side of B against A (note h(n) for B - A is
-    # h(-n) with d -> -d, so solve B's circle with the roles swapped and flip the direction back).
-    cands += _circle_candidates(d, a, b, be, rb)
-    cands += [-n for n in _circle_candidates(-d, b, a, al, ra)]
+    bp_unit = v3.where(ok, v3.scale(lax.rsqrt(jnp.where(ok, bp2, 1.0)), b_perp), v_a)
+    w = v3.cross(a, bp_unit)
+    cross = v3.where(v3.dot(d, w) >= 0, v3.neg(w), w)
+    centre = v3.safe_normalize(v3.neg(d), u_a)
+    return pole_a, pole_b, cross, centre
+
+
+def _search(d, a, al, ra, b, be, rb):
+    """The global minimiser of h (not differentiated: every input is held constant). Returns
+    ``(h_min, n_min, i, (cu, cv))``: ``i`` the kind of the winning candidate (see the constants
+    above) and, for a kink-circle candidate, its coefficients in the circle's frame."""
+    d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
+    al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
+    dtype = jnp.result_type(d[0])
+    batch = jnp.shape(d[0])
+    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
+    # Kink circles: the side of A against B, and the side of B against A.
+    circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype)
+    cands = [pole_a, pole_b, cross, *circ]
     # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
     # each sign pattern's best seeds its rim-rim Newton.
-    sg = lax.stop_gradient
-    dirs = jnp.concatenate([_fibonacci(_SPHERE_SAMPLES, dtype), sg(jnp.stack(cands))])
-    dn, an, bn = dirs @ d, dirs @ a, dirs @ b
-    lat = ra * safe_norm(jnp.cross(a[None], dirs)) + rb * safe_norm(jnp.cross(b[None], dirs))
-    hs = dn + al * jnp.abs(an) + be * jnp.abs(bn) + lat
-    cands.append(sg(dirs[jnp.argmin(hs)]))
-    for sa in (1.0, -1.0):
-        for sb in (1.0, -1.0):
-            q = d + sa * al * a + sb * be * b
-            f = dn + sa * al * an + sb * be * bn + lat
-            n0 = sg(dirs[jnp.argmin(f)])
-            cands.append(sg(_rim_newton(*(sg(z) for z in (q, a, ra, b, rb)), n0)))
-    # Centre to centre.
-    cands.append(safe_normalize(-d, u_a))
-    n_all = jnp.stack(cands)
+    dirs = _stack([*_SAMPLES, *cands], batch, dtype)
+    dn, an, bn = v3.dot(dirs, d), v3.dot(dirs, a), v3.dot(dirs, b)
+    lat = _lateral(a, ra, b, rb, dirs)
+    i0 = jnp.argmin(dn + al * jnp.abs(an) + be * jnp.abs(bn) + lat, axis=0)
+    cands.append(tuple(_pick(x, i0) for x in dirs))
+    # The four sign patterns of (a.n, b.n), stacked on a leading axis: one Newton loop for all.
+    shape = (4,) + (1,) * len(batch)
+    sa = jnp.asarray([1.0, 1.0, -1.0, -1.0], dtype).reshape(shape)
+    sb = jnp.asarray([1.0, -1.0, 1.0, -1.0], dtype).reshape(shape)
+    q = v3.add(d, v3.add(v3.scale(sa * al, a), v3.scale(sb * be, b)))
+    q = tuple(jnp.broadcast_to(x, (4, *batch)) for x in q)
+    seeds = []
+    for k in range(4):
+        jk = jnp.argmin(dn + sa[k] * al * an + sb[k] * be * bn + lat, axis=0)
+        seeds.append(tuple(_pick(x, jk) for x in dirs))
+    n0 = tuple(jnp.stack([sd[c] for sd in seeds], 0) for c in range(3))
+    nr = _rim_newton(q, a, ra, b, rb, n0)
+    cands += [tuple(x[k] for x in nr) for k in range(4)]
+    cands.append(centre)
+    # The first candidate within a few ulps of the minimum: copies of one direction reached by
+    # different formulas differ in the last bits, and the structural candidates (first in the list)
+    # must win such ties, since only they carry the whole gradient at a kink minimum (see _solve).
+    # The value reported is the chosen candidate's own, so the clearance can only come out lower,
+    # by at most the tolerance: the safe side.
+    n_all = _stack(cands, batch, dtype)
     h_all = _h(n_all, d, a, al, ra, b, be, rb)
-    # h_all[argmin], not jnp.min: min's gradient is shared among tied candidates, and a tie between a
-    # structural candidate (which follows a kink minimum, so its gradient is the total derivative) and
-    # a held-constant refined copy of it would halve the part of the gradient that moves the kink.
-    # argmin takes the first of tied entries, and the structural candidates come first.
-    i = jnp.argmin(h_all)
-    return h_all[i], n_all[i]
+    tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
+    i = jnp.argmax(h_all <= jnp.min(h_all, axis=0) + tol, axis=0)
+    n = tuple(_pick(x, i) for x in n_all)
+    cu = jnp.stack([c[0] for c in coef], 0)
+    cv = jnp.stack([c[1] for c in coef], 0)
+    k = jnp.clip(i - _CIRCLE_A.start, 0, 7)
+    return _pick(h_all, i), n, i, (_pick(cu, k), _pick(cv, k))
+
+
+def _rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
+    """The winning candidate as a differentiable function of the geometry, and h there.
+
+    By the envelope theorem the derivative of a smooth minimum does not see the minimiser move, so a
+    refined direction (sampled, Newton) is held constant. A minimum on a kink (a pole, a kink
+    circle, their intersections) moves with the kink: its structural candidate follows it (the
+    poles and the cross direction exactly; a circle candidate keeps its angle in the circle's
+    frame, which turns with the axis)."""
+    dtype = jnp.result_type(d[0])
+    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
+    ua, va = _perp_basis(a)
+    ub, vb = _perp_basis(b)
+    cu, cv = coef
+    n = v3.where(i == _CENTRE, centre, n_const)
+    n = v3.where((i >= _CIRCLE_B.start) & (i < _CIRCLE_B.stop), _on_circle(ub, vb, cu, cv, True), n)
+    n = v3.where(
+        (i >= _CIRCLE_A.start) & (i < _CIRCLE_A.stop), _on_circle(ua, va, cu, cv, False), n
+    )
+    n = v3.where(i == _CROSS, cross, n)
+    n = v3.where(i == _POLE_B, pole_b, n)
+    n = v3.where(i == _POLE_A, pole_a, n)
+    return _h(n, d, a, al, ra, b, be, rb), n
+
+
+@jax.custom_jvp
+def _solve(d, a, al, ra, b, be, rb):
+    """min over unit n of h(n) for A - B (A: axis a, half length al, radius ra; B likewise; d = c_A -
+    c_B; 3-vectors as tuples). Returns (h_min, n_min). ``ra = 0`` gives a segment, ``al = ra = 0`` a
+    point.
+
+    Differentiated by a custom JVP: the search (:func:`_search`, loops and all) is never
+    differentiated; the derivative is that of :func:`_rebuild` at the winning candidate, a small
+    closed-form graph. This keeps gradients cheap to compile and to run, and it sidesteps a wrong
+    gradient that XLA's CPU backend (jax 0.10, optimisation level >= 1) produced when the whole
+    structure-of-arrays search was differentiated (tests/test_cylinder.py's finite-difference
+    checks caught it)."""
+    h, n, _, _ = _search(d, a, al, ra, b, be, rb)
+    return h, n
+
+
+@_solve.defjvp
+def _solve_jvp(primals, tangents):
+    h, n, i, coef = _search(*primals)
+    n_const = v3.stop_gradient(n)
+    coef = tuple(lax.stop_gradient(c) for c in coef)
+    _, (dh, dn) = jax.jvp(lambda *p: _rebuild(i, n_const, coef, *p), primals, tangents)
+    return (h, n), (dh, dn)
 
 
 def _axis(p0, p1):
-    axis = p1 - p0
-    length = safe_norm(axis)
+    axis = v3.sub(p1, p0)
+    length = v3.safe_norm(axis)
     return (
-        0.5 * (p0 + p1),
-        safe_normalize(axis, jnp.array([0.0, 0.0, 1.0], axis.dtype)),
+        v3.scale(0.5, v3.add(p0, p1)),
+        v3.safe_normalize(axis, (0.0 * length, 0.0 * length, 1.0 + 0.0 * length)),
         0.5 * length,
     )
+
+
+def _prep(spec: str, *args):
+    """Promote the kernel inputs to one float dtype, broadcast them to one batch shape and unpack
+    the 3-vectors; ``spec`` has one letter per argument: ``v`` a ``(..., 3)`` vector, ``s`` a
+    scalar field."""
+    arrs = [jnp.asarray(x) for x in args]
+    dtype = jnp.result_type(*arrs)
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = jnp.result_type(float)
+    batch = jnp.broadcast_shapes(
+        *(x.shape[:-1] if k == "v" else x.shape for k, x in zip(spec, arrs, strict=True))
+    )
+    out = []
+    for k, x in zip(spec, arrs, strict=True):
+        x = x.astype(dtype)
+        if k == "v":
+            out.append(v3.unpack(jnp.broadcast_to(x, (*batch, 3))))
+        else:
+            out.append(jnp.broadcast_to(x, batch))
+    return out
 
 
 def cylinder_cylinder(
     p0a: Array, p1a: Array, ra: Array, p0b: Array, p1b: Array, rb: Array
 ) -> tuple[Array, Array]:
-    """Signed distance between two flat-capped cylinders (end-face centres p0, p1 (3,), radius ()).
+    """Signed distance between two flat-capped cylinders (end-face centres p0, p1 ``(..., 3)``,
+    radius ``(...)``).
 
     Returns ``(sd, n)``: metres (+ clearance, - penetration depth) and the unit normal from A to B.
     """
+    p0a, p1a, ra, p0b, p1b, rb = _prep("vvsvvs", p0a, p1a, ra, p0b, p1b, rb)
     ca, a, al = _axis(p0a, p1a)
     cb, b, be = _axis(p0b, p1b)
-    hmin, n = _solve(ca - cb, a, al, ra, b, be, rb)
-    return -hmin, n
+    hmin, n = _solve(v3.sub(ca, cb), a, al, ra, b, be, rb)
+    return -hmin, v3.pack(n)
 
 
 def capsule_cylinder(
     p0a: Array, p1a: Array, ra: Array, p0b: Array, p1b: Array, rb: Array
 ) -> tuple[Array, Array]:
     """Capsule A (segment p0a-p1a, radius ra) against cylinder B: sd(segment, B) - ra, normal A to B."""
+    p0a, p1a, ra, p0b, p1b, rb = _prep("vvsvvs", p0a, p1a, ra, p0b, p1b, rb)
     ca, a, al = _axis(p0a, p1a)
     cb, b, be = _axis(p0b, p1b)
-    hmin, n = _solve(ca - cb, a, al, jnp.zeros_like(ra), b, be, rb)
-    return -hmin - ra, n
+    hmin, n = _solve(v3.sub(ca, cb), a, al, jnp.zeros_like(ra), b, be, rb)
+    return -hmin - ra, v3.pack(n)
 
 
 def sphere_cylinder(ca: Array, ra: Array, p0b: Array, p1b: Array, rb: Array) -> tuple[Array, Array]:
     """Sphere A (centre ca, radius ra) against cylinder B, in closed form: the signed distance from the
     centre to the cylinder (axial and radial parts, as for a 2-D box in (axial, radial)) minus ra."""
+    ca, ra, p0b, p1b, rb = _prep("vsvvs", ca, ra, p0b, p1b, rb)
     cb, b, be = _axis(p0b, p1b)
-    rel = ca - cb
-    z = _dot(rel, b)
-    radial = rel - z * b
-    rho = safe_norm(radial)
+    rel = v3.sub(ca, cb)
+    z = v3.dot(rel, b)
+    radial = v3.axpy(rel, -z, b)
+    rho = v3.safe_norm(radial)
     u_b, _ = _perp_basis(b)
-    e_r = safe_normalize(radial, u_b)  # centre on the axis: every radial direction is as good
+    e_r = v3.safe_normalize(radial, u_b)  # centre on the axis: every radial direction is as good
     dz = jnp.abs(z) - be
     dr = rho - rb
-    e_z = jnp.where(z >= 0, b, -b)
+    e_z = v3.where(z >= 0, b, v3.neg(b))
     both = (dz > 0) & (dr > 0)
-    corner = safe_normalize(
-        jnp.maximum(dz, 0.0) * e_z + jnp.maximum(dr, 0.0) * e_r, jnp.where(dz > dr, e_z, e_r)
+    corner = v3.safe_normalize(
+        v3.add(v3.scale(jnp.maximum(dz, 0.0), e_z), v3.scale(jnp.maximum(dr, 0.0), e_r)),
+        v3.where(dz > dr, e_z, e_r),
     )
-    grad = jnp.where(both, corner, jnp.where(dz > dr, e_z, e_r))
+    grad = v3.where(both, corner, v3.where(dz > dr, e_z, e_r))
     # Outward gradient of the cylinder's distance at the centre; the normal from A to B is its negative.
-    sd = jnp.where(both, safe_norm(jnp.stack([dz, dr])), jnp.maximum(dz, dr))
-    return sd - ra, -grad
+    corner_d = jnp.sqrt(jnp.where(both, dz * dz + dr * dr, 1.0))
+    sd = jnp.where(both, corner_d, jnp.maximum(dz, dr))
+    return sd - ra, v3.pack(v3.neg(grad))

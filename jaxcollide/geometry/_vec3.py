@@ -1,0 +1,102 @@
+"""3-vectors as tuples of three arrays (structure of arrays) for the elementwise kernels.
+
+A ``V3`` is ``(x, y, z)``, each an array of the batch shape (or a Python float for a constant
+direction). Every helper is elementwise, so a kernel written with them runs as fused, vectorised
+loops over the batch on XLA's CPU backend, with or without ``vmap``; see the layout note in
+:mod:`jaxcollide.geometry.cylinder` for the measured difference.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+from jax import lax
+
+V3 = tuple[Any, Any, Any]
+
+# Squared lengths below this (m^2) count as zero when normalising (as in primitives._TINY2).
+_TINY2 = 1e-30
+
+
+def unpack(x: Any) -> V3:
+    """``(..., 3)`` array → tuple of three ``(...)`` arrays."""
+    x = jnp.asarray(x)
+    return (x[..., 0], x[..., 1], x[..., 2])
+
+
+def pack(v: V3) -> Any:
+    """Tuple of three arrays (broadcast to a common shape) → ``(..., 3)`` array."""
+    x, y, z = jnp.broadcast_arrays(*v)
+    return jnp.stack([x, y, z], axis=-1)
+
+
+def dot(u: V3, v: V3) -> Any:
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def cross(u: V3, v: V3) -> V3:
+    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+
+
+def add(u: V3, v: V3) -> V3:
+    return (u[0] + v[0], u[1] + v[1], u[2] + v[2])
+
+
+def sub(u: V3, v: V3) -> V3:
+    return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
+
+
+def scale(s: Any, u: V3) -> V3:
+    return (s * u[0], s * u[1], s * u[2])
+
+
+def axpy(u: V3, s: Any, v: V3) -> V3:
+    """``u + s v``."""
+    return (u[0] + s * v[0], u[1] + s * v[1], u[2] + s * v[2])
+
+
+def neg(u: V3) -> V3:
+    return (-u[0], -u[1], -u[2])
+
+
+def where(c: Any, u: V3, v: V3) -> V3:
+    return (jnp.where(c, u[0], v[0]), jnp.where(c, u[1], v[1]), jnp.where(c, u[2], v[2]))
+
+
+def stop_gradient(u: V3) -> V3:
+    return (lax.stop_gradient(u[0]), lax.stop_gradient(u[1]), lax.stop_gradient(u[2]))
+
+
+def safe_norm(u: V3) -> Any:
+    """``|u|`` with a finite (zero) gradient at ``u = 0``."""
+    n2 = dot(u, u)
+    ok = n2 > _TINY2
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
+
+
+def safe_normalize(u: V3, fallback: V3) -> V3:
+    """``u / |u|``, or the unit vector ``fallback`` where ``u`` is (numerically) zero."""
+    n2 = dot(u, u)
+    ok = n2 > _TINY2
+    inv = lax.rsqrt(jnp.where(ok, n2, 1.0))
+    return where(ok, scale(inv, u), fallback)
+
+
+def perp_basis(a: V3) -> tuple[V3, V3]:
+    """Two unit vectors completing the unit vector ``a`` to a right-handed orthonormal frame; smooth
+    in ``a`` away from the (harmless) switch of the helper axis."""
+    ax, ay, az = jnp.abs(a[0]), jnp.abs(a[1]), jnp.abs(a[2])
+    use_x = (ax <= ay) & (ax <= az)
+    use_y = ~use_x & (ay <= az)
+    zero = jnp.zeros_like(ax)
+    one = jnp.ones_like(ax)
+    e = (
+        jnp.where(use_x, one, zero),
+        jnp.where(use_y, one, zero),
+        jnp.where(use_x | use_y, zero, one),
+    )
+    # |a x e| >= sqrt(2/3) for the least aligned coordinate axis: the division is always safe.
+    u = cross(a, e)
+    u = scale(lax.rsqrt(dot(u, u)), u)
+    return u, cross(a, u)
