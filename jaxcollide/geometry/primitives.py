@@ -13,6 +13,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxcollide.geometry import _vec3 as v3
+
 Array = jax.Array
 
 # Squared lengths below this (m^2) count as zero when normalising: keeps gradients finite at exact
@@ -80,24 +82,54 @@ def segment_segment_params(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[
     return s, t
 
 
+def _segment_params_v3(p0, p1, q0, q1):
+    """:func:`segment_segment_params` on tuple 3-vectors (elementwise over any batch shape)."""
+    d1, d2, r = v3.sub(p1, p0), v3.sub(q1, q0), v3.sub(p0, q0)
+    a, e, b, c, f = v3.dot(d1, d1), v3.dot(d2, d2), v3.dot(d1, d2), v3.dot(d1, r), v3.dot(d2, r)
+    denom = a * e - b * b
+    nonpar = denom > 1e-12 * a * e
+    s = jnp.where(nonpar, jnp.clip(safe_div(b * f - c * e, jnp.where(nonpar, denom, 1.0)), 0, 1), 0)
+    t = jnp.clip(safe_div(b * s + f, e), 0.0, 1.0)
+    s = jnp.clip(safe_div(b * t - c, a), 0.0, 1.0)
+    t = jnp.clip(safe_div(b * s + f, e), 0.0, 1.0)
+    return s, t, d1, d2
+
+
+def _any_perpendicular_v3(u):
+    """:func:`any_perpendicular` on a tuple 3-vector."""
+    au = [jnp.abs(x) for x in u]
+    use_x = (au[0] <= au[1]) & (au[0] <= au[2])
+    use_y = ~use_x & (au[1] <= au[2])
+    zero, one = jnp.zeros_like(au[0]), jnp.ones_like(au[0])
+    e = (
+        jnp.where(use_x, one, zero),
+        jnp.where(use_y, one, zero),
+        jnp.where(use_x | use_y, zero, one),
+    )
+    # roll(e, 1) as in any_perpendicular: the fallback for u = 0.
+    return v3.safe_normalize(v3.cross(u, e), (e[2], e[0], e[1]))
+
+
 def sphere_sphere(ca: Array, ra: Array, cb: Array, rb: Array) -> tuple[Array, Array, Array]:
     """Sphere–sphere: ``sd = |cb - ca| - ra - rb``; normal from A's centre to B's (any if coincident)."""
-    d = cb - ca
-    dist = safe_norm(d)
-    n = safe_normalize(d, jnp.array([1.0, 0.0, 0.0], d.dtype))
-    return dist - ra - rb, n, ca + ra * n
+    ca_ = v3.unpack(ca)
+    d = v3.sub(v3.unpack(cb), ca_)
+    one = jnp.ones_like(d[0])
+    n = v3.safe_normalize(d, (one, 0.0 * one, 0.0 * one))
+    return v3.safe_norm(d) - ra - rb, v3.pack(n), v3.pack(v3.axpy(ca_, ra, n))
 
 
 def sphere_capsule(
     c: Array, rs: Array, p0: Array, p1: Array, rc: Array
 ) -> tuple[Array, Array, Array]:
     """Sphere (A) against capsule (B): point–segment distance minus both radii."""
-    t = closest_on_segment(c, p0, p1)
-    y = p0 + t * (p1 - p0)
-    d = y - c
+    c, p0, p1 = v3.unpack(c), v3.unpack(p0), v3.unpack(p1)
+    u = v3.sub(p1, p0)
+    t = jnp.clip(safe_div(v3.dot(v3.sub(c, p0), u), v3.dot(u, u)), 0.0, 1.0)
+    d = v3.sub(v3.axpy(p0, t, u), c)
     # Centre on the axis: the depth is the same in every direction perpendicular to it.
-    n = safe_normalize(d, any_perpendicular(p1 - p0))
-    return safe_norm(d) - rs - rc, n, c + rs * n
+    n = v3.safe_normalize(d, _any_perpendicular_v3(u))
+    return v3.safe_norm(d) - rs - rc, v3.pack(n), v3.pack(v3.axpy(c, rs, n))
 
 
 def capsule_capsule(
@@ -106,14 +138,14 @@ def capsule_capsule(
     """Capsule (A) against capsule (B): segment–segment distance minus both radii.
 
     Exact when penetrating too: two segments that cross can be separated by an arbitrarily small
-    translation, so the depth of the capsules is ``ra + rb - |x - y|``.
+    translation, so the depth of the capsules is ``ra + rb - |x - y|``. Written on coordinate
+    tuples (see :mod:`jaxcollide.geometry._vec3`): elementwise over the batch.
     """
-    s, t = segment_segment_params(p0a, p1a, p0b, p1b)
-    x = p0a + s * (p1a - p0a)
-    y = p0b + t * (p1b - p0b)
-    d = y - x
+    p0a, p1a, p0b, p1b = (v3.unpack(x) for x in (p0a, p1a, p0b, p1b))
+    s, t, u, w = _segment_params_v3(p0a, p1a, p0b, p1b)
+    x = v3.axpy(p0a, s, u)
+    d = v3.sub(v3.axpy(p0b, t, w), x)
     # Crossing axes: the normal of their common plane (then any perpendicular if also parallel).
-    u = p1a - p0a
-    fallback = safe_normalize(jnp.cross(u, p1b - p0b), any_perpendicular(u))
-    n = safe_normalize(d, fallback)
-    return safe_norm(d) - ra - rb, n, x + ra * n
+    fallback = v3.safe_normalize(v3.cross(u, w), _any_perpendicular_v3(u))
+    n = v3.safe_normalize(d, fallback)
+    return v3.safe_norm(d) - ra - rb, v3.pack(n), v3.pack(v3.axpy(x, ra, n))
