@@ -18,6 +18,7 @@ a non-rigid base matrix → ValueError); inside ``jit`` only shapes can be check
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import partial
 from typing import Any
@@ -143,14 +144,19 @@ class _World:
         ``idx (*batch, k)``."""
         out = []
         for f in _FIELDS[kind]:
-            if f in ("radius", "half_extents"):
+            if f in ("radius", "half_extents") and not dynamic:
+                x = jnp.asarray(np.asarray(self.static[kind][f])[np.asarray(idx)], self.dtype)
+            elif f in ("radius", "half_extents"):
                 x = jnp.asarray(self.static[kind][f], self.dtype)[idx]
             elif dynamic:
                 x = self.aos(kind, f)
                 extra = (None,) * (x.ndim - len(self.batch) - 1)
                 x = jnp.take_along_axis(x, idx[(..., *extra)], axis=len(self.batch))
             else:
-                x = self.aos(kind, f)[(slice(None),) * len(self.batch) + (np.asarray(idx),)]
+                # jnp.take with an int32 index, not x[..., np_idx]: under a jax_enable_x64 toggled
+                # mid-process, that indexing raised an int32/int64 TypeError inside custom_jvp.
+                sel = jnp.asarray(np.asarray(idx, np.int32))
+                x = jnp.take(self.aos(kind, f), sel, axis=len(self.batch))
             out.append(x)
         return _CLASSES[kind].tree_unflatten(None, tuple(out))
 
@@ -297,70 +303,126 @@ _report_jit = jax.jit(_report)
 # ----------------------------------------------------------------------------------------------
 # The exact minimum, fast: lower bounds for every shape pair, exact kernels only where needed
 
-# Exact evaluations per round, per kind group: the shape pairs with the smallest lower bounds.
-ROUND = 2
+# Shape pairs evaluated exactly per pass of the bound-first loop, as a fraction of the batch.
+CAPACITY_FRACTION = 0.25
+# Kind pairs whose exact kernel is a closed form about as cheap as a lower bound: evaluated densely.
+_CLOSED_FORM = {"sphere", "capsule"}
+
+
+def _capacity(batch_size: int) -> int:
+    return max(min(batch_size, 64), math.ceil(CAPACITY_FRACTION * batch_size))
 
 
 def _select(robot: Robot, q, base_pose):
     """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
 
-    Per kind group: the enclosing-capsule lower bound of every shape pair, sorted; the exact kernel
-    runs on the ``ROUND`` smallest, then on the next ``ROUND`` while some configuration of the batch
-    still has an unevaluated pair whose lower bound is below its best exact value. The result is the
-    exact minimum (every pair not evaluated has a lower bound >= it)."""
+    Per kind group: the enclosing-capsule lower bound of every shape pair (and, for two cylinders,
+    the separating-axis bound), sorted per configuration. A ``while`` loop then evaluates, for every
+    configuration whose next pair's bound is still below its best exact value, that pair's exact
+    distance; the configurations that need one are compacted into a fixed-size block of
+    :func:`_capacity` ``(B)`` pairs (``jnp.nonzero(size=...)``), so that a pass costs a quarter of
+    the batch's kernels however few configurations still need work, and a configuration done early
+    costs nothing more. The result is the exact minimum: every pair not evaluated has a lower bound
+    >= it. Groups of spheres and capsules only are evaluated densely (closed forms)."""
     w = _World(robot, q, base_pose)
-    best = jnp.full(w.batch, jnp.inf, w.dtype)
-    best_grp = jnp.zeros(w.batch, jnp.int32)
-    best_idx = jnp.zeros(w.batch, jnp.int32)
-    nan = jnp.zeros(w.batch, bool)
+    B = math.prod(w.batch)
+    best = jnp.full((B,), jnp.inf, w.dtype)
+    best_grp = jnp.zeros((B,), jnp.int32)
+    best_idx = jnp.zeros((B,), jnp.int32)
+    nan = jnp.zeros((B,), bool)
+    flat = lambda x: x.reshape((B, *x.shape[len(w.batch) :]))  # noqa: E731
     for gi, grp in enumerate(robot._groups):
-        G = len(grp)
-        A, B = w.segments(grp.kind_a, grp.ia), w.segments(grp.kind_b, grp.ib)
-        lb = _segment_lower_bound(A, B)
-        if grp.kind_a == grp.kind_b == "cylinder":
-            # A tighter (still safe) bound: fewer configurations need another exact round.
-            lb = jnp.maximum(lb, _cylinder_sat_lower_bound(A, B))
-        lb = jnp.moveaxis(lb, 0, -1)  # (*batch, G)
-        nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
-        order = jnp.argsort(lb, axis=-1).astype(jnp.int32)  # NaN sorts last
-        lb_sorted = jnp.take_along_axis(lb, order, axis=-1)
-        lb_sorted = jnp.concatenate([lb_sorted, jnp.full((*w.batch, 1), jnp.inf, w.dtype)], -1)
-        k = min(ROUND, G)
-        rounds = -(-G // k)
-        ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
-
-        def exact_round(i, best, bidx, grp=grp, order=order, k=k, ia=ia, ib=ib, G=G):
-            ranks = jnp.minimum(i * k + jnp.arange(k, dtype=jnp.int32), G - 1)
-            sel = order[..., ranks]  # (*batch, k) pair index within the group
-            d = signed_distance(
-                w.shapes(grp.kind_a, ia[sel], dynamic=True),
-                w.shapes(grp.kind_b, ib[sel], dynamic=True),
+        if grp.kind_a in _CLOSED_FORM and grp.kind_b in _CLOSED_FORM:
+            d = flat(
+                signed_distance(
+                    w.shapes(grp.kind_a, grp.ia, dynamic=False),
+                    w.shapes(grp.kind_b, grp.ib, dynamic=False),
+                )
             )
-            j = jnp.argmin(d, axis=-1)
+            nan = nan | jnp.any(jnp.isnan(d), axis=-1)
             dj = jnp.min(d, axis=-1)
             better = dj < best
-            return (
-                jnp.where(better, dj, best),
-                jnp.where(better, jnp.take_along_axis(sel, j[..., None], -1)[..., 0], bidx),
-                better,
-            )
-
-        def cond(state, lb_sorted=lb_sorted, k=k, rounds=rounds):
-            i, best, _, _ = state
-            nxt = lb_sorted[..., jnp.minimum(i * k, lb_sorted.shape[-1] - 1)]
-            return (i < rounds) & ((i == 0) | jnp.any(nxt < best))
-
-        def body(state, exact_round=exact_round, gi=gi):
-            i, best, bidx, bgrp = state
-            nb, nidx, better = exact_round(i, best, bidx)
-            return i + 1, nb, nidx, jnp.where(better, gi, bgrp)
-
-        _, best, best_idx, best_grp = lax.while_loop(
-            cond, body, (jnp.int32(0), best, best_idx, best_grp)
-        )
+            best = jnp.where(better, dj, best)
+            best_idx = jnp.where(better, jnp.argmin(d, axis=-1).astype(jnp.int32), best_idx)
+            best_grp = jnp.where(better, gi, best_grp)
+            continue
+        lb = _group_lower_bound(w, grp, flat)
+        nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
+        best, best_idx, best_grp = _bound_first(w, grp, gi, flat, lb, (best, best_idx, best_grp))
     best = jnp.where(nan, jnp.nan, best)
-    return best, best_grp, best_idx
+    return (
+        best.reshape(w.batch),
+        best_grp.reshape(w.batch),
+        best_idx.reshape(w.batch),
+    )
+
+
+def _group_lower_bound(w, grp, flat) -> Array:
+    """``(B, G)`` safe lower bound of every shape pair of the group in every configuration."""
+    A, B = w.segments(grp.kind_a, grp.ia), w.segments(grp.kind_b, grp.ib)
+    lb = _segment_lower_bound(A, B)
+    if grp.kind_a == grp.kind_b == "cylinder":
+        # A tighter (still safe) bound: fewer pairs need an exact evaluation.
+        lb = jnp.maximum(lb, _cylinder_sat_lower_bound(A, B))
+    return flat(jnp.moveaxis(lb, 0, -1))
+
+
+def _bound_first(w, grp, gi: int, flat, lb: Array, state):
+    """Lower ``(best, best_idx, best_grp)`` (each ``(B,)``) to the exact minimum over the group's
+    pairs, evaluating pairs in increasing order of ``lb (B, G)`` per configuration while the next
+    bound is below the best value, a compacted block of :func:`_capacity` configurations per pass."""
+    B, G = lb.shape
+    order = jnp.argsort(lb, axis=-1).astype(jnp.int32)  # NaN sorts last
+    lb_sorted = jnp.take_along_axis(lb, order, axis=-1)
+    lb_sorted = jnp.concatenate([lb_sorted, jnp.full((B, 1), jnp.inf, lb.dtype)], -1)
+    ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
+    cap = _capacity(B)
+    fa, fb = (
+        {f: flat(w.aos(k, f)) for f in _FIELDS[k] if f not in ("radius", "half_extents")}
+        for k in (grp.kind_a, grp.kind_b)
+    )
+
+    def active(ptr, best):
+        nxt = jnp.take_along_axis(lb_sorted, ptr[:, None], axis=-1)[:, 0]
+        return (ptr < G) & (nxt < best)
+
+    def body(carry):
+        ptr, best, bidx, bgrp = carry
+        (cfg,) = jnp.nonzero(active(ptr, best), size=cap, fill_value=B)
+        valid = cfg < B
+        c = jnp.minimum(cfg, B - 1)
+        pair = order[c, jnp.minimum(ptr[c], G - 1)]
+        d = signed_distance(
+            _gather_shapes(grp.kind_a, fa, w, c, ia[pair]),
+            _gather_shapes(grp.kind_b, fb, w, c, ib[pair]),
+        )
+        tgt = jnp.where(valid & (d < best[c]), cfg, B)  # index B is out of range: dropped
+        return (
+            ptr.at[jnp.where(valid, cfg, B)].add(1, mode="drop"),
+            best.at[tgt].set(d, mode="drop"),
+            bidx.at[tgt].set(pair, mode="drop"),
+            bgrp.at[tgt].set(gi, mode="drop"),
+        )
+
+    def cond(carry):
+        return jnp.any(active(carry[0], carry[1]))
+
+    ptr0 = jnp.zeros((B,), jnp.int32)
+    _, *state = lax.while_loop(cond, body, (ptr0, *state))
+    return tuple(state)
+
+
+def _gather_shapes(kind: str, fields: dict, w, cfg: Array, sidx: Array):
+    """The shapes ``sidx (C,)`` of ``kind`` in the configurations ``cfg (C,)`` as one batched shape
+    (``fields``: ``(B, N, ...)`` world coordinates of all shapes of the kind)."""
+    out = []
+    for f in _FIELDS[kind]:
+        if f in ("radius", "half_extents"):
+            out.append(jnp.asarray(w.static[kind][f], w.dtype)[sidx])
+        else:
+            out.append(fields[f][cfg, sidx])
+    return _CLASSES[kind].tree_unflatten(None, tuple(out))
 
 
 def _exact_at(robot: Robot, q, base_pose, grp_id, idx):

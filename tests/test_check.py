@@ -127,6 +127,23 @@ def test_fast_min_equals_report_on_paper(paper, figures):
     np.testing.assert_allclose(jc.min_distance(paper, qr), full.min_distance, atol=2e-6)
 
 
+def test_fast_min_compaction_many_passes(paper, monkeypatch):
+    """The bound-first loop with a block far smaller than the work: 300 configurations need ~450
+    exact pair evaluations, 64 per pass; every configuration still gets its exact minimum and the
+    argmin pair's distance (the gradient path) is that minimum."""
+    from jaxcollide import check
+
+    monkeypatch.setattr(check, "CAPACITY_FRACTION", 0.01)
+    assert check._capacity(300) == 64
+    qr = np.random.default_rng(5).uniform(-math.pi, math.pi, size=(300, 7)).astype(np.float32)
+    full = jc.self_collision(paper, qr)
+    best, grp, idx = jax.jit(lambda q: check._select(paper, q, None))(jnp.asarray(qr))
+    np.testing.assert_allclose(best, full.min_distance, atol=2e-6)
+    assert np.any(full.in_collision) and not np.all(full.in_collision)
+    at = check._exact_at(paper, jnp.asarray(qr), None, grp, idx)
+    np.testing.assert_allclose(at, best, atol=2e-6)
+
+
 # --- a cheap synthetic robot (capsules and spheres: closed-form kernels, fast compiles) ---------
 
 
