@@ -93,20 +93,21 @@ def main() -> None:
         )
         print(rows[-1], flush=True)
 
-    # The raw compiled call (NumPy in, one device->host copy out), without building a Decision.
-    exe = mon._compiled("pose7")
+    # The raw compiled call of the prefilter executable (NumPy in, one device->host copy out),
+    # without building a Decision: what Fig 10 costs below Monitor.step's Python.
+    bound, _ = mon._compiled("pose7")
     ident = mon._identity
     q = fig10[0]
     for _ in range(50):
-        np.asarray(exe(robot, mon._twin, q, ident, mon._thr_device))
+        np.asarray(bound(mon._twin, q, ident, mon._thr_device))
     raw = np.empty(args.calls)
     for k in range(args.calls):
         t0 = time.perf_counter()
-        np.asarray(exe(robot, mon._twin, q, ident, mon._thr_device))
+        np.asarray(bound(mon._twin, q, ident, mon._thr_device))
         raw[k] = time.perf_counter() - t0
     rows.append(
         [
-            "raw executable call, Fig 10 (no Decision)",
+            "raw prefilter executable call, Fig 10 (no Decision)",
             C.fmt_s(float(np.median(raw))),
             C.fmt_s(float(np.percentile(raw, 99))),
             C.fmt_s(float(raw.max())),

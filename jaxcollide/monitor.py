@@ -56,15 +56,16 @@ The monitor
 
 :class:`Monitor` compiles the check of one configuration ahead of time (``jax.jit(...).lower(...)
 .compile()``, fixed shapes and dtype) so that a steady-state :meth:`Monitor.step` never traces or
-compiles, copies one small array device → host and returns a :class:`Decision`. :meth:`Monitor.run`
+compiles, copies one small array device → host per executable it runs and returns a
+:class:`Decision`. :meth:`Monitor.run`
 checks a whole trajectory in one batched call and returns the first aborting step (s4) or None.
 Fail-safe: a NaN or inf in q, in the base pose or in any distance aborts.
 
 Cheap where it can be, exact where it matters: ``step`` first evaluates every pair on the robot's
 *capsule twin* (each cylinder replaced by the capsule with the same axis and radius, which contains
 it, so its distances are lower bounds: closed form, several times cheaper). Only when some bound is
-below its pair's threshold (or NaN) does it run the exact cylinder kernels, inside a ``lax.cond``.
-The abort decision is therefore always the exact one; ``Decision.exact`` says whether the reported
+below its pair's threshold (or NaN) does it run the exact cylinder kernels, as a second compiled
+executable (not a ``lax.cond`` branch: see ``_bound_step_jit``). The abort decision is therefore always the exact one; ``Decision.exact`` says whether the reported
 distances are exact or the (lower) capsule bounds.
 """
 
@@ -468,24 +469,33 @@ def _pack_decision(q, base, d, thr):
     return abort, crit, d[crit], closest, d[closest]
 
 
-def _step_fn(robot, twin, q, base, thr):
-    """One configuration → ``[abort, pair, distance, closest, min_distance, exact]`` (one array,
-    so one device → host copy)."""
+def _bound_step_fn(twin, q, base, thr):
+    """One configuration on the capsule twin → ``[abort, pair, distance, closest, min_distance,
+    need_exact]``: ``need_exact`` where some pair's lower bound is within its threshold (or NaN);
+    otherwise every exact distance is >= its bound >= its threshold: no abort, certainly."""
     from jaxcollide.check import pair_distances
 
-    if twin is None:
-        d, exact = pair_distances(robot, q, base), jnp.bool_(True)
-    else:
-        bound = pair_distances(twin, q, base)
-        # Exact distances only when some pair's lower bound is within its threshold (or NaN);
-        # otherwise every exact distance is >= its bound >= its threshold: no abort, certainly.
-        exact = jnp.any(jnp.logical_not(bound >= thr))
-        d = jax.lax.cond(exact, lambda: pair_distances(robot, q, base), lambda: bound)
-    out = (*_pack_decision(q, base, d, thr), exact)
+    bound = pair_distances(twin, q, base)
+    need = jnp.any(jnp.logical_not(bound >= thr))
+    out = (*_pack_decision(q, base, bound, thr), need)
     return jnp.stack([x.astype(q.dtype) for x in out])
 
 
-_step_jit = jax.jit(_step_fn)
+def _exact_step_fn(robot, q, base, thr):
+    """One configuration, exact distances → ``[abort, pair, distance, closest, min_distance, 1]``
+    (one array, so one device → host copy)."""
+    from jaxcollide.check import pair_distances
+
+    d = pair_distances(robot, q, base)
+    out = (*_pack_decision(q, base, d, thr), jnp.bool_(True))
+    return jnp.stack([x.astype(q.dtype) for x in out])
+
+
+# Two executables rather than one with a lax.cond: on XLA's CPU runtime an untaken branch holding
+# the exact cylinder kernels still cost ~150 us per call (measured: 200 us for the cond program
+# with the branch not taken, 46 us for the bound alone), so the host picks the second call.
+_bound_step_jit = jax.jit(_bound_step_fn)
+_exact_step_jit = jax.jit(_exact_step_fn)
 
 
 def _batch_fn(robot, qs, bases, thr):
@@ -601,7 +611,7 @@ class Monitor:
         self._thr_device = jnp.asarray(self.thresholds, self.dtype)
         self._twin = capsule_bound_robot(robot) if prefilter else None
         self._exe: dict[str, Any] = {}
-        self._exe_pose7 = lambda *args: self._compiled("pose7")(*args)
+        self._exe_pose7 = None
         # No base pose = the identity pose: one compiled form serves both (the quaternion to
         # matrix conversion costs far less than a second executable would).
         self._identity = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], self._np_dtype)
@@ -611,16 +621,28 @@ class Monitor:
     # --- compiled single-configuration check ------------------------------------------
 
     def _compiled(self, form: str):
+        """``(bound, exact)`` executables for a base-pose form (``bound`` None without prefilter)."""
         exe = self._exe.get(form)
         if exe is None:
             q = jax.ShapeDtypeStruct(self._qshape, self.dtype)
             thr = jax.ShapeDtypeStruct(self.thresholds.shape, self.dtype)
             base = jax.ShapeDtypeStruct((7,) if form == "pose7" else (4, 4), self.dtype)
-            exe = _step_jit.lower(self.robot, self._twin, q, base, thr).compile()
-            self._exe[form] = exe
+            bound = None
+            if self._twin is not None:
+                bound = _bound_step_jit.lower(self._twin, q, base, thr).compile()
+            exact = _exact_step_jit.lower(self.robot, q, base, thr).compile()
+            exe = self._exe[form] = (bound, exact)
             if form == "pose7":
                 self._exe_pose7 = exe
         return exe
+
+    def _call(self, exe, q, base):
+        bound, exact = exe
+        if bound is not None:
+            out = np.asarray(bound(self._twin, q, base, self._thr_device))
+            if not out[-1]:  # every bound clears its threshold: decided without the exact kernels
+                return out
+        return np.asarray(exact(self.robot, q, base, self._thr_device))
 
     def step(self, q, base_pose=None) -> Decision:
         """Check one configuration (s1–s2) and decide whether to abort (s4).
@@ -636,14 +658,14 @@ class Monitor:
         if q.shape != self._qshape:
             raise ValueError(f"q: expected shape ({self.dof},), got {q.shape}")
         if base_pose is None:
-            out = self._exe_pose7(self.robot, self._twin, q, self._identity, self._thr_device)
+            out = self._call(self._exe_pose7 or self._compiled("pose7"), q, self._identity)
         else:
             b = np.asarray(base_pose, self._np_dtype)
             form = _validate_base_np(b, "base_pose")
             if b.ndim != (1 if form == "pose7" else 2):
                 raise ValueError(f"base_pose: expected one pose, got shape {b.shape}")
-            out = self._compiled(form)(self.robot, self._twin, q, b, self._thr_device)
-        abort, crit, dcrit, closest, dmin, exact = np.asarray(out).tolist()  # one copy
+            out = self._call(self._compiled(form), q, b)
+        abort, crit, dcrit, closest, dmin, exact = out.tolist()
         crit = int(crit)
         return Decision(
             abort=bool(abort),
