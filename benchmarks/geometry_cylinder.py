@@ -132,12 +132,13 @@ def main() -> None:
                 "once per pair from a Python loop over the same pairs (its time includes Python "
                 "call overhead; best of 3).",
                 C.table(headers, rows),
-                "XLA's static flop count takes each `fori_loop` body once. The cylinder-cylinder "
-                "kernel runs 8 ellipse solves x 14 iterations (about 25 flops and one exp each), 8 "
-                "angle polishes x 5 iterations (about 30 flops, sin and cos) and 4 rim-rim "
-                "trust-region Newton solves x 12 iterations (about 200 flops, 4 square roots "
-                "each): roughly 2.6k + 1k + 8.8k = 12k flops per pair more than the static figure "
-                "(hand count). The capsule kernel is the same solver with a zero radius; the "
+                "XLA's static flop count takes each `fori_loop` body once. In float32 the "
+                "cylinder-cylinder kernel runs three stacked loops: 8 ellipse problems x 14 "
+                "iterations (about 25 flops and one exp each), 4 angle polishes x 5 iterations "
+                "(about 30 flops, no trigonometry) and 4 rim-rim trust-region Newton solves x 8 "
+                "iterations (about 200 flops, 4 square roots each): roughly 2.8k + 0.6k + 6.4k = "
+                "10k flops per pair more than the static figure (hand count). The capsule kernel "
+                "is the same solver with a zero radius; the "
                 "sphere kernel is closed form. " + peak_txt,
             ]
         )

@@ -52,11 +52,11 @@ ORDER = (
 LIMITS = {
     "machine_limit.py": 20,
     "geometry_cylinder.py": 75,
-    "geometry.py": 150,
+    "geometry.py": 110,
     "robot_throughput.py": 115,
     "monitor_latency.py": 42,
     "peers.py": 115,
-    "compile_times.py": 60,
+    "compile_times.py": 100,
     "urdf_validation.py": 70,
     "maps.py": 50,
     "planning.py": 118,

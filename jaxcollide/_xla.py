@@ -1,12 +1,14 @@
 """XLA settings applied before JAX compiles anything.
 
 With JAX 0.10's default CPU fusion emitters, vmapped gradients of elementwise geometry kernels were
-reported (before this project) to compile for over 100 s and run ~100x slower. With today's kernels,
-``benchmarks/compile_times.py`` measured (2-core CPU, load 3-4, see benchmarks/RESULTS.md): vmapped
-gradient of the cylinder signed distance 8.2 s with ``--xla_cpu_use_fusion_emitters=false`` vs 13.5 s
-with the emitters; gradient of the paper arm's ``min_distance`` 28 s vs over 38 s (stopped); the
-forward kernel 5.2 s vs 4.1 s. Run time with the emitters off was 10-25 % slower. We keep the flag for
-the shorter compiles of the gradients (what planners and maps use). XLA reads ``XLA_FLAGS`` when its
+reported (before this project) to compile for over 100 s and run ~100x slower. With the structure-of-
+arrays kernels (jaxcollide/geometry/cylinder.py, whose gradient is a custom JVP of a small closed
+form), ``benchmarks/compile_times.py`` measured on the 2-core CPU (load 1.4, benchmarks/RESULTS.md),
+emitters off vs on: ``signed_distance`` of 10,000 cylinder pairs compiles in 4.3 vs 5.1 s and runs in
+77 vs 58 ms; its vmapped gradient compiles in 6.5 vs 8.7 s and runs in 86 vs 507 ms; the paper arm's
+``min_distance`` of 1,000 configurations compiles in 7.3 vs 9.3 s and runs in 36 vs 31 ms. We keep
+``--xla_cpu_use_fusion_emitters=false``: every compile is shorter and the gradients (what planners,
+maps and avoidance use) run ~6x faster, for forward passes ~15-30 % slower. XLA reads ``XLA_FLAGS`` when its
 backend starts, so appending the flag at import time works as long as no JAX computation has run yet.
 Set ``JAXCOLLIDE_KEEP_XLA_FLAGS=1`` to leave ``XLA_FLAGS`` untouched. The flag only affects the CPU
 backend; GPU backends ignore it.
