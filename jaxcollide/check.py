@@ -280,6 +280,31 @@ def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     return jnp.min(d[..., robot._pair_gather], axis=-1)
 
 
+def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
+    """``(..., P)`` a safe lower bound of every checked body pair's signed distance, in closed form
+    (no validation; traceable).
+
+    Pairs of spheres and capsules get their exact distance; a pair with a cylinder (or a box) the
+    larger of its enclosing capsules' distance and, for two cylinders, the separating-axis bound of
+    the end-face and cross directions (exact when an end face is the closest feature, where the
+    capsule bound is off by up to a radius). Each is <= the exact distance, so the result is.
+    """
+    w = _World(robot, q, base_pose)
+    B = math.prod(w.batch)
+    flat = lambda x: x.reshape((B, *x.shape[len(w.batch) :]))  # noqa: E731
+    parts = []
+    for grp in robot._groups:
+        if grp.kind_a in _CLOSED_FORM and grp.kind_b in _CLOSED_FORM:
+            a = w.shapes(grp.kind_a, grp.ia, dynamic=False)
+            b = w.shapes(grp.kind_b, grp.ib, dynamic=False)
+            parts.append(flat(signed_distance(a, b)))
+        else:
+            parts.append(_group_lower_bound(w, grp, flat))
+    parts.append(jnp.full((B, 1), jnp.inf, w.dtype))  # the padding slot of the gather
+    d = jnp.concatenate(parts, axis=-1)
+    return jnp.min(d[:, robot._pair_gather], axis=-1).reshape((*w.batch, -1))
+
+
 def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
     d = pair_distances(robot, q, base_pose)
     if d.shape[-1] == 0:  # nothing to check: infinitely far from self-collision

@@ -396,9 +396,13 @@ def _pair_table(robot: Robot, full: Robot) -> tuple[list[tuple[str, str]], np.nd
     return names, np.asarray(where, np.int64)
 
 
-def _stats_chunk(idx, valid, lower, upper, key, lo, span, clearance):
+def _stats_chunk(idx, valid, lower, upper, tight, key, lo, span, clearance):
     q = _sample_q(key, lo, span, idx)
     d = _distances(lower, q)  # (chunk, P) exact, or a lower bound
+    if tight is not None:  # the robot itself: its closed-form bounds (separating axes) are tighter
+        from jaxcollide.check import pair_lower_bounds
+
+        d = jnp.maximum(d, pair_lower_bounds(tight, q))
     du = d if upper is lower else _distances(upper, q)  # exact, or an upper bound
     v = valid[:, None]
     dm = jnp.where(v, d, jnp.inf)
@@ -427,9 +431,11 @@ _STATS_RED = {
 _sample_q_jit = jax.jit(_sample_q)
 
 
-def _sample_stats(lower, upper, n: int, seed: int, clearance: float, chunk: int, mesh, progress):
+def _sample_stats(
+    lower, upper, n: int, seed: int, clearance: float, chunk: int, mesh, progress, tight=None
+):
     key, lo, span = sampler_args(lower, seed)
-    args = (lower, upper, key, lo, span, jnp.asarray(clearance, lo.dtype))
+    args = (lower, upper, tight, key, lo, span, jnp.asarray(clearance, lo.dtype))
     r = map_chunks(_stats_chunk, n, args=args, chunk=chunk, reductions=_STATS_RED, mesh=mesh,
                    progress=progress, desc="collision matrix")  # fmt: skip
     idx = jnp.asarray(r.reduced["min_idx"], jnp.int32)
@@ -599,7 +605,10 @@ def collision_matrix(
         # Default must be certain (it disables the pair): the upper bound must collide.
         dd = np.asarray(_distances_jit(upper, qd))
         d_def[ev] = dd[where[ev]]
-        r, mq = _sample_stats(lower, upper, n_samples, seed, clearance, chunk, mesh, progress)
+        tight = None if lower is upper else full
+        r, mq = _sample_stats(
+            lower, upper, n_samples, seed, clearance, chunk, mesh, progress, tight=tight
+        )
         times["sampling"] = time.perf_counter() - t0
         # Always must be certain too: count only samples whose upper bound collides.
         fraction[ev] = r.reduced["colliding"][where[ev]] / n_samples
@@ -619,9 +628,16 @@ def collision_matrix(
         cand = [k for k in range(M) if reason[k] == "Never"]
         if adversarial and cand:
             t0 = time.perf_counter()
-            # On the lower bound: if even the bound stays beyond the clearance, so does the truth.
+            # On the exact kernels (differentiable, and cheap to differentiate: their gradient is
+            # a small closed form), whatever the sampling used: the capsule bound of a pair whose
+            # end faces meet is off by up to a radius, and would flag every such pair.
+            # Only the candidates are checked in the searched robot (each step evaluates them).
+            names_c = {names[k] for k in cand}
+            others = [pn for pn in full.pair_names if tuple(pn) not in names_c]
+            sub = Robot(full.kinematics, full.bodies, exclude=others, name=full.name)
+            sub_idx = [list(map(tuple, sub.pair_names)).index(names[k]) for k in cand]
             dmin, qmin = adversarial_search(
-                lower, where[cand], min_q[cand], n_seeds=n_seeds, steps=steps, seed=seed
+                sub, sub_idx, min_q[cand], n_seeds=n_seeds, steps=steps, seed=seed
             )
             times["adversarial"] = time.perf_counter() - t0
             for j, k in enumerate(cand):

@@ -20,6 +20,7 @@ capsules, whose distances the test recomputes with its own NumPy forward kinemat
 import numpy as np
 import pytest
 
+import jaxcollide as jc
 from jaxcollide.collision_matrix import (
     apply_disabled,
     collision_matrix,
@@ -299,14 +300,19 @@ def jax_tree_index(shape, c):
 
 
 def test_paper_never_with_small_clearance(paper):
-    # At a 5 cm clearance some pairs are Never; each survived the adversarial search on the
-    # lower bound, which may not go below the bound's own sampled minimum.
+    # At a 5 cm clearance some pairs are Never; each survived the adversarial search on the exact
+    # kernels, which starts at the best sample and so ends no higher than the exact distance there.
     m = collision_matrix(paper, n_samples=4096, seed=1, clearance=0.05, n_seeds=8, steps=60,
                          chunk=4096)  # fmt: skip
     never = [k for k, r in enumerate(m.reason) if r == "Never"]
     assert never
-    for k in never:
+    from jaxcollide.collision_matrix import all_pairs_robot
+
+    full = all_pairs_robot(paper)
+    names = [tuple(p) for p in full.pair_names]
+    at_best = np.asarray(jc.self_collision(full, m.min_q[never].astype(np.float32)).distances)
+    for j, k in enumerate(never):
         assert m.adversarial_min[k] >= 0.05
-        assert (
-            m.adversarial_min[k] <= m.min_distance[k] + 1e-4
-        )  # the search starts at the best sample
+        exact_there = at_best[j, names.index(m.pair_names[k])]
+        assert m.min_distance[k] <= exact_there + 1e-5  # the sampled figure is a lower bound
+        assert m.adversarial_min[k] <= exact_there + 1e-4
