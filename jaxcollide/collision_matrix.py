@@ -20,12 +20,14 @@ like MoveIt's setup assistant:
 
 Distances: ``method="exact"`` evaluates the robot's exact kernels. ``method="bounds"`` (the default
 for robots with flat-capped cylinders, whose exact kernel is far slower than the closed-form ones)
-evaluates two closed-form twins instead: each cylinder replaced by its capsule (contains it: a LOWER
-bound on every pair distance) and by the capsule or sphere inscribed in it (an UPPER bound). Every
+evaluates closed forms instead: a LOWER bound on every pair distance, the larger of the distance of
+the cylinders' capsules (which contain them) and the separating-axis bound of
+:func:`jaxcollide.check.pair_lower_bounds` (exact where end faces meet, where the capsule bound is off
+by up to a radius), and an UPPER bound from the capsule or sphere inscribed in each cylinder. Every
 decision stays on the safe side: ``Default`` and ``Always`` count only samples whose upper bound
-collides (certain collisions), ``Never`` needs the lower bound beyond the clearance (sampled and
-adversarial), and the reported minimum distance is the lower bound. A pair the bounds cannot decide
-stays ``Checked``.
+collides (certain collisions), ``Never`` needs the lower bound beyond the clearance in every sample
+(and the exact kernels beyond it in the adversarial search), and the reported minimum distance is
+the lower bound. A pair the bounds cannot decide stays ``Checked``.
 
 Sampling: ``n_samples`` configurations drawn uniformly within the joint limits (one turn, [-π, π],
 for joints without limits), made on the device from ``fold_in(key(seed), index)`` and evaluated in
@@ -34,7 +36,7 @@ keeps the fraction of samples in collision (signed distance < 0), the number wit
 smallest distance seen and the configuration where it was seen.
 
 Adversarial check: sampling can miss a small region of joint space. For every pair that sampling
-would call ``Never``, the pair's signed distance is minimised over ``q`` by projected gradient descent
+would call ``Never``, the pair's exact signed distance (whatever ``method`` sampled with) is minimised over ``q`` by projected gradient descent
 (optax Adam, projection = clipping into the joint limits) from ``n_seeds`` starts (the closest sample
 and random ones), all pairs and seeds vmapped in one jitted ``lax.scan``. A pair that can be driven
 within the clearance is *not* disabled: it is listed in :attr:`CollisionMatrix.flagged` and classified
