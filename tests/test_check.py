@@ -314,3 +314,23 @@ def figure_table() -> str:
 
 if __name__ == "__main__":
     print(figure_table())
+
+
+def test_pair_lower_bounds_below_exact(paper, snake, snake_qs):
+    """The closed-form bounds the collision matrix samples with: never above the exact distance,
+    exact for sphere/capsule robots, and tight (separating axes) where cylinder end faces meet."""
+    qr = np.random.default_rng(9).uniform(-math.pi, math.pi, size=(256, 7)).astype(np.float32)
+    lb = np.asarray(jax.jit(lambda q: check.pair_lower_bounds(paper, q))(qr))
+    ex = np.asarray(jc.self_collision(paper, qr).distances)
+    assert lb.shape == ex.shape
+    assert np.all(lb <= ex + 1e-5)
+    # L0-L2 (excluded by the preset, so from the all-pairs robot): end face on end face, q-independent.
+    from jaxcollide.collision_matrix import all_pairs_robot
+
+    full = all_pairs_robot(paper)
+    k = [tuple(p) for p in full.pair_names].index(("L0", "L2"))
+    lbf = np.asarray(jax.jit(lambda q: check.pair_lower_bounds(full, q))(qr[:8]))[:, k]
+    exf = np.asarray(jc.self_collision(full, qr[:8]).distances)[:, k]
+    np.testing.assert_allclose(lbf, exf, atol=5e-5)  # the bound subtracts a float32 round-off slack
+    snake_lb = np.asarray(jax.jit(lambda q: check.pair_lower_bounds(snake, q))(snake_qs))
+    np.testing.assert_allclose(snake_lb, jc.self_collision(snake, snake_qs).distances, atol=1e-6)
