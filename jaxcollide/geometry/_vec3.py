@@ -83,20 +83,24 @@ def safe_normalize(u: V3, fallback: V3) -> V3:
     return where(ok, scale(inv, u), fallback)
 
 
-def perp_basis(a: V3) -> tuple[V3, V3]:
-    """Two unit vectors completing the unit vector ``a`` to a right-handed orthonormal frame; smooth
-    in ``a`` away from the (harmless) switch of the helper axis."""
-    ax, ay, az = jnp.abs(a[0]), jnp.abs(a[1]), jnp.abs(a[2])
+def least_aligned_axis(u: V3) -> V3:
+    """The coordinate axis ``e`` with the smallest ``|u . e|`` (the first on ties, as ``argmin``)."""
+    ax, ay, az = jnp.abs(u[0]), jnp.abs(u[1]), jnp.abs(u[2])
     use_x = (ax <= ay) & (ax <= az)
     use_y = ~use_x & (ay <= az)
     zero = jnp.zeros_like(ax)
     one = jnp.ones_like(ax)
-    e = (
+    return (
         jnp.where(use_x, one, zero),
         jnp.where(use_y, one, zero),
         jnp.where(use_x | use_y, zero, one),
     )
+
+
+def perp_basis(a: V3) -> tuple[V3, V3]:
+    """Two unit vectors completing the unit vector ``a`` to a right-handed orthonormal frame; smooth
+    in ``a`` away from the (harmless) switch of the helper axis."""
     # |a x e| >= sqrt(2/3) for the least aligned coordinate axis: the division is always safe.
-    u = cross(a, e)
+    u = cross(a, least_aligned_axis(a))
     u = scale(lax.rsqrt(dot(u, u)), u)
     return u, cross(a, u)

@@ -44,11 +44,7 @@ def safe_div(num: Array, den: Array, default: float = 0.0) -> Array:
 
 def any_perpendicular(u: Array) -> Array:
     """A unit vector perpendicular to ``u`` (any; used where the normal is not unique)."""
-    # Cross with the coordinate axis least aligned with u: never parallel to it.
-    au = jnp.abs(u)
-    i = jnp.argmin(au)
-    e = jax.nn.one_hot(i, 3, dtype=u.dtype)
-    return safe_normalize(jnp.cross(u, e), jnp.roll(e, 1))
+    return v3.pack(_any_perpendicular_v3(v3.unpack(u)))
 
 
 def closest_on_segment(p: Array, p0: Array, p1: Array) -> Array:
@@ -64,21 +60,7 @@ def segment_segment_params(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[
     *Real-Time Collision Detection* 5.1.9, plus two alternating exact re-projections, which can only
     lower the distance and settle near-parallel round-off). Gradient-safe when the lines are parallel.
     """
-    d1 = p1 - p0
-    d2 = q1 - q0
-    r = p0 - q0
-    a = jnp.dot(d1, d1)
-    e = jnp.dot(d2, d2)
-    b = jnp.dot(d1, d2)
-    c = jnp.dot(d1, r)
-    f = jnp.dot(d2, r)
-    denom = a * e - b * b
-    # Parallel lines (denom ~ 0): any s works; start from s = 0 and let the re-projections fix it.
-    nonpar = denom > 1e-12 * a * e
-    s = jnp.where(nonpar, jnp.clip(safe_div(b * f - c * e, jnp.where(nonpar, denom, 1.0)), 0, 1), 0)
-    t = jnp.clip(safe_div(b * s + f, e), 0.0, 1.0)
-    s = jnp.clip(safe_div(b * t - c, a), 0.0, 1.0)
-    t = jnp.clip(safe_div(b * s + f, e), 0.0, 1.0)
+    s, t, _, _ = _segment_params_v3(*(v3.unpack(x) for x in (p0, p1, q0, q1)))
     return s, t
 
 
@@ -96,17 +78,9 @@ def _segment_params_v3(p0, p1, q0, q1):
 
 
 def _any_perpendicular_v3(u):
-    """:func:`any_perpendicular` on a tuple 3-vector."""
-    au = [jnp.abs(x) for x in u]
-    use_x = (au[0] <= au[1]) & (au[0] <= au[2])
-    use_y = ~use_x & (au[1] <= au[2])
-    zero, one = jnp.zeros_like(au[0]), jnp.ones_like(au[0])
-    e = (
-        jnp.where(use_x, one, zero),
-        jnp.where(use_y, one, zero),
-        jnp.where(use_x | use_y, zero, one),
-    )
-    # roll(e, 1) as in any_perpendicular: the fallback for u = 0.
+    """:func:`any_perpendicular` on a tuple 3-vector: ``u`` crossed with the coordinate axis least
+    aligned with it (never parallel to it); the next axis for ``u = 0``."""
+    e = v3.least_aligned_axis(u)
     return v3.safe_normalize(v3.cross(u, e), (e[2], e[0], e[1]))
 
 
