@@ -50,9 +50,8 @@ MARGIN = 0.05
 SEED = 20260613
 
 
-# Exact checks in chunks of 32 configurations: the batched cylinder kernel currently disagrees
-# with itself above ~4096 cylinder pairs per call (R2's note in c7031f5).
-CHUNK = 32
+# Exact checks in compiled chunks of 1024 configurations (bounded memory, one executable).
+CHUNK = 1024
 
 
 def exact_fn(robot):

@@ -39,9 +39,8 @@ def planned(planner):
     return planner.plan(START, GOAL)
 
 
-# Exact distances in chunks of 32 configurations (37 cylinder pairs each): the batched cylinder
-# kernel currently disagrees with itself above ~4096 pairs per call (reported by R2 in c7031f5).
-CHUNK = 32
+# Exact distances in compiled chunks of 256 configurations (37 cylinder pairs each).
+CHUNK = 256
 
 
 def dense_exact_min(robot, q, factor=16):
@@ -218,8 +217,16 @@ def test_capsule_bound_is_below_the_exact_distance(robot):
 
     rng = np.random.default_rng(3)
     q = rng.uniform(robot.q_lower, robot.q_upper, size=(CHUNK, robot.dof)).astype(np.float32)
-    bound = np.asarray(jax.vmap(capsule_pair_lower_bound(robot))(q))
-    exact = np.asarray(pair_distances(robot, q))
+    bound = np.asarray(jax.vmap(capsule_pair_lower_bound(robot))(q))  # float32, as the planner
+    # Against the float64 exact distances: the float32 kernel may sit up to its 1e-4 m tolerance
+    # below the truth (seen: 1.1e-5 m at 4 m), which says nothing about the bound.
+    prev = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    try:
+        exact = np.asarray(pair_distances(robot, q.astype(np.float64)))
+    finally:
+        jax.config.update("jax_enable_x64", prev)
+    assert bound.dtype == np.float32 and exact.dtype == np.float64
     assert bound.shape == exact.shape
     assert np.all(bound <= exact + 1e-5)
     assert np.mean(exact - bound) < 0.3  # a useful bound, not just -inf
