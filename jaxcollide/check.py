@@ -343,13 +343,12 @@ def _select(robot: Robot, q, base_pose):
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
 
     Per kind group: the enclosing-capsule lower bound of every shape pair (and, for two cylinders,
-    the separating-axis bound), sorted per configuration. A ``while`` loop then evaluates, for every
-    configuration whose next pair's bound is still below its best exact value, that pair's exact
-    distance; the configurations that need one are compacted into a fixed-size block of
-    :func:`_capacity` ``(B)`` pairs (``jnp.nonzero(size=...)``), so that a pass costs a quarter of
-    the batch's kernels however few configurations still need work, and a configuration done early
-    costs nothing more. The result is the exact minimum: every pair not evaluated has a lower bound
-    >= it. Groups of spheres and capsules only are evaluated densely (closed forms)."""
+    the separating-axis bound); then :func:`_bound_first` evaluates exact distances only where a
+    bound is below the best exact value so far, in compacted fixed-size passes of
+    :func:`_capacity` ``(B)`` items, so that a pass costs a quarter of the batch's kernels however
+    few configurations still need work. The result is the exact minimum: every pair not evaluated
+    has a lower bound >= it. Groups of spheres and capsules only are evaluated densely (closed
+    forms)."""
     w = _World(robot, q, base_pose)
     B = math.prod(w.batch)
     best = jnp.full((B,), jnp.inf, w.dtype)
@@ -395,46 +394,63 @@ def _group_lower_bound(w, grp, flat) -> Array:
 
 def _bound_first(w, grp, gi: int, flat, lb: Array, state):
     """Lower ``(best, best_idx, best_grp)`` (each ``(B,)``) to the exact minimum over the group's
-    pairs, evaluating pairs in increasing order of ``lb (B, G)`` per configuration while the next
-    bound is below the best value, a compacted block of :func:`_capacity` configurations per pass."""
+    pairs, given their lower bounds ``lb (B, G)``.
+
+    A ``while`` loop over passes. A pair of a configuration is wanted while it is unevaluated and
+    its bound is below the configuration's best exact value so far (before the first evaluation,
+    only the pair of smallest bound is). Each pass evaluates up to :func:`_capacity` ``(B)``
+    wanted (configuration, pair) items side by side, compacted in two levels with
+    ``jnp.nonzero(size=...)``: the configurations with a wanted pair, then the wanted items among
+    them (compacting the whole ``(B, G)`` mask at once cost 15 ns per item on this CPU). No sort is
+    needed, a configuration done early costs nothing more, and a configuration's remaining
+    candidates share a pass instead of taking one pass each. The result is exact: the loop stops
+    when every unevaluated pair's bound is >= the best."""
     B, G = lb.shape
-    order = jnp.argsort(lb, axis=-1).astype(jnp.int32)  # NaN sorts last
-    lb_sorted = jnp.take_along_axis(lb, order, axis=-1)
-    lb_sorted = jnp.concatenate([lb_sorted, jnp.full((B, 1), jnp.inf, lb.dtype)], -1)
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cap = _capacity(B)
     fa, fb = (
         {f: flat(w.aos(k, f)) for f in _FIELDS[k] if f not in ("radius", "half_extents")}
         for k in (grp.kind_a, grp.kind_b)
     )
+    first = jnp.arange(G, dtype=jnp.int32)[None, :] == jnp.argmin(lb, axis=-1)[:, None]
 
-    def active(ptr, best):
-        nxt = jnp.take_along_axis(lb_sorted, ptr[:, None], axis=-1)[:, 0]
-        return (ptr < G) & (nxt < best)
+    def wanted(pending, started, best):
+        return pending & (lb < best[:, None]) & (started[:, None] | first)
 
     def body(carry):
-        ptr, best, bidx, bgrp = carry
-        (cfg,) = jnp.nonzero(active(ptr, best), size=cap, fill_value=B)
-        valid = cfg < B
+        pending, started, best, bidx, bgrp = carry
+        want = wanted(pending, started, best)
+        # Two-level compaction: the first ``cap`` configurations with a wanted pair, then the first
+        # ``cap`` wanted items among their (cap, G) pairs.
+        (rows,) = jnp.nonzero(jnp.any(want, axis=-1), size=cap, fill_value=B)
+        sub = want[jnp.minimum(rows, B - 1)] & (rows < B)[:, None]
+        (item,) = jnp.nonzero(sub.reshape(-1), size=cap, fill_value=cap * G)
+        valid = item < cap * G
+        cfg = jnp.where(valid, rows[jnp.minimum(item // G, cap - 1)], B)  # B: dropped below
         c = jnp.minimum(cfg, B - 1)
-        pair = order[c, jnp.minimum(ptr[c], G - 1)]
+        pair = (item % G).astype(jnp.int32)
         d = signed_distance(
             _gather_shapes(grp.kind_a, fa, w, c, ia[pair]),
             _gather_shapes(grp.kind_b, fb, w, c, ib[pair]),
         )
-        tgt = jnp.where(valid & (d < best[c]), cfg, B)  # index B is out of range: dropped
+        # Several items of one configuration may share a pass: scatter-min the values, then record
+        # the pair of an item that attains the new minimum (ties: equal distances, either will do).
+        new = best.at[cfg].min(jnp.where(valid, d, jnp.inf), mode="drop")
+        tgt = jnp.where(valid & (d < best[c]) & (d == new[c]), cfg, B)
         return (
-            ptr.at[jnp.where(valid, cfg, B)].add(1, mode="drop"),
-            best.at[tgt].set(d, mode="drop"),
+            pending.at[cfg, pair].set(False, mode="drop"),
+            started.at[cfg].set(True, mode="drop"),
+            new,
             bidx.at[tgt].set(pair, mode="drop"),
             bgrp.at[tgt].set(gi, mode="drop"),
         )
 
     def cond(carry):
-        return jnp.any(active(carry[0], carry[1]))
+        return jnp.any(wanted(*carry[:3]))
 
-    ptr0 = jnp.zeros((B,), jnp.int32)
-    _, *state = lax.while_loop(cond, body, (ptr0, *state))
+    pending0 = jnp.ones((B, G), bool)
+    started0 = jnp.zeros((B,), bool)
+    _, _, *state = lax.while_loop(cond, body, (pending0, started0, *state))
     return tuple(state)
 
 

@@ -296,19 +296,26 @@ def _rim_newton(q, a, ra, b, rb, n0):
 
 
 def _stack(vs, batch, dtype):
-    """List of K 3-vectors (arrays of the batch shape or Python floats) → a 3-vector of ``(K, *batch)``
-    arrays. Candidates are compared by a reduction over this leading axis: a chain of pairwise
-    ``where`` selections instead makes XLA's CPU fusion recompute the whole chain for every
-    consumer (measured: 20x the flops)."""
+    """List of K 3-vectors (arrays of the batch shape or Python floats) → a 3-vector of
+    ``(*batch, K)`` arrays. Candidates are compared by a reduction over this trailing axis: a
+    chain of pairwise ``where`` selections instead makes XLA's CPU fusion recompute the whole chain
+    for every consumer (measured: 20x the flops), and the same reduction over a leading ``(K,
+    *batch)`` axis ran 1.4-2.2x slower for the whole kernel (float32, 4096-65536 pairs: strided
+    instead of contiguous rows)."""
     return tuple(
-        jnp.stack([jnp.broadcast_to(jnp.asarray(v[c], dtype), batch) for v in vs], 0)
+        jnp.stack([jnp.broadcast_to(jnp.asarray(v[c], dtype), batch) for v in vs], -1)
         for c in range(3)
     )
 
 
 def _pick(x, i):
-    """``x[i[...], ...]`` along the leading axis (the gradient reaches the picked entry only)."""
-    return jnp.take_along_axis(x, i[None], axis=0)[0]
+    """``x[..., i[...]]`` along the trailing axis (the gradient reaches the picked entry only)."""
+    return jnp.take_along_axis(x, i[..., None], axis=-1)[..., 0]
+
+
+def _last(u):
+    """A scalar field or a 3-vector with a trailing length-1 axis, to broadcast against ``_stack``."""
+    return tuple(x[..., None] for x in u) if isinstance(u, tuple) else u[..., None]
 
 
 # Candidate kinds, in the order of _search's list (the structural ones first: they win ties).
@@ -354,19 +361,22 @@ def _search(d, a, al, ra, b, be, rb):
     # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
     # each sign pattern's best seeds its rim-rim Newton.
     dirs = _stack([*_SAMPLES, *cands], batch, dtype)
-    dn, an, bn = v3.dot(dirs, d), v3.dot(dirs, a), v3.dot(dirs, b)
-    lat = _lateral(a, ra, b, rb, dirs)
-    i0 = jnp.argmin(dn + al * jnp.abs(an) + be * jnp.abs(bn) + lat, axis=0)
+    # The geometry with a trailing axis, to broadcast against the candidates (suffix k).
+    dk, ak, bk, alk, bek, rak, rbk = (_last(x) for x in (d, a, b, al, be, ra, rb))
+    dn, an, bn = v3.dot(dirs, dk), v3.dot(dirs, ak), v3.dot(dirs, bk)
+    lat = _lateral(ak, rak, bk, rbk, dirs)
+    i0 = jnp.argmin(dn + alk * jnp.abs(an) + bek * jnp.abs(bn) + lat, axis=-1)
     cands.append(tuple(_pick(x, i0) for x in dirs))
     # The four sign patterns of (a.n, b.n), stacked on a leading axis: one Newton loop for all.
+    signs = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
     shape = (4,) + (1,) * len(batch)
-    sa = jnp.asarray([1.0, 1.0, -1.0, -1.0], dtype).reshape(shape)
-    sb = jnp.asarray([1.0, -1.0, 1.0, -1.0], dtype).reshape(shape)
+    sa = jnp.asarray([p[0] for p in signs], dtype).reshape(shape)
+    sb = jnp.asarray([p[1] for p in signs], dtype).reshape(shape)
     q = v3.add(d, v3.add(v3.scale(sa * al, a), v3.scale(sb * be, b)))
     q = tuple(jnp.broadcast_to(x, (4, *batch)) for x in q)
     seeds = []
-    for k in range(4):
-        jk = jnp.argmin(dn + sa[k] * al * an + sb[k] * be * bn + lat, axis=0)
+    for ska, skb in signs:
+        jk = jnp.argmin(dn + ska * alk * an + skb * bek * bn + lat, axis=-1)
         seeds.append(tuple(_pick(x, jk) for x in dirs))
     n0 = tuple(jnp.stack([sd[c] for sd in seeds], 0) for c in range(3))
     nr = _rim_newton(q, a, ra, b, rb, n0)
@@ -378,12 +388,12 @@ def _search(d, a, al, ra, b, be, rb):
     # The value reported is the chosen candidate's own, so the clearance can only come out lower,
     # by at most the tolerance: the safe side.
     n_all = _stack(cands, batch, dtype)
-    h_all = _h(n_all, d, a, al, ra, b, be, rb)
+    h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
     tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
-    i = jnp.argmax(h_all <= jnp.min(h_all, axis=0) + tol, axis=0)
+    i = jnp.argmax(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), axis=-1)
     n = tuple(_pick(x, i) for x in n_all)
-    cu = jnp.stack([c[0] for c in coef], 0)
-    cv = jnp.stack([c[1] for c in coef], 0)
+    cu = jnp.stack([c[0] for c in coef], -1)
+    cv = jnp.stack([c[1] for c in coef], -1)
     k = jnp.clip(i - _CIRCLE_A.start, 0, 7)
     return _pick(h_all, i), n, i, (_pick(cu, k), _pick(cv, k))
 
