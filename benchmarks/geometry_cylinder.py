@@ -39,7 +39,7 @@ def _args(kind_a, A, B, n):
     return [np.asarray(x) for x in (*fa, B.p0[:n], B.p1[:n], B.radius[:n])]
 
 
-DEFAULT_BUDGET = 52.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 42.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 KERNELS = (
     ("cylinder", cyl.cylinder_cylinder),
     ("capsule", cyl.capsule_cylinder),

@@ -874,16 +874,18 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_BUDGET = 84.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 118.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tiny", action="store_true", help="tiny sizes (smoke test)")
-    ap.add_argument("--sizes", default="1,100", help="jaxcollide batch sizes (e.g. 1,100,10000)")
+    ap.add_argument(
+        "--sizes", default="1,100,10000", help="jaxcollide batch sizes (e.g. 1,100,10000)"
+    )
     ap.add_argument(
         "--ops",
-        default="pair,abort,min",
+        default="pair,abort,min,grad",
         help=f"our operations, in this order ({','.join(OPS)}); the first always runs",
     )
     ap.add_argument("--peer-configs", type=int, default=100, help="configurations for the peers")

@@ -50,17 +50,17 @@ ORDER = (
 # at most ~75 % of it); scripts with optional rows stop starting them at their own --budget,
 # DEFAULT_BUDGET in the script, about 70 % of the entry here (tests/test_benchmarks_smoke.py).
 LIMITS = {
-    "machine_limit.py": 20,
-    "geometry_cylinder.py": 75,
+    "machine_limit.py": 15,
+    "geometry_cylinder.py": 60,
     "geometry.py": 110,
     "robot_throughput.py": 115,
-    "monitor_latency.py": 42,
-    "peers.py": 115,
-    "compile_times.py": 100,
-    "urdf_validation.py": 70,
-    "maps.py": 50,
-    "planning.py": 118,
-    "accuracy_cylinder.py": 45,
+    "monitor_latency.py": 25,
+    "peers.py": 160,
+    "compile_times.py": 146,
+    "urdf_validation.py": 62,
+    "maps.py": 32,
+    "planning.py": 100,
+    "accuracy_cylinder.py": 35,
 }
 DEFAULT_LIMIT = 120
 BUDGET = 860.0  # default --budget: make bench must finish in under 15 minutes
