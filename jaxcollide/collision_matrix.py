@@ -167,6 +167,10 @@ def has_cylinders(robot: Robot) -> bool:
     return any(s.kind == "cylinder" for b in robot.bodies for s in b.shapes)
 
 
+def _has_boxes(robot: Robot) -> bool:
+    return any(s.kind == "box" for b in robot.bodies for s in b.shapes)
+
+
 def bound_robots(robot: Robot, method: str) -> tuple[Robot, Robot]:
     """``(lower, upper)`` robots whose pair distances bound ``robot``'s from below and above.
 
@@ -400,11 +404,16 @@ def _pair_table(robot: Robot, full: Robot) -> tuple[list[tuple[str, str]], np.nd
 
 def _stats_chunk(idx, valid, lower, upper, tight, key, lo, span, clearance):
     q = _sample_q(key, lo, span, idx)
-    d = _distances(lower, q)  # (chunk, P) exact, or a lower bound
-    if tight is not None:  # the robot itself: its closed-form bounds (separating axes) are tighter
+    if tight is None:
+        d = _distances(lower, q)  # (chunk, P) exact, or a lower bound
+    else:  # the robot itself: its closed-form bounds (separating axes) are tighter
         from jaxcollide.check import pair_lower_bounds
 
-        d = jnp.maximum(d, pair_lower_bounds(tight, q))
+        d = pair_lower_bounds(tight, q)
+        if _has_boxes(tight):
+            # Its box bounds are bounding spheres: the lower robot's exact box kernels are tighter.
+            # Without boxes they already hold the outer capsules' distances (less a few ulps).
+            d = jnp.maximum(d, _distances(lower, q))
     du = d if upper is lower else _distances(upper, q)  # exact, or an upper bound
     v = valid[:, None]
     dm = jnp.where(v, d, jnp.inf)
