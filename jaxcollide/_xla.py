@@ -12,6 +12,15 @@ maps and avoidance use) run ~6x faster, for forward passes ~15-30 % slower. XLA 
 backend starts, so appending the flag at import time works as long as no JAX computation has run yet.
 Set ``JAXCOLLIDE_KEEP_XLA_FLAGS=1`` to leave ``XLA_FLAGS`` untouched. The flag only affects the CPU
 backend; GPU backends ignore it.
+
+Second setting: CPU dispatch is made synchronous (``jax_cpu_enable_async_dispatch=False``, read when the
+CPU client is created, so it too must be set before the first computation). A jitted call then runs on
+the calling thread instead of being handed to a worker thread and waited for: measured on the 2-core
+CPU, ``Monitor.step`` medians went from 94 to 81 us (a configuration the capsule prefilter decides) and
+from 157 to 101 us (256 random configurations), one configuration's exact pair distances from 660 to
+560 us, while batched kernels and ``min_distance`` of 1e4 configurations ran at the same speed (7.8 us
+per cylinder pair, 23 us per configuration). An explicit ``JAX_CPU_ENABLE_ASYNC_DISPATCH`` in the
+environment, or ``JAXCOLLIDE_KEEP_XLA_FLAGS=1``, leaves it alone.
 """
 
 from __future__ import annotations
@@ -22,9 +31,14 @@ FUSION_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 
 def configure_xla_flags() -> None:
-    """Append the CPU fusion-emitter flag to ``XLA_FLAGS`` unless the user chose otherwise."""
+    """Append the CPU fusion-emitter flag to ``XLA_FLAGS`` and make CPU dispatch synchronous, unless
+    the user chose otherwise."""
     if os.environ.get("JAXCOLLIDE_KEEP_XLA_FLAGS"):
         return
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_cpu_use_fusion_emitters" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {FUSION_FLAG}".strip()
+    if "JAX_CPU_ENABLE_ASYNC_DISPATCH" not in os.environ:
+        import jax  # importing jax starts no backend
+
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
