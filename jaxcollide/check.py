@@ -265,6 +265,14 @@ def _cylinder_sat_lower_bound(A, B) -> Array:
 # Exact distances of every pair (the report)
 
 
+def _gather_pairs(d: Array, robot: Robot) -> Array:
+    """``(..., P, k)``: the shape-pair values ``d (..., S + 1)`` of each body pair (slot S: +inf
+    padding). ``jnp.take`` with an int32 index rather than ``d[..., np_index]``: with
+    ``jax_enable_x64`` switched on mid-process, that indexing mixed int32 and int64 and raised."""
+    idx = jnp.asarray(np.asarray(robot._pair_gather, np.int32))
+    return jnp.take(d, idx, axis=-1)
+
+
 def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     """``(..., P)`` exact signed distance of every checked body pair (no validation; traceable).
 
@@ -279,7 +287,7 @@ def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
         parts.append(signed_distance(a, b))  # (..., G): one vmapped kernel per kind pair
     parts.append(jnp.full((*w.batch, 1), jnp.inf, w.dtype))  # the padding slot of the gather
     d = jnp.concatenate(parts, axis=-1)
-    return jnp.min(d[..., robot._pair_gather], axis=-1)
+    return jnp.min(_gather_pairs(d, robot), axis=-1)
 
 
 def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
@@ -304,7 +312,7 @@ def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
             parts.append(_group_lower_bound(w, grp, flat))
     parts.append(jnp.full((B, 1), jnp.inf, w.dtype))  # the padding slot of the gather
     d = jnp.concatenate(parts, axis=-1)
-    return jnp.min(d[:, robot._pair_gather], axis=-1).reshape((*w.batch, -1))
+    return jnp.min(_gather_pairs(d, robot), axis=-1).reshape((*w.batch, -1))
 
 
 def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:

@@ -265,7 +265,7 @@ def _rim_newton(q, a, ra, b, rb, n0):
         a1, a2 = v3.dot(a, t1), v3.dot(a, t2)
         b1, b2 = v3.dot(b, t1), v3.dot(b, t2)
         # Continuation: a soft pole model first (to leave a pole seed), the exact one after.
-        clamp = jnp.maximum(_POLE_CLAMP * 0.1 ** it.astype(dtype), tiny_clamp)
+        clamp = jnp.maximum(_POLE_CLAMP * 0.1 ** jnp.asarray(it, dtype), tiny_clamp)
         sa2 = jnp.maximum(1.0 - an * an, clamp)
         sb2 = jnp.maximum(1.0 - bn * bn, clamp)
         ka, kb = ra * lax.rsqrt(sa2), rb * lax.rsqrt(sb2)
