@@ -49,7 +49,7 @@ VARIANTS = {
     "on": "emitters on (XLA's default; `JAXCOLLIDE_KEEP_XLA_FLAGS=1`)",
 }
 FLAG = "--xla_cpu_use_fusion_emitters"
-DEFAULT_BUDGET = 105.0  # seconds for all cells: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 93.0  # seconds for all cells: ~70 % of run_all.LIMITS[this script]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -874,7 +874,7 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_BUDGET = 118.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 112.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 
 
 def main(argv=None) -> dict:
