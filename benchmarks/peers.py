@@ -3,10 +3,11 @@
 The paper's arm (``load_robot("paper")``: 25 checked body pairs, 37 cylinder pairs), float32, the
 same random configurations (uniform within the joint limits, fixed seed) for every implementation:
 
-* **jaxcollide**, batched (``--sizes``, default 1 and 1e2 configurations; 1e4 and 1e6 on request):
+* **jaxcollide**, batched (``--sizes``, default 1, 1e2 and 1e4 configurations; 1e6 on request):
   per-pair distances (``check.pair_distances``), the boolean abort (any pair below its eq. 3
-  threshold, the Monitor's rule), the minimum distance (``check.min_distance``) and, on request
-  (``--ops``), the value and gradient of the minimum distance (``vmap(value_and_grad(min_distance))``).
+  threshold, the Monitor's rule: ``jaxcollide.below_threshold``), the minimum distance
+  (``check.min_distance``) and the value and gradient of the minimum distance
+  (``vmap(value_and_grad(min_distance))``).
   Compile time is separate (``lower().compile()``); run time is the median of warm runs; memory is
   XLA's buffer estimate of the executable (arguments + outputs + temporaries) and this process's
   peak RSS. A batch above 1e4 runs as calls of the 1e4 executable on device-resident slices
@@ -431,15 +432,15 @@ OPS = {  # --ops key -> row name
 
 
 def _our_fns(robot, thr: np.ndarray) -> dict:
-    from jaxcollide.check import min_distance, pair_distances
+    from jaxcollide.check import _below_threshold, min_distance, pair_distances
 
     thr_d = jnp.asarray(thr, jnp.float32)
     return {
         "pair distances": lambda q: pair_distances(robot, q),
         "min distance": lambda q: min_distance(robot, q),
-        "abort (any pair < its threshold)": lambda q: jnp.any(
-            pair_distances(robot, q) < thr_d, axis=-1
-        ),
+        # jaxcollide.below_threshold's traceable core: exact kernels only where a bound is below
+        # its threshold, a configuration done at its first pair below.
+        "abort (any pair < its threshold)": lambda q: _below_threshold(robot, q, None, thr_d),
         "min distance: value and gradient": jax.vmap(
             jax.value_and_grad(lambda q: min_distance(robot, q))
         ),

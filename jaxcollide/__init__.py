@@ -10,6 +10,7 @@ configure_xla_flags()
 
 from jaxcollide.check import (  # noqa: E402
     CollisionReport,
+    below_threshold,
     min_distance,
     min_distance_chunked,
     self_collision,
@@ -56,6 +57,7 @@ __all__ = [
     "Shape",
     "Sphere",
     "__version__",
+    "below_threshold",
     "closest_points",
     "collision_matrix",
     "fk",

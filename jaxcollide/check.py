@@ -348,9 +348,14 @@ def _capacity(batch_size: int) -> int:
     return max(min(batch_size, 64), math.ceil(CAPACITY_FRACTION * batch_size))
 
 
-def _select(robot: Robot, q, base_pose):
+def _select(robot: Robot, q, base_pose, offset=None, stop=None):
     """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
+
+    With ``offset`` ``(P,)`` (one value per checked body pair, e.g. its abort threshold) the
+    minimum is that of ``distance - offset``; with ``stop`` a configuration gets no more exact
+    evaluations once its minimum is below ``stop`` (the value returned is then only known to be
+    below it: enough for a yes/no decision).
 
     Per kind group: the enclosing-capsule lower bound of every shape pair (and, for two cylinders,
     the separating-axis bound); then :func:`_bound_first` evaluates exact distances only where a
@@ -367,6 +372,9 @@ def _select(robot: Robot, q, base_pose):
     nan = jnp.zeros((B,), bool)
     flat = lambda x: x.reshape((B, *x.shape[len(w.batch) :]))  # noqa: E731
     for gi, grp in enumerate(robot._groups):
+        off = 0.0
+        if offset is not None:
+            off = jnp.take(offset, jnp.asarray(np.asarray(grp.pair, np.int32)))[None, :]
         if grp.kind_a in _CLOSED_FORM and grp.kind_b in _CLOSED_FORM:
             d = flat(
                 signed_distance(
@@ -374,6 +382,7 @@ def _select(robot: Robot, q, base_pose):
                     w.shapes(grp.kind_b, grp.ib, dynamic=False),
                 )
             )
+            d = d - off
             nan = nan | jnp.any(jnp.isnan(d), axis=-1)
             dj = jnp.min(d, axis=-1)
             better = dj < best
@@ -381,9 +390,11 @@ def _select(robot: Robot, q, base_pose):
             best_idx = jnp.where(better, jnp.argmin(d, axis=-1).astype(jnp.int32), best_idx)
             best_grp = jnp.where(better, gi, best_grp)
             continue
-        lb = _group_lower_bound(w, grp, flat)
+        lb = _group_lower_bound(w, grp, flat) - off
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
-        best, best_idx, best_grp = _bound_first(w, grp, gi, flat, lb, (best, best_idx, best_grp))
+        best, best_idx, best_grp = _bound_first(
+            w, grp, gi, flat, lb, (best, best_idx, best_grp), off, stop
+        )
     best = jnp.where(nan, jnp.nan, best)
     return (
         best.reshape(w.batch),
@@ -402,7 +413,7 @@ def _group_lower_bound(w, grp, flat) -> Array:
     return flat(lb)
 
 
-def _bound_first(w, grp, gi: int, flat, lb: Array, state):
+def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None):
     """Lower ``(best, best_idx, best_grp)`` (each ``(B,)``) to the exact minimum over the group's
     pairs, given their lower bounds ``lb (B, G)``.
 
@@ -414,7 +425,9 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state):
     them (compacting the whole ``(B, G)`` mask at once cost 15 ns per item on this CPU). No sort is
     needed, a configuration done early costs nothing more, and a configuration's remaining
     candidates share a pass instead of taking one pass each. The result is exact: the loop stops
-    when every unevaluated pair's bound is >= the best."""
+    when every unevaluated pair's bound is >= the best. ``off`` ``(1, G)`` is subtracted from the
+    exact values (``lb`` is already offset) and ``stop`` ends a configuration's evaluations once
+    its best is below it (see :func:`_select`)."""
     B, G = lb.shape
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cap = _capacity(B)
@@ -425,7 +438,8 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state):
     first = jnp.arange(G, dtype=jnp.int32)[None, :] == jnp.argmin(lb, axis=-1)[:, None]
 
     def wanted(pending, started, best):
-        return pending & (lb < best[:, None]) & (started[:, None] | first)
+        want = pending & (lb < best[:, None]) & (started[:, None] | first)
+        return want if stop is None else want & (best >= stop)[:, None]
 
     def body(carry):
         pending, started, best, bidx, bgrp = carry
@@ -443,6 +457,8 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state):
             _gather_shapes(grp.kind_a, fa, w, c, ia[pair]),
             _gather_shapes(grp.kind_b, fb, w, c, ib[pair]),
         )
+        if jnp.ndim(off):
+            d = d - off[0, pair]
         # Several items of one configuration may share a pass: scatter-min the values, then record
         # the pair of an item that attains the new minimum (ties: equal distances, either will do).
         new = best.at[cfg].min(jnp.where(valid, d, jnp.inf), mode="drop")
@@ -575,6 +591,44 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     """
     q, base_pose = _validate(robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
+
+
+def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:
+    if not robot._groups:
+        q = jnp.asarray(q)
+        return jnp.zeros(q.shape[:-1], bool) | ~jnp.all(jnp.isfinite(q), axis=-1)
+    q, T_base, _ = prepare(robot.kinematics, q, base_pose)
+    if T_base is None:
+        T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*q.shape[:-1], 4, 4))
+    thr = jnp.asarray(thresholds, q.dtype)
+    margin = _select(robot, q, T_base, offset=thr, stop=0.0)[0]
+    return ~(margin >= 0)  # NaN anywhere: True (fail-safe)
+
+
+_below_threshold_jit = jax.jit(_below_threshold)
+
+
+def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None) -> Array:
+    """``(...,)`` bool: does some checked pair's exact distance fall below its threshold? The
+    monitor's abort test (eq. 3) for many configurations at once.
+
+    ``thresholds`` ``(P,)``: metres, one per checked body pair in ``robot.pair_names`` order (a
+    scalar applies to every pair), e.g. :func:`jaxcollide.monitor.pair_thresholds`. Same
+    ``q``/``base_pose`` batching as :func:`self_collision`. Exact, but cheaper than comparing
+    :func:`pair_distances`: a pair is evaluated exactly only where its lower bound is below its
+    threshold, and a configuration is done as soon as one pair is. NaN in ``q`` or the base pose
+    gives True (fail-safe). Not differentiable (a decision).
+    """
+    q, base_pose = _validate(robot, q, base_pose)
+    P = len(robot.pairs)
+    thr = np.asarray(thresholds) if not isinstance(thresholds, jax.Array) else thresholds
+    if np.ndim(thr) == 0:
+        thr = jnp.full((P,), thr)
+    if np.shape(thr) != (P,):
+        raise ValueError(f"thresholds: expected a scalar or shape ({P},), got {np.shape(thr)}")
+    if not isinstance(thr, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(thr))):
+        raise ValueError("thresholds: expected finite numbers")
+    return _below_threshold_jit(robot, q, base_pose, thr)
 
 
 def min_distance_chunked(robot: Robot, qs: Any, base_pose: Any = None, chunk: int = 65536) -> Array:

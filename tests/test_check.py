@@ -144,6 +144,41 @@ def test_fast_min_compaction_many_passes(paper, monkeypatch):
     np.testing.assert_allclose(at, best, atol=2e-6)
 
 
+@pytest.mark.parametrize("scale", [1.0, 2.5])
+def test_below_threshold_matches_dense_distances(paper, monkeypatch, scale):
+    """The bound-first abort test against comparing every exact pair distance with its threshold:
+    the monitor's eq. 3 thresholds (scale 1: a third of the configurations abort) and 2.5 times
+    them (half do), with a block far smaller than the work. Configurations within 1e-5 m of a
+    threshold are left out of the comparison (float32 round-off of two differently batched kernel
+    calls)."""
+    from jaxcollide import check
+    from jaxcollide.monitor import pair_thresholds
+
+    monkeypatch.setattr(check, "CAPACITY_FRACTION", 0.01)
+    qr = np.random.default_rng(11).uniform(-math.pi, math.pi, size=(300, 7)).astype(np.float32)
+    thr = np.asarray(pair_thresholds(paper, 0.1), np.float32) * scale
+    got = np.asarray(jax.jit(lambda q: check._below_threshold(paper, q, None, thr))(qr))
+    margin = np.asarray(jc.self_collision(paper, qr).distances) - thr[None, :]
+    want = margin.min(axis=-1) < 0
+    clear = np.abs(margin).min(axis=-1) > 1e-5
+    assert clear.mean() > 0.9 and want.any() and not want.all()
+    np.testing.assert_array_equal(got[clear], want[clear])
+
+
+def test_below_threshold_public_api(paper):
+    q = np.radians([[89.0, -74, 180, 180, 34, -73, 153], [-97, -11, -137, 91, 9, 6, 20]])
+    q = np.concatenate([q, np.full((1, 7), np.nan)]).astype(np.float32)
+    # Fig 10's closest pair is 0.159 m apart, Fig 13's 0.042 m: a 0.1 m threshold splits them.
+    np.testing.assert_array_equal(jc.below_threshold(paper, q, 0.1), [False, True, True])
+    assert not bool(jc.below_threshold(paper, q[0], 0.0))
+    with pytest.raises(ValueError, match="thresholds"):
+        jc.below_threshold(paper, q, np.zeros(3))
+    with pytest.raises(ValueError, match="thresholds"):
+        jc.below_threshold(paper, q, np.nan)
+    with pytest.raises(ValueError, match="q"):
+        jc.below_threshold(paper, q[:, :5], 0.1)
+
+
 # --- a cheap synthetic robot (capsules and spheres: closed-form kernels, fast compiles) ---------
 
 
