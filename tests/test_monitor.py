@@ -413,7 +413,9 @@ def test_step_agrees_with_batched_evaluate(monitor, batch_configs, batch_trace):
     assert 0 < n_fast < len(batch_configs)  # both paths were exercised
 
 
-def test_scalar_threshold_mode(paper, fig_q):
+def test_scalar_threshold_mode(paper, monitor, fig_q):
+    # ``monitor`` first, in this process: under pytest-xdist this test may run in a worker where no
+    # other test has built (and compiled) a Monitor of the same robot yet.
     with count_compilations() as c:
         mon = Monitor(paper, control_period=0.1, threshold="scalar", margin=0.01)
         d = mon.step(fig_q[0])
