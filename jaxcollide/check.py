@@ -28,7 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxcollide.geometry import _vec3 as v3
 from jaxcollide.geometry.distance import signed_distance
+from jaxcollide.geometry.primitives import _segment_params_v3
 from jaxcollide.kinematics import (
     _compose,
     _const_T,
@@ -155,10 +157,7 @@ class _World:
                 extra = (None,) * (x.ndim - len(self.batch) - 1)
                 x = jnp.take_along_axis(x, idx[(..., *extra)], axis=len(self.batch))
             else:
-                # jnp.take with an int32 index, not x[..., np_idx]: under a jax_enable_x64 toggled
-                # mid-process, that indexing raised an int32/int64 TypeError inside custom_jvp.
-                sel = jnp.asarray(np.asarray(idx, np.int32))
-                x = jnp.take(self.aos(kind, f), sel, axis=len(self.batch))
+                x = jnp.take(self.aos(kind, f), _i32(idx), axis=len(self.batch))
             out.append(x)
         return _CLASSES[kind].tree_unflatten(None, tuple(out))
 
@@ -182,34 +181,27 @@ class _World:
         return p0, p1, jnp.broadcast_to(jnp.asarray(r, self.dtype), (*self.batch, len(idx)))
 
 
+def _i32(idx) -> Array:
+    """A static index as an int32 device array, for ``jnp.take``: indexing with a NumPy array
+    (``x[..., np_idx]``) mixed int32 and int64 and raised after ``jax_enable_x64`` was switched on
+    mid-process (seen inside custom_jvp and in eager calls)."""
+    return jnp.asarray(np.asarray(idx, np.int32))
+
+
 def _segment_lower_bound(A, B) -> Array:
     """Distance between the enclosing capsules (SoA, ``(*batch, G)``): a lower bound of the shapes'
-    signed distance, since each shape lies inside its capsule. Same clamped closed form as
-    ``primitives.segment_segment_params`` (Ericson 5.1.9 plus two re-projections), written on
-    coordinate arrays so it runs as fused elementwise loops. Never differentiated."""
+    signed distance, since each shape lies inside its capsule. The clamped closed form of
+    ``primitives.segment_segment_params`` on coordinate arrays, so it runs as fused elementwise
+    loops. Never differentiated."""
     (p0, p1, ra), (q0, q1, rb) = A, B
-
-    def dot(u, v):
-        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-    d1 = [p1[c] - p0[c] for c in range(3)]
-    d2 = [q1[c] - q0[c] for c in range(3)]
-    r = [p0[c] - q0[c] for c in range(3)]
-    a, e, b, cc, f = dot(d1, d1), dot(d2, d2), dot(d1, d2), dot(d1, r), dot(d2, r)
-    tiny = jnp.finfo(a.dtype).tiny
-    a_, e_ = jnp.maximum(a, tiny), jnp.maximum(e, tiny)
-    denom = a * e - b * b
-    nonpar = denom > 1e-12 * a * e
-    s = jnp.where(nonpar, jnp.clip((b * f - cc * e) / jnp.where(nonpar, denom, 1.0), 0.0, 1.0), 0.0)
-    t = jnp.clip((b * s + f) / e_, 0.0, 1.0)
-    s = jnp.clip((b * t - cc) / a_, 0.0, 1.0)
-    t = jnp.clip((b * s + f) / e_, 0.0, 1.0)
-    gap = [r[c] + s * d1[c] - t * d2[c] for c in range(3)]
-    dist = jnp.sqrt(dot(gap, gap)) - ra - rb
+    s, t, d1, d2 = _segment_params_v3(p0, p1, q0, q1)
+    r = v3.sub(p0, q0)
+    gap = v3.sub(v3.axpy(r, s, d1), v3.scale(t, d2))
+    dist = jnp.sqrt(v3.dot(gap, gap)) - ra - rb
     # Float round-off could put the closed form a hair above the true capsule distance; subtract a
     # slack of a few ulps of the coordinates' scale so the bound stays a bound.
-    scale = jnp.sqrt(a) + jnp.sqrt(e) + jnp.sqrt(dot(r, r)) + ra + rb
-    return dist - 64 * jnp.finfo(a.dtype).eps * scale
+    scale = jnp.sqrt(v3.dot(d1, d1)) + jnp.sqrt(v3.dot(d2, d2)) + jnp.sqrt(v3.dot(r, r)) + ra + rb
+    return dist - 64 * jnp.finfo(dist.dtype).eps * scale
 
 
 def _cylinder_sat_lower_bound(A, B) -> Array:
@@ -267,10 +259,15 @@ def _cylinder_sat_lower_bound(A, B) -> Array:
 
 def _gather_pairs(d: Array, robot: Robot) -> Array:
     """``(..., P, k)``: the shape-pair values ``d (..., S + 1)`` of each body pair (slot S: +inf
-    padding). ``jnp.take`` with an int32 index rather than ``d[..., np_index]``: with
-    ``jax_enable_x64`` switched on mid-process, that indexing mixed int32 and int64 and raised."""
-    idx = jnp.asarray(np.asarray(robot._pair_gather, np.int32))
-    return jnp.take(d, idx, axis=-1)
+    padding)."""
+    return jnp.take(d, _i32(robot._pair_gather), axis=-1)
+
+
+def _group_distances(w: _World, grp) -> Array:
+    """``(*batch, G)`` exact distances of every shape pair of a kind group: one vmapped kernel."""
+    a = w.shapes(grp.kind_a, grp.ia, dynamic=False)
+    b = w.shapes(grp.kind_b, grp.ib, dynamic=False)
+    return signed_distance(a, b)
 
 
 def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
@@ -282,9 +279,7 @@ def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     w = _World(robot, q, base_pose)
     parts = []
     for grp in robot._groups:
-        a = w.shapes(grp.kind_a, grp.ia, dynamic=False)
-        b = w.shapes(grp.kind_b, grp.ib, dynamic=False)
-        parts.append(signed_distance(a, b))  # (..., G): one vmapped kernel per kind pair
+        parts.append(_group_distances(w, grp))
     parts.append(jnp.full((*w.batch, 1), jnp.inf, w.dtype))  # the padding slot of the gather
     d = jnp.concatenate(parts, axis=-1)
     return jnp.min(_gather_pairs(d, robot), axis=-1)
@@ -305,9 +300,7 @@ def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     parts = []
     for grp in robot._groups:
         if grp.kind_a in _CLOSED_FORM and grp.kind_b in _CLOSED_FORM:
-            a = w.shapes(grp.kind_a, grp.ia, dynamic=False)
-            b = w.shapes(grp.kind_b, grp.ib, dynamic=False)
-            parts.append(flat(signed_distance(a, b)))
+            parts.append(flat(_group_distances(w, grp)))
         else:
             parts.append(_group_lower_bound(w, grp, flat))
     parts.append(jnp.full((B, 1), jnp.inf, w.dtype))  # the padding slot of the gather
@@ -374,15 +367,9 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None):
     for gi, grp in enumerate(robot._groups):
         off = 0.0
         if offset is not None:
-            off = jnp.take(offset, jnp.asarray(np.asarray(grp.pair, np.int32)))[None, :]
+            off = jnp.take(offset, _i32(grp.pair))[None, :]
         if grp.kind_a in _CLOSED_FORM and grp.kind_b in _CLOSED_FORM:
-            d = flat(
-                signed_distance(
-                    w.shapes(grp.kind_a, grp.ia, dynamic=False),
-                    w.shapes(grp.kind_b, grp.ib, dynamic=False),
-                )
-            )
-            d = d - off
+            d = flat(_group_distances(w, grp)) - off
             nan = nan | jnp.any(jnp.isnan(d), axis=-1)
             dj = jnp.min(d, axis=-1)
             better = dj < best
@@ -522,14 +509,19 @@ def _min_fast_jvp(robot, primals, tangents):
     return val, dval
 
 
+def _prepare_select(robot: Robot, q, base_pose):
+    """``(q, T_base)`` for :func:`_select`: the base pose as ``(..., 4, 4)``, identity if None."""
+    q, T_base, _ = prepare(robot.kinematics, q, base_pose)
+    if T_base is None:
+        T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*q.shape[:-1], 4, 4))
+    return q, T_base
+
+
 def _min_distance(robot: Robot, q, base_pose) -> Array:
     if not robot._groups:
         q = jnp.asarray(q)
         return jnp.full(q.shape[:-1], jnp.inf, _float_dtype(q))
-    q, T_base, _ = prepare(robot.kinematics, q, base_pose)
-    if T_base is None:
-        T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*q.shape[:-1], 4, 4))
-    return _min_fast(robot, q, T_base)
+    return _min_fast(robot, *_prepare_select(robot, q, base_pose))
 
 
 _min_distance_jit = jax.jit(_min_distance)
@@ -597,9 +589,7 @@ def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:
     if not robot._groups:
         q = jnp.asarray(q)
         return jnp.zeros(q.shape[:-1], bool) | ~jnp.all(jnp.isfinite(q), axis=-1)
-    q, T_base, _ = prepare(robot.kinematics, q, base_pose)
-    if T_base is None:
-        T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*q.shape[:-1], 4, 4))
+    q, T_base = _prepare_select(robot, q, base_pose)
     thr = jnp.asarray(thresholds, q.dtype)
     margin = _select(robot, q, T_base, offset=thr, stop=0.0)[0]
     return ~(margin >= 0)  # NaN anywhere: True (fail-safe)

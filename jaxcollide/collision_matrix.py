@@ -162,13 +162,13 @@ def inner_bound_robot(robot: Robot) -> Robot:
     return twin
 
 
+def _has_kind(robot: Robot, kind: str) -> bool:
+    return any(s.kind == kind for b in robot.bodies for s in b.shapes)
+
+
 def has_cylinders(robot: Robot) -> bool:
     """True if any body has a flat-capped Cylinder (whose exact kernel is the expensive one)."""
-    return any(s.kind == "cylinder" for b in robot.bodies for s in b.shapes)
-
-
-def _has_boxes(robot: Robot) -> bool:
-    return any(s.kind == "box" for b in robot.bodies for s in b.shapes)
+    return _has_kind(robot, "cylinder")
 
 
 def bound_robots(robot: Robot, method: str) -> tuple[Robot, Robot]:
@@ -410,7 +410,7 @@ def _stats_chunk(idx, valid, lower, upper, tight, key, lo, span, clearance):
         from jaxcollide.check import pair_lower_bounds
 
         d = pair_lower_bounds(tight, q)
-        if _has_boxes(tight):
+        if _has_kind(tight, "box"):
             # Its box bounds are bounding spheres: the lower robot's exact box kernels are tighter.
             # Without boxes they already hold the outer capsules' distances (less a few ulps).
             d = jnp.maximum(d, _distances(lower, q))
@@ -646,7 +646,7 @@ def collision_matrix(
             names_c = {names[k] for k in cand}
             others = [pn for pn in full.pair_names if tuple(pn) not in names_c]
             sub = Robot(full.kinematics, full.bodies, exclude=others, name=full.name)
-            sub_idx = [list(map(tuple, sub.pair_names)).index(names[k]) for k in cand]
+            sub_idx = [sub.pair_index(*names[k]) for k in cand]
             dmin, qmin = adversarial_search(
                 sub, sub_idx, min_q[cand], n_seeds=n_seeds, steps=steps, seed=seed
             )

@@ -469,6 +469,11 @@ def _pack_decision(q, base, d, thr):
     return abort, crit, d[crit], closest, d[closest]
 
 
+def _packed(q, base, d, thr, flag):
+    """The decision of :func:`_pack_decision` and ``flag`` as one array (one device → host copy)."""
+    return jnp.stack([x.astype(q.dtype) for x in (*_pack_decision(q, base, d, thr), flag)])
+
+
 def _bound_step_fn(twin, q, base, thr):
     """One configuration on the capsule twin → ``[abort, pair, distance, closest, min_distance,
     need_exact]``: ``need_exact`` where some pair's lower bound is within its threshold (or NaN);
@@ -476,19 +481,14 @@ def _bound_step_fn(twin, q, base, thr):
     from jaxcollide.check import pair_distances
 
     bound = pair_distances(twin, q, base)
-    need = jnp.any(jnp.logical_not(bound >= thr))
-    out = (*_pack_decision(q, base, bound, thr), need)
-    return jnp.stack([x.astype(q.dtype) for x in out])
+    return _packed(q, base, bound, thr, jnp.any(jnp.logical_not(bound >= thr)))
 
 
 def _exact_step_fn(robot, q, base, thr):
-    """One configuration, exact distances → ``[abort, pair, distance, closest, min_distance, 1]``
-    (one array, so one device → host copy)."""
+    """One configuration, exact distances → ``[abort, pair, distance, closest, min_distance, 1]``."""
     from jaxcollide.check import pair_distances
 
-    d = pair_distances(robot, q, base)
-    out = (*_pack_decision(q, base, d, thr), jnp.bool_(True))
-    return jnp.stack([x.astype(q.dtype) for x in out])
+    return _packed(q, base, pair_distances(robot, q, base), thr, jnp.bool_(True))
 
 
 # Two executables rather than one with a lax.cond: on XLA's CPU runtime an untaken branch holding
@@ -611,7 +611,6 @@ class Monitor:
         self._thr_device = jnp.asarray(self.thresholds, self.dtype)
         self._twin = capsule_bound_robot(robot) if prefilter else None
         self._exe: dict[str, Any] = {}
-        self._exe_pose7 = None
         # No base pose = the identity pose: one compiled form serves both (the quaternion to
         # matrix conversion costs far less than a second executable would).
         self._identity = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], self._np_dtype)
@@ -632,8 +631,6 @@ class Monitor:
                 bound = _bound_step_jit.lower(self._twin, q, base, thr).compile()
             exact = _exact_step_jit.lower(self.robot, q, base, thr).compile()
             exe = self._exe[form] = (bound, exact)
-            if form == "pose7":
-                self._exe_pose7 = exe
         return exe
 
     def _call(self, exe, q, base):
@@ -658,7 +655,7 @@ class Monitor:
         if q.shape != self._qshape:
             raise ValueError(f"q: expected shape ({self.dof},), got {q.shape}")
         if base_pose is None:
-            out = self._call(self._exe_pose7 or self._compiled("pose7"), q, self._identity)
+            out = self._call(self._compiled("pose7"), q, self._identity)
         else:
             b = np.asarray(base_pose, self._np_dtype)
             form = _validate_base_np(b, "base_pose")

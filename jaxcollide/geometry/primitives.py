@@ -49,8 +49,13 @@ def any_perpendicular(u: Array) -> Array:
 
 def closest_on_segment(p: Array, p0: Array, p1: Array) -> Array:
     """Parameter ``t`` in [0, 1] of the point of segment ``p0``–``p1`` closest to ``p``."""
-    d = p1 - p0
-    return jnp.clip(safe_div(jnp.dot(p - p0, d), jnp.dot(d, d)), 0.0, 1.0)
+    p, p0, p1 = (v3.unpack(x) for x in (p, p0, p1))
+    return _closest_on_segment_v3(p, p0, v3.sub(p1, p0))
+
+
+def _closest_on_segment_v3(p, p0, u):
+    """:func:`closest_on_segment` on tuple 3-vectors, for the segment ``p0 + t u``."""
+    return jnp.clip(safe_div(v3.dot(v3.sub(p, p0), u), v3.dot(u, u)), 0.0, 1.0)
 
 
 def segment_segment_params(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[Array, Array]:
@@ -99,8 +104,7 @@ def sphere_capsule(
     """Sphere (A) against capsule (B): point–segment distance minus both radii."""
     c, p0, p1 = v3.unpack(c), v3.unpack(p0), v3.unpack(p1)
     u = v3.sub(p1, p0)
-    t = jnp.clip(safe_div(v3.dot(v3.sub(c, p0), u), v3.dot(u, u)), 0.0, 1.0)
-    d = v3.sub(v3.axpy(p0, t, u), c)
+    d = v3.sub(v3.axpy(p0, _closest_on_segment_v3(c, p0, u), u), c)
     # Centre on the axis: the depth is the same in every direction perpendicular to it.
     n = v3.safe_normalize(d, _any_perpendicular_v3(u))
     return v3.safe_norm(d) - rs - rc, v3.pack(n), v3.pack(v3.axpy(c, rs, n))
