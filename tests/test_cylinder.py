@@ -343,3 +343,44 @@ def test_float32_large_batch_leaves_pole_seeds():
         A = RefShape("cylinder", p0=p0a[i], p1=p1a[i], radius=ra[i])
         B = RefShape("cylinder", p0=p0b[i], p1=p1b[i], radius=rb[i])
         assert abs(sd[i] - reference_signed_distance(A, B)) <= 1e-4, i
+
+
+# Deep penetrations the kernel once got wrong by 0.8-4.8 mm (always on the safe side: too deep):
+# two of 15,000 random arm-scale pairs (benchmarks/_common.random_cylinder_pairs, seed 5) and three
+# thin discs. Each rim-rim Newton was seeded from its sign pattern's best sample over the whole
+# sphere, which could lie outside the pattern's region, in another basin; seeds now come from
+# inside the region (and float64 takes 16 Newton steps, not 12). Rows: p0a, p1a, ra, p0b, p1b, rb.
+_PENETRATION_REGRESSIONS = [
+    [[-0.7655369117479669, 0.36508152756636425, -0.32623945025278406],
+     [-0.9890091544788042, 0.38283400573650417, -0.4763811482635881], 0.4206321363078293,
+     [-0.5153051758423355, -0.7852723854532144, 0.753317436706589],
+     [-0.6401756974659474, -0.04166190355695215, -0.5732074022429189], 0.2947714176546497],
+    [[0.3509661566944343, -0.5571897840551088, -0.4464249062318952],
+     [0.07367772839677986, -0.9030600140246188, -0.22745921957976872], 0.414529513783652,
+     [0.09620266011346852, -0.6084182366116268, -0.90869527751821],
+     [0.300032842597272, -0.5316226809667458, -1.0206891985567799], 0.42034724591044753],
+    [[-0.59520374628, 0.926182229986, 1.448912672207],
+     [-0.553615085772, 0.939773794791, 1.438550868923], 0.398788002753,
+     [-0.465787908154, 0.710900657544, 1.744735340092],
+     [-0.457387289782, 0.689600336816, 1.73167660612], 0.355542750198],
+    [[0.056880280997, -0.203177046614, -0.934587058598],
+     [0.080614113147, -0.174790839272, -0.96110509086], 0.473491120141,
+     [0.460469573958, -0.464295056307, -0.895610313226],
+     [0.467308518253, -0.453541313361, -0.869305324977], 0.406681608616],
+    [[-0.545925455509, 0.476464652907, 1.438722646176],
+     [-0.5292207705, 0.445299179495, 1.445845263817], 0.325474027349,
+     [-0.441961091077, 0.256513173382, 0.882152943295],
+     [-0.44173503286, 0.268529940576, 0.876735808374], 0.411855743812],
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_penetration_regressions(dtype, x64):
+    pairs = [((np.array(r[0]), np.array(r[1]), r[2]), (np.array(r[3]), np.array(r[4]), r[5]))
+             for r in _PENETRATION_REGRESSIONS]  # fmt: skip
+    want = np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
+                     for A, B in pairs])  # fmt: skip
+    assert np.all(want < -0.05)  # deep penetrations, as recorded
+    sd, _ = _batched(cylinder_cylinder, pairs, dtype)
+    tol = 1e-6 if dtype == np.float64 else 1e-4
+    assert np.all(np.abs(sd - want) <= tol), sd - want

@@ -63,7 +63,7 @@ __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
 
 # Sampled sphere directions and Riemannian Newton iterations for the rim-rim case.
 _SPHERE_SAMPLES = 32
-_NEWTON_2D = 12  # float64
+_NEWTON_2D = 16  # float64 (12 left deep disc-disc penetrations short of the minimum)
 _NEWTON_2D_F32 = 8  # float32: within its tolerance (benchmarks/accuracy_cylinder.py)
 _ELLIPSE_ITERS_F32 = 14
 # The quadratic model of the rim term |a x n| is clamped at |a x n|^2 >= _POLE_CLAMP * 10^-k in Newton
@@ -374,9 +374,18 @@ def _search(d, a, al, ra, b, be, rb):
     sb = jnp.asarray([p[1] for p in signs], dtype).reshape(shape)
     q = v3.add(d, v3.add(v3.scale(sa * al, a), v3.scale(sb * be, b)))
     q = tuple(jnp.broadcast_to(x, (4, *batch)) for x in q)
+    # Each pattern's seed is its best direction INSIDE its region (sign(a.n), sign(b.n)) = (sa, sb),
+    # where h equals the smooth F of the pattern; a direction outside it is taken only when no
+    # direction falls inside. Seeding from the best F over the whole sphere instead started
+    # Newton outside the region, in another basin, and missed the minimum of deep penetrations by
+    # up to 13 mm (2 in 15,000 random arm-scale pairs, 19 in 5,000 disc pairs; see
+    # tests/test_cylinder.py::test_penetration_regressions).
+    outside = 4.0 * (v3.safe_norm(d) + al + be + ra + rb) + 1.0
     seeds = []
     for ska, skb in signs:
-        jk = jnp.argmin(dn + ska * alk * an + skb * bek * bn + lat, axis=-1)
+        f_sigma = dn + ska * alk * an + skb * bek * bn + lat
+        inside = (ska * an >= 0) & (skb * bn >= 0)
+        jk = jnp.argmin(jnp.where(inside, f_sigma, f_sigma + _last(outside)), axis=-1)
         seeds.append(tuple(_pick(x, jk) for x in dirs))
     n0 = tuple(jnp.stack([sd[c] for sd in seeds], 0) for c in range(3))
     nr = _rim_newton(q, a, ra, b, rb, n0)
