@@ -7,8 +7,17 @@ are evaluated in the same float64 call as the 8192 pairs (one compile fewer; the
 does not depend on its batch). Writes the section ``## Geometry: cylinder accuracy`` of
 benchmarks/RESULTS.md.
 
+Second table, the screen: the oracle is too slow for large samples, so ``--screen`` pairs per named
+case of tests/test_cylinder.py (and of the benchmarks' random arm-scale distribution) go through the
+float64 kernel and through :func:`_support_screen`, an independent search for a direction whose
+support value beats the kernel's: any unit n gives a lower bound -h(n) of the signed distance, so a
+screen value above the kernel's proves a miss (the kernel's figure is then too low: the safe side,
+but outside the accuracy floor). A screen, not a proof of correctness: a miss it does not find is
+not ruled out.
+
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the oracle costs about 0.25 s
 per pair on this machine, so the default is N = 60; the README's figures came from ``--n 300``.
+The screen's default of 1,200 pairs per case takes about 25 s.
 """
 
 from __future__ import annotations
@@ -45,10 +54,96 @@ def _random_pairs(rng, n):
     return [one() + one() for _ in range(n)]
 
 
+def _support_screen(cols, samples: int = 2048, starts: int = 6, iters: int = 50):
+    """A lower bound of sd per pair, found independently of the kernel: -h(n) at the best of
+    ``samples`` Fibonacci directions, each of the ``starts`` best refined by a pattern search on the
+    sphere (four tangent moves per step, the step shrinking 0.7x per iteration, the tangent frame
+    turned by a golden angle each time so that a ridge cannot trap it). ``-h(n) <= sd`` holds for
+    every unit ``n``, so a value above the kernel's proves that the kernel missed the minimum."""
+    p0a, p1a, ra, p0b, p1b, rb = (jnp.asarray(c, jnp.float64) for c in cols)
+
+    def axis(p0, p1):
+        u = p1 - p0
+        length = jnp.linalg.norm(u, axis=-1, keepdims=True)
+        return 0.5 * (p0 + p1), u / length, 0.5 * length
+
+    ca, a, al = axis(p0a, p1a)
+    cb, b, be = axis(p0b, p1b)
+    d = ca - cb
+
+    def h(n):  # n (P, K, 3) unit
+        an = jnp.einsum("pkc,pc->pk", n, a)
+        bn = jnp.einsum("pkc,pc->pk", n, b)
+        return (
+            jnp.einsum("pkc,pc->pk", n, d)
+            + al * jnp.abs(an)
+            + be * jnp.abs(bn)
+            + ra[:, None] * jnp.linalg.norm(jnp.cross(a[:, None], n), axis=-1)
+            + rb[:, None] * jnp.linalg.norm(jnp.cross(b[:, None], n), axis=-1)
+        )  # |a x n|, not sqrt(1 - (a.n)^2): no cancellation next to a pole
+
+    i = np.arange(samples) + 0.5
+    z = 1 - 2 * i / samples
+    phi = np.pi * (1 + np.sqrt(5)) * i
+    dirs = np.stack([np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z], -1)
+    hs = h(jnp.broadcast_to(jnp.asarray(dirs), (len(d), samples, 3)))
+    n = jnp.asarray(dirs)[jnp.argsort(hs, axis=-1)[:, :starts]]  # (P, K, 3)
+    best = h(n)
+    step = 0.05
+    for it in range(iters):
+        ref = jnp.where(jnp.abs(n[..., :1]) < 0.9, jnp.array([1.0, 0, 0]), jnp.array([0, 1.0, 0]))
+        t1 = jnp.cross(n, ref)
+        t1 /= jnp.linalg.norm(t1, axis=-1, keepdims=True)
+        t2 = jnp.cross(n, t1)
+        ang = it * 2.399963
+        u, v = np.cos(ang) * t1 + np.sin(ang) * t2, -np.sin(ang) * t1 + np.cos(ang) * t2
+        for m in (u, -u, v, -v):
+            cand = n + step * m
+            cand /= jnp.linalg.norm(cand, axis=-1, keepdims=True)
+            hc = h(cand)
+            better = hc < best
+            n = jnp.where(better[..., None], cand, n)
+            best = jnp.where(better, hc, best)
+        step *= 0.7
+    return -np.asarray(jnp.min(best, axis=-1))
+
+
+def _screen(per_case: int, kernel) -> str:
+    from tests.test_cylinder import CASES, _draw
+
+    sets = []
+    for i, case in enumerate(c for c in CASES if c != "touching"):
+        rng = np.random.default_rng(500 + i)
+        P = [_draw(case, rng) for _ in range(per_case)]
+        sets.append((case, [np.array([p[k][j] for p in P]) for k in range(2) for j in range(3)]))
+    sets.append(("random arm-scale", list(C.random_cylinder_pairs(per_case, 5, "float64"))))
+    rows = []
+    for name, cols in sets:
+        ours = np.asarray(kernel(*[jnp.asarray(c, jnp.float64) for c in cols])[0])
+        chunk = 500
+        lower = np.concatenate(
+            [_support_screen([c[k : k + chunk] for c in cols]) for k in range(0, per_case, chunk)]
+        )
+        miss = lower - ours  # > 0: the kernel is below the truth by at least this much
+        pen = ours < 0
+        floor = np.where(pen, 1e-6, 1e-7)
+        rows.append([name, per_case, int((miss > floor).sum()), f"{max(miss.max(), 0.0):.1e}"])
+    return (
+        "Screen (float64): a lower bound of each pair's distance found without the kernel (dense "
+        "sampling of the support function and a pattern search; `_support_screen`). Where it lies "
+        "above the kernel's value the kernel provably missed the minimum by at least the "
+        "difference; it cannot show a clearance reported too high (the oracle rows above do).\n\n"
+        + C.table(
+            ["case", "pairs", "proven misses beyond the floor", "largest proven miss (m)"], rows
+        )
+    )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=60, help="oracle pairs in float64 (default 60)")
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--screen", type=int, default=1200, help="screened pairs per case (0: none)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     kernel = jax.jit(jax.vmap(cylinder_cylinder))
@@ -99,6 +194,8 @@ def main(argv=None):
         + f"\n\nLargest result above the oracle (float64): {err.max():.1e} m; float32 above the "
         f"float64 kernel: {e32.max():.1e} m."
     )
+    if args.screen:
+        body += "\n\n" + _screen(args.screen, kernel)
     print(body)
     if not args.no_write:
         C.write_section("Geometry: cylinder accuracy", body)

@@ -45,7 +45,7 @@ import pinocchio as pin
 import jaxcollide as jc  # first: sets the XLA CPU flag before JAX computes anything
 
 TITLE = "Robot: batched checking"
-DEFAULT_BUDGET = 70.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 60.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 MIN = "min_distance (exact min)"
 REPORT = "self_collision (all 25 pairs exact)"
 

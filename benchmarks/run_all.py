@@ -53,14 +53,14 @@ LIMITS = {
     "machine_limit.py": 15,
     "geometry_cylinder.py": 60,
     "geometry.py": 110,
-    "robot_throughput.py": 95,
+    "robot_throughput.py": 80,
     "monitor_latency.py": 25,
     "peers.py": 150,
     "compile_times.py": 125,
     "urdf_validation.py": 50,
     "maps.py": 95,
-    "planning.py": 100,
-    "accuracy_cylinder.py": 35,
+    "planning.py": 80,
+    "accuracy_cylinder.py": 70,
 }
 DEFAULT_LIMIT = 120
 BUDGET = 860.0  # default --budget: make bench must finish in under 15 minutes

@@ -13,6 +13,16 @@ backend starts, so appending the flag at import time works as long as no JAX com
 Set ``JAXCOLLIDE_KEEP_XLA_FLAGS=1`` to leave ``XLA_FLAGS`` untouched. The flag only affects the CPU
 backend; GPU backends ignore it.
 
+Forward-only programs compile with the new emitters after all: the flag above is the process-wide
+default, and :func:`forward_options` gives the ``compiler_options`` that turn the emitters back on
+for one top-level program that is never differentiated (the batched ``min_distance`` and
+``below_threshold`` called on concrete arrays, the monitor's executables). Measured on the 2-core
+CPU (float32, 65,536 random cylinder pairs, ``jax.jit(vmap(cylinder_cylinder))``): 7.6 vs 4.3 us per
+pair with the emitters off vs on; the paper arm's ``min_distance`` of 10,000 configurations 22.9 vs
+19.5 us per configuration, ``below_threshold`` 24.7 vs 20.9 us (benchmarks/RESULTS.md's session
+table). Gradients keep the legacy emitters: JAX allows ``compiler_options`` only on a top-level
+``jit``, so a traced call (under ``grad``, ``vmap`` or the user's ``jit``) takes the default.
+
 Second setting: CPU dispatch is made synchronous (``jax_cpu_enable_async_dispatch=False``, read when the
 CPU client is created, so it too must be set before the first computation). A jitted call then runs on
 the calling thread instead of being handed to a worker thread and waited for: measured on the 2-core
@@ -42,3 +52,13 @@ def configure_xla_flags() -> None:
         import jax  # importing jax starts no backend
 
         jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+
+def forward_options() -> dict:
+    """``compiler_options`` for a top-level, forward-only program: XLA's CPU fusion emitters on
+    (see the module docstring); empty on other backends or with ``JAXCOLLIDE_KEEP_XLA_FLAGS``."""
+    if os.environ.get("JAXCOLLIDE_KEEP_XLA_FLAGS"):
+        return {}
+    import jax
+
+    return {"xla_cpu_use_fusion_emitters": True} if jax.default_backend() == "cpu" else {}

@@ -80,6 +80,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollide._xla import forward_options
 from jaxcollide.geometry.shapes import Capsule
 from jaxcollide.kinematics import Kinematics
 
@@ -627,9 +628,10 @@ class Monitor:
             thr = jax.ShapeDtypeStruct(self.thresholds.shape, self.dtype)
             base = jax.ShapeDtypeStruct((7,) if form == "pose7" else (4, 4), self.dtype)
             bound = None
+            opts = forward_options()  # never differentiated: the faster CPU emitters
             if self._twin is not None:
-                bound = _bound_step_jit.lower(self._twin, q, base, thr).compile()
-            exact = _exact_step_jit.lower(self.robot, q, base, thr).compile()
+                bound = _bound_step_jit.lower(self._twin, q, base, thr).compile(opts)
+            exact = _exact_step_jit.lower(self.robot, q, base, thr).compile(opts)
             exe = self._exe[form] = (bound, exact)
         return exe
 

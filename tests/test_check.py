@@ -310,11 +310,27 @@ def test_no_recompile_and_report_through_jit(snake, snake_qs):
     n = check._report_jit._cache_size()
     jc.self_collision(snake, snake_qs + 0.5)
     jc.min_distance(snake, snake_qs)
-    m = check._min_distance_jit._cache_size()
+    fwd = check._forward_jit(check._min_distance)
+    m = fwd._cache_size()
     jc.min_distance(snake, snake_qs - 0.5)
-    assert check._report_jit._cache_size() == n and check._min_distance_jit._cache_size() == m
+    assert check._report_jit._cache_size() == n and fwd._cache_size() == m
     rep = jax.jit(lambda q: jc.self_collision(snake, q))(snake_qs)
     assert isinstance(rep, check.CollisionReport) and rep.pair_names == tuple(snake.pair_names)
+
+
+def test_forward_program_matches_the_traced_one(snake, snake_qs):
+    """Concrete calls run a program compiled with the CPU fusion emitters on (forward only); traced
+    calls (jit, grad, vmap) the default one. Both give the same minimum and abort decisions."""
+    fast = np.asarray(jc.min_distance(snake, snake_qs))
+    traced = np.asarray(jax.jit(lambda q: jc.min_distance(snake, q))(snake_qs))
+    np.testing.assert_allclose(fast, traced, atol=1e-6)
+    thr = np.full(len(snake.pairs), float(np.median(fast)))
+    np.testing.assert_array_equal(
+        np.asarray(jc.below_threshold(snake, snake_qs, thr)),
+        np.asarray(jax.jit(lambda q: jc.below_threshold(snake, q, thr))(snake_qs)),
+    )
+    g = jax.grad(lambda q: jc.min_distance(snake, q).sum())(snake_qs)
+    assert np.all(np.isfinite(np.asarray(g)))
 
 
 def test_bad_input(snake):
