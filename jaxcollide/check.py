@@ -30,6 +30,7 @@ from jax import lax
 
 from jaxcollide._xla import forward_options
 from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry import cylinder as _cyl
 from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.geometry.primitives import _segment_params_v3
 from jaxcollide.kinematics import (
@@ -342,7 +343,7 @@ def _capacity(batch_size: int) -> int:
     return max(min(batch_size, 64), math.ceil(CAPACITY_FRACTION * batch_size))
 
 
-def _select(robot: Robot, q, base_pose, offset=None, stop=None):
+def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False):
     """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
 
@@ -357,13 +358,20 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None):
     :func:`_capacity` ``(B)`` items, so that a pass costs a quarter of the batch's kernels however
     few configurations still need work. The result is the exact minimum: every pair not evaluated
     has a lower bound >= it. Groups of spheres and capsules only are evaluated densely (closed
-    forms)."""
+    forms).
+
+    With ``witness`` a fourth result: the winning candidate of the cylinder-cylinder kernel's
+    search for each configuration's argmin pair (``cylinder.cylinder_cylinder_search``; meaningful
+    where that pair is in the cylinder-cylinder group), so that the gradient needs no second
+    search (:func:`_min_fast_jvp`)."""
     w = _World(robot, q, base_pose)
     B = math.prod(w.batch)
     best = jnp.full((B,), jnp.inf, w.dtype)
     best_grp = jnp.zeros((B,), jnp.int32)
     best_idx = jnp.zeros((B,), jnp.int32)
     nan = jnp.zeros((B,), bool)
+    zero = jnp.zeros((B,), w.dtype)
+    wit = (jnp.zeros((B,), jnp.int32), (zero, zero, zero), (zero, zero))
     flat = lambda x: x.reshape((B, *x.shape[len(w.batch) :]))  # noqa: E731
     for gi, grp in enumerate(robot._groups):
         off = 0.0
@@ -380,15 +388,20 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None):
             continue
         lb = _group_lower_bound(w, grp, flat) - off
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
-        best, best_idx, best_grp = _bound_first(
-            w, grp, gi, flat, lb, (best, best_idx, best_grp), off, stop
-        )
+        cyl_wit = witness and grp.kind_a == grp.kind_b == "cylinder"
+        state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
+        best, best_idx, best_grp, *rest = _bound_first(w, grp, gi, flat, lb, state, off, stop)
+        if cyl_wit:
+            (wit,) = rest
     best = jnp.where(nan, jnp.nan, best)
-    return (
+    out = (
         best.reshape(w.batch),
         best_grp.reshape(w.batch),
         best_idx.reshape(w.batch),
     )
+    if witness:
+        out = (*out, jax.tree_util.tree_map(lambda x: x.reshape(w.batch), wit))
+    return out
 
 
 def _group_lower_bound(w, grp, flat) -> Array:
@@ -429,8 +442,10 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None):
         want = pending & (lb < best[:, None]) & (started[:, None] | first)
         return want if stop is None else want & (best >= stop)[:, None]
 
+    with_wit = len(state) == 4  # (best, bidx, bgrp, witness): see _select
+
     def body(carry):
-        pending, started, best, bidx, bgrp = carry
+        pending, started, best, bidx, bgrp, *wit = carry
         want = wanted(pending, started, best)
         # Two-level compaction: the first ``cap`` configurations with a wanted pair, then the first
         # ``cap`` wanted items among their (cap, G) pairs.
@@ -441,22 +456,33 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None):
         cfg = jnp.where(valid, rows[jnp.minimum(item // G, cap - 1)], B)  # B: dropped below
         c = jnp.minimum(cfg, B - 1)
         pair = (item % G).astype(jnp.int32)
-        d = signed_distance(
-            _gather_shapes(grp.kind_a, fa, w, c, ia[pair]),
-            _gather_shapes(grp.kind_b, fb, w, c, ib[pair]),
-        )
+        sa = _gather_shapes(grp.kind_a, fa, w, c, ia[pair])
+        sb = _gather_shapes(grp.kind_b, fb, w, c, ib[pair])
+        if with_wit:
+            d, found = jax.vmap(_cyl.cylinder_cylinder_search)(
+                sa.p0, sa.p1, sa.radius, sb.p0, sb.p1, sb.radius
+            )
+        else:
+            d = signed_distance(sa, sb)
         if jnp.ndim(off):
             d = d - off[0, pair]
         # Several items of one configuration may share a pass: scatter-min the values, then record
         # the pair of an item that attains the new minimum (ties: equal distances, either will do).
         new = best.at[cfg].min(jnp.where(valid, d, jnp.inf), mode="drop")
         tgt = jnp.where(valid & (d < best[c]) & (d == new[c]), cfg, B)
+        if with_wit:
+            wit = [
+                jax.tree_util.tree_map(
+                    lambda old, x: old.at[tgt].set(x.astype(old.dtype), mode="drop"), wit[0], found
+                )
+            ]
         return (
             pending.at[cfg, pair].set(False, mode="drop"),
             started.at[cfg].set(True, mode="drop"),
             new,
             bidx.at[tgt].set(pair, mode="drop"),
             bgrp.at[tgt].set(gi, mode="drop"),
+            *wit,
         )
 
     def cond(carry):
@@ -480,17 +506,26 @@ def _gather_shapes(kind: str, fields: dict, w, cfg: Array, sidx: Array):
     return _CLASSES[kind].tree_unflatten(None, tuple(out))
 
 
-def _exact_at(robot: Robot, q, base_pose, grp_id, idx):
+def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
     """Exact distance of the shape pair ``idx`` of group ``grp_id`` per configuration
-    (differentiable; one kernel call per kind group)."""
+    (differentiable; one kernel call per kind group). With ``wit`` (from :func:`_select`) the
+    cylinder-cylinder group is evaluated at the candidate found there: a closed form, no search."""
     w = _World(robot, q, base_pose)
     out = jnp.full(w.batch, jnp.nan, w.dtype)
     for gi, grp in enumerate(robot._groups):
         ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
         sel = jnp.minimum(idx, len(grp) - 1)[..., None]
-        d = signed_distance(
-            w.shapes(grp.kind_a, ia[sel], dynamic=True), w.shapes(grp.kind_b, ib[sel], dynamic=True)
-        )[..., 0]
+        a = w.shapes(grp.kind_a, ia[sel], dynamic=True)
+        b = w.shapes(grp.kind_b, ib[sel], dynamic=True)
+        if wit is not None and grp.kind_a == grp.kind_b == "cylinder":
+            # The kernels are written for one pair: vmap over the flattened batch.
+            n = math.prod(w.batch)
+            fields = (a.p0, a.p1, a.radius, b.p0, b.p1, b.radius)
+            args = [x.reshape((n, *x.shape[len(w.batch) + 1 :])) for x in fields]
+            wflat = jax.tree_util.tree_map(lambda x, n=n: x.reshape(n), wit)
+            d = jax.vmap(_cyl.cylinder_cylinder_at)(*args, wflat).reshape(w.batch)
+        else:
+            d = signed_distance(a, b)[..., 0]
         out = jnp.where(grp_id == gi, d, out)
     return out
 
@@ -505,8 +540,9 @@ def _min_fast_jvp(robot, primals, tangents):
     # The minimum is the exact distance of its argmin pair; differentiate that pair's kernel
     # (the selection itself is piecewise constant).
     q, T_base = primals
-    val, grp_id, idx = _select(robot, q, T_base)
-    _, dval = jax.jvp(lambda q, T: _exact_at(robot, q, T, grp_id, idx), (q, T_base), tangents)
+    val, grp_id, idx, wit = _select(robot, q, T_base, witness=True)
+    wit = jax.tree_util.tree_map(lax.stop_gradient, wit)
+    _, dval = jax.jvp(lambda q, T: _exact_at(robot, q, T, grp_id, idx, wit), (q, T_base), tangents)
     return val, dval
 
 

@@ -60,6 +60,7 @@ from jaxcollide.geometry.primitives import safe_div
 Array = jax.Array
 
 __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
+# Also, for the robot checks: cylinder_cylinder_search and cylinder_cylinder_at (see there).
 
 # Sampled sphere directions and Riemannian Newton iterations for the rim-rim case.
 _SPHERE_SAMPLES = 32
@@ -500,6 +501,33 @@ def cylinder_cylinder(
     cb, b, be = _axis(p0b, p1b)
     hmin, n = _solve(v3.sub(ca, cb), a, al, ra, b, be, rb)
     return -hmin, v3.pack(n)
+
+
+def cylinder_cylinder_search(p0a, p1a, ra, p0b, p1b, rb):
+    """:func:`cylinder_cylinder`'s value with the winning candidate of its search, not
+    differentiated: ``(sd, (kind, n, (cu, cv)))``, each field shaped like ``sd`` (``n`` a tuple of
+    three). :func:`cylinder_cylinder_at` turns the candidate back into the distance as a closed-form,
+    differentiable function of the shapes, so that a caller who searched once (the robot checks'
+    bound-first loop) differentiates without a second search (half the gradient program)."""
+    p0a, p1a, ra, p0b, p1b, rb = _prep("vvsvvs", p0a, p1a, ra, p0b, p1b, rb)
+    ca, a, al = _axis(p0a, p1a)
+    cb, b, be = _axis(p0b, p1b)
+    h, n, i, coef = _search(v3.sub(ca, cb), a, al, ra, b, be, rb)
+    return -h, (i, n, coef)
+
+
+def cylinder_cylinder_at(p0a, p1a, ra, p0b, p1b, rb, witness):
+    """The signed distance at a candidate from :func:`cylinder_cylinder_search` on the same shapes
+    (differentiable: the derivative is :func:`cylinder_cylinder`'s, the envelope-theorem form of
+    :func:`_rebuild`). At other shapes it is a lower bound, not the distance."""
+    p0a, p1a, ra, p0b, p1b, rb = _prep("vvsvvs", p0a, p1a, ra, p0b, p1b, rb)
+    ca, a, al = _axis(p0a, p1a)
+    cb, b, be = _axis(p0b, p1b)
+    i, n, coef = witness
+    n = v3.stop_gradient(n)
+    coef = tuple(lax.stop_gradient(c) for c in coef)
+    h, _ = _rebuild(i, n, coef, v3.sub(ca, cb), a, al, ra, b, be, rb)
+    return -h
 
 
 def capsule_cylinder(
