@@ -20,12 +20,14 @@ for every size without a budget, ``--no-write`` to leave RESULTS.md alone).
 from __future__ import annotations
 
 import argparse
+import time
 
 import _common as C
 import jax
 import numpy as np
 from geometry import random_shapes, time_coal
 
+from jaxcollide._xla import forward_options
 from jaxcollide.geometry import cylinder as cyl
 
 TITLE = "Geometry: cylinder kernels"
@@ -39,6 +41,8 @@ def _args(kind_a, A, B, n):
     return [np.asarray(x) for x in (*fa, B.p0[:n], B.p1[:n], B.radius[:n])]
 
 
+FWD = "cylinder-forward"
+LABEL_FWD = "cylinder–cylinder, forward options (fusion emitters on)"
 DEFAULT_BUDGET = 42.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 KERNELS = (
     ("cylinder", cyl.cylinder_cylinder),
@@ -77,17 +81,26 @@ def main() -> None:
 
     def body(final: bool) -> str:
         rows = []
-        for kind_a, _ in KERNELS:
+        for kind_a in [k for k, _ in KERNELS] + [FWD]:
             r = res.get(kind_a)
             if r is None:
-                rows.append([f"{kind_a}–cylinder", *(C.PENDING for _ in sizes), *(["—"] * 5)])
+                if kind_a != FWD:
+                    rows.append([f"{kind_a}–cylinder", *(C.PENDING for _ in sizes), *(["—"] * 5)])
+                continue
+            if isinstance(r, str):  # the forward-options row, not run
+                rows.append([LABEL_FWD, *([r] * len(sizes)), *(["—"] * 5)])
                 continue
             big = r["times"][nmax]["median"] / nmax
             rate = r["flops"] / big
             rows.append(
                 [
-                    f"{kind_a}–cylinder",
-                    *(_cell(r["times"].get(n), n) for n in sizes),
+                    LABEL_FWD if kind_a == FWD else f"{kind_a}–cylinder",
+                    *(
+                        "—"
+                        if kind_a == FWD and n not in r["times"]
+                        else _cell(r["times"].get(n), n)
+                        for n in sizes
+                    ),
                     C.fmt_s(r["compile"]),
                     C.fmt_s(r["coal"]),
                     f"{r['coal'] / big:.1f}×",
@@ -139,7 +152,10 @@ def main() -> None:
                 "iterations (about 200 flops, 4 square roots each): roughly 2.8k + 0.6k + 6.4k = "
                 "10k flops per pair more than the static figure (hand count). The capsule kernel "
                 "is the same solver with a zero radius; the "
-                "sphere kernel is closed form. " + peak_txt,
+                "sphere kernel is closed form. The forward-options row is the cylinder kernel "
+                "compiled with `jaxcollide._xla.forward_options()` (XLA's CPU fusion emitters on "
+                "for that one program), as the library compiles its forward-only programs; its "
+                "other columns (flop count, coal) are the cylinder row's. " + peak_txt,
             ]
         )
 
@@ -165,6 +181,22 @@ def main() -> None:
         data[kind_a] = (fn, A, B)
         print(f"{kind_a}–cylinder @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
         flush()
+    # The cylinder kernel compiled as the library's forward-only programs are (min_distance,
+    # below_threshold and the Monitor on concrete inputs): XLA's CPU fusion emitters on.
+    est = 1.5 * res["cylinder"]["compile"] + 12.0
+    if budget.fits(est):
+        fn, A, B = data["cylinder"]
+        x = _args("cylinder", A, B, nmax)
+        t0 = time.perf_counter()
+        exe = fn.lower(*x).compile(compiler_options=forward_options())
+        cs = time.perf_counter() - t0
+        t = C.time_sized(exe, *x, repeats=5, max_time=10.0)
+        del exe
+        res[FWD] = {**res["cylinder"], "times": {nmax: t}, "compile": cs}
+        print(f"{LABEL_FWD} @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
+    else:
+        res[FWD] = budget.why(est, short=True)
+    flush()
     for n in reversed(small):  # pass 2: smaller sizes while the budget allows
         for kind_a, _ in KERNELS:
             r = res[kind_a]
