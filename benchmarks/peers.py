@@ -8,7 +8,9 @@ same random configurations (uniform within the joint limits, fixed seed) for eve
   threshold, the Monitor's rule: ``jaxcollide.below_threshold``), the minimum distance
   (``check.min_distance``) and the value and gradient of the minimum distance
   (``vmap(value_and_grad(min_distance))``).
-  Compile time is separate (``lower().compile()``); run time is the median of warm runs; memory is
+  Compile time is separate (``lower().compile()``; the min-distance and abort rows with
+  ``jaxcollide._xla.forward_options()``, as the library compiles them for concrete inputs); run
+  time is the median of warm runs; memory is
   XLA's buffer estimate of the executable (arguments + outputs + temporaries) and this process's
   peak RSS. A batch above 1e4 runs as calls of the 1e4 executable on device-resident slices
   (bounded memory, no extra compile). ``--monitor`` adds the single-configuration ``Monitor.step``
@@ -55,6 +57,8 @@ import _common as C
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jaxcollide._xla import forward_options
 
 TITLE = "Peers side by side"
 SEED = 7
@@ -431,6 +435,10 @@ OPS = {  # --ops key -> row name
 }
 
 
+# Our operations that the library compiles with forward_options() when called on concrete arrays.
+FORWARD_OPS = {"min distance", "abort (any pair < its threshold)"}
+
+
 def _our_fns(robot, thr: np.ndarray) -> dict:
     from jaxcollide.check import _below_threshold, min_distance, pair_distances
 
@@ -497,7 +505,10 @@ def jaxcollide_rows(
                         flush()
                     continue
             if m not in exe:
-                exe[m], row["compile_s"] = C.compile_fn(fn, q_dev[:m])
+                # The forward-only operations compile as the library compiles them for concrete
+                # inputs (jaxcollide._xla.forward_options: XLA's CPU fusion emitters on).
+                opts = {"compiler_options": forward_options()} if name in FORWARD_OPS else {}
+                exe[m], row["compile_s"] = C.compile_fn(fn, q_dev[:m], **opts)
                 EXECUTABLES[(name, m)] = exe[m]
                 row["xla_mib"] = C.xla_buffer_mib(exe[m])
             f = exe[m]
@@ -703,6 +714,10 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
             ],
             rows,
         ),
+        "",
+        "The min-distance and abort rows are compiled with `jaxcollide._xla.forward_options()` "
+        "(XLA's CPU fusion emitters on), as the library compiles them for concrete inputs; the "
+        "pair-distance and gradient rows with the default settings (`jaxcollide/_xla.py`).",
         "",
     ]
     if mon:

@@ -43,6 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 import jaxcollide as jc  # first: sets the XLA CPU flag before JAX computes anything
+from jaxcollide._xla import forward_options
 
 TITLE = "Robot: batched checking"
 DEFAULT_BUDGET = 60.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
@@ -136,7 +137,10 @@ def run(args):
 
     def measure(name, n):
         x = q_dev[:n]
-        exe[(name, n)], cs = C.compile_fn(fns[name], x)
+        # min_distance compiles as the library compiles it for concrete inputs (forward_options:
+        # XLA's CPU fusion emitters on); the report keeps the default.
+        opts = {"compiler_options": forward_options()} if name == MIN else {}
+        exe[(name, n)], cs = C.compile_fn(fns[name], x, **opts)
         t = C.time_sized(exe[(name, n)], x, repeats=args.repeats, min_time=0.1, max_time=10.0)
         r = row(name, n)
         r[2], r[3], r[4] = cs, t, ""
@@ -233,7 +237,9 @@ def markdown(args, rows, notes, budget, final: bool) -> str:
         f"Paper arm (25 body pairs, 37 cylinder pairs), float32, q uniform in [-π, π]^7 (seed 0; "
         f"every batch is a prefix of the same configurations), {C.cpu_model()}, "
         f"{jax.devices()[0].device_kind}, jax {jax.__version__}; {C.load_note()}. Compile time "
-        f"separate (`lower().compile()`); run time = median of {args.repeats} warm calls with "
+        "separate (`lower().compile()`; `min_distance` with `jaxcollide._xla.forward_options()`, "
+        "as the library compiles it for concrete inputs); run time = median of "
+        f"{args.repeats} warm calls with "
         "`block_until_ready`, or one warm call where a single call takes over 1 s "
         '(marked "1 run"). Batches above '
         f"{C.fmt_n(args.chunk)} run as calls of the {C.fmt_n(args.chunk)} executable on "
