@@ -74,6 +74,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Sequence
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -486,17 +487,52 @@ def _bound_step_fn(twin, q, base, thr):
 
 
 def _exact_step_fn(robot, q, base, thr):
-    """One configuration, exact distances → ``[abort, pair, distance, closest, min_distance, 1]``."""
-    from jaxcollide.check import pair_distances
+    """One configuration, exact distances → ``[abort, pair, distance, closest, min_distance, 1]``.
 
-    return _packed(q, base, pair_distances(robot, q, base), thr, jnp.bool_(True))
+    The same decision as exact distances of every pair would give (:func:`_pack_decision`), from
+    the bound-first minimum of :func:`jaxcollide.check._select` twice: of ``distance - threshold``
+    (the deciding pair) and of the distance (the closest pair). Exact kernels run only for pairs
+    whose lower bound is below the best exact value so far, one or a few instead of all 37 on the
+    paper arm (measured by hand: a median of 560 vs 360 us per step with the prefilter off,
+    benchmarks/RESULTS.md's session table)."""
+    from jaxcollide.check import _select, pair_distances
+
+    if not robot._groups:
+        return _packed(q, base, pair_distances(robot, q, base), thr, jnp.bool_(True))
+    owner = jnp.asarray(np.concatenate([g.pair for g in robot._groups]).astype(np.int32))
+    start = np.cumsum([0] + [len(g) for g in robot._groups])[:-1].astype(np.int32)
+
+    def body_pair(grp, idx):
+        return owner[jnp.asarray(start)[grp] + idx]
+
+    margin, g1, i1 = (x[0] for x in _select(robot, q[None], base[None], offset=thr))
+    dmin, g2, i2 = (x[0] for x in _select(robot, q[None], base[None]))
+    crit, closest = body_pair(g1, i1), body_pair(g2, i2)
+    finite = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(base))
+    finite = finite & jnp.isfinite(margin) & jnp.isfinite(dmin)
+    abort = jnp.logical_not(finite) | (margin < 0)
+    out = (abort, crit, margin + thr[crit], closest, dmin, jnp.bool_(True))
+    return jnp.stack([jnp.asarray(x).astype(q.dtype) for x in out])
 
 
 # Two executables rather than one with a lax.cond: on XLA's CPU runtime an untaken branch holding
 # the exact cylinder kernels still cost ~150 us per call (measured: 200 us for the cond program
 # with the branch not taken, 46 us for the bound alone), so the host picks the second call.
-_bound_step_jit = jax.jit(_bound_step_fn)
-_exact_step_jit = jax.jit(_exact_step_fn)
+def _unpack_qb(qb, dof: int, form: str):
+    """``q`` and the base pose from one packed vector ``[q, pose7]`` or ``[q, T.ravel()]``: one
+    host-to-device argument instead of two (measured: an executable of one NumPy argument is
+    called in 30.7 us from Python, of two in 34.3 us)."""
+    return qb[:dof], (qb[dof:] if form == "pose7" else qb[dof:].reshape(4, 4))
+
+
+@partial(jax.jit, static_argnums=(3, 4))
+def _bound_step_jit(twin, qb, thr, dof, form):
+    return _bound_step_fn(twin, *_unpack_qb(qb, dof, form), thr)
+
+
+@partial(jax.jit, static_argnums=(3, 4))
+def _exact_step_jit(robot, qb, thr, dof, form):
+    return _exact_step_fn(robot, *_unpack_qb(qb, dof, form), thr)
 
 
 def _batch_fn(robot, qs, bases, thr):
@@ -624,24 +660,25 @@ class Monitor:
         """``(bound, exact)`` executables for a base-pose form (``bound`` None without prefilter)."""
         exe = self._exe.get(form)
         if exe is None:
-            q = jax.ShapeDtypeStruct(self._qshape, self.dtype)
+            qb = jax.ShapeDtypeStruct((self.dof + (7 if form == "pose7" else 16),), self.dtype)
             thr = jax.ShapeDtypeStruct(self.thresholds.shape, self.dtype)
-            base = jax.ShapeDtypeStruct((7,) if form == "pose7" else (4, 4), self.dtype)
             bound = None
             opts = forward_options()  # never differentiated: the faster CPU emitters
+            args = (qb, thr, self.dof, form)
             if self._twin is not None:
-                bound = _bound_step_jit.lower(self._twin, q, base, thr).compile(opts)
-            exact = _exact_step_jit.lower(self.robot, q, base, thr).compile(opts)
+                bound = _bound_step_jit.lower(self._twin, *args).compile(opts)
+            exact = _exact_step_jit.lower(self.robot, *args).compile(opts)
             exe = self._exe[form] = (bound, exact)
         return exe
 
     def _call(self, exe, q, base):
         bound, exact = exe
+        qb = np.concatenate([q, base.reshape(-1)])
         if bound is not None:
-            out = np.asarray(bound(self._twin, q, base, self._thr_device))
+            out = np.asarray(bound(self._twin, qb, self._thr_device))
             if not out[-1]:  # every bound clears its threshold: decided without the exact kernels
                 return out
-        return np.asarray(exact(self.robot, q, base, self._thr_device))
+        return np.asarray(exact(self.robot, qb, self._thr_device))
 
     def step(self, q, base_pose=None) -> Decision:
         """Check one configuration (s1–s2) and decide whether to abort (s4).
