@@ -43,7 +43,7 @@ def _args(kind_a, A, B, n):
 
 FWD = "cylinder-forward"
 LABEL_FWD = "cylinder–cylinder, forward options (fusion emitters on)"
-DEFAULT_BUDGET = 42.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 56.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 KERNELS = (
     ("cylinder", cyl.cylinder_cylinder),
     ("capsule", cyl.capsule_cylinder),
@@ -166,6 +166,20 @@ def main() -> None:
         if final:
             print(text)
 
+    def forward_row() -> None:
+        # The cylinder kernel compiled as the library's forward-only programs are (min_distance,
+        # below_threshold and the Monitor on concrete inputs): XLA's CPU fusion emitters on.
+        fn, A, B = data["cylinder"]
+        x = _args("cylinder", A, B, nmax)
+        t0 = time.perf_counter()
+        exe = fn.lower(*x).compile(compiler_options=forward_options())
+        cs = time.perf_counter() - t0
+        t = C.time_sized(exe, *x, repeats=5, max_time=10.0)
+        del exe
+        res[FWD] = {**res["cylinder"], "times": {nmax: t}, "compile": cs}
+        print(f"{LABEL_FWD} @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
+        flush()
+
     data = {}
     for kind_a, kernel in KERNELS:  # pass 1: the largest size, and coal
         A = random_shapes(kind_a, nmax, rng, 0.0)
@@ -181,22 +195,8 @@ def main() -> None:
         data[kind_a] = (fn, A, B)
         print(f"{kind_a}–cylinder @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
         flush()
-    # The cylinder kernel compiled as the library's forward-only programs are (min_distance,
-    # below_threshold and the Monitor on concrete inputs): XLA's CPU fusion emitters on.
-    est = 1.5 * res["cylinder"]["compile"] + 12.0
-    if budget.fits(est):
-        fn, A, B = data["cylinder"]
-        x = _args("cylinder", A, B, nmax)
-        t0 = time.perf_counter()
-        exe = fn.lower(*x).compile(compiler_options=forward_options())
-        cs = time.perf_counter() - t0
-        t = C.time_sized(exe, *x, repeats=5, max_time=10.0)
-        del exe
-        res[FWD] = {**res["cylinder"], "times": {nmax: t}, "compile": cs}
-        print(f"{LABEL_FWD} @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
-    else:
-        res[FWD] = budget.why(est, short=True)
-    flush()
+        if kind_a == "cylinder":  # at once, so that the budget never cuts it
+            forward_row()
     for n in reversed(small):  # pass 2: smaller sizes while the budget allows
         for kind_a, _ in KERNELS:
             r = res[kind_a]

@@ -51,14 +51,14 @@ ORDER = (
 # DEFAULT_BUDGET in the script, about 70 % of the entry here (tests/test_benchmarks_smoke.py).
 LIMITS = {
     "machine_limit.py": 15,
-    "geometry_cylinder.py": 60,
+    "geometry_cylinder.py": 75,
     "geometry.py": 110,
     "robot_throughput.py": 80,
     "monitor_latency.py": 25,
     "peers.py": 150,
     "compile_times.py": 125,
     "urdf_validation.py": 50,
-    "maps.py": 95,
+    "maps.py": 80,
     "planning.py": 80,
     "accuracy_cylinder.py": 70,
 }
