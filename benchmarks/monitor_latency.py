@@ -96,13 +96,14 @@ def main() -> None:
     # The raw compiled call of the prefilter executable (NumPy in, one device->host copy out),
     # without building a Decision: what Fig 10 costs below Monitor.step's Python.
     bound, _ = mon._compiled("pose7")
-    qb = np.concatenate([fig10[0], mon._identity]).astype(mon._np_dtype)  # [q, base pose]
+    ident = mon._identity
+    q = fig10[0]
     for _ in range(50):
-        np.asarray(bound(mon._twin, qb, mon._thr_device))
+        np.asarray(bound(mon._twin, q, ident, mon._thr_device))
     raw = np.empty(args.calls)
     for k in range(args.calls):
         t0 = time.perf_counter()
-        np.asarray(bound(mon._twin, qb, mon._thr_device))
+        np.asarray(bound(mon._twin, q, ident, mon._thr_device))
         raw[k] = time.perf_counter() - t0
     rows.append(
         [

@@ -74,7 +74,6 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Sequence
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -518,21 +517,8 @@ def _exact_step_fn(robot, q, base, thr):
 # Two executables rather than one with a lax.cond: on XLA's CPU runtime an untaken branch holding
 # the exact cylinder kernels still cost ~150 us per call (measured: 200 us for the cond program
 # with the branch not taken, 46 us for the bound alone), so the host picks the second call.
-def _unpack_qb(qb, dof: int, form: str):
-    """``q`` and the base pose from one packed vector ``[q, pose7]`` or ``[q, T.ravel()]``: one
-    host-to-device argument instead of two (measured: an executable of one NumPy argument is
-    called in 30.7 us from Python, of two in 34.3 us)."""
-    return qb[:dof], (qb[dof:] if form == "pose7" else qb[dof:].reshape(4, 4))
-
-
-@partial(jax.jit, static_argnums=(3, 4))
-def _bound_step_jit(twin, qb, thr, dof, form):
-    return _bound_step_fn(twin, *_unpack_qb(qb, dof, form), thr)
-
-
-@partial(jax.jit, static_argnums=(3, 4))
-def _exact_step_jit(robot, qb, thr, dof, form):
-    return _exact_step_fn(robot, *_unpack_qb(qb, dof, form), thr)
+_bound_step_jit = jax.jit(_bound_step_fn)
+_exact_step_jit = jax.jit(_exact_step_fn)
 
 
 def _batch_fn(robot, qs, bases, thr):
@@ -660,25 +646,27 @@ class Monitor:
         """``(bound, exact)`` executables for a base-pose form (``bound`` None without prefilter)."""
         exe = self._exe.get(form)
         if exe is None:
-            qb = jax.ShapeDtypeStruct((self.dof + (7 if form == "pose7" else 16),), self.dtype)
+            # q, the base pose and the thresholds stay separate arguments: packing q and the pose
+            # into one new array per call cost ~8 us more than passing the caller's q and the
+            # identity pose's persistent array (measured by hand, RESULTS.md's session table).
+            q = jax.ShapeDtypeStruct(self._qshape, self.dtype)
             thr = jax.ShapeDtypeStruct(self.thresholds.shape, self.dtype)
+            base = jax.ShapeDtypeStruct((7,) if form == "pose7" else (4, 4), self.dtype)
             bound = None
             opts = forward_options()  # never differentiated: the faster CPU emitters
-            args = (qb, thr, self.dof, form)
             if self._twin is not None:
-                bound = _bound_step_jit.lower(self._twin, *args).compile(opts)
-            exact = _exact_step_jit.lower(self.robot, *args).compile(opts)
+                bound = _bound_step_jit.lower(self._twin, q, base, thr).compile(opts)
+            exact = _exact_step_jit.lower(self.robot, q, base, thr).compile(opts)
             exe = self._exe[form] = (bound, exact)
         return exe
 
     def _call(self, exe, q, base):
         bound, exact = exe
-        qb = np.concatenate([q, base.reshape(-1)])
         if bound is not None:
-            out = np.asarray(bound(self._twin, qb, self._thr_device))
+            out = np.asarray(bound(self._twin, q, base, self._thr_device))
             if not out[-1]:  # every bound clears its threshold: decided without the exact kernels
                 return out
-        return np.asarray(exact(self.robot, qb, self._thr_device))
+        return np.asarray(exact(self.robot, q, base, self._thr_device))
 
     def step(self, q, base_pose=None) -> Decision:
         """Check one configuration (s1–s2) and decide whether to abort (s4).
