@@ -31,10 +31,12 @@ global minimiser is among them. The minimiser is one of (the paper's Sec. II-A c
 
 In the separated case the sublevel sets {h <= t < 0} are convex cones, so each descent converges to the
 global minimum of its piece; penetration is the non-convex part, covered by the samples. Known
-limit: for thin discs (length << radius) in deep penetration the rim-rim problem can have several
-local minima in one sign region, and the kernel may stop at one that is not the deepest-reaching:
-``benchmarks/accuracy_cylinder.py --screen 5000`` found 2 such pairs in 5,000 (reported up to
-1.0 mm too deep: a clearance below the truth, the safe side) and none in the other cases. Iteration counts
+limit: for thin discs (length << radius) in deep penetration the local solvers can stop short of
+the minimum: ``benchmarks/accuracy_cylinder.py --screen 5000`` found 2 such pairs in 5,000
+(reported up to 1.0 mm too deep: a clearance below the truth, the safe side) and none in the other
+cases. A local search from the kernel's own direction reaches the true value in both: in one the
+kink-circle polish needs ~20 steps instead of 5, in the other the rim-rim Newton of the right sign
+pattern stalls. Iteration counts
 are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
 (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
