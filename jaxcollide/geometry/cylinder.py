@@ -32,11 +32,11 @@ global minimiser is among them. The minimiser is one of (the paper's Sec. II-A c
 In the separated case the sublevel sets {h <= t < 0} are convex cones, so each descent converges to the
 global minimum of its piece; penetration is the non-convex part, covered by the samples. Known
 limit: for thin discs (length << radius) in deep penetration the local solvers can stop short of
-the minimum: ``benchmarks/accuracy_cylinder.py --screen 5000`` found 2 such pairs in 5,000
-(reported up to 1.0 mm too deep: a clearance below the truth, the safe side) and none in the other
-cases. A local search from the kernel's own direction reaches the true value in both: in one the
-kink-circle polish needs ~20 steps instead of 5, in the other the rim-rim Newton of the right sign
-pattern stalls. Iteration counts
+the minimum: ``benchmarks/accuracy_cylinder.py --screen 5000`` found 2 such pairs in 5,000 thin discs
+(reported up to 0.97 mm too deep: a clearance below the truth, the safe side) and none in the other
+cases. In one the kink-circle polish needs ~20 steps instead of 5; in the other the rim-rim Newton
+of the right sign pattern, seeded from the best sample of its region, converges to another local
+minimum of that pattern (the seeding, not the iteration count, is what misses). Iteration counts
 are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
 (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
@@ -286,7 +286,11 @@ def _rim_newton(q, a, ra, b, rb, n0):
         inv = safe_div(1.0, det)
         n1 = jnp.where(pd, -(h22 * g1 - h12 * g2) * inv, -g1)
         n2 = jnp.where(pd, -(h11 * g2 - h12 * g1) * inv, -g2)
-        step = jnp.minimum(1.0, radius * lax.rsqrt(jnp.maximum(n1 * n1 + n2 * n2, 1e-30)))
+        # Newton steps are capped at the trust radius; where the model is not convex (penetration
+        # is non-convex) the gradient step is taken at the full trust radius, not at the length
+        # of the gradient, which crawled (a thin-disc pair needed hundreds of iterations).
+        scale = radius * lax.rsqrt(jnp.maximum(n1 * n1 + n2 * n2, 1e-30))
+        step = jnp.where(pd, jnp.minimum(1.0, scale), scale)
         m = v3.add(n, v3.add(v3.scale(step * n1, t1), v3.scale(step * n2, t2)))
         m = v3.scale(lax.rsqrt(v3.dot(m, m)), m)
         fm = value(m)
