@@ -17,7 +17,7 @@ not ruled out.
 
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the oracle costs about 0.25 s
 per pair on this machine, so the default is N = 60; the README's figures came from ``--n 300``.
-The screen's default of 1,200 pairs per case takes about 25 s.
+The screen's default of 1,000 pairs per case takes about 25 s.
 """
 
 from __future__ import annotations
@@ -124,17 +124,38 @@ def _screen(per_case: int, kernel) -> str:
         lower = np.concatenate(
             [_support_screen([c[k : k + chunk] for c in cols]) for k in range(0, per_case, chunk)]
         )
+        # The default float32 kernel on the same pairs (rounded to float32 first: coordinates
+        # move by ~1e-7 m, far below its 1e-4 m floor).
+        ours32 = np.asarray(kernel(*[jnp.asarray(c, jnp.float32) for c in cols])[0], np.float64)
         miss = lower - ours  # > 0: the kernel is below the truth by at least this much
-        pen = ours < 0
-        floor = np.where(pen, 1e-6, 1e-7)
-        rows.append([name, per_case, int((miss > floor).sum()), f"{max(miss.max(), 0.0):.1e}"])
+        miss32 = lower - ours32
+        floor = np.where(ours < 0, 1e-6, 1e-7)
+        rows.append(
+            [
+                name,
+                per_case,
+                int((miss > floor).sum()),
+                f"{max(miss.max(), 0.0):.1e}",
+                int((miss32 > 1e-4).sum()),
+                f"{max(miss32.max(), 0.0):.1e}",
+            ]
+        )
     return (
-        "Screen (float64): a lower bound of each pair's distance found without the kernel (dense "
+        "Screen: a lower bound of each pair's distance found without the kernel (float64 dense "
         "sampling of the support function and a pattern search; `_support_screen`). Where it lies "
         "above the kernel's value the kernel provably missed the minimum by at least the "
-        "difference; it cannot show a clearance reported too high (the oracle rows above do).\n\n"
+        "difference; it cannot show a clearance reported too high (the oracle rows above do). "
+        "Floors: float64 1e-7 m separated, 1e-6 m penetrating; float32 1e-4 m.\n\n"
         + C.table(
-            ["case", "pairs", "proven misses beyond the floor", "largest proven miss (m)"], rows
+            [
+                "case",
+                "pairs",
+                "float64: proven misses beyond the floor",
+                "float64: largest (m)",
+                "float32: proven misses beyond the floor",
+                "float32: largest (m)",
+            ],
+            rows,
         )
     )
 
@@ -143,7 +164,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=60, help="oracle pairs in float64 (default 60)")
     ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--screen", type=int, default=1200, help="screened pairs per case (0: none)")
+    ap.add_argument("--screen", type=int, default=1000, help="screened pairs per case (0: none)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     kernel = jax.jit(jax.vmap(cylinder_cylinder))
