@@ -20,7 +20,6 @@ for every size without a budget, ``--no-write`` to leave RESULTS.md alone).
 from __future__ import annotations
 
 import argparse
-import time
 
 import _common as C
 import jax
@@ -171,9 +170,7 @@ def main() -> None:
         # below_threshold and the Monitor on concrete inputs): XLA's CPU fusion emitters on.
         fn, A, B = data["cylinder"]
         x = _args("cylinder", A, B, nmax)
-        t0 = time.perf_counter()
-        exe = fn.lower(*x).compile(compiler_options=forward_options())
-        cs = time.perf_counter() - t0
+        exe, cs = C.compile_fn(fn, *x, compiler_options=forward_options())
         t = C.time_sized(exe, *x, repeats=5, max_time=10.0)
         del exe
         res[FWD] = {**res["cylinder"], "times": {nmax: t}, "compile": cs}

@@ -23,14 +23,6 @@ pair with the emitters off vs on; the paper arm's ``min_distance`` of 10,000 con
 table). Gradients keep the legacy emitters: JAX allows ``compiler_options`` only on a top-level
 ``jit``, so a traced call (under ``grad``, ``vmap`` or the user's ``jit``) takes the default.
 
-Third setting, the backend optimisation level 1 (XLA's default is higher): it compiles faster and,
-for these programs, runs as fast. Measured on the 2-core CPU with the legacy emitters (compile, run):
-the paper arm's ``min_distance`` of 10,000 configurations 7.5 s, 23.4 us/config at the default vs
-5.5 s, 20.1 us/config at level 1; ``below_threshold`` 9.2 s, 25.3 us vs 5.7 s, 21.7 us; the
-gradient of its sum over 1,000 configurations 12.1 s, 28.4 ms vs 7.6 s, 28.7 ms; 65,536 cylinder
-pairs 4.6 s, 8.5 us/pair vs 3.7 s, 8.5 us/pair. An ``xla_backend_optimization_level`` already in
-``XLA_FLAGS`` is kept.
-
 Second setting: CPU dispatch is made synchronous (``jax_cpu_enable_async_dispatch=False``, read when the
 CPU client is created, so it too must be set before the first computation). A jitted call then runs on
 the calling thread instead of being handed to a worker thread and waited for: measured on the 2-core
@@ -39,6 +31,14 @@ from 157 to 101 us (256 random configurations), one configuration's exact pair d
 560 us, while batched kernels and ``min_distance`` of 1e4 configurations ran at the same speed (7.8 us
 per cylinder pair, 23 us per configuration). An explicit ``JAX_CPU_ENABLE_ASYNC_DISPATCH`` in the
 environment, or ``JAXCOLLIDE_KEEP_XLA_FLAGS=1``, leaves it alone.
+
+Third setting, the backend optimisation level 1 (XLA's default is higher): it compiles faster and,
+for these programs, runs as fast. Measured on the 2-core CPU with the legacy emitters (compile, run):
+the paper arm's ``min_distance`` of 10,000 configurations 7.5 s, 23.4 us/config at the default vs
+5.5 s, 20.1 us/config at level 1; ``below_threshold`` 9.2 s, 25.3 us vs 5.7 s, 21.7 us; the
+gradient of its sum over 1,000 configurations 12.1 s, 28.4 ms vs 7.6 s, 28.7 ms; 65,536 cylinder
+pairs 4.6 s, 8.5 us/pair vs 3.7 s, 8.5 us/pair. An ``xla_backend_optimization_level`` already in
+``XLA_FLAGS`` is kept.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ OPT_LEVEL_FLAG = "--xla_backend_optimization_level=1"
 
 
 def configure_xla_flags() -> None:
-    """Append the CPU fusion-emitter flag to ``XLA_FLAGS`` and make CPU dispatch synchronous, unless
-    the user chose otherwise."""
+    """Append the CPU fusion-emitter and optimisation-level flags to ``XLA_FLAGS`` and make CPU
+    dispatch synchronous, unless the user chose otherwise."""
     if os.environ.get("JAXCOLLIDE_KEEP_XLA_FLAGS"):
         return
     flags = os.environ.get("XLA_FLAGS", "")

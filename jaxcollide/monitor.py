@@ -498,11 +498,9 @@ def _exact_step_fn(robot, q, base, thr):
 
     if not robot._groups:
         return _packed(q, base, pair_distances(robot, q, base), thr, jnp.bool_(True))
-    owner = jnp.asarray(np.concatenate([g.pair for g in robot._groups]).astype(np.int32))
-    start = np.cumsum([0] + [len(g) for g in robot._groups])[:-1].astype(np.int32)
 
     def body_pair(grp, idx):
-        return owner[jnp.asarray(start)[grp] + idx]
+        return jnp.asarray(robot._owner)[jnp.asarray(robot._group_start)[grp] + idx]
 
     margin, g1, i1 = (x[0] for x in _select(robot, q[None], base[None], offset=thr))
     dmin, g2, i2 = (x[0] for x in _select(robot, q[None], base[None]))

@@ -249,6 +249,9 @@ class Robot:
         # so that the min over a body pair's shape pairs is one static gather and a min.
         owner = np.concatenate([g.pair for g in self._groups]) if self._groups else np.zeros(0)
         self.n_shape_pairs = len(owner)
+        # The body pair of shape pair ``idx`` of group ``g`` is ``_owner[_group_start[g] + idx]``.
+        self._owner = owner.astype(np.int32)
+        self._group_start = np.cumsum([0] + [len(g) for g in self._groups])[:-1].astype(np.int32)
         P = len(self.pairs)
         counts = np.bincount(owner.astype(np.int64), minlength=P) if P else np.zeros(0, np.int64)
         K = int(counts.max()) if P else 1
