@@ -28,7 +28,7 @@ from pathlib import Path
 
 import jax
 
-import jaxcollide  # noqa: F401  (XLA flags before jax computes)
+import jaxcollide  # (XLA flags before jax computes; also used below)
 
 jax.config.update("jax_enable_x64", True)
 
@@ -108,6 +108,30 @@ def _support_screen(cols, samples: int = 2048, starts: int = 6, iters: int = 50)
     return -np.asarray(jnp.min(best, axis=-1))
 
 
+def _paper_pairs(count: int) -> list[np.ndarray]:
+    """``count`` cylinder pairs of the paper arm, each a checked shape pair in a uniform random
+    configuration (seed 1): robot geometry has what random pairs rarely do, perpendicular and
+    parallel axes and end faces meeting (the kernel once missed separated minima there)."""
+    from jaxcollide import check
+
+    robot = jaxcollide.load_robot("paper")
+    grp = robot._groups[0]
+    rng = np.random.default_rng(1)
+    q = jnp.asarray(rng.uniform(-np.pi, np.pi, (count, robot.dof)))
+    w = check._World(robot, q, None)
+    a = w.shapes("cylinder", grp.ia, dynamic=False)
+    b = w.shapes("cylinder", grp.ib, dynamic=False)
+    j = rng.integers(0, len(grp), count)
+    k = np.arange(count)
+    ra, rb = np.asarray(a.radius)[j], np.asarray(b.radius)[j]
+    return (
+        [np.asarray(x)[k, j] for x in (a.p0, a.p1)]
+        + [ra]
+        + [np.asarray(x)[k, j] for x in (b.p0, b.p1)]
+        + [rb]
+    )
+
+
 def _screen(per_case: int, kernel) -> str:
     from tests.test_cylinder import CASES, _draw
 
@@ -117,6 +141,7 @@ def _screen(per_case: int, kernel) -> str:
         P = [_draw(case, rng) for _ in range(per_case)]
         sets.append((case, [np.array([p[k][j] for p in P]) for k in range(2) for j in range(3)]))
     sets.append(("random arm-scale", list(C.random_cylinder_pairs(per_case, 5, "float64"))))
+    sets.append(("paper arm, random configurations", _paper_pairs(per_case)))
     rows = []
     for name, cols in sets:
         ours = np.asarray(kernel(*[jnp.asarray(c, jnp.float64) for c in cols])[0])

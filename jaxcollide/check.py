@@ -339,6 +339,24 @@ CAPACITY_FRACTION = 0.25
 _CLOSED_FORM = {"sphere", "capsule"}
 
 
+# Certificates (``cylinder.certificate``): a cylinder pair whose lower and upper bounds agree
+# within the tolerance of its float dtype is settled at the lower bound, without the exact kernel.
+# float32 only (its kernel is itself within 1e-4 m); float64 evaluates every needed pair exactly.
+CERTIFY_TOLERANCE = {"float32": 1e-5}
+# Alternating-projection rounds of the certificate's upper bound.
+CERTIFY_ITERS = 4
+# Rounds for the witness of a settled argmin pair (the gradient's direction: one pair per
+# configuration, so more rounds are cheap; with 4 the float32 gradient was off by up to 3 %).
+WITNESS_ITERS = 32
+# Certificates per configuration: for its pairs of smallest lower bound.
+CERTIFY_TOP = 2
+
+
+def certify_tolerance(dtype) -> float | None:
+    """The certificate tolerance in metres for ``dtype`` (None: no certificates)."""
+    return CERTIFY_TOLERANCE.get(jnp.dtype(dtype).name)
+
+
 def _capacity(batch_size: int) -> int:
     return max(min(batch_size, 64), math.ceil(CAPACITY_FRACTION * batch_size))
 
@@ -359,6 +377,13 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False):
     few configurations still need work. The result is the exact minimum: every pair not evaluated
     has a lower bound >= it. Groups of spheres and capsules only are evaluated densely (closed
     forms).
+
+    In float32 (:data:`CERTIFY_TOLERANCE`) the :data:`CERTIFY_TOP` cylinder pairs of smallest bound
+    in each configuration (the ones bound-first would evaluate first) first get a certificate
+    (``cylinder.certificate``: a lower and an upper bound from an alternating projection); a pair
+    whose bounds agree within the tolerance is settled at its lower bound, with no exact kernel
+    call. The minimum is then within the tolerance below the exact one (the safe side; measured:
+    the float32 values are closer to float64's than the float32 kernel's own).
 
     With ``witness`` a fourth result: the winning candidate of the cylinder-cylinder kernel's
     search for each configuration's argmin pair (``cylinder.cylinder_cylinder_search``; meaningful
@@ -388,11 +413,41 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False):
             continue
         lb = _group_lower_bound(w, grp, flat) - off
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
-        cyl_wit = witness and grp.kind_a == grp.kind_b == "cylinder"
+        cyl = grp.kind_a == grp.kind_b == "cylinder"
+        cyl_wit = witness and cyl
+        tol = certify_tolerance(w.dtype) if cyl else None
+        settled = None
+        if tol is not None:
+            # The pairs of smallest bound (those bound-first would evaluate first) get a
+            # certificate; those whose bounds agree within tol are settled at the lower one.
+            top = _smallest(lb, min(CERTIFY_TOP, len(grp)))  # (B, K)
+            lo, up = _top_certificates(w, grp, flat, top)
+            if jnp.ndim(off):
+                o = jnp.take(off[0], top)
+                lo, up = lo - o, up - o
+            rows = jnp.arange(lb.shape[0])[:, None]
+            lb = lb.at[rows, top].max(lo)
+            ok = up - lo <= tol
+            settled = jnp.zeros(lb.shape, bool).at[rows, top].set(ok)
+            val = jnp.where(ok, lo, jnp.inf)
+            if stop is not None:  # a pair certainly below stop decides (value: an upper bound)
+                val = jnp.minimum(val, jnp.where(up < stop, up, jnp.inf))
+            dj = jnp.min(val, axis=-1)
+            better = dj < best
+            best = jnp.where(better, dj, best)
+            pick = jnp.argmin(val, axis=-1)[:, None]
+            best_idx = jnp.where(better, jnp.take_along_axis(top, pick, -1)[:, 0], best_idx)
+            best_grp = jnp.where(better, gi, best_grp)
+            if cyl_wit:  # -1: the witness comes from the certificate (filled in below)
+                wit = (jnp.where(better, -1, wit[0]), *wit[1:])
         state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
-        best, best_idx, best_grp, *rest = _bound_first(w, grp, gi, flat, lb, state, off, stop)
+        best, best_idx, best_grp, *rest = _bound_first(
+            w, grp, gi, flat, lb, state, off, stop, settled
+        )
         if cyl_wit:
             (wit,) = rest
+            if tol is not None:
+                wit = _certificate_witness(w, grp, flat, best_idx, wit)
     best = jnp.where(nan, jnp.nan, best)
     out = (
         best.reshape(w.batch),
@@ -414,7 +469,51 @@ def _group_lower_bound(w, grp, flat) -> Array:
     return flat(lb)
 
 
-def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None):
+def _smallest(x: Array, k: int) -> Array:
+    """``(B, k)`` int32 indices of the ``k`` smallest entries of each row of ``x (B, G)``."""
+    out = []
+    for _ in range(k):
+        i = jnp.argmin(x, axis=-1).astype(jnp.int32)
+        out.append(i)
+        x = x.at[jnp.arange(x.shape[0]), i].set(jnp.inf)
+    return jnp.stack(out, -1)
+
+
+def _top_certificates(w, grp, flat, top):
+    """``cylinder.certificate`` ``(lower, upper)``, each ``(B, K)``, of the cylinder pairs ``top
+    (B, K)`` (indices into the group) of each configuration."""
+    fields = {f: flat(w.aos("cylinder", f)) for f in ("p0", "p1")}
+    ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
+    cfg = jnp.broadcast_to(jnp.arange(top.shape[0])[:, None], top.shape)
+    sa = _gather_shapes("cylinder", fields, w, cfg, ia[top])
+    sb = _gather_shapes("cylinder", fields, w, cfg, ib[top])
+    u = v3.unpack
+    return _cyl.certificate(
+        u(sa.p0), u(sa.p1), sa.radius, u(sb.p0), u(sb.p1), sb.radius, CERTIFY_ITERS
+    )
+
+
+def _certificate_witness(w, grp, flat, idx, wit):
+    """``wit`` with the configurations marked -1 (settled by a certificate) given the certificate's
+    witness at their pair ``idx`` (``cylinder.certificate``)."""
+    B = idx.shape[0]
+    fields = {f: flat(w.aos("cylinder", f)) for f in ("p0", "p1")}
+    ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
+    sel = jnp.minimum(idx, len(grp) - 1)
+    cfg = jnp.arange(B)
+    sa = _gather_shapes("cylinder", fields, w, cfg, ia[sel])
+    sb = _gather_shapes("cylinder", fields, w, cfg, ib[sel])
+    args = (*v3.unpack(sa.p0), *v3.unpack(sa.p1), sa.radius)
+    args = (*args, *v3.unpack(sb.p0), *v3.unpack(sb.p1), sb.radius)
+    u = lambda k: tuple(args[k : k + 3])  # noqa: E731
+    _, _, cw = _cyl.certificate(u(0), u(3), args[6], u(7), u(10), args[13], WITNESS_ITERS, True)
+    mine = wit[0] < 0
+    return jax.tree_util.tree_map(
+        lambda old, new: jnp.where(mine, new.astype(old.dtype), old), wit, cw
+    )
+
+
+def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, settled=None):
     """Lower ``(best, best_idx, best_grp)`` (each ``(B,)``) to the exact minimum over the group's
     pairs, given their lower bounds ``lb (B, G)``.
 
@@ -436,7 +535,11 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None):
         {f: flat(w.aos(k, f)) for f in _FIELDS[k] if f not in ("radius", "half_extents")}
         for k in (grp.kind_a, grp.kind_b)
     )
-    first = jnp.arange(G, dtype=jnp.int32)[None, :] == jnp.argmin(lb, axis=-1)[:, None]
+    pending0 = jnp.ones((B, G), bool) if settled is None else ~settled
+    first = (
+        jnp.arange(G, dtype=jnp.int32)[None, :]
+        == jnp.argmin(jnp.where(pending0, lb, jnp.inf), axis=-1)[:, None]
+    )
 
     def wanted(pending, started, best):
         want = pending & (lb < best[:, None]) & (started[:, None] | first)
@@ -488,7 +591,6 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None):
     def cond(carry):
         return jnp.any(wanted(*carry[:3]))
 
-    pending0 = jnp.ones((B, G), bool)
     started0 = jnp.zeros((B,), bool)
     _, _, *state = lax.while_loop(cond, body, (pending0, started0, *state))
     return tuple(state)

@@ -117,14 +117,26 @@ def test_paper_figures_against_oracle(paper, figures):
     np.testing.assert_array_equal(rep.closest_pair, np.argmin(rep.distances, axis=-1))
 
 
+def _assert_fast_min(fast, full):
+    """The bound-first minimum against the dense report's: equal up to float32 round-off, or (a
+    certificate settled the pair, float32) at most the certificate tolerance below it, or up to
+    1e-5 m above it where the float32 kernel itself fell short and the certificate did not (both
+    against the truth: test_float32_certificates_against_float64)."""
+    from jaxcollide.check import certify_tolerance
+
+    diff = np.asarray(fast, np.float64) - np.asarray(full, np.float64)
+    assert np.all(diff <= 1e-5), diff.max()
+    assert np.all(diff >= -(certify_tolerance(np.float32) + 2e-6)), diff.min()
+
+
 def test_fast_min_equals_report_on_paper(paper, figures):
     qs, rep = figures
-    np.testing.assert_allclose(jc.min_distance(paper, qs), rep.min_distance, atol=2e-6)
+    _assert_fast_min(jc.min_distance(paper, qs), rep.min_distance)
     # random configurations, some in collision: the lower-bound driven minimum is the exact one
     rng = np.random.default_rng(0)
     qr = rng.uniform(-math.pi, math.pi, size=(4, 7)).astype(np.float32)
     full = jc.self_collision(paper, qr)
-    np.testing.assert_allclose(jc.min_distance(paper, qr), full.min_distance, atol=2e-6)
+    _assert_fast_min(jc.min_distance(paper, qr), full.min_distance)
 
 
 def test_fast_min_compaction_many_passes(paper, monkeypatch):
@@ -138,10 +150,10 @@ def test_fast_min_compaction_many_passes(paper, monkeypatch):
     qr = np.random.default_rng(5).uniform(-math.pi, math.pi, size=(300, 7)).astype(np.float32)
     full = jc.self_collision(paper, qr)
     best, grp, idx = jax.jit(lambda q: check._select(paper, q, None))(jnp.asarray(qr))
-    np.testing.assert_allclose(best, full.min_distance, atol=2e-6)
+    _assert_fast_min(best, full.min_distance)
     assert np.any(full.in_collision) and not np.all(full.in_collision)
     at = check._exact_at(paper, jnp.asarray(qr), None, grp, idx)
-    np.testing.assert_allclose(at, best, atol=2e-6)
+    _assert_fast_min(best, at)  # the argmin pair's exact distance is the minimum
 
 
 @pytest.mark.parametrize("scale", [1.0, 2.5])
@@ -385,3 +397,29 @@ def test_pair_lower_bounds_below_exact(paper, snake, snake_qs):
     np.testing.assert_allclose(lbf, exf, atol=5e-5)  # the bound subtracts a float32 round-off slack
     snake_lb = np.asarray(jax.jit(lambda q: check.pair_lower_bounds(snake, q))(snake_qs))
     np.testing.assert_allclose(snake_lb, jc.self_collision(snake, snake_qs).distances, atol=1e-6)
+
+
+def test_float32_certificates_against_float64(x64, paper):
+    """float32 min_distance settles most pairs by certificate (check.CERTIFY_TOLERANCE): its values
+    and gradients against the float64 exact ones (no certificates in float64) on random
+    configurations: within the float32 floor (1e-4 m), never above the truth by more than it, and
+    the gradient as close as the exact kernel's own float32 gradient (its witness direction comes
+    from a longer projection, check.WITNESS_ITERS)."""
+    from jaxcollide import check
+
+    assert (
+        check.certify_tolerance(np.float32) == 1e-5 and check.certify_tolerance(np.float64) is None
+    )
+    q = np.random.default_rng(3).uniform(-math.pi, math.pi, (300, 7))
+    q32 = jnp.asarray(q, jnp.float32)
+    q64 = jnp.asarray(q32, jnp.float64)
+    d = np.sort(np.asarray(jc.self_collision(paper, q64).distances), -1)
+    m32 = np.asarray(jc.min_distance(paper, q32), np.float64)
+    assert np.all(np.abs(m32 - d[:, 0]) <= 1e-4) and np.all(m32 <= d[:, 0] + 1e-4)
+    g32 = jax.grad(lambda x: jc.min_distance(paper, x).sum())(q32)
+    g64 = jax.grad(lambda x: jc.min_distance(paper, x).sum())(q64)
+    ok = (d[:, 0] > 1e-3) & (d[:, 1] > d[:, 0] + 1e-3)  # separated, one closest pair
+    assert ok.sum() > 150
+    err = np.linalg.norm(np.asarray(g32, np.float64) - g64, axis=-1)
+    rel = (err / np.maximum(np.linalg.norm(g64, axis=-1), 1e-2))[ok]
+    assert np.percentile(rel, 90) < 1e-3 and rel.max() < 5e-2, np.percentile(rel, [90, 100])

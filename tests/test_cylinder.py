@@ -384,3 +384,93 @@ def test_penetration_regressions(dtype, x64):
     sd, _ = _batched(cylinder_cylinder, pairs, dtype)
     tol = 1e-6 if dtype == np.float64 else 1e-4
     assert np.all(np.abs(sd - want) <= tol), sd - want
+
+
+# Separated pairs of the paper arm (10,000 uniform configurations, seed 1, and one from float32-rounded
+# joint angles) that the kernel once reported up to 8e-5 m too close in float64 (3.6e-4 m in
+# float32): booms end to end and a joint housing's rim over a boom's end face, with perpendicular
+# axes. The rim-rim Newton stopped short; the kernel now also tries the direction of an alternating
+# projection between the two (cylinder._projection), which reaches these minima. Found by
+# cylinder.certificate, whose lower bound is valid for any direction and sat above the kernel's.
+# Rows: p0a, p1a, ra, p0b, p1b, rb.
+_SEPARATED_REGRESSIONS = [
+    [[-0.38839115321739714, 0.31488460124696527, 0.6],
+     [-0.39874822045201713, 0.30210978383361947, 0.10027053799245211], 0.2,
+     [-0.594179768811685, 0.1651790497793741, -0.4925034721650287],
+     [-1.0498361613970848, 0.37099391876694066, -0.4883211761818634], 0.2],
+    [[-0.5715526025618021, 0.4163105110702259, 0.5963694522068814],
+     [-1.1061372421275262, 3.9798946955884045, -2.8699091031017203], 0.15,
+     [-1.7257870392058914, 7.444664010636951, -6.422571164497198],
+     [-2.219711062186258, 7.367037477508052, -6.426201712290316], 0.2],
+    [[0.12065831180802092, 0.4852232185207529, 0.6],
+     [0.5998923708644462, 0.366054204509152, 0.6783164270112306], 0.2,
+     [2.121656719349911, 4.317637808391012, -1.982363991455192],
+     [3.547485596607454, 8.364414963397266, -4.549581681971129], 0.15],
+    [[0.06785628310193725, 0.4953741261345709, 0.6],
+     [0.4867166003749254, 0.43799869457777196, 0.866953356352084], 0.2,
+     [3.1838225679302976, 2.685480975850316, -2.6945691825549996],
+     [5.818586977793576, 4.817817247151423, -6.370321966762814], 0.15],
+    [[0.08479010293065992, -0.6378205592039423, 0.893250017394336],
+     [-3.0094674820409737, 3.185705524336205, 1.7911466073943534], 0.15,
+     [-6.22290123020857, 6.918840545514079, 2.6557542986583353],
+     [-6.501266878748166, 6.624702834549721, 2.949004316052671], 0.2],
+    [[-0.3350845823643538, -0.37110419380775883, 0.6],
+     [-0.41413297710264624, -0.29972828704240795, 0.11147484074745645], 0.2,
+     [0.5439829992544492, 4.587345537828726, 0.5681182531697966],
+     [1.6290593417760566, 9.438967269771755, 1.1013873231879727], 0.15],
+    [[3.9080093599399426, 2.018375237878231, -0.588764171520773],
+     [-0.33554264272966705, 0.4793982582894274, 1.5615419129552182], 0.15,
+     [-0.76493092509458, 0.22292403095351387, 1.660787039187875],
+     [-0.571688770366532, -0.34452057490156773, 1.6350171163701328], 0.2],
+]  # fmt: skip
+
+
+def _rows(rows):
+    return [((np.array(r[0]), np.array(r[1]), r[2]), (np.array(r[3]), np.array(r[4]), r[5]))
+            for r in rows]  # fmt: skip
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_separated_robot_pair_regressions(dtype, x64):
+    pairs = _rows(_SEPARATED_REGRESSIONS)
+    want = np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
+                     for A, B in pairs])  # fmt: skip
+    assert np.all(want > 0.2)  # separated, as recorded
+    sd, _ = _batched(cylinder_cylinder, pairs, dtype)
+    tol = 1e-7 if dtype == np.float64 else 1e-4
+    assert np.all(np.abs(sd - want) <= tol), sd - want
+
+
+def _certificate(pairs, dtype, iters, witness=False):
+    from jaxcollide.geometry import cylinder as cyl
+
+    cols = [np.array([p[k][j] for p in pairs], dtype) for k in (0, 1) for j in (0, 1, 2)]
+    u = lambda x: tuple(x[:, c] for c in range(3))  # noqa: E731
+    return cyl.certificate(u(cols[0]), u(cols[1]), cols[2], u(cols[3]), u(cols[4]), cols[5],
+                           iters, witness)  # fmt: skip
+
+
+def test_certificate_brackets_the_distance(x64):
+    """certificate's lower and upper bounds hold for every pair (separated or not) and meet on
+    separated pairs; its witness gives the lower bound back as a differentiable function."""
+    from jaxcollide.geometry.cylinder import cylinder_cylinder_at
+
+    rng = np.random.default_rng(11)
+    pairs = [_draw(rng.choice(CASES[:-1]), rng) for _ in range(80)]
+    pairs += _rows(_SEPARATED_REGRESSIONS)
+    want = np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
+                     for A, B in pairs])  # fmt: skip
+    lo, up, wit = _certificate(pairs, np.float64, 64, witness=True)
+    lo, up = np.asarray(lo), np.asarray(up)
+    # (the oracle itself is good to ~1e-8 m: benchmarks/accuracy_cylinder.py)
+    assert np.all(lo <= want + 5e-8) and np.all(want <= up + 5e-8)
+    sep = want > 1e-3
+    assert sep.sum() > 20 and (~sep).sum() > 20  # both kinds drawn
+    assert np.all(up[~sep] >= 0.0)  # never settles a penetrating pair
+    # on separated pairs the projection converges: most meet to 1e-7, all to a millimetre
+    assert np.mean(up[sep] - lo[sep] <= 1e-7) > 0.8 and np.all(up[sep] - lo[sep] <= 1e-3)
+    cols = [np.array([p[k][j] for p in pairs]) for k in (0, 1) for j in (0, 1, 2)]
+    at = jax.vmap(cylinder_cylinder_at)(*cols, wit)
+    np.testing.assert_allclose(at, lo, atol=1e-12)
+    grad = jax.grad(lambda *c: jax.vmap(cylinder_cylinder_at)(*c, wit).sum(), argnums=range(6))
+    assert all(np.all(np.isfinite(g)) for g in grad(*cols))

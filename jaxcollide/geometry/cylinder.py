@@ -29,6 +29,14 @@ global minimiser is among them. The minimiser is one of (the paper's Sec. II-A c
 * a smooth critical point in one of the four sign patterns of (a.n, b.n): rim against rim; a 2-D
   problem, solved by Riemannian Newton on the sphere from the best sampled direction.
 
+One more candidate covers the separated case whatever the local solvers do: the direction between
+the points that a few rounds of alternating projection (closest point of A to B's point, then of B
+to A's, from the axes' closest points) reach, and that direction snapped onto each kink circle. On
+robot pairs with perpendicular axes the Newton stopped short of a rim-rim minimum (up to 8e-5 m in
+float64; tests/test_cylinder.py::test_separated_robot_pair_regressions). The same construction,
+with the distance of the projected points as an upper bound, is :func:`certificate`, which the
+robot checks use in float32 to settle a pair without the search.
+
 In the separated case the sublevel sets {h <= t < 0} are convex cones, so each descent converges to the
 global minimum of its piece; penetration is the non-convex part, covered by the samples. Known
 limit: for thin discs (length << radius) in deep penetration the local solvers can stop short of
@@ -53,6 +61,7 @@ convert at the boundary.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -61,7 +70,7 @@ import numpy as np
 from jax import lax
 
 from jaxcollide.geometry import _vec3 as v3
-from jaxcollide.geometry.primitives import safe_div
+from jaxcollide.geometry.primitives import _segment_params_v3, safe_div
 
 Array = jax.Array
 
@@ -73,6 +82,9 @@ _SPHERE_SAMPLES = 32
 _NEWTON_2D = 16  # float64 (12 left deep disc-disc penetrations short of the minimum)
 _NEWTON_2D_F32 = 8  # float32: within its tolerance (benchmarks/accuracy_cylinder.py)
 _ELLIPSE_ITERS_F32 = 14
+# Alternating-projection rounds of the extra separated-case candidate (see _projection).
+_PROJECTION_ITERS = 8
+_PROJECTION_ITERS_F32 = 4
 # The quadratic model of the rim term |a x n| is clamped at |a x n|^2 >= _POLE_CLAMP * 10^-k in Newton
 # iteration k: at a pole the cone kink makes the exact model infinitely stiff and Newton could never
 # leave a pole seed (seen in float32, where 1 - (a.n)^2 rounds to 0); the clamp then shrinks so that
@@ -335,6 +347,11 @@ _CIRCLE_A = range(3, 7)  # on a.n = 0
 _CIRCLE_B = range(7, 11)  # on b.n = 0
 _REFINED = range(11, 16)  # best sample and the four rim-rim Newton results: held constant
 _CENTRE = 16
+# _search's candidate list: the kinds above, with the projection's snapped directions (a circle
+# candidate each) after the circles and its direction (refined) after the Newton results. The kind
+# of each entry, and the index of its circle coefficients (8 circle candidates, then the 2 snaps).
+_KIND_OF = (0, 1, 2, *range(3, 11), 3, 7, *range(11, 16), 11, 16)
+_COEF_OF = (0, 0, 0, *range(8), 8, 9, 0, 0, 0, 0, 0, 0, 0)
 
 
 def _structural(d, a, b, dtype):
@@ -368,7 +385,17 @@ def _search(d, a, al, ra, b, be, rb):
     pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
     # Kink circles: the side of A against B, and the side of B against A.
     circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype)
-    cands = [pole_a, pole_b, cross, *circ]
+    # The direction of an alternating projection between the two (see _projection), and that
+    # direction snapped onto each kink circle: the separated minimum where the local solvers below
+    # stop short of it (seen on robot pairs with perpendicular axes, up to 8e-5 m in float64).
+    iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
+    _, n_proj = _projection(d, a, al, ra, b, be, rb, iters)
+    ua, va = _perp_basis(a)
+    ub, vb = _perp_basis(b)
+    coef = [*coef, _snap(n_proj, ua, va, False), _snap(n_proj, ub, vb, True)]
+    snap_a = _on_circle(ua, va, *coef[8], False)
+    snap_b = _on_circle(ub, vb, *coef[9], True)
+    cands = [pole_a, pole_b, cross, *circ, snap_a, snap_b]
     # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
     # each sign pattern's best seeds its rim-rim Newton.
     dirs = _stack([*_SAMPLES, *cands], batch, dtype)
@@ -401,7 +428,7 @@ def _search(d, a, al, ra, b, be, rb):
     n0 = tuple(jnp.stack([sd[c] for sd in seeds], 0) for c in range(3))
     nr = _rim_newton(q, a, ra, b, rb, n0)
     cands += [tuple(x[k] for x in nr) for k in range(4)]
-    cands.append(centre)
+    cands += [n_proj, centre]
     # The first candidate within a few ulps of the minimum: copies of one direction reached by
     # different formulas differ in the last bits, and the structural candidates (first in the list)
     # must win such ties, since only they carry the whole gradient at a kink minimum (see _solve).
@@ -410,12 +437,13 @@ def _search(d, a, al, ra, b, be, rb):
     n_all = _stack(cands, batch, dtype)
     h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
     tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
-    i = jnp.argmax(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), axis=-1)
-    n = tuple(_pick(x, i) for x in n_all)
+    j = jnp.argmax(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), axis=-1)
+    n = tuple(_pick(x, j) for x in n_all)
     cu = jnp.stack([c[0] for c in coef], -1)
     cv = jnp.stack([c[1] for c in coef], -1)
-    k = jnp.clip(i - _CIRCLE_A.start, 0, 7)
-    return _pick(h_all, i), n, i, (_pick(cu, k), _pick(cv, k))
+    k = jnp.asarray(_COEF_OF, jnp.int32)[j]
+    i = jnp.asarray(_KIND_OF, jnp.int32)[j]
+    return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
 
 
 def _rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
@@ -575,3 +603,106 @@ def sphere_cylinder(ca: Array, ra: Array, p0b: Array, p1b: Array, rb: Array) -> 
     corner_d = jnp.sqrt(jnp.where(both, dz * dz + dr * dr, 1.0))
     sd = jnp.where(both, corner_d, jnp.maximum(dz, dr))
     return sd - ra, v3.pack(v3.neg(grad))
+
+
+# ----------------------------------------------------------------------------------------------
+# Certificates: bounds that settle a separated pair without the search
+
+
+def _project(x, c, u, hl, r):
+    """The point of the cylinder (centre ``c``, unit axis ``u``, half length ``hl``, radius ``r``)
+    closest to ``x``: clamp the axial coordinate to the axis, the radial offset to the radius."""
+    rel = v3.sub(x, c)
+    t = v3.dot(rel, u)
+    rad = v3.axpy(rel, -t, u)
+    rl2 = v3.dot(rad, rad)
+    f = jnp.where(rl2 > r * r, r * lax.rsqrt(jnp.maximum(rl2, 1e-30)), 1.0)
+    return v3.add(v3.axpy(c, jnp.clip(t, -hl, hl), u), v3.scale(f, rad))
+
+
+def _projection(d, a, al, ra, b, be, rb, iters: int):
+    """Alternating projection between A (centre ``d``) and B (centre 0), started from the closest
+    points of the two axes (the capsule solution). Returns ``(upper, n)``: the distance between the
+    final points, one of A and one of B (an upper bound of sd for ANY such pair, also when they
+    overlap), and the unit direction from A's point to B's. For separated cylinders the points
+    converge to the closest points, and ``-h(n)`` to sd."""
+    zero = 0.0 * d[0]
+    p0a, p1a = v3.axpy(d, -al, a), v3.axpy(d, al, a)
+    p0b, p1b = v3.scale(-be, b), v3.scale(be, b)
+    _, t, _, d2 = _segment_params_v3(p0a, p1a, p0b, p1b)
+    origin = (zero, zero, zero)
+    wa = _project(v3.axpy(p0b, t, d2), d, a, al, ra)
+    wb = _project(wa, origin, b, be, rb)
+
+    def body(_, w):  # a loop, not unrolled: the rounds would multiply every program's compile time
+        wa = _project(w[1], d, a, al, ra)
+        return wa, _project(wa, origin, b, be, rb)
+
+    wa, wb = lax.fori_loop(0, iters, body, (wa, wb))
+    gap = v3.sub(wb, wa)
+    return v3.safe_norm(gap), v3.safe_normalize(gap, a)
+
+
+def _snap(n, u, v, flip: bool):
+    """``n`` projected onto the kink circle spanned by ``(u, v)`` as unit coefficients in that frame
+    (:func:`_on_circle`'s form); any point of the circle where ``n`` is at its pole."""
+    sign = -1.0 if flip else 1.0
+    cu, cv = sign * v3.dot(n, u), sign * v3.dot(n, v)
+    r2 = cu * cu + cv * cv
+    ok = r2 > 1e-12
+    k = lax.rsqrt(jnp.where(ok, r2, 1.0))
+    return jnp.where(ok, cu * k, 1.0), jnp.where(ok, cv * k, 0.0)
+
+
+def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
+    """Cheap two-sided bounds of two cylinders' signed distance, elementwise over any batch shape
+    (3-vectors as tuples of arrays; never differentiated). Returns ``(lower, upper)``, with
+    ``lower <= sd <= upper``:
+
+    * ``upper``: the distance between a point of A and a point of B after ``iters`` rounds of
+      alternating projection (:func:`_projection`).
+    * ``lower``: ``-h(n)`` (a separating-axis bound, valid for ANY unit ``n``) at the best of the
+      end-face poles, the cross direction, the projection's direction and that direction snapped
+      onto each kink circle (side against rim): the candidates :func:`_search` adds from the
+      projection, so that a settled pair gets what the kernel would report at least.
+
+    Where ``upper - lower`` is within a tolerance the pair is settled: its distance is within the
+    tolerance above ``lower`` (the safe side), and :func:`cylinder_cylinder_at` at the returned
+    ``witness`` (``witness=True``: a third result, in :func:`cylinder_cylinder_search`'s form, the
+    candidate that gave ``lower``) is the lower bound as a differentiable function of the shapes.
+    Penetrating pairs are never settled this way (``upper >= 0 > sd``)."""
+    dtype = jnp.result_type(p0a[0])
+    ca, a, al = _axis(p0a, p1a)
+    cb, b, be = _axis(p0b, p1b)
+    d = v3.sub(ca, cb)
+    upper, n_proj = _projection(d, a, al, ra, b, be, rb, iters)
+    ua, va = _perp_basis(a)
+    ub, vb = _perp_basis(b)
+    cua, cva = _snap(n_proj, ua, va, False)
+    cub, cvb = _snap(n_proj, ub, vb, True)
+    pole_a, pole_b, cross, _ = _structural(d, a, b, dtype)
+    cands = [
+        pole_a,
+        pole_b,
+        cross,
+        _on_circle(ua, va, cua, cva, False),
+        _on_circle(ub, vb, cub, cvb, True),
+        n_proj,
+    ]
+    kinds = (_POLE_A, _POLE_B, _CROSS, _CIRCLE_A.start, _CIRCLE_B.start, _REFINED.start)
+    hs = [_h(n, d, a, al, ra, b, be, rb) for n in cands]
+    lower = -functools.reduce(jnp.minimum, hs)
+    if not witness:
+        return lower, upper
+    # The first candidate within a few ulps of the best (structural ones first, as in _search).
+    tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
+    i = jnp.full(jnp.shape(lower), _REFINED.start, jnp.int32)
+    n, cu, cv = n_proj, jnp.zeros_like(lower), jnp.zeros_like(lower)
+    coefs = [(cu, cv)] * 3 + [(cua, cva), (cub, cvb)]
+    for k in reversed(range(5)):
+        take = hs[k] <= -lower + tol
+        i = jnp.where(take, kinds[k], i)
+        n = v3.where(take, cands[k], n)
+        cu = jnp.where(take, coefs[k][0], cu)
+        cv = jnp.where(take, coefs[k][1], cv)
+    return lower, upper, (i, n, (cu, cv))
