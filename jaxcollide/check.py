@@ -345,9 +345,6 @@ _CLOSED_FORM = {"sphere", "capsule"}
 CERTIFY_TOLERANCE = {"float32": 1e-5}
 # Alternating-projection rounds of the certificate's upper bound.
 CERTIFY_ITERS = 4
-# Rounds for the witness of a settled argmin pair (the gradient's direction: one pair per
-# configuration, so more rounds are cheap; with 4 the float32 gradient was off by up to 3 %).
-WITNESS_ITERS = 32
 # Certificates per configuration: for its pairs of smallest lower bound.
 CERTIFY_TOP = 2
 
@@ -361,7 +358,7 @@ def _capacity(batch_size: int) -> int:
     return max(min(batch_size, 64), math.ceil(CAPACITY_FRACTION * batch_size))
 
 
-def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False):
+def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, certify=True):
     """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
 
@@ -383,7 +380,10 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False):
     (``cylinder.certificate``: a lower and an upper bound from an alternating projection); a pair
     whose bounds agree within the tolerance is settled at its lower bound, with no exact kernel
     call. The minimum is then within the tolerance below the exact one (the safe side; measured:
-    the float32 values are closer to float64's than the float32 kernel's own).
+    the float32 values are closer to float64's than the float32 kernel's own). Not with
+    ``witness`` (the gradient's path keeps the exact search: certificates there made
+    ``vmap(grad(min_distance))`` compile 17.7 s instead of ~12) nor with ``certify=False`` (the
+    Monitor's exact step: see there).
 
     With ``witness`` a fourth result: the winning candidate of the cylinder-cylinder kernel's
     search for each configuration's argmin pair (``cylinder.cylinder_cylinder_search``; meaningful
@@ -415,7 +415,8 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False):
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
         cyl = grp.kind_a == grp.kind_b == "cylinder"
         cyl_wit = witness and cyl
-        tol = certify_tolerance(w.dtype) if cyl else None
+        # Not on the gradient's path (witness) nor where asked: the exact search only.
+        tol = certify_tolerance(w.dtype) if cyl and certify and not witness else None
         settled = None
         if tol is not None:
             # The pairs of smallest bound (those bound-first would evaluate first) get a
@@ -438,16 +439,12 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False):
             pick = jnp.argmin(val, axis=-1)[:, None]
             best_idx = jnp.where(better, jnp.take_along_axis(top, pick, -1)[:, 0], best_idx)
             best_grp = jnp.where(better, gi, best_grp)
-            if cyl_wit:  # -1: the witness comes from the certificate (filled in below)
-                wit = (jnp.where(better, -1, wit[0]), *wit[1:])
         state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
         best, best_idx, best_grp, *rest = _bound_first(
             w, grp, gi, flat, lb, state, off, stop, settled
         )
         if cyl_wit:
             (wit,) = rest
-            if tol is not None:
-                wit = _certificate_witness(w, grp, flat, best_idx, wit)
     best = jnp.where(nan, jnp.nan, best)
     out = (
         best.reshape(w.batch),
@@ -490,26 +487,6 @@ def _top_certificates(w, grp, flat, top):
     u = v3.unpack
     return _cyl.certificate(
         u(sa.p0), u(sa.p1), sa.radius, u(sb.p0), u(sb.p1), sb.radius, CERTIFY_ITERS
-    )
-
-
-def _certificate_witness(w, grp, flat, idx, wit):
-    """``wit`` with the configurations marked -1 (settled by a certificate) given the certificate's
-    witness at their pair ``idx`` (``cylinder.certificate``)."""
-    B = idx.shape[0]
-    fields = {f: flat(w.aos("cylinder", f)) for f in ("p0", "p1")}
-    ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
-    sel = jnp.minimum(idx, len(grp) - 1)
-    cfg = jnp.arange(B)
-    sa = _gather_shapes("cylinder", fields, w, cfg, ia[sel])
-    sb = _gather_shapes("cylinder", fields, w, cfg, ib[sel])
-    args = (*v3.unpack(sa.p0), *v3.unpack(sa.p1), sa.radius)
-    args = (*args, *v3.unpack(sb.p0), *v3.unpack(sb.p1), sb.radius)
-    u = lambda k: tuple(args[k : k + 3])  # noqa: E731
-    _, _, cw = _cyl.certificate(u(0), u(3), args[6], u(7), u(10), args[13], WITNESS_ITERS, True)
-    mine = wit[0] < 0
-    return jax.tree_util.tree_map(
-        lambda old, new: jnp.where(mine, new.astype(old.dtype), old), wit, cw
     )
 
 

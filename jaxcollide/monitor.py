@@ -74,6 +74,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Sequence
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -502,8 +503,13 @@ def _exact_step_fn(robot, q, base, thr):
     def body_pair(grp, idx):
         return jnp.asarray(robot._owner)[jnp.asarray(robot._group_start)[grp] + idx]
 
-    margin, g1, i1 = (x[0] for x in _select(robot, q[None], base[None], offset=thr))
-    dmin, g2, i2 = (x[0] for x in _select(robot, q[None], base[None]))
+    # No certificates (check._select): the exact step runs where some bound is within its threshold,
+    # and there they rarely settle a pair; measured by hand (benchmarks/monitor_latency.py), Fig 13
+    # 426 us without vs 538 us with, 256 random p99 544 vs 627 us (with prefilter=False, where
+    # far pairs also come here, they paid: Fig 10 342 vs 275 us).
+    sel = partial(_select, robot, q[None], base[None], certify=False)
+    margin, g1, i1 = (x[0] for x in sel(offset=thr))
+    dmin, g2, i2 = (x[0] for x in sel())
     crit, closest = body_pair(g1, i1), body_pair(g2, i2)
     finite = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(base))
     finite = finite & jnp.isfinite(margin) & jnp.isfinite(dmin)

@@ -401,10 +401,9 @@ def test_pair_lower_bounds_below_exact(paper, snake, snake_qs):
 
 def test_float32_certificates_against_float64(x64, paper):
     """float32 min_distance settles most pairs by certificate (check.CERTIFY_TOLERANCE): its values
-    and gradients against the float64 exact ones (no certificates in float64) on random
-    configurations: within the float32 floor (1e-4 m), never above the truth by more than it, and
-    the gradient as close as the exact kernel's own float32 gradient (its witness direction comes
-    from a longer projection, check.WITNESS_ITERS)."""
+    against the float64 exact ones (no certificates in float64) on random configurations: within
+    the float32 floor (1e-4 m) and never above the truth by more than it; the gradient (the exact
+    search's: no certificates on its path) close to float64's."""
     from jaxcollide import check
 
     assert (

@@ -441,26 +441,24 @@ def test_separated_robot_pair_regressions(dtype, x64):
     assert np.all(np.abs(sd - want) <= tol), sd - want
 
 
-def _certificate(pairs, dtype, iters, witness=False):
+def _certificate(pairs, dtype, iters):
     from jaxcollide.geometry import cylinder as cyl
 
     cols = [np.array([p[k][j] for p in pairs], dtype) for k in (0, 1) for j in (0, 1, 2)]
     u = lambda x: tuple(x[:, c] for c in range(3))  # noqa: E731
     return cyl.certificate(u(cols[0]), u(cols[1]), cols[2], u(cols[3]), u(cols[4]), cols[5],
-                           iters, witness)  # fmt: skip
+                           iters)  # fmt: skip
 
 
 def test_certificate_brackets_the_distance(x64):
     """certificate's lower and upper bounds hold for every pair (separated or not) and meet on
-    separated pairs; its witness gives the lower bound back as a differentiable function."""
-    from jaxcollide.geometry.cylinder import cylinder_cylinder_at
-
+    separated pairs."""
     rng = np.random.default_rng(11)
     pairs = [_draw(rng.choice(CASES[:-1]), rng) for _ in range(80)]
     pairs += _rows(_SEPARATED_REGRESSIONS)
     want = np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
                      for A, B in pairs])  # fmt: skip
-    lo, up, wit = _certificate(pairs, np.float64, 64, witness=True)
+    lo, up = _certificate(pairs, np.float64, 64)
     lo, up = np.asarray(lo), np.asarray(up)
     # (the oracle itself is good to ~1e-8 m: benchmarks/accuracy_cylinder.py)
     assert np.all(lo <= want + 5e-8) and np.all(want <= up + 5e-8)
@@ -469,8 +467,3 @@ def test_certificate_brackets_the_distance(x64):
     assert np.all(up[~sep] >= 0.0)  # never settles a penetrating pair
     # on separated pairs the projection converges: most meet to 1e-7, all to a millimetre
     assert np.mean(up[sep] - lo[sep] <= 1e-7) > 0.8 and np.all(up[sep] - lo[sep] <= 1e-3)
-    cols = [np.array([p[k][j] for p in pairs]) for k in (0, 1) for j in (0, 1, 2)]
-    at = jax.vmap(cylinder_cylinder_at)(*cols, wit)
-    np.testing.assert_allclose(at, lo, atol=1e-12)
-    grad = jax.grad(lambda *c: jax.vmap(cylinder_cylinder_at)(*c, wit).sum(), argnums=range(6))
-    assert all(np.all(np.isfinite(g)) for g in grad(*cols))

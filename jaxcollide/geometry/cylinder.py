@@ -654,7 +654,7 @@ def _snap(n, u, v, flip: bool):
     return jnp.where(ok, cu * k, 1.0), jnp.where(ok, cv * k, 0.0)
 
 
-def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
+def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int):
     """Cheap two-sided bounds of two cylinders' signed distance, elementwise over any batch shape
     (3-vectors as tuples of arrays; never differentiated). Returns ``(lower, upper)``, with
     ``lower <= sd <= upper``:
@@ -667,10 +667,8 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
       projection, so that a settled pair gets what the kernel would report at least.
 
     Where ``upper - lower`` is within a tolerance the pair is settled: its distance is within the
-    tolerance above ``lower`` (the safe side), and :func:`cylinder_cylinder_at` at the returned
-    ``witness`` (``witness=True``: a third result, in :func:`cylinder_cylinder_search`'s form, the
-    candidate that gave ``lower``) is the lower bound as a differentiable function of the shapes.
-    Penetrating pairs are never settled this way (``upper >= 0 > sd``)."""
+    tolerance above ``lower`` (the safe side). Penetrating pairs are never settled this way
+    (``upper >= 0 > sd``)."""
     dtype = jnp.result_type(p0a[0])
     ca, a, al = _axis(p0a, p1a)
     cb, b, be = _axis(p0b, p1b)
@@ -689,20 +687,5 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
         _on_circle(ub, vb, cub, cvb, True),
         n_proj,
     ]
-    kinds = (_POLE_A, _POLE_B, _CROSS, _CIRCLE_A.start, _CIRCLE_B.start, _REFINED.start)
     hs = [_h(n, d, a, al, ra, b, be, rb) for n in cands]
-    lower = -functools.reduce(jnp.minimum, hs)
-    if not witness:
-        return lower, upper
-    # The first candidate within a few ulps of the best (structural ones first, as in _search).
-    tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
-    i = jnp.full(jnp.shape(lower), _REFINED.start, jnp.int32)
-    n, cu, cv = n_proj, jnp.zeros_like(lower), jnp.zeros_like(lower)
-    coefs = [(cu, cv)] * 3 + [(cua, cva), (cub, cvb)]
-    for k in reversed(range(5)):
-        take = hs[k] <= -lower + tol
-        i = jnp.where(take, kinds[k], i)
-        n = v3.where(take, cands[k], n)
-        cu = jnp.where(take, coefs[k][0], cu)
-        cv = jnp.where(take, coefs[k][1], cv)
-    return lower, upper, (i, n, (cu, cv))
+    return -functools.reduce(jnp.minimum, hs), upper
