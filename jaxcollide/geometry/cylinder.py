@@ -40,11 +40,11 @@ robot checks use in float32 to settle a pair without the search.
 In the separated case the sublevel sets {h <= t < 0} are convex cones, so each descent converges to the
 global minimum of its piece; penetration is the non-convex part, covered by the samples. Known
 limit: for thin discs (length << radius) in deep penetration the local solvers can stop short of
-the minimum: ``benchmarks/accuracy_cylinder.py --screen 5000`` found 2 such pairs in 5,000 thin discs
-(reported up to 0.97 mm too deep: a clearance below the truth, the safe side) and none in the other
-cases. In one the kink-circle polish needs ~20 steps instead of 5; in the other the rim-rim Newton
-of the right sign pattern, seeded from the best sample of its region, converges to another local
-minimum of that pattern (the seeding, not the iteration count, is what misses). Iteration counts
+the minimum: ``benchmarks/accuracy_cylinder.py --screen 5000`` found 1 such pair in 5,000 thin discs
+(reported 0.97 mm too deep: a clearance below the truth, the safe side; float32 2, up to 1.0 mm)
+and none in the other cases. There the rim-rim Newton of the right sign pattern, seeded from the
+best sample of its region, converges to another local minimum of that pattern (the seeding, not the
+iteration count, is what misses). Iteration counts
 are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
 (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
