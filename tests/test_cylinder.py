@@ -374,14 +374,24 @@ _PENETRATION_REGRESSIONS = [
 ]  # fmt: skip
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_penetration_regressions(dtype, x64):
-    pairs = [((np.array(r[0]), np.array(r[1]), r[2]), (np.array(r[3]), np.array(r[4]), r[5]))
-             for r in _PENETRATION_REGRESSIONS]  # fmt: skip
+def _rows(rows):
+    """Recorded rows ``p0a, p1a, ra, p0b, p1b, rb`` as ``(A, B)`` pairs of ``(p0, p1, radius)``."""
+    return [((np.array(r[0]), np.array(r[1]), r[2]), (np.array(r[3]), np.array(r[4]), r[5]))
+            for r in rows]  # fmt: skip
+
+
+def _oracle_and_kernel(rows, dtype):
+    """The oracle's and the kernel's (in ``dtype``) signed distances of recorded rows."""
+    pairs = _rows(rows)
     want = np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
                      for A, B in pairs])  # fmt: skip
+    return want, _batched(cylinder_cylinder, pairs, dtype)[0]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_penetration_regressions(dtype, x64):
+    want, sd = _oracle_and_kernel(_PENETRATION_REGRESSIONS, dtype)
     assert np.all(want < -0.05)  # deep penetrations, as recorded
-    sd, _ = _batched(cylinder_cylinder, pairs, dtype)
     tol = 1e-6 if dtype == np.float64 else 1e-4
     assert np.all(np.abs(sd - want) <= tol), sd - want
 
@@ -425,18 +435,10 @@ _SEPARATED_REGRESSIONS = [
 ]  # fmt: skip
 
 
-def _rows(rows):
-    return [((np.array(r[0]), np.array(r[1]), r[2]), (np.array(r[3]), np.array(r[4]), r[5]))
-            for r in rows]  # fmt: skip
-
-
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_separated_robot_pair_regressions(dtype, x64):
-    pairs = _rows(_SEPARATED_REGRESSIONS)
-    want = np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
-                     for A, B in pairs])  # fmt: skip
+    want, sd = _oracle_and_kernel(_SEPARATED_REGRESSIONS, dtype)
     assert np.all(want > 0.2)  # separated, as recorded
-    sd, _ = _batched(cylinder_cylinder, pairs, dtype)
     tol = 1e-7 if dtype == np.float64 else 1e-4
     assert np.all(np.abs(sd - want) <= tol), sd - want
 

@@ -389,13 +389,9 @@ def _search(d, a, al, ra, b, be, rb):
     # direction snapped onto each kink circle: the separated minimum where the local solvers below
     # stop short of it (seen on robot pairs with perpendicular axes, up to 8e-5 m in float64).
     iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
-    _, n_proj = _projection(d, a, al, ra, b, be, rb, iters)
-    ua, va = _perp_basis(a)
-    ub, vb = _perp_basis(b)
-    coef = [*coef, _snap(n_proj, ua, va, False), _snap(n_proj, ub, vb, True)]
-    snap_a = _on_circle(ua, va, *coef[8], False)
-    snap_b = _on_circle(ub, vb, *coef[9], True)
-    cands = [pole_a, pole_b, cross, *circ, snap_a, snap_b]
+    _, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
+    coef = [*coef, *snap_coef]
+    cands = [pole_a, pole_b, cross, *circ, *snaps]
     # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
     # each sign pattern's best seeds its rim-rim Newton.
     dirs = _stack([*_SAMPLES, *cands], batch, dtype)
@@ -654,6 +650,18 @@ def _snap(n, u, v, flip: bool):
     return jnp.where(ok, cu * k, 1.0), jnp.where(ok, cv * k, 0.0)
 
 
+def _projection_candidates(d, a, al, ra, b, be, rb, iters: int):
+    """:func:`_projection`'s ``(upper, n)``, with ``n`` snapped onto the kink circles a.n = 0 and
+    b.n = 0: ``(upper, n, (snap_a, snap_b), (coef_a, coef_b))``, the coefficients in
+    :func:`_on_circle`'s form (what :func:`_search` and :func:`certificate` both add)."""
+    upper, n = _projection(d, a, al, ra, b, be, rb, iters)
+    ua, va = _perp_basis(a)
+    ub, vb = _perp_basis(b)
+    coef_a, coef_b = _snap(n, ua, va, False), _snap(n, ub, vb, True)
+    snaps = (_on_circle(ua, va, *coef_a, False), _on_circle(ub, vb, *coef_b, True))
+    return upper, n, snaps, (coef_a, coef_b)
+
+
 def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int):
     """Cheap two-sided bounds of two cylinders' signed distance, elementwise over any batch shape
     (3-vectors as tuples of arrays; never differentiated). Returns ``(lower, upper)``, with
@@ -673,19 +681,8 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int):
     ca, a, al = _axis(p0a, p1a)
     cb, b, be = _axis(p0b, p1b)
     d = v3.sub(ca, cb)
-    upper, n_proj = _projection(d, a, al, ra, b, be, rb, iters)
-    ua, va = _perp_basis(a)
-    ub, vb = _perp_basis(b)
-    cua, cva = _snap(n_proj, ua, va, False)
-    cub, cvb = _snap(n_proj, ub, vb, True)
+    upper, n_proj, snaps, _ = _projection_candidates(d, a, al, ra, b, be, rb, iters)
     pole_a, pole_b, cross, _ = _structural(d, a, b, dtype)
-    cands = [
-        pole_a,
-        pole_b,
-        cross,
-        _on_circle(ua, va, cua, cva, False),
-        _on_circle(ub, vb, cub, cvb, True),
-        n_proj,
-    ]
+    cands = [pole_a, pole_b, cross, *snaps, n_proj]
     hs = [_h(n, d, a, al, ra, b, be, rb) for n in cands]
     return -functools.reduce(jnp.minimum, hs), upper
