@@ -10,7 +10,7 @@ in-memory compilation cache, and the persistent cache is off):
 Cases (float32): ``signed_distance`` of N cylinder pairs (one jitted call over batched Cylinders),
 its gradient w.r.t. every field (``vmap(grad)``), ``min_distance`` of the paper arm for B
 configurations and its gradient w.r.t. q (``vmap(grad)``), and building ``Monitor(paper,
-control_period=0.1)`` (it compiles its single-configuration step ahead of time: two executables).
+control_period=0.1)`` (it compiles its single-configuration step when built: two executables).
 Compile = trace + lower + XLA compile (``jax.jit(f).lower(...).compile()``); run = median of warm
 calls of the compiled executable, on the same inputs, so the variants' run speeds compare too.
 A case that exceeds the per-case limit is killed and reported as "> limit".
@@ -42,7 +42,7 @@ LABELS = {
     "sd_cyl_grad": "`vmap(grad(signed_distance))`, N cylinder pairs, all fields",
     "min_distance": "`min_distance(paper, q)`, B configurations",
     "min_distance_grad": "`vmap(grad(min_distance))` w.r.t. q, B configurations",
-    "monitor": "`Monitor(paper, control_period=0.1)` (AOT-compiles its step: 2 executables)",
+    "monitor": "`Monitor(paper, control_period=0.1)` (compiles its step when built: 2 executables)",
 }
 VARIANTS = {
     "off": "emitters off (`--xla_cpu_use_fusion_emitters=false`, jaxcollide's default)",

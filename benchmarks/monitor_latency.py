@@ -9,7 +9,7 @@ the compile time of the monitor, and the raw executable call without the Python 
     .venv/bin/python benchmarks/monitor_latency.py [--calls 1000] [--no-write]
 
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): most of the time is the two
-monitors' ahead-of-time compiles; 1000 timed calls per case keep the p99 meaningful (10 calls above
+monitors' compiles; 1000 timed calls per case keep the p99 meaningful (10 calls above
 it).
 """
 
@@ -99,11 +99,11 @@ def main() -> None:
     ident = mon._identity
     q = fig10[0]
     for _ in range(50):
-        np.asarray(bound(mon._twin, q, ident, mon._thr_device))
+        np.asarray(bound(q, ident, mon._thr_device))
     raw = np.empty(args.calls)
     for k in range(args.calls):
         t0 = time.perf_counter()
-        np.asarray(bound(mon._twin, q, ident, mon._thr_device))
+        np.asarray(bound(q, ident, mon._thr_device))
         raw[k] = time.perf_counter() - t0
     rows.append(
         [
@@ -141,7 +141,7 @@ def main() -> None:
                 rows,
             ),
             "",
-            f"Monitor construction (ahead-of-time compile of `step`, prefilter + exact kernels): "
+            f"Monitor construction (compile of `step`, prefilter + exact kernels): "
             f"{t_build:.1f} s; with `prefilter=False`: {t_build_exact:.1f} s (compiled functions "
             "are cached per robot object, so a second monitor of the same robot compiles nothing).",
             f"Recompilations in steady state: {worst_compiles} (counted with "

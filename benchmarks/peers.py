@@ -725,7 +725,7 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
             f"Single-configuration `Monitor(paper, control_period={CONTROL_PERIOD}).step(q)`, "
             f"NumPy in → Python bool out, {mon['n']} calls: median {fs(mon['median'])}, "
             f"p90 {fs(mon['p90'])}, p99 {fs(mon['p99'])} (target ≤ 20 µs median); building "
-            f"the Monitor (AOT compile) took {fs(mon['build_s'])}.",
+            f"the Monitor (its compile) took {fs(mon['build_s'])}.",
             "",
         ]
     elif res.get("monitor_note"):

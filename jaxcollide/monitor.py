@@ -54,8 +54,8 @@ and ``base_rate`` (rad/s) bounds and the pair threshold adds ``T (base_speed + b
 The monitor
 ===========
 
-:class:`Monitor` compiles the check of one configuration ahead of time (``jax.jit(...).lower(...)
-.compile()``, fixed shapes and dtype) so that a steady-state :meth:`Monitor.step` never traces or
+:class:`Monitor` compiles the check of one configuration when it is built (a ``jax.jit`` of fixed
+shapes and dtype, called once) so that a steady-state :meth:`Monitor.step` never traces or
 compiles, copies one small array device → host per executable it runs and returns a
 :class:`Decision`. :meth:`Monitor.run`
 checks a whole trajectory in one batched call and returns the first aborting step (s4) or None.
@@ -521,8 +521,27 @@ def _exact_step_fn(robot, q, base, thr):
 # Two executables rather than one with a lax.cond: on XLA's CPU runtime an untaken branch holding
 # the exact cylinder kernels still cost ~150 us per call (measured: 200 us for the cond program
 # with the branch not taken, 46 us for the bound alone), so the host picks the second call.
-_bound_step_jit = jax.jit(_bound_step_fn)
-_exact_step_jit = jax.jit(_exact_step_fn)
+_STEP_JITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _step_jit(fn, robot):
+    """``jax.jit(partial(fn, robot))`` with :func:`forward_options`, one per (robot object, fn):
+    monitors of one robot share its compiled executables.
+
+    The robot is closed over rather than passed: a ``jax.jit`` call with array arguments only
+    takes JAX's C++ dispatch path, measured by hand on the 2-core CPU (Fig 10, prefilter
+    executable, NumPy q): 49 us per call against 55 us for the ahead-of-time ``Compiled`` object
+    with the robot pytree as its first argument (RESULTS.md's session table). Traced when first
+    called, while the robot is alive."""
+    per = _STEP_JITS.setdefault(robot, {})
+    if fn not in per:
+        ref = weakref.ref(robot)  # a strong reference in the value would keep the key alive
+
+        def step(*args):
+            return fn(ref(), *args)
+
+        per[fn] = jax.jit(step, compiler_options=forward_options())
+    return per[fn]
 
 
 def _batch_fn(robot, qs, bases, thr):
@@ -546,7 +565,7 @@ _MAX_CHUNK = 4096
 
 
 class Monitor:
-    """The paper's real-time loop (s1–s4) with the eq. 3 threshold, compiled ahead of time.
+    """The paper's real-time loop (s1–s4) with the eq. 3 threshold, compiled when built.
 
     Args:
       robot: a :class:`jaxcollide.robot.Robot`.
@@ -570,7 +589,7 @@ class Monitor:
       thresholds: ``(P,)`` float64 thresholds compared with the distances (margin included).
       pair_names: the robot's checked pairs. scalar_threshold: the paper's scalar eq. 3 value.
 
-    ``step`` takes NumPy (or list) input, calls an ahead-of-time compiled executable and copies one
+    ``step`` takes NumPy (or list) input, calls a compiled executable and copies one
     small array back. No tracing or compilation happens after the first call of each base-pose form
     (``None`` and ``(7,)`` share one, compiled in the constructor; ``(4, 4)`` has its own). Compiled
     functions are shared by monitors of the same robot
@@ -640,37 +659,42 @@ class Monitor:
         self._exe: dict[str, Any] = {}
         # No base pose = the identity pose: one compiled form serves both (the quaternion to
         # matrix conversion costs far less than a second executable would).
-        self._identity = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], self._np_dtype)
+        # On the device once: a NumPy argument costs a host-to-device copy per call (measured by
+        # hand: 49 vs 45 us per Fig 10 step).
+        self._identity_np = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], self._np_dtype)
+        self._identity = jnp.asarray(self._identity_np)
         if precompile:
             self._compiled("pose7")
 
     # --- compiled single-configuration check ------------------------------------------
 
     def _compiled(self, form: str):
-        """``(bound, exact)`` executables for a base-pose form (``bound`` None without prefilter)."""
+        """``(bound, exact)`` jitted steps for a base-pose form (``bound`` None without
+        prefilter), compiled on first use by calls with the argument kinds :meth:`step` passes
+        (NumPy ``q``; the base pose as the persistent device identity or as NumPy), so that no
+        later call traces or compiles."""
         exe = self._exe.get(form)
         if exe is None:
-            # q, the base pose and the thresholds stay separate arguments: packing q and the pose
-            # into one new array per call cost ~8 us more than passing the caller's q and the
-            # identity pose's persistent array (measured by hand, RESULTS.md's session table).
-            q = jax.ShapeDtypeStruct(self._qshape, self.dtype)
-            thr = jax.ShapeDtypeStruct(self.thresholds.shape, self.dtype)
-            base = jax.ShapeDtypeStruct((7,) if form == "pose7" else (4, 4), self.dtype)
-            bound = None
-            opts = forward_options()  # never differentiated: the faster CPU emitters
-            if self._twin is not None:
-                bound = _bound_step_jit.lower(self._twin, q, base, thr).compile(opts)
-            exact = _exact_step_jit.lower(self.robot, q, base, thr).compile(opts)
+            bound = None if self._twin is None else _step_jit(_bound_step_fn, self._twin)
+            exact = _step_jit(_exact_step_fn, self.robot)
+            q = np.zeros(self._qshape, self._np_dtype)
+            if form == "pose7":
+                bases = [self._identity, self._identity_np]
+            else:
+                bases = [np.eye(4, dtype=self._np_dtype)]
+            for f in (bound, exact):
+                for b in bases if f is not None else ():
+                    jax.block_until_ready(f(q, b, self._thr_device))
             exe = self._exe[form] = (bound, exact)
         return exe
 
     def _call(self, exe, q, base):
         bound, exact = exe
         if bound is not None:
-            out = np.asarray(bound(self._twin, q, base, self._thr_device))
+            out = np.asarray(bound(q, base, self._thr_device))
             if not out[-1]:  # every bound clears its threshold: decided without the exact kernels
                 return out
-        return np.asarray(exact(self.robot, q, base, self._thr_device))
+        return np.asarray(exact(q, base, self._thr_device))
 
     def step(self, q, base_pose=None) -> Decision:
         """Check one configuration (s1–s2) and decide whether to abort (s4).
