@@ -334,7 +334,10 @@ _report_jit = jax.jit(_report)
 # The exact minimum, fast: lower bounds for every shape pair, exact kernels only where needed
 
 # Shape pairs evaluated exactly per pass of the bound-first loop, as a fraction of the batch.
-CAPACITY_FRACTION = 0.25
+# Measured by hand on the paper arm (float32, uniform configurations, min_distance, us per
+# configuration; RESULTS.md's session table): 1/4: 10.4 (65,536) and 11.1 (1e4); 1/8: 9.4, 10.1
+# and 8.8 (1e6); 1/16: 9.25, 9.2 and 7.8; 1/32: 10.0, 9.6 and 7.8.
+CAPACITY_FRACTION = 0.0625
 # Kind pairs whose exact kernel is a closed form about as cheap as a lower bound: evaluated densely.
 _CLOSED_FORM = {"sphere", "capsule"}
 
@@ -370,7 +373,7 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
     Per kind group: the enclosing-capsule lower bound of every shape pair (and, for two cylinders,
     the separating-axis bound); then :func:`_bound_first` evaluates exact distances only where a
     bound is below the best exact value so far, in compacted fixed-size passes of
-    :func:`_capacity` ``(B)`` items, so that a pass costs a quarter of the batch's kernels however
+    :func:`_capacity` ``(B)`` items, so that a pass costs a sixteenth of the batch's kernels however
     few configurations still need work. The result is the exact minimum: every pair not evaluated
     has a lower bound >= it. Groups of spheres and capsules only are evaluated densely (closed
     forms).
@@ -494,17 +497,26 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, se
     """Lower ``(best, best_idx, best_grp)`` (each ``(B,)``) to the exact minimum over the group's
     pairs, given their lower bounds ``lb (B, G)``.
 
-    A ``while`` loop over passes. A pair of a configuration is wanted while it is unevaluated and
-    its bound is below the configuration's best exact value so far (before the first evaluation,
-    only the pair of smallest bound is). Each pass evaluates up to :func:`_capacity` ``(B)``
-    wanted (configuration, pair) items side by side, compacted in two levels with
-    ``jnp.nonzero(size=...)``: the configurations with a wanted pair, then the wanted items among
-    them (compacting the whole ``(B, G)`` mask at once cost 15 ns per item on this CPU). No sort is
-    needed, a configuration done early costs nothing more, and a configuration's remaining
-    candidates share a pass instead of taking one pass each. The result is exact: the loop stops
-    when every unevaluated pair's bound is >= the best. ``off`` ``(1, G)`` is subtracted from the
-    exact values (``lb`` is already offset) and ``stop`` ends a configuration's evaluations once
-    its best is below it (see :func:`_select`)."""
+    A ``while`` loop over passes, each evaluating up to :func:`_capacity` ``(B)`` (configuration,
+    pair) items side by side with one kernel call, in two rounds:
+
+    1. the first item of every configuration that needs one: its unsettled pair of smallest bound,
+       if that bound is below its best value so far. These are listed once, before the loop
+       (``jnp.nonzero`` over the batch), and a pass takes the next slice of the list: no per-pass
+       work over the whole ``(B, G)`` bounds.
+    2. then, while any remain, the items still wanted: unevaluated pairs whose bound is below their
+       configuration's best exact value, compacted in two levels with ``jnp.nonzero(size=...)``
+       (the configurations with a wanted pair, then the wanted items among them; compacting the
+       whole ``(B, G)`` mask at once cost 15 ns per item on this CPU). A configuration's remaining
+       candidates share a pass instead of taking one pass each.
+
+    On the paper arm (float32, 65,536 uniform configurations, counted by a NumPy replay of the
+    loop) the first round holds ~35 % of the configurations and the second ~3 %: at 4,096 items
+    per pass, 6 slices and one masked pass, where masked passes alone took 9 (RESULTS.md's
+    session table: 10.9 -> 9.25 us per configuration with the capacity sweep). The result is
+    exact: the loop stops when every unevaluated pair's bound is >= the best. ``off`` ``(1, G)``
+    is subtracted from the exact values (``lb`` is already offset) and ``stop`` ends a
+    configuration's evaluations once its best is below it (see :func:`_select`)."""
     B, G = lb.shape
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cap = _capacity(B)
@@ -513,20 +525,28 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, se
         for k in (grp.kind_a, grp.kind_b)
     )
     pending0 = jnp.ones((B, G), bool) if settled is None else ~settled
-    first = (
-        jnp.arange(G, dtype=jnp.int32)[None, :]
-        == jnp.argmin(jnp.where(pending0, lb, jnp.inf), axis=-1)[:, None]
-    )
+    masked = jnp.where(pending0, lb, jnp.inf)
+    first_pair = jnp.argmin(masked, axis=-1).astype(jnp.int32)
+    need = jnp.min(masked, axis=-1) < state[0]
+    if stop is not None:
+        need = need & (state[0] >= stop)
+    (first_cfg,) = jnp.nonzero(need, size=B, fill_value=B)
+    n_first = jnp.sum(need.astype(jnp.int32))
+    first_passes = (n_first + cap - 1) // cap
+    first_cfg = jnp.concatenate([first_cfg, jnp.full((cap,), B, first_cfg.dtype)])  # slice pad
 
-    def wanted(pending, started, best):
-        want = pending & (lb < best[:, None]) & (started[:, None] | first)
+    def wanted(pending, best):
+        want = pending & (lb < best[:, None])
         return want if stop is None else want & (best >= stop)[:, None]
 
-    with_wit = len(state) == 4  # (best, bidx, bgrp, witness): see _select
+    def first_items(k, pending, best):
+        cfg = lax.dynamic_slice(first_cfg, (k * cap,), (cap,))
+        valid = cfg < B
+        pair = first_pair[jnp.minimum(cfg, B - 1)]
+        return jnp.where(valid, cfg, B), pair, valid
 
-    def body(carry):
-        pending, started, best, bidx, bgrp, *wit = carry
-        want = wanted(pending, started, best)
+    def later_items(k, pending, best):
+        want = wanted(pending, best)
         # Two-level compaction: the first ``cap`` configurations with a wanted pair, then the first
         # ``cap`` wanted items among their (cap, G) pairs.
         (rows,) = jnp.nonzero(jnp.any(want, axis=-1), size=cap, fill_value=B)
@@ -534,8 +554,14 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, se
         (item,) = jnp.nonzero(sub.reshape(-1), size=cap, fill_value=cap * G)
         valid = item < cap * G
         cfg = jnp.where(valid, rows[jnp.minimum(item // G, cap - 1)], B)  # B: dropped below
+        return cfg, (item % G).astype(jnp.int32), valid
+
+    with_wit = len(state) == 4  # (best, bidx, bgrp, witness): see _select
+
+    def body(carry):
+        k, pending, best, bidx, bgrp, *wit = carry
+        cfg, pair, valid = lax.cond(k < first_passes, first_items, later_items, k, pending, best)
         c = jnp.minimum(cfg, B - 1)
-        pair = (item % G).astype(jnp.int32)
         sa = _gather_shapes(grp.kind_a, fa, w, c, ia[pair])
         sb = _gather_shapes(grp.kind_b, fb, w, c, ib[pair])
         if with_wit:
@@ -557,8 +583,8 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, se
                 )
             ]
         return (
+            k + 1,
             pending.at[cfg, pair].set(False, mode="drop"),
-            started.at[cfg].set(True, mode="drop"),
             new,
             bidx.at[tgt].set(pair, mode="drop"),
             bgrp.at[tgt].set(gi, mode="drop"),
@@ -566,10 +592,12 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, se
         )
 
     def cond(carry):
-        return jnp.any(wanted(*carry[:3]))
+        k, pending, best = carry[:3]
+        return lax.cond(
+            k < first_passes, lambda: jnp.bool_(True), lambda: jnp.any(wanted(pending, best))
+        )
 
-    started0 = jnp.zeros((B,), bool)
-    _, _, *state = lax.while_loop(cond, body, (pending0, started0, *state))
+    _, _, *state = lax.while_loop(cond, body, (jnp.int32(0), pending0, *state))
     return tuple(state)
 
 
