@@ -637,9 +637,36 @@ def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
     return out
 
 
+@cache
+def _batched_select(robot: Robot, witness: bool):
+    """:func:`_select` ``(q, T_base)`` as a ``custom_vmap`` function: under ``jax.vmap`` it runs
+    once on the whole batch (the mapped axis becomes a leading batch axis) instead of being
+    batched primitive by primitive. Batched that way its bound-first ``while`` loop ran in
+    lockstep, every pass evaluating the kernel for every configuration (one item each), until the
+    configuration needing most passes was done; ``vmap(value_and_grad(min_distance))`` is how
+    users differentiate per configuration."""
+
+    @jax.custom_batching.custom_vmap
+    def sel(q, T_base):
+        return _select(robot, q, T_base, witness=witness)
+
+    @sel.def_vmap
+    def _rule(axis_size, in_batched, q, T_base):
+        q_b, T_b = in_batched
+        if not q_b:
+            q = jnp.broadcast_to(q, (axis_size, *q.shape))
+        if not T_b:
+            T_base = jnp.broadcast_to(T_base, (axis_size, *T_base.shape))
+        # Both carry the same batch axes (prepare broadcast them): one vmapped level adds one.
+        out = sel(q, T_base)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return sel
+
+
 @partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _min_fast(robot: Robot, q, T_base):
-    return _select(robot, q, T_base)[0]
+    return _batched_select(robot, False)(q, T_base)[0]
 
 
 @_min_fast.defjvp
@@ -647,7 +674,7 @@ def _min_fast_jvp(robot, primals, tangents):
     # The minimum is the exact distance of its argmin pair; differentiate that pair's kernel
     # (the selection itself is piecewise constant).
     q, T_base = primals
-    val, grp_id, idx, wit = _select(robot, q, T_base, witness=True)
+    val, grp_id, idx, wit = _batched_select(robot, True)(q, T_base)
     wit = jax.tree_util.tree_map(lax.stop_gradient, wit)
     _, dval = jax.jvp(lambda q, T: _exact_at(robot, q, T, grp_id, idx, wit), (q, T_base), tangents)
     return val, dval

@@ -422,3 +422,64 @@ def test_float32_certificates_against_float64(x64, paper):
     err = np.linalg.norm(np.asarray(g32, np.float64) - g64, axis=-1)
     rel = (err / np.maximum(np.linalg.norm(g64, axis=-1), 1e-2))[ok]
     assert np.percentile(rel, 90) < 1e-3 and rel.max() < 5e-2, np.percentile(rel, [90, 100])
+
+
+@pytest.fixture(scope="module")
+def cyl_arm():
+    """Three cylinder links on a spatial chain and a world cylinder: the bound-first loop runs."""
+    rows = [(0.2, 0.5, math.pi / 2), (0.0, 0.5, 0.0), (0.0, 0.4, -math.pi / 2)]
+    kin = from_dh(rows, lower=[-3] * 3, upper=[3] * 3, velocity=[1] * 3)
+    bodies = [Body("base", "O0", jc.Cylinder([0, 0, -0.3], [0, 0, 0], 0.12))]
+    for i in range(1, 4):
+        length = rows[i - 1][1]
+        bodies.append(Body(f"link{i}", f"O{i}", jc.Cylinder([-length, 0, 0], [0, 0, 0], 0.06)))
+    bodies.append(Body("post", WORLD, jc.Cylinder([0.5, 0.3, -0.3], [0.5, 0.3, 0.6], 0.1)))
+    return Robot(kin, bodies, name="cylinder arm")
+
+
+def _while_carries(jaxpr) -> list:
+    """The carry shapes of every ``while`` in a closed jaxpr (nested jaxprs included)."""
+    out = []
+
+    def visit(jx):
+        for eqn in jx.eqns:
+            if eqn.primitive.name == "while":
+                out.append(tuple(v.aval.shape for v in eqn.outvars))
+            for p in eqn.params.values():
+                for sub in p if isinstance(p, tuple | list) else (p,):
+                    if hasattr(sub, "jaxpr"):
+                        visit(sub.jaxpr if hasattr(sub.jaxpr, "eqns") else sub.jaxpr.jaxpr)
+                    elif hasattr(sub, "eqns"):
+                        visit(sub)
+
+    visit(jaxpr.jaxpr)
+    return out
+
+
+def test_vmap_runs_the_batched_search(cyl_arm):
+    """``jax.vmap`` of ``min_distance`` (and of its value and gradient) runs the batched
+    bound-first search once on the whole batch (``check._batched_select``, a custom_vmap), not a
+    lockstep loop batched primitive by primitive: same values, same gradients, and the same
+    ``while`` carries as the batched call; nested vmaps and a vmapped base pose too."""
+    qs = jnp.asarray(np.random.default_rng(4).uniform(-3, 3, size=(64, 3)), jnp.float32)
+    md = lambda q: jc.min_distance(cyl_arm, q)  # noqa: E731
+    want = np.asarray(jax.jit(md)(qs))
+    assert np.any(want < 0) and np.any(want > 0)
+    np.testing.assert_allclose(jax.jit(jax.vmap(md))(qs), want, atol=1e-6)
+    v, g = jax.jit(jax.vmap(jax.value_and_grad(md)))(qs)
+    v2, g2 = jax.jit(jax.value_and_grad(lambda q: md(q).sum()))(qs)
+    np.testing.assert_allclose(v, want, atol=2e-5)  # the gradient's path: no certificates
+    np.testing.assert_allclose(g, g2, atol=1e-6)
+    np.testing.assert_allclose(v2, np.sum(np.asarray(v, np.float64)), rtol=1e-5)
+    assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
+    # The vmapped program's loops carry the batched shapes: (64, G) masks, not (64, 1, G).
+    assert _while_carries(jax.make_jaxpr(jax.vmap(md))(qs)) == _while_carries(
+        jax.make_jaxpr(md)(qs)
+    )
+    nested = jax.jit(jax.vmap(jax.vmap(md)))(qs.reshape(8, 8, 3))
+    np.testing.assert_allclose(np.asarray(nested).reshape(-1), want, atol=1e-6)
+    poses = jnp.asarray(_poses(8))
+    by_pose = jax.jit(jax.vmap(lambda b: jc.min_distance(cyl_arm, qs[0], b)))(poses)
+    np.testing.assert_allclose(
+        by_pose, jc.min_distance(cyl_arm, jnp.broadcast_to(qs[0], (8, 3)), poses), atol=1e-6
+    )
