@@ -80,7 +80,11 @@ __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
 # Sampled sphere directions and Riemannian Newton iterations for the rim-rim case.
 _SPHERE_SAMPLES = 32
 _NEWTON_2D = 16  # float64 (12 left deep disc-disc penetrations short of the minimum)
-_NEWTON_2D_F32 = 8  # float32: within its tolerance (benchmarks/accuracy_cylinder.py)
+_NEWTON_2D_F32 = 6  # float32: within its tolerance (benchmarks/accuracy_cylinder.py; see below)
+# float32 Newton iterations, screened with `benchmarks/accuracy_cylinder.py --screen 5000` (2026-12-14,
+# RESULTS.md's session table): at 8, 6 and 5 the float32 misses beyond its 1e-4 m floor were 2, 2
+# and 4 (all thin-disc deep penetrations, ~1 mm, on the safe side), nothing else above 2.3e-5 m; 6
+# costs 5.5 instead of 6.1 us per pair (65,536 random pairs, forward options).
 _ELLIPSE_ITERS_F32 = 14
 # Alternating-projection rounds of the extra separated-case candidate (see _projection).
 _PROJECTION_ITERS = 8
