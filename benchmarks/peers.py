@@ -35,7 +35,7 @@ jaxpr (loops times trip counts) and by XLA's cost analysis, against the measured
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the peers run first (on
 ``--peer-configs`` 100 configurations: the slow Python loops), then our pair distances and abort
 rows (the peers' references), then MJX and the minimum distance while the ``--budget``
-(``DEFAULT_BUDGET`` seconds from the process start, about 70 % of that limit) allows; what would end
+(``DEFAULT_BUDGET`` seconds from the process start, about 75 % of that limit) allows; what would end
 past it says "not run" with its estimate. The section is rewritten after every row. Every executable
 is compiled once and reused (agreement checks, cost analysis).
 
@@ -890,7 +890,7 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_BUDGET = 112.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 160.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
 
 
 def main(argv=None) -> dict:
