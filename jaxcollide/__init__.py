@@ -4,7 +4,7 @@ Conventions, stated once: lengths in metres, angles in radians; a signed distanc
 clearance and negative for penetration depth; a rotation matrix maps local to world coordinates.
 """
 
-from jaxcollide._xla import configure_xla_flags
+from jaxcollide._xla import configure_xla_flags, enable_compilation_cache
 
 configure_xla_flags()
 
@@ -60,6 +60,7 @@ __all__ = [
     "below_threshold",
     "closest_points",
     "collision_matrix",
+    "enable_compilation_cache",
     "fk",
     "from_dh",
     "from_urdf",

@@ -44,6 +44,7 @@ pairs 4.6 s, 8.5 us/pair vs 3.7 s, 8.5 us/pair. An ``xla_backend_optimization_le
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 FUSION_FLAG = "--xla_cpu_use_fusion_emitters=false"
 OPT_LEVEL_FLAG = "--xla_backend_optimization_level=1"
@@ -74,3 +75,46 @@ def forward_options() -> dict:
     import jax
 
     return {"xla_cpu_use_fusion_emitters": True} if jax.default_backend() == "cpu" else {}
+
+
+def default_cache_dir() -> Path:
+    """Where :func:`enable_compilation_cache` puts compiled programs by default:
+    ``$JAXCOLLIDE_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxcollide/xla``, else
+    ``~/.cache/jaxcollide/xla``."""
+    if os.environ.get("JAXCOLLIDE_CACHE_DIR"):
+        return Path(os.environ["JAXCOLLIDE_CACHE_DIR"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base).expanduser() / "jaxcollide" / "xla"
+
+
+def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
+    """Turn on JAX's persistent compilation cache for this process, so that a program compiled
+    once (the monitor's step, ``min_distance`` of a batch shape, the command line's checks) is
+    loaded from disk by later processes instead of compiled again.
+
+    The setting is JAX's and process-wide (``jax_compilation_cache_dir``): every program this
+    process compiles for more than JAX's threshold (``jax_persistent_cache_min_compile_time_secs``,
+    1 s by default) is written there. If a cache directory is already configured (for example by
+    ``JAX_COMPILATION_CACHE_DIR``) it is kept and returned. The command line calls this unless
+    ``JAXCOLLIDE_NO_CACHE`` is set; the library never does on its own.
+
+    Measured on the 2-core CPU (benchmarks/RESULTS.md's session table): ``jaxcollide check
+    --robot paper`` 8.7 s cold, 4.5 s with the cache filled (2.2 s of it importing JAX and
+    jaxcollide); building ``Monitor(paper, 0.1)`` 10.0 vs 4.0 s; a first ``min_distance`` of 1,000
+    configurations 11.7 vs 2.3 s.
+
+    Args:
+      path: the directory (created if missing); default :func:`default_cache_dir`.
+
+    Returns:
+      the directory in use.
+    """
+    import jax
+
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return Path(current)
+    p = Path(path).expanduser() if path is not None else default_cache_dir()
+    p.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(p))
+    return p

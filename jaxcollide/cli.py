@@ -11,6 +11,11 @@ append the module name to the list.
 
 Bad input (unparsable numbers, wrong number of joints, unknown robot, unreadable model file, bad base
 pose) prints one line ``jaxcollide <cmd>: error: ...`` on stderr and exits with status 2.
+
+Every command keeps its compiled programs in JAX's persistent compilation cache
+(:func:`jaxcollide.enable_compilation_cache`: ``$JAXCOLLIDE_CACHE_DIR``, else
+``~/.cache/jaxcollide/xla``), so that the second ``jaxcollide check`` loads what the first compiled;
+``JAXCOLLIDE_NO_CACHE=1`` turns that off.
 """
 
 from __future__ import annotations
@@ -20,8 +25,11 @@ import functools
 import importlib
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
+
+from jaxcollide._xla import enable_compilation_cache
 
 # Modules that contribute subcommands (each defines add_cli(subparsers)). Others append theirs here.
 _COMMAND_MODULES: list[str] = [
@@ -319,6 +327,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser().parse_args(_join_list_values(argv))
+        if not os.environ.get("JAXCOLLIDE_NO_CACHE"):
+            # A command compiles the same programs every time it runs: keep them on disk.
+            enable_compilation_cache()
         return int(args.func(args) or 0)
     except UsageError as err:
         msg = str(err)

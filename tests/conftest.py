@@ -3,6 +3,13 @@
 The CPU fusion-emitter flag is set by importing jaxcollide before jax computes anything.
 """
 
+import os
+
+# The command line's persistent compilation cache stays off in the suite (in-process CLI calls would
+# switch it on for the whole worker and write to the home directory); test_cli turns it on in a
+# subprocess with its own directory.
+os.environ["JAXCOLLIDE_NO_CACHE"] = "1"
+
 import jax
 import pytest
 

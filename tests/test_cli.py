@@ -166,3 +166,58 @@ def test_check_text_and_options(capsys, paper):
     assert "L0 - L4" in lines[2] and "0.042" in lines[2]
     assert lines[-1] == "abort: YES"
     assert sum("threshold" in line and " m" in line for line in lines[2:5]) == 3
+
+
+# ----------------------------------------------------------------------------------------------
+# the persistent compilation cache
+
+
+def test_cache_switch(monkeypatch, capsys):
+    """Every command turns the cache on unless JAXCOLLIDE_NO_CACHE is set (the suite sets it)."""
+    calls = []
+    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: calls.append(1))
+    monkeypatch.delenv("JAXCOLLIDE_NO_CACHE", raising=False)
+    argv = ["check", "--robot", "paper", "--deg", "1,2"]  # parses, then fails fast: 7 joints
+    assert cli.main(argv) == 2 and calls == [1]
+    monkeypatch.setenv("JAXCOLLIDE_NO_CACHE", "1")
+    assert cli.main(argv) == 2 and calls == [1]
+    capsys.readouterr()
+
+
+def test_default_cache_dir(monkeypatch, tmp_path):
+    from jaxcollide._xla import default_cache_dir
+
+    monkeypatch.setenv("JAXCOLLIDE_CACHE_DIR", str(tmp_path / "c"))
+    assert default_cache_dir() == tmp_path / "c"
+    monkeypatch.delenv("JAXCOLLIDE_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
+    assert default_cache_dir() == tmp_path / "x" / "jaxcollide" / "xla"
+
+
+def test_installed_script_fills_the_cache_and_reads_it_back(tmp_path):
+    """``jaxcollide check`` with its own cache directory writes compiled programs there; a second
+    command line in a fresh process gives the same answer and loads them (JAX's cache-hit event)."""
+    cache = tmp_path / "xla"
+    env = {k: v for k, v in os.environ.items() if k != "JAXCOLLIDE_NO_CACHE"}
+    env.update(JAXCOLLIDE_CACHE_DIR=str(cache), PYTHONWARNINGS="ignore")
+    args = ["check", "--robot", "paper", "--deg", FIG10, "--json"]
+    first = subprocess.run(
+        [str(SCRIPT), *args], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert first.returncode == 0, first.stderr
+    assert any(cache.iterdir()), "nothing written to the cache"
+    probe = (
+        "import sys, jax; hits = []\n"
+        "jax.monitoring.register_event_listener(\n"
+        "    lambda e, **k: hits.append(e) if e == '/jax/compilation_cache/cache_hits' else None)\n"
+        "from jaxcollide import cli\n"
+        f"rc = cli.main({args!r})\n"
+        "print('hits', len(hits), file=sys.stderr); sys.exit(rc)\n"
+    )
+    second = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert second.returncode == 0, second.stderr
+    assert json.loads(second.stdout) == json.loads(first.stdout)
+    hits = int(second.stderr.strip().splitlines()[-1].split()[1])
+    assert hits >= 1, second.stderr[-2000:]
