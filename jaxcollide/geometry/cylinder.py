@@ -41,10 +41,12 @@ In the separated case the sublevel sets {h <= t < 0} are convex cones, so each d
 global minimum of its piece; penetration is the non-convex part, covered by the samples. Known
 limit: for thin discs (length << radius) in deep penetration the local solvers can stop short of
 the minimum: ``benchmarks/accuracy_cylinder.py --screen 5000`` found 1 such pair in 5,000 thin discs
-(reported 0.97 mm too deep: a clearance below the truth, the safe side; float32 2, up to 1.0 mm)
+(reported 0.97 mm too deep: a clearance below the truth, the safe side; float32 2, up to 1.1 mm)
 and none in the other cases. There the rim-rim Newton of the right sign pattern, seeded from the
 best sample of its region, converges to another local minimum of that pattern (the seeding, not the
-iteration count, is what misses). Iteration counts
+iteration count, is what misses): for two nearly perpendicular discs (radii 0.42 m, thickness
+3-4 cm, 0.35 m deep) the support function has a flat valley of local minima within 1.4 mm of each
+other over ~1 rad of directions, and the kernel's is 0.97 mm above the lowest. Iteration counts
 are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
 (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
