@@ -52,15 +52,15 @@ ORDER = (
 LIMITS = {
     "machine_limit.py": 13,
     "geometry_cylinder.py": 75,
-    "geometry.py": 110,
+    "geometry.py": 107,
     "robot_throughput.py": 80,
-    "monitor_latency.py": 20,
+    "monitor_latency.py": 19,
     "peers.py": 214,
     "compile_times.py": 125,
     "urdf_validation.py": 50,
-    "maps.py": 75,
+    "maps.py": 80,
     "planning.py": 64,
-    "accuracy_cylinder.py": 65,
+    "accuracy_cylinder.py": 68,
 }
 DEFAULT_LIMIT = 120
 BUDGET = 895.0  # default --budget: make bench must finish in under 15 minutes

@@ -108,6 +108,10 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
 
     Returns:
       the directory in use.
+
+    Raises:
+      OSError: the directory cannot be created. RuntimeError: no ``path``, no
+        ``$JAXCOLLIDE_CACHE_DIR`` or ``$XDG_CACHE_HOME``, and no home directory.
     """
     import jax
 

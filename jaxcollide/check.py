@@ -637,14 +637,17 @@ def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
     return out
 
 
-@cache
 def _batched_select(robot: Robot, witness: bool):
     """:func:`_select` ``(q, T_base)`` as a ``custom_vmap`` function: under ``jax.vmap`` it runs
     once on the whole batch (the mapped axis becomes a leading batch axis) instead of being
     batched primitive by primitive. Batched that way its bound-first ``while`` loop ran in
     lockstep, every pass evaluating the kernel for every configuration (one item each), until the
     configuration needing most passes was done; ``vmap(value_and_grad(min_distance))`` is how
-    users differentiate per configuration."""
+    users differentiate per configuration.
+
+    Built afresh per call (a cache keyed by the robot would keep every robot alive), and never
+    differentiated: callers pass ``stop_gradient`` inputs (custom_vmap has no reverse mode, and
+    its forward mode re-entered the rule endlessly under second-order derivatives)."""
 
     @jax.custom_batching.custom_vmap
     def sel(q, T_base):
@@ -672,12 +675,14 @@ def _min_fast(robot: Robot, q, T_base):
 @_min_fast.defjvp
 def _min_fast_jvp(robot, primals, tangents):
     # The minimum is the exact distance of its argmin pair; differentiate that pair's kernel
-    # (the selection itself is piecewise constant).
+    # (the selection itself is piecewise constant). Under a second derivative the primals are
+    # themselves being differentiated: the selection sees constants, and the primal result
+    # carries the argmin pair's derivative (val + e - stop_gradient(e), numerically val).
     q, T_base = primals
-    val, grp_id, idx, wit = _batched_select(robot, True)(q, T_base)
-    wit = jax.tree_util.tree_map(lax.stop_gradient, wit)
-    _, dval = jax.jvp(lambda q, T: _exact_at(robot, q, T, grp_id, idx, wit), (q, T_base), tangents)
-    return val, dval
+    sg = lax.stop_gradient
+    val, grp_id, idx, wit = _batched_select(robot, True)(sg(q), sg(T_base))
+    e, dval = jax.jvp(lambda q, T: _exact_at(robot, q, T, grp_id, idx, wit), (q, T_base), tangents)
+    return val + (e - sg(e)), dval
 
 
 def _prepare_select(robot: Robot, q, base_pose):
@@ -763,6 +768,12 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     Same arguments and batching as :func:`self_collision`. ``jax.grad`` of the sum gives the
     gradient of each configuration's clearance; where two pairs tie for the minimum the gradient
     is one of theirs (a valid subgradient). NaN in → NaN out.
+
+    Second derivatives (``jax.hessian``, grad of grad) run, but are not the exact Hessian: the
+    closest pair's support direction found by the search is held fixed, so they omit how that
+    direction turns with ``q`` (tests/test_check.py: off by 0.2 against central differences of
+    the gradient at one configuration of a 3-link arm). Use first-order methods, or differences
+    of the gradient.
     """
     q, base_pose = _validate(robot, q, base_pose)
     if _concrete(q, base_pose):  # nothing to differentiate: the faster forward program

@@ -329,7 +329,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(_join_list_values(argv))
         if not os.environ.get("JAXCOLLIDE_NO_CACHE"):
             # A command compiles the same programs every time it runs: keep them on disk.
-            enable_compilation_cache()
+            try:
+                enable_compilation_cache()
+            except (OSError, RuntimeError) as err:  # unwritable or unknown home: no cache
+                print(f"jaxcollide: no compilation cache ({err})", file=sys.stderr)
         return int(args.func(args) or 0)
     except UsageError as err:
         msg = str(err)

@@ -65,7 +65,8 @@ Cheap where it can be, exact where it matters: ``step`` first evaluates every pa
 *capsule twin* (each cylinder replaced by the capsule with the same axis and radius, which contains
 it, so its distances are lower bounds: closed form, several times cheaper). Only when some bound is
 below its pair's threshold (or NaN) does it run the exact cylinder kernels, as a second compiled
-executable (not a ``lax.cond`` branch: see ``_bound_step_jit``). The abort decision is therefore always the exact one; ``Decision.exact`` says whether the reported
+executable (not a ``lax.cond`` branch: see ``_step_jit``). The abort decision is therefore always the
+exact one; ``Decision.exact`` says whether the reported
 distances are exact or the (lower) capsule bounds.
 """
 
@@ -751,7 +752,7 @@ class Monitor:
             )
         n = qs.shape[0]
         if base_poses is None:
-            bases = np.broadcast_to(self._identity, (n, 7))
+            bases = np.broadcast_to(self._identity_np, (n, 7))
         else:
             bases = np.asarray(base_poses, self._np_dtype)
             form = _validate_base_np(bases, "base_poses")

@@ -472,14 +472,45 @@ def test_vmap_runs_the_batched_search(cyl_arm):
     np.testing.assert_allclose(g, g2, atol=1e-6)
     np.testing.assert_allclose(v2, np.sum(np.asarray(v, np.float64)), rtol=1e-5)
     assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
-    # The vmapped program's loops carry the batched shapes: (64, G) masks, not (64, 1, G).
-    assert _while_carries(jax.make_jaxpr(jax.vmap(md))(qs)) == _while_carries(
-        jax.make_jaxpr(md)(qs)
+
+    # The vmapped programs' loops carry the batched shapes: (64, G) masks, not (64, 1, G).
+    def carries(f, x):
+        out = _while_carries(jax.make_jaxpr(f)(x))
+        assert out, "no while loop found"
+        return out
+
+    assert carries(jax.vmap(md), qs) == carries(md, qs)
+    assert carries(jax.vmap(jax.value_and_grad(md)), qs) == carries(
+        jax.value_and_grad(lambda q: md(q).sum()), qs
     )
-    nested = jax.jit(jax.vmap(jax.vmap(md)))(qs.reshape(8, 8, 3))
+    q88 = qs.reshape(8, 8, 3)
+    assert carries(jax.vmap(jax.vmap(md)), q88) == carries(md, q88)
+    nested = jax.jit(jax.vmap(jax.vmap(md)))(q88)
     np.testing.assert_allclose(np.asarray(nested).reshape(-1), want, atol=1e-6)
     poses = jnp.asarray(_poses(8))
     by_pose = jax.jit(jax.vmap(lambda b: jc.min_distance(cyl_arm, qs[0], b)))(poses)
     np.testing.assert_allclose(
         by_pose, jc.min_distance(cyl_arm, jnp.broadcast_to(qs[0], (8, 3)), poses), atol=1e-6
     )
+
+
+def test_second_derivatives(x64, cyl_arm):
+    """Second derivatives of ``min_distance`` run and are finite (forward over reverse through the
+    custom JVP, grad of grad, a vmapped hessian), where the selection once recursed without end.
+    They are not the exact Hessian (the support direction is held fixed; see ``min_distance``):
+    at the second configuration they differ from central differences of the gradient, as
+    documented, and at the first, where the closest feature's direction does not turn, they
+    agree."""
+    md = lambda q: jc.min_distance(cyl_arm, q)  # noqa: E731
+    g = jax.grad(md)
+    h = 1e-5
+    err = []
+    for q0 in (jnp.asarray([0.3, 1.1, -0.7]), jnp.asarray([-1.2, 0.4, 2.1])):
+        H = np.asarray(jax.hessian(md)(q0))
+        assert np.all(np.isfinite(H)) and np.abs(H).max() > 1e-3
+        fd = np.stack([(g(q0.at[i].add(h)) - g(q0.at[i].add(-h))) / (2 * h) for i in range(3)], -1)
+        err.append(np.abs(H - fd).max())
+        gg = jax.grad(lambda q: g(q).sum())(q0)
+        np.testing.assert_allclose(gg, H.sum(0), atol=1e-9)
+    assert err[0] < 1e-6 and 1e-2 < err[1] < 1.0, err
+    assert jax.vmap(jax.hessian(md))(jnp.stack([q0, q0 + 0.1])).shape == (2, 3, 3)

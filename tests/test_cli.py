@@ -198,8 +198,14 @@ def test_installed_script_fills_the_cache_and_reads_it_back(tmp_path):
     """``jaxcollide check`` with its own cache directory writes compiled programs there; a second
     command line in a fresh process gives the same answer and loads them (JAX's cache-hit event)."""
     cache = tmp_path / "xla"
-    env = {k: v for k, v in os.environ.items() if k != "JAXCOLLIDE_NO_CACHE"}
-    env.update(JAXCOLLIDE_CACHE_DIR=str(cache), PYTHONWARNINGS="ignore")
+    drop = ("JAXCOLLIDE_NO_CACHE", "JAX_COMPILATION_CACHE_DIR")  # ours, not an inherited one
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    # Every program cached, however fast this machine compiles it.
+    env.update(
+        JAXCOLLIDE_CACHE_DIR=str(cache),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+        PYTHONWARNINGS="ignore",
+    )
     args = ["check", "--robot", "paper", "--deg", FIG10, "--json"]
     first = subprocess.run(
         [str(SCRIPT), *args], capture_output=True, text=True, timeout=300, env=env
@@ -221,3 +227,22 @@ def test_installed_script_fills_the_cache_and_reads_it_back(tmp_path):
     assert json.loads(second.stdout) == json.loads(first.stdout)
     hits = int(second.stderr.strip().splitlines()[-1].split()[1])
     assert hits >= 1, second.stderr[-2000:]
+
+
+def test_unwritable_cache_directory_is_not_fatal(monkeypatch, tmp_path, capsys):
+    """A cache directory that cannot be created costs the cache, not the command."""
+    import jax
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.delenv("JAXCOLLIDE_NO_CACHE", raising=False)
+    monkeypatch.setenv("JAXCOLLIDE_CACHE_DIR", str(blocker / "xla"))
+    prev = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None)  # as if none were configured
+    try:
+        assert cli.main(["check", "--robot", "paper", "--deg", "1,2"]) == 2  # fails fast after
+        assert not jax.config.jax_compilation_cache_dir
+    finally:
+        jax.config.update("jax_compilation_cache_dir", prev)
+    err = capsys.readouterr().err
+    assert "no compilation cache" in err and "7 joints, got 2" in err
