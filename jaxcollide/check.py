@@ -47,6 +47,9 @@ from jaxcollide.robot import _CLASSES, _FIELDS, Robot
 
 Array = jax.Array
 
+# Shape fields that are the same in every configuration (not moved by the kinematics).
+_STATIC_FIELDS = ("radius", "half_extents")
+
 
 @dataclass(frozen=True)
 class CollisionReport:
@@ -121,6 +124,7 @@ class _World:
                 ]
             self.points[kind] = pts
         self.static = {k: st for k, st in robot._shapes.items()}
+        self._gathered: dict[str, dict[str, Array]] = {}  # see gather_fields
 
     def mat(self, e) -> Array:
         return _materialise(e, self.batch, self.dtype)
@@ -145,14 +149,25 @@ class _World:
             )
         return jnp.stack([jnp.stack([self.mat(e) for e in p], -1) for p in items], -2)
 
+    def gather_fields(self, kind: str) -> dict:
+        """The world coordinates of every shape of ``kind`` as ``(B, N, ...)`` arrays (the batch
+        flattened), one per non-static field: what :func:`_gather_shapes` picks items from. Built
+        once per world and kind (the certificates and the bound-first loop of a cylinder group,
+        and both sides of it, share them)."""
+        if kind not in self._gathered:
+            B, n = math.prod(self.batch), len(self.batch)
+            aos = {f: self.aos(kind, f) for f in _FIELDS[kind] if f not in _STATIC_FIELDS}
+            self._gathered[kind] = {f: x.reshape((B, *x.shape[n:])) for f, x in aos.items()}
+        return self._gathered[kind]
+
     def shapes(self, kind: str, idx: Array | np.ndarray, dynamic: bool):
         """The shapes ``idx`` of ``kind`` as one batched shape: static ``idx (G,)`` or per-config
         ``idx (*batch, k)``."""
         out = []
         for f in _FIELDS[kind]:
-            if f in ("radius", "half_extents") and not dynamic:
+            if f in _STATIC_FIELDS and not dynamic:
                 x = jnp.asarray(np.asarray(self.static[kind][f])[np.asarray(idx)], self.dtype)
-            elif f in ("radius", "half_extents"):
+            elif f in _STATIC_FIELDS:
                 x = jnp.asarray(self.static[kind][f], self.dtype)[idx]
             elif dynamic:
                 x = self.aos(kind, f)
@@ -425,7 +440,7 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
             # The pairs of smallest bound (those bound-first would evaluate first) get a
             # certificate; those whose bounds agree within tol are settled at the lower one.
             top = _smallest(lb, min(CERTIFY_TOP, len(grp)))  # (B, K)
-            lo, up = _top_certificates(w, grp, flat, top)
+            lo, up = _top_certificates(w, grp, top)
             if jnp.ndim(off):
                 o = jnp.take(off[0], top)
                 lo, up = lo - o, up - o
@@ -443,9 +458,7 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
             best_idx = jnp.where(better, jnp.take_along_axis(top, pick, -1)[:, 0], best_idx)
             best_grp = jnp.where(better, gi, best_grp)
         state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
-        best, best_idx, best_grp, *rest = _bound_first(
-            w, grp, gi, flat, lb, state, off, stop, settled
-        )
+        best, best_idx, best_grp, *rest = _bound_first(w, grp, gi, lb, state, off, stop, settled)
         if cyl_wit:
             (wit,) = rest
     best = jnp.where(nan, jnp.nan, best)
@@ -479,10 +492,10 @@ def _smallest(x: Array, k: int) -> Array:
     return jnp.stack(out, -1)
 
 
-def _top_certificates(w, grp, flat, top):
+def _top_certificates(w, grp, top):
     """``cylinder.certificate`` ``(lower, upper)``, each ``(B, K)``, of the cylinder pairs ``top
     (B, K)`` (indices into the group) of each configuration."""
-    fields = {f: flat(w.aos("cylinder", f)) for f in ("p0", "p1")}
+    fields = w.gather_fields("cylinder")
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cfg = jnp.broadcast_to(jnp.arange(top.shape[0])[:, None], top.shape)
     sa = _gather_shapes("cylinder", fields, w, cfg, ia[top])
@@ -493,7 +506,7 @@ def _top_certificates(w, grp, flat, top):
     )
 
 
-def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, settled=None):
+def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=None):
     """Lower ``(best, best_idx, best_grp)`` (each ``(B,)``) to the exact minimum over the group's
     pairs, given their lower bounds ``lb (B, G)``.
 
@@ -520,10 +533,7 @@ def _bound_first(w, grp, gi: int, flat, lb: Array, state, off=0.0, stop=None, se
     B, G = lb.shape
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cap = _capacity(B)
-    fa, fb = (
-        {f: flat(w.aos(k, f)) for f in _FIELDS[k] if f not in ("radius", "half_extents")}
-        for k in (grp.kind_a, grp.kind_b)
-    )
+    fa, fb = w.gather_fields(grp.kind_a), w.gather_fields(grp.kind_b)
     pending0 = jnp.ones((B, G), bool) if settled is None else ~settled
     masked = jnp.where(pending0, lb, jnp.inf)
     first_pair = jnp.argmin(masked, axis=-1).astype(jnp.int32)
@@ -606,7 +616,7 @@ def _gather_shapes(kind: str, fields: dict, w, cfg: Array, sidx: Array):
     (``fields``: ``(B, N, ...)`` world coordinates of all shapes of the kind)."""
     out = []
     for f in _FIELDS[kind]:
-        if f in ("radius", "half_extents"):
+        if f in _STATIC_FIELDS:
             out.append(jnp.asarray(w.static[kind][f], w.dtype)[sidx])
         else:
             out.append(fields[f][cfg, sidx])

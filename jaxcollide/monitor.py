@@ -683,8 +683,8 @@ class Monitor:
                 bases = [self._identity, self._identity_np]
             else:
                 bases = [np.eye(4, dtype=self._np_dtype)]
-            for f in (bound, exact):
-                for b in bases if f is not None else ():
+            for f in (bound, exact) if bound is not None else (exact,):
+                for b in bases:
                     jax.block_until_ready(f(q, b, self._thr_device))
             exe = self._exe[form] = (bound, exact)
         return exe
