@@ -17,8 +17,9 @@ A case that exceeds the per-case limit is killed and reported as "> limit".
 
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): every cell is a fresh process
 that compiles from scratch, so the run is bounded by ``--budget`` (``DEFAULT_BUDGET`` seconds for all
-cells, about 70 % of that limit) and ``--limit`` (40 s per cell); both variants of a case run back to
-back, so a spent budget cuts whole rows, which then say "not run (time budget spent)". Every case:
+cells, about 70 % of that limit) and ``--limit`` (40 s per cell). The cells of the setting the library
+uses for each function (``LIBRARY``) run first, then the other variant of each, so a spent budget
+cuts cells of the other variant, which then say "not run (time budget spent)". Every case:
 ``--budget 400 --limit 120``.
 
 Run: ``.venv/bin/python benchmarks/compile_times.py`` (``--tiny`` for a smoke run, ``--limit S``).
@@ -49,7 +50,18 @@ VARIANTS = {
     "on": "emitters on (XLA's default; `JAXCOLLIDE_KEEP_XLA_FLAGS=1`)",
 }
 FLAG = "--xla_cpu_use_fusion_emitters"
-DEFAULT_BUDGET = 93.0  # seconds for all cells: ~70 % of run_all.LIMITS[this script]
+# The variant each function is compiled with by the library itself: its cell runs first (a spent
+# budget then cuts the other variant's cells) and is bold in the table. ``min_distance`` on concrete
+# arrays compiles with ``forward_options()`` (emitters on for that program); the Monitor compiles
+# its executables with ``forward_options()`` in either variant.
+LIBRARY = {
+    "sd_cyl": "off",
+    "sd_cyl_grad": "off",
+    "min_distance": "on",
+    "min_distance_grad": "off",
+    "monitor": "off",
+}
+DEFAULT_BUDGET = 86.0  # seconds for all cells: ~70 % of run_all.LIMITS[this script]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -180,11 +192,15 @@ def markdown(results: dict, sizes: dict, limit: float, command: str) -> str:
             ratio = f"{on['compile_s'] / off['compile_s']:.2g}×"
         elif "compile_s" in off and "timeout" in on:
             ratio = f"> {on['timeout'] / off['compile_s']:.2g}×"
+        cells = {v: _cell(results[v][name], "compile_s") for v in VARIANTS}
+        lib = LIBRARY[name]
+        if "compile_s" in results[lib][name]:
+            cells[lib] = f"**{cells[lib]}**"
         rows.append(
             [
                 label,
-                _cell(off, "compile_s"),
-                _cell(on, "compile_s"),
+                cells["off"],
+                cells["on"],
                 ratio,
                 _cell(off, "run_s"),
                 _cell(on, "run_s"),
@@ -213,7 +229,11 @@ def markdown(results: dict, sizes: dict, limit: float, command: str) -> str:
                 rows,
             ),
             "",
-            f"Variants: off = {VARIANTS['off']}; on = {VARIANTS['on']}. Target: every public jitted "
+            f"Variants: off = {VARIANTS['off']}; on = {VARIANTS['on']}. Bold: the setting the "
+            "library compiles that function with (a concrete call of `min_distance` compiles with "
+            "`jaxcollide._xla.forward_options()`, the emitters on for that one program; the "
+            "Monitor builds its executables that way in both variants); those cells run first, "
+            "so a spent time budget cuts the other variant's. Target: every public jitted "
             "function compiles in ≤ 10 s.",
         ]
     )
@@ -242,22 +262,24 @@ def main(argv=None) -> dict:
     results: dict = {v: {} for v in VARIANTS}
     t0 = time.perf_counter()
     walls: list[float] = []
-    for name in CASES:  # both variants of a case back to back, so a spent budget cuts whole rows
-        for v in VARIANTS:
-            left = args.budget - (time.perf_counter() - t0)
-            # Do not start a cell the budget would cut short: it needs about as long as the
-            # other variant of the same case (or the longest cell so far), and 10 s at least.
-            other = results["off"].get(name, {}).get("wall_s") if v == "on" else None
-            need = max(10.0, other or 0.0, 0.0 if other else max(walls, default=0.0))
-            if name not in cases or left < need:
-                why = "not run" if name not in cases else "not run (time budget spent)"
-                results[v][name] = {"case": name, "error": why}
-                continue
-            n = sizes["N"] if name.startswith("sd_cyl") else sizes["B"]
-            r = run_case(v, name, n, min(args.limit, left))
-            results[v][name] = r
-            walls.append(r.get("wall_s", r.get("timeout", 0.0)))
-            print(f"[compile_times] {v:3s} {name:18s} {r}", flush=True)
+    # The library's own setting of every case first, then the other variant of each.
+    order = [(name, LIBRARY[name]) for name in CASES]
+    order += [(name, v) for name in CASES for v in VARIANTS if v != LIBRARY[name]]
+    for name, v in order:
+        left = args.budget - (time.perf_counter() - t0)
+        # Do not start a cell the budget would cut short: it needs about as long as the other
+        # variant of the same case (or the longest cell so far), and 10 s at least.
+        other = results[next(u for u in VARIANTS if u != v)].get(name, {}).get("wall_s")
+        need = max(10.0, other or 0.0, 0.0 if other else max(walls, default=0.0))
+        if name not in cases or left < need:
+            why = "not run" if name not in cases else "not run (time budget spent)"
+            results[v][name] = {"case": name, "error": why}
+            continue
+        n = sizes["N"] if name.startswith("sd_cyl") else sizes["B"]
+        r = run_case(v, name, n, min(args.limit, left))
+        results[v][name] = r
+        walls.append(r.get("wall_s", r.get("timeout", 0.0)))
+        print(f"[compile_times] {v:3s} {name:18s} {r}", flush=True)
     text = markdown(results, sizes, args.limit, C.command_line())
     print(f"## {TITLE}\n\n{text}")
     if not args.no_write:

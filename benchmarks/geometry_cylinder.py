@@ -42,7 +42,7 @@ def _args(kind_a, A, B, n):
 
 FWD = "cylinder-forward"
 LABEL_FWD = "cylinder–cylinder, forward options (fusion emitters on)"
-DEFAULT_BUDGET = 56.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 52.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 KERNELS = (
     ("cylinder", cyl.cylinder_cylinder),
     ("capsule", cyl.capsule_cylinder),

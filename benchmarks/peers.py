@@ -3,7 +3,7 @@
 The paper's arm (``load_robot("paper")``: 25 checked body pairs, 37 cylinder pairs), float32, the
 same random configurations (uniform within the joint limits, fixed seed) for every implementation:
 
-* **jaxcollide**, batched (``--sizes``, default 1, 1e2 and 1e4 configurations; 1e6 on request):
+* **jaxcollide**, batched (``--sizes``, default 1, 1e2, 1e4 and 1e6 configurations):
   per-pair distances (``check.pair_distances``), the boolean abort (any pair below its eq. 3
   threshold, the Monitor's rule: ``jaxcollide.below_threshold``), the minimum distance
   (``check.min_distance``) and the value and gradient of the minimum distance
@@ -13,7 +13,8 @@ same random configurations (uniform within the joint limits, fixed seed) for eve
   time is the median of warm runs; memory is
   XLA's buffer estimate of the executable (arguments + outputs + temporaries) and this process's
   peak RSS. A batch above 1e4 runs as calls of the 1e4 executable on device-resident slices
-  (bounded memory, no extra compile). ``--monitor`` adds the single-configuration ``Monitor.step``
+  (bounded memory, no extra compile), timed once; one whose pass would take longer than
+  ``--max-big-s`` (30 s; the pair distances: ~260 s) says not run, with its estimate. ``--monitor`` adds the single-configuration ``Monitor.step``
   (NumPy in, Python bool out), which ``monitor_latency.py`` measures anyway.
 * **pinocchio + coal** (C++): ``computeDistances`` and ``computeCollisions(stop_at_first_collision)``
   per configuration from Python, on a pinocchio model built from the same joint tree and the same 37
@@ -522,7 +523,8 @@ def jaxcollide_rows(
                 def all_chunks(f=f, parts=parts):
                     return [f(p) for p in parts]
 
-                t = C.time_fn(all_chunks, repeats=3, min_time=0, max_time=max_big_s, warmup=0)
+                # One timed pass (the executable is warm: it ran the CHUNK row).
+                t = C.time_fn(all_chunks, repeats=1, min_time=0, warmup=0)
                 row["chunked"] = len(parts)
             row["median_s"] = t["median"]
             row["per_config_s"] = t["median"] / n
@@ -678,7 +680,7 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
             if "skipped" in r:
                 rows.append([name, fn(r["n"]), "—", r["skipped"], "—", "—", "—"])
                 continue
-            note = f" ({r['chunked']} × 1e4 calls)" if "chunked" in r else ""
+            note = f" ({r['chunked']} × 1e4 calls, 1 run)" if "chunked" in r else ""
             rows.append(
                 [
                     name,
@@ -890,14 +892,16 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_BUDGET = 160.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 200.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tiny", action="store_true", help="tiny sizes (smoke test)")
     ap.add_argument(
-        "--sizes", default="1,100,10000", help="jaxcollide batch sizes (e.g. 1,100,10000)"
+        "--sizes",
+        default="1,100,10000,1000000",
+        help="jaxcollide batch sizes (e.g. 1,100,10000)",
     )
     ap.add_argument(
         "--ops",

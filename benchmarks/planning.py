@@ -127,7 +127,7 @@ def summarise(name: str, results, exact) -> dict:
     }
 
 
-DEFAULT_BUDGET = 48.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 42.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
 HEADERS = [
     "planner",
     "problems",

@@ -50,16 +50,16 @@ ORDER = (
 # at most ~75 % of it); scripts with optional rows stop starting them at their own --budget,
 # DEFAULT_BUDGET in the script, at most 75 % of the entry here (tests/test_benchmarks_smoke.py).
 LIMITS = {
-    "machine_limit.py": 13,
-    "geometry_cylinder.py": 75,
-    "geometry.py": 107,
-    "robot_throughput.py": 80,
-    "monitor_latency.py": 19,
-    "peers.py": 214,
-    "compile_times.py": 125,
-    "urdf_validation.py": 50,
+    "machine_limit.py": 12,
+    "geometry_cylinder.py": 70,
+    "geometry.py": 99,
+    "robot_throughput.py": 66,
+    "monitor_latency.py": 18,
+    "peers.py": 267,
+    "compile_times.py": 115,
+    "urdf_validation.py": 44,
     "maps.py": 80,
-    "planning.py": 64,
+    "planning.py": 56,
     "accuracy_cylinder.py": 68,
 }
 DEFAULT_LIMIT = 120

@@ -200,7 +200,7 @@ def confusion(ours: np.ndarray, ref: np.ndarray) -> dict:
 
 
 TITLE = "URDF robots"
-DEFAULT_BUDGET = 37.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 33.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 LABEL = {"panda": "Panda", "ur5": "UR5", "kinova": "Kinova j2s6s200"}
 
 

@@ -180,6 +180,16 @@ def test_compile_times_variants_reach_subprocesses():
     fake["on"]["monitor"] = {"case": "monitor", "timeout": 60.0}
     text = compile_times.markdown(fake, {"N": 8, "B": 2}, 60.0, "cmd")
     assert "> 60 s (killed)" in text and "N = 8" in text and "B = 2" in text
+    # The library's own setting is bold: emitters on for min_distance, off for the kernels.
+    cols = {
+        line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:4]]
+        for line in text.splitlines()
+        if line.startswith("| `")
+    }
+    md = next(v for k, v in cols.items() if k.startswith("`min_distance(paper"))
+    sd = next(v for k, v in cols.items() if k.startswith("`signed_distance`"))
+    assert md[1].startswith("**") and not md[0].startswith("**"), md
+    assert sd[0].startswith("**") and not sd[1].startswith("**"), sd
 
 
 def test_peer_models_place_shapes_like_jaxcollide(robot):
@@ -256,7 +266,7 @@ def test_peers_markdown_from_results():
         },
     }
     text = peers.markdown(res, "cmd")
-    for s in ("1e6 (100 × 1e4 calls)", "Monitor", "did not run: boom", "VAMP", "not measured by us",
+    for s in ("1e6 (100 × 1e4 calls, 1 run)", "Monitor", "did not run: boom", "VAMP", "not measured by us",
               "≥ 1e+04", "differ by at most 1.00e-05 m", "no GPU rows"):  # fmt: skip
         assert s in text, s
     # ratio column: ours at batch 1 (1e-4) / computeDistances (4e-5) = 2.5
