@@ -647,31 +647,41 @@ def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
     return out
 
 
-def _batched_select(robot: Robot, witness: bool):
-    """:func:`_select` ``(q, T_base)`` as a ``custom_vmap`` function: under ``jax.vmap`` it runs
-    once on the whole batch (the mapped axis becomes a leading batch axis) instead of being
-    batched primitive by primitive. Batched that way its bound-first ``while`` loop ran in
+def _batched_select(robot: Robot, witness: bool = False, stop=None):
+    """:func:`_select` ``(q, T_base[, offset])`` as a ``custom_vmap`` function: under ``jax.vmap``
+    it runs once on the whole batch (the mapped axis becomes a leading batch axis) instead of
+    being batched primitive by primitive. Batched that way its bound-first ``while`` loop ran in
     lockstep, every pass evaluating the kernel for every configuration (one item each), until the
     configuration needing most passes was done; ``vmap(value_and_grad(min_distance))`` is how
-    users differentiate per configuration.
+    users differentiate per configuration, and ``vmap`` of a function calling
+    :func:`below_threshold` ran 5.5x slower than the batched call (4,096 configurations, 69 vs
+    12.5 us each). An ``offset`` (thresholds) that is itself mapped (one per configuration) is
+    batched primitive by primitive: correct, in lockstep.
 
     Built afresh per call (a cache keyed by the robot would keep every robot alive), and never
     differentiated: callers pass ``stop_gradient`` inputs (custom_vmap has no reverse mode, and
     its forward mode re-entered the rule endlessly under second-order derivatives)."""
 
+    def run(q, T_base, *offset):
+        return _select(robot, q, T_base, *offset, stop=stop, witness=witness)
+
     @jax.custom_batching.custom_vmap
-    def sel(q, T_base):
-        return _select(robot, q, T_base, witness=witness)
+    def sel(q, T_base, *offset):
+        return run(q, T_base, *offset)
 
     @sel.def_vmap
-    def _rule(axis_size, in_batched, q, T_base):
-        q_b, T_b = in_batched
-        if not q_b:
-            q = jnp.broadcast_to(q, (axis_size, *q.shape))
-        if not T_b:
-            T_base = jnp.broadcast_to(T_base, (axis_size, *T_base.shape))
-        # Both carry the same batch axes (prepare broadcast them): one vmapped level adds one.
-        out = sel(q, T_base)
+    def _rule(axis_size, in_batched, q, T_base, *offset):
+        q_b, T_b, *o_b = in_batched
+        if any(o_b):
+            axes = (0 if q_b else None, 0 if T_b else None, 0)
+            out = jax.vmap(run, in_axes=axes)(q, T_base, *offset)
+        else:
+            if not q_b:
+                q = jnp.broadcast_to(q, (axis_size, *q.shape))
+            if not T_b:
+                T_base = jnp.broadcast_to(T_base, (axis_size, *T_base.shape))
+            # Both carry the same batch axes (prepare broadcast them): one vmapped level adds one.
+            out = sel(q, T_base, *offset)
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return sel
@@ -797,7 +807,7 @@ def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:
         return jnp.zeros(q.shape[:-1], bool) | ~jnp.all(jnp.isfinite(q), axis=-1)
     q, T_base = _prepare_select(robot, q, base_pose)
     thr = jnp.asarray(thresholds, q.dtype)
-    margin = _select(robot, q, T_base, offset=thr, stop=0.0)[0]
+    margin = _batched_select(robot, stop=0.0)(q, T_base, thr)[0]
     return ~(margin >= 0)  # NaN anywhere: True (fail-safe)
 
 

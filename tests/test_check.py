@@ -494,6 +494,38 @@ def test_vmap_runs_the_batched_search(cyl_arm):
     )
 
 
+def test_vmap_of_below_threshold_runs_the_batched_search(cyl_arm):
+    """``jax.vmap`` of ``below_threshold`` runs the batched, early-stopping search once on the
+    whole batch as well (it ran 5.5x slower batched primitive by primitive): same decisions and
+    the same ``while`` carries as the batched call, nested too; thresholds mapped per
+    configuration fall back to primitive-by-primitive batching. Decisions checked against the
+    exact pair distances."""
+    qs = jnp.asarray(np.random.default_rng(5).uniform(-3, 3, size=(64, 3)), jnp.float32)
+    P = len(cyl_arm.pairs)
+    thr = jnp.linspace(0.02, 0.2, P, dtype=jnp.float32)
+    bt = lambda q: jc.below_threshold(cyl_arm, q, thr)  # noqa: E731
+    # The reference: exact pair distances against the thresholds.
+    d = np.asarray(jc.check.pair_distances(cyl_arm, qs))
+    want = np.any(d < np.asarray(thr), axis=-1)
+    assert want.any() and not want.all()
+    vbt = jax.jit(jax.vmap(bt))
+    np.testing.assert_array_equal(vbt(qs), want)
+    assert _while_carries(jax.make_jaxpr(jax.vmap(bt))(qs)) == _while_carries(
+        jax.make_jaxpr(bt)(qs)
+    )
+    assert bool(vbt(qs.at[3, 1].set(jnp.nan))[3])  # fail-safe under vmap too
+    q88 = qs.reshape(8, 8, 3)
+    assert _while_carries(jax.make_jaxpr(jax.vmap(jax.vmap(bt)))(q88)) == _while_carries(
+        jax.make_jaxpr(bt)(q88)
+    )
+    # One threshold vector per configuration.
+    thrs = np.random.default_rng(6).uniform(0.0, 0.4, size=(64, P)).astype(np.float32)
+    per = jax.jit(jax.vmap(lambda q, t: jc.below_threshold(cyl_arm, q, t)))(qs, thrs)
+    want = np.any(d < thrs, axis=-1)
+    assert want.any() and not want.all()
+    np.testing.assert_array_equal(per, want)
+
+
 def test_second_derivatives(x64, cyl_arm):
     """Second derivatives of ``min_distance`` run and are finite (forward over reverse through the
     custom JVP, grad of grad, a vmapped hessian), where the selection once recursed without end.
