@@ -396,6 +396,37 @@ def test_penetration_regressions(dtype, x64):
     assert np.all(np.abs(sd - want) <= tol), sd - want
 
 
+# Thin discs in deep penetration (radii ~0.4 m, 2-4 cm thick, nearly perpendicular) that the kernel
+# once reported too deep by up to 0.97 mm in float64 and 1.1 mm in float32 (the safe side, outside
+# the floors): pairs 1698, 1741 and 18086 of the `disc` case of the support screen
+# (benchmarks/accuracy_cylinder.py, seed 500 + its index). One sign pattern of the rim-rim support
+# function held two local minima 50 degrees apart within 1 mm of each other, and its Newton,
+# seeded from the pattern's best sample, found the other one; each pattern now also gets a second
+# seed, its best sample at least 45 degrees from the first (cylinder._SECOND_SEED_COS).
+_DISC_REGRESSIONS = [
+    [[1.5351669181249137, -0.849271509939039, -0.036641309810485675],
+     [1.550780360892312, -0.8282367765093465, -0.04487505873718371], 0.4211826504301872,
+     [1.789159725221811, -1.18319146596334, -0.21203547995352923],
+     [1.7645824890915274, -1.1751179656781392, -0.2412033238439073], 0.4166828096516928],
+    [[-0.622748102561824, -0.16983494668683394, -0.3006368840776301],
+     [-0.6392427090795951, -0.17023448475931466, -0.31526148756477224], 0.40782598082278804,
+     [-0.9852527101596464, -0.19261086908584532, -0.04131163515454412],
+     [-0.9802570401971724, -0.15902803487670228, -0.05005115980304647], 0.3672293721825992],
+    [[-0.0481585734039406, 0.06349966007479077, -2.4079593910377057],
+     [-0.01487921762162785, 0.08597977494430004, -2.425326370610828], 0.4454726708183493,
+     [0.4190049100164565, -0.30271701054520145, -1.9144868772330152],
+     [0.4454394689142183, -0.2732797540162197, -1.9179315117683275], 0.424942629919444],
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_thin_disc_regressions(dtype, x64):
+    want, sd = _oracle_and_kernel(_DISC_REGRESSIONS, dtype)
+    assert np.all(want < -0.05)  # deep penetrations, as recorded
+    tol = 1e-6 if dtype == np.float64 else 1e-4
+    assert np.all(np.abs(sd - want) <= tol), sd - want
+
+
 # Separated pairs of the paper arm (10,000 uniform configurations, seed 1, and one from float32-rounded
 # joint angles) that the kernel once reported up to 8e-5 m too close in float64 (3.6e-4 m in
 # float32): booms end to end and a joint housing's rim over a boom's end face, with perpendicular

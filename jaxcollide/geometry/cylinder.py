@@ -27,7 +27,7 @@ global minimiser is among them. The minimiser is one of (the paper's Sec. II-A c
   and side against side for parallel axes; a 1-D problem in the circle's angle, solved by sampling
   plus Newton on each smooth branch (sign of b.n);
 * a smooth critical point in one of the four sign patterns of (a.n, b.n): rim against rim; a 2-D
-  problem, solved by Riemannian Newton on the sphere from the best sampled direction.
+  problem, solved by Riemannian Newton on the sphere from two sampled directions in its region.
 
 One more candidate covers the separated case whatever the local solvers do: the direction between
 the points that a few rounds of alternating projection (closest point of A to B's point, then of B
@@ -38,16 +38,16 @@ with the distance of the projected points as an upper bound, is :func:`certifica
 robot checks use in float32 to settle a pair without the search.
 
 In the separated case the sublevel sets {h <= t < 0} are convex cones, so each descent converges to the
-global minimum of its piece; penetration is the non-convex part, covered by the samples. Known
-limit: for thin discs (length << radius) in deep penetration the local solvers can stop short of
-the minimum: ``benchmarks/accuracy_cylinder.py --screen 5000`` found 1 such pair in 5,000 thin discs
-(reported 0.97 mm too deep: a clearance below the truth, the safe side; float32 2, up to 1.1 mm)
-and none in the other cases. There the rim-rim Newton of the right sign pattern, seeded from the
-best sample of its region, converges to another local minimum of that pattern (the seeding, not the
-iteration count, is what misses): for two nearly perpendicular discs (radii 0.42 m, thickness
-3-4 cm, 0.35 m deep) the support function has a flat valley of local minima within 1.4 mm of each
-other over ~1 rad of directions, and the kernel's is 0.97 mm above the lowest. Iteration counts
-are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
+global minimum of its piece; penetration is the non-convex part, covered by the samples and by two
+Newton seeds per sign pattern: its best sample and its best sample at least 45 degrees from that
+one. With one seed, thin discs (length << radius) in deep penetration were reported up to 0.97 mm
+too deep in float64 and 1.1 mm in float32 (1 and 2 of 5,000 screened disc pairs): there one
+pattern's support function has local minima 50 degrees apart within 1 mm of each other
+(tests/test_cylinder.py::test_thin_disc_regressions). With two, ``benchmarks/accuracy_cylinder.py
+--screen 5000`` finds no miss beyond the floors in any case, in either dtype, nor did 20,000
+pairs each of the disc, deep, rim-rim, skew and near-parallel cases (2026-12-14); the second seeds
+cost ~12 % of the kernel's time (5.5 -> 6.1 us per pair, 65,536 random pairs, forward options).
+Iteration counts are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
 (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
 is exact where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on
@@ -114,6 +114,10 @@ def _fibonacci(count: int) -> list[tuple[float, float, float]]:
 
 
 _SAMPLES = _fibonacci(_SPHERE_SAMPLES)
+# Each sign pattern's rim-rim Newton also starts from its best sample at least acos(0.7) = 45
+# degrees from its first seed (see the module docstring; at 30 degrees one float32 disc pair in
+# 20,000 still missed by 0.58 mm).
+_SECOND_SEED_COS = 0.7
 
 
 def _lateral(a, ra, b, rb, n):
@@ -351,13 +355,14 @@ def _last(u):
 _POLE_A, _POLE_B, _CROSS = 0, 1, 2
 _CIRCLE_A = range(3, 7)  # on a.n = 0
 _CIRCLE_B = range(7, 11)  # on b.n = 0
-_REFINED = range(11, 16)  # best sample and the four rim-rim Newton results: held constant
+_REFINED = range(11, 16)  # best sample and the rim-rim Newton results: held constant
 _CENTRE = 16
 # _search's candidate list: the kinds above, with the projection's snapped directions (a circle
-# candidate each) after the circles and its direction (refined) after the Newton results. The kind
-# of each entry, and the index of its circle coefficients (8 circle candidates, then the 2 snaps).
-_KIND_OF = (0, 1, 2, *range(3, 11), 3, 7, *range(11, 16), 11, 16)
-_COEF_OF = (0, 0, 0, *range(8), 8, 9, 0, 0, 0, 0, 0, 0, 0)
+# candidate each) after the circles, the four Newton results from the second seeds (refined) after
+# the first four, then the projection's direction (refined). The kind of each entry, and the index
+# of its circle coefficients (8 circle candidates, then the 2 snaps).
+_KIND_OF = (0, 1, 2, *range(3, 11), 3, 7, *range(11, 16), *(11,) * 4, 11, 16)
+_COEF_OF = (0, 0, 0, *range(8), 8, 9, *(0,) * 11)
 
 
 def _structural(d, a, b, dtype):
@@ -407,7 +412,8 @@ def _search(d, a, al, ra, b, be, rb):
     lat = _lateral(ak, rak, bk, rbk, dirs)
     i0 = jnp.argmin(dn + alk * jnp.abs(an) + bek * jnp.abs(bn) + lat, axis=-1)
     cands.append(tuple(_pick(x, i0) for x in dirs))
-    # The four sign patterns of (a.n, b.n), stacked on a leading axis: one Newton loop for all.
+    # The four sign patterns of (a.n, b.n), stacked on a leading axis (twice, for the second seeds):
+    # one Newton loop for all.
     signs = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
     shape = (4,) + (1,) * len(batch)
     sa = jnp.asarray([p[0] for p in signs], dtype).reshape(shape)
@@ -421,15 +427,23 @@ def _search(d, a, al, ra, b, be, rb):
     # up to 13 mm (2 in 15,000 random arm-scale pairs, 19 in 5,000 disc pairs; see
     # tests/test_cylinder.py::test_penetration_regressions).
     outside = 4.0 * (v3.safe_norm(d) + al + be + ra + rb) + 1.0
-    seeds = []
+    seeds, seeds2 = [], []
     for ska, skb in signs:
         f_sigma = dn + ska * alk * an + skb * bek * bn + lat
         inside = (ska * an >= 0) & (skb * bn >= 0)
-        jk = jnp.argmin(jnp.where(inside, f_sigma, f_sigma + _last(outside)), axis=-1)
-        seeds.append(tuple(_pick(x, jk) for x in dirs))
-    n0 = tuple(jnp.stack([sd[c] for sd in seeds], 0) for c in range(3))
+        fo = jnp.where(inside, f_sigma, f_sigma + _last(outside))
+        jk = jnp.argmin(fo, axis=-1)
+        seed = tuple(_pick(x, jk) for x in dirs)
+        seeds.append(seed)
+        # The second seed: the pattern's best sample at least 45 degrees from the first (a
+        # penetration's pattern can hold two local minima; see the module docstring).
+        far = v3.dot(dirs, _last(seed)) < _SECOND_SEED_COS
+        jk2 = jnp.argmin(jnp.where(far, fo, fo + _last(outside)), axis=-1)
+        seeds2.append(tuple(_pick(x, jk2) for x in dirs))
+    n0 = tuple(jnp.stack([sd[c] for sd in seeds + seeds2], 0) for c in range(3))
+    q = tuple(jnp.concatenate([x, x], 0) for x in q)
     nr = _rim_newton(q, a, ra, b, rb, n0)
-    cands += [tuple(x[k] for x in nr) for k in range(4)]
+    cands += [tuple(x[k] for x in nr) for k in range(8)]
     cands += [n_proj, centre]
     # The first candidate within a few ulps of the minimum: copies of one direction reached by
     # different formulas differ in the last bits, and the structural candidates (first in the list)
