@@ -74,7 +74,8 @@ VAMP_QUOTE = (
     "check of its 59-sphere Panda, 8 configurations per SIMD call, 63–79 ns per configuration on "
     "one core; ~0.8 µs per single call from Python. It differs from our rows: spheres (an "
     "approximation fitted to the meshes) instead of exact cylinders, a boolean instead of "
-    "distances, no gradient, one core."
+    "distances, no gradient, one core. Our Panda (from its URDF, exact cylinders containing the "
+    "meshes) stands beside it in the URDF robots section: the boolean and every pair's decision."
 )
 
 

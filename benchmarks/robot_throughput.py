@@ -46,7 +46,7 @@ import jaxcollide as jc  # first: sets the XLA CPU flag before JAX computes anyt
 from jaxcollide._xla import forward_options
 
 TITLE = "Robot: batched checking"
-DEFAULT_BUDGET = 49.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 46.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 MIN = "min_distance (exact min)"
 REPORT = "self_collision (all 25 pairs exact)"
 

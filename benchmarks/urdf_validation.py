@@ -186,6 +186,32 @@ def our_decisions(robot, Q: np.ndarray, chunk: int = 20000, dtype=np.float64):
     return np.concatenate([np.asarray(o) for o in out])[:n], t / n
 
 
+def our_any_collision(robot, Q: np.ndarray, chunk: int = 20000) -> tuple[np.ndarray, float]:
+    """``(N,)`` bool "some checked pair in collision" (exact distance < 0) from
+    ``jaxcollide.below_threshold``'s core with zero thresholds (exact kernels only where a bound
+    is below zero, a configuration done at its first such pair), float32, compiled as the library
+    compiles it for concrete inputs (``forward_options()``), and seconds per configuration."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxcollide._xla import forward_options
+    from jaxcollide.check import _below_threshold
+
+    n = len(Q)
+    chunk = min(chunk, n)
+    pad = (-n) % chunk
+    Qf = np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(np.float32)
+    thr = jnp.zeros((len(robot.pairs),), jnp.float32)
+    f = jax.jit(lambda q: _below_threshold(robot, q, None, thr))
+    f = f.lower(jnp.asarray(Qf[:chunk])).compile(forward_options())
+    parts = [jnp.asarray(Qf[s : s + chunk]) for s in range(0, len(Qf), chunk)]
+    f(parts[0]).block_until_ready()  # warm
+    t0 = time.perf_counter()
+    out = [f(x).block_until_ready() for x in parts]
+    t = time.perf_counter() - t0
+    return np.concatenate([np.asarray(o) for o in out])[:n], t / n
+
+
 def confusion(ours: np.ndarray, ref: np.ndarray) -> dict:
     """False alarms / misses per (configuration, pair) and per configuration (any pair)."""
     any_o, any_r = ours.any(1), ref.any(1)
@@ -200,7 +226,7 @@ def confusion(ours: np.ndarray, ref: np.ndarray) -> dict:
 
 
 TITLE = "URDF robots"
-DEFAULT_BUDGET = 33.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 48.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 LABEL = {"panda": "Panda", "ur5": "UR5", "kinova": "Kinova j2s6s200"}
 
 
@@ -219,7 +245,7 @@ def markdown(rows: list, args, command: str, budget, skipped: dict, final: bool)
     ]
     if f64:
         head.append("float32: false alarms, misses (pair)")
-    head += ["ours float32 µs/config", "coal µs/config"]
+    head += ["ours float32 µs/config", "ours, any pair (boolean) µs/config", "coal µs/config"]
     table = []
     for r in rows:
         line = [
@@ -233,7 +259,8 @@ def markdown(rows: list, args, command: str, budget, skipped: dict, final: bool)
         ]
         if f64:
             line.append(f"{r['f32_false_alarms']}, {r['f32_misses']}")
-        line += [f"{r['t_ours_us']:.3g}", f"{r['t_coal_us']:.3g}"]
+        anyc = f"{r['t_any_us']:.3g}" if r.get("t_any_us") is not None else "—"
+        line += [f"{r['t_ours_us']:.3g}", anyc, f"{r['t_coal_us']:.3g}"]
         table.append(line)
     done = {r["robot"] for r in rows}
     for name in args.robots.split(","):
@@ -285,10 +312,39 @@ def markdown(rows: list, args, command: str, budget, skipped: dict, final: bool)
             if comp
             else ""
         )
-        + " Throughput (last two columns): ours is one jitted batched float32 call per chunk of "
-        "up to 20,000 configurations (compiled before timing, `block_until_ready`); coal is "
-        "`computeCollisions` over all pairs, one configuration per call.",
+        + " Throughput (last three columns): ours is one jitted batched float32 call per chunk of "
+        "up to 20,000 configurations (compiled before timing, `block_until_ready`), for every "
+        "pair's decision and, on the Panda's cylinders (beside VAMP's figure below), for the boolean alone (some pair in "
+        "collision: `jaxcollide.below_threshold` with zero thresholds, which stops at a "
+        "configuration's first pair in collision and evaluates exact kernels only where a "
+        "capsule or separating-axis bound is below zero; configurations where it disagrees with "
+        "the per-pair decisions: "
+        + (
+            ", ".join(
+                f"{LABEL.get(r['robot'], r['robot'])} {r['any_disagree']}"
+                for r in rows
+                if r.get("any_disagree") is not None
+            )
+            or "none compared"
+        )
+        + "); coal is `computeCollisions` over all pairs, one "
+        "configuration per call.",
     ]
+    panda = next((r for r in rows if r["robot"] == "panda" and r.get("t_any_us")), None)
+    if panda:
+        parts.append(
+            "Beside VAMP (quoted in the Peers section, not measured by us: its C++ boolean check "
+            "of a 59-sphere Panda, 8 configurations per SIMD call, 63–79 ns per configuration on "
+            "one core; ~0.8 µs per single call from Python), our Panda from its URDF: "
+            f"{panda['t_any_us']:.3g} µs per configuration for the boolean, "
+            f"{panda['t_ours_us']:.3g} µs for every pair's decision ({panda['shape_pairs']} "
+            f"cylinder pairs, {panda['pairs']} body pairs, float32, batches of "
+            f"{min(args.n, 20000):,}, both cores). What differs: VAMP's spheres approximate "
+            "the meshes and may miss or invent contacts where the fit is loose; our cylinders "
+            "contain the meshes (0 misses above) and their distances are exact to the kernel's "
+            "tolerance; VAMP gives a boolean only, we give signed distances and gradients too; "
+            "VAMP's figure is one core of hand-vectorised C++, ours XLA on two cores."
+        )
     return "\n\n".join(parts)
 
 
@@ -327,6 +383,7 @@ def main(argv=None) -> int:
     rows: list = []
     skipped: dict = {}
     per_robot: list[float] = []
+    vamp_case = None
 
     def flush(final=False):
         text = markdown(rows, args, command, budget, skipped, final)
@@ -359,18 +416,29 @@ def main(argv=None) -> int:
             assert list(robot.pair_names) == ref_pairs
             ours32, t_ours = our_decisions(robot, Q, dtype=np.float32)
             ours = our_decisions(robot, Q, dtype=np.float64)[0] if args.f64 else ours32
+            if name == "panda" and fit == "cylinder":  # the boolean beside VAMP, at the end
+                vamp_case = (robot, Q, ours32.any(axis=-1))
             c = confusion(ours, ref)
             c32 = confusion(ours32, ref)
             vol = sum(m.volume for m in imp.fits.values())
             hull = sum(m.hull_volume for m in imp.fits.values())
             row = dict(robot=name, fit=fit, pairs=len(robot.pairs), shape_pairs=robot.n_shape_pairs,
                        volume_ratio=vol / hull, t_ours_us=t_ours * 1e6, t_coal_us=t_coal * 1e6,
+
                        load_s=t_load, f32_false_alarms=c32["false_alarms"],
                        f32_misses=c32["misses"], **c)  # fmt: skip
             rows.append(row)
             print(row, flush=True)
         per_robot.append(time.perf_counter() - t_robot)
         flush()
+    # Our boolean on the Panda cylinders (beside VAMP's quoted figure), if the budget allows: one
+    # more compile (~15 s).
+    if vamp_case is not None and budget.fits(15.0):
+        robot, Q, per_pair = vamp_case
+        anyc, t_any = our_any_collision(robot, Q)
+        row = next(r for r in rows if r["robot"] == "panda" and r["fit"] == "cylinder")
+        row.update(t_any_us=t_any * 1e6, any_disagree=int(np.sum(anyc != per_pair)))
+        print(row, flush=True)
     flush(final=True)
     return 0
 

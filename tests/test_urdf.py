@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import jax
@@ -301,6 +302,30 @@ def test_mesh_fit_decisions_have_no_misses_against_coal(panda_meshes, x64):
     assert c["misses"] == 0, c
     # The envelope is conservative, not absurd: most pair checks agree.
     assert c["false_alarms"] < 0.2 * ours.size, c
+
+
+def test_validation_markdown_puts_our_panda_beside_vamp():
+    """benchmarks/urdf_validation.py's section: the boolean column, the agreement count and the
+    paragraph with our Panda figures beside VAMP's quoted ones (from given rows; nothing run)."""
+    import argparse
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import _common as C
+
+    row = dict(robot="panda", fit="cylinder", pairs=20, shape_pairs=44, volume_ratio=1.67,
+               pairs_ref=5, configs_ref=4, false_alarms=3, config_false_alarms=2, misses=0,
+               config_misses=0, f32_false_alarms=3, f32_misses=0, t_ours_us=321.0,
+               t_coal_us=69.0, t_any_us=74.5, any_disagree=0)  # fmt: skip
+    args = argparse.Namespace(f64=False, n=5000, robots="panda", fits="cylinder")
+    text = V.markdown([row], args, "cmd", C.Budget(48.0), {}, final=True)
+    assert "| 321 | 74.5 | 69 |" in text
+    assert "disagrees with the per-pair decisions: Panda 0" in text
+    assert "Beside VAMP" in text and "74.5 µs per configuration for the boolean" in text
+    assert "321 µs for every pair's decision (44 cylinder pairs" in text
+    # Without the boolean (budget spent) the column says so and the paragraph is left out.
+    del row["t_any_us"], row["any_disagree"]
+    text = V.markdown([row], args, "cmd", C.Budget(48.0), {}, final=True)
+    assert "| 321 | — | 69 |" in text and "Beside VAMP" not in text
 
 
 def test_srdf_pairs_are_applied(panda_meshes):
