@@ -806,8 +806,9 @@ def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:
         q = jnp.asarray(q)
         return jnp.zeros(q.shape[:-1], bool) | ~jnp.all(jnp.isfinite(q), axis=-1)
     q, T_base = _prepare_select(robot, q, base_pose)
+    sg = lax.stop_gradient  # a decision: nothing to differentiate (see _batched_select)
     thr = jnp.asarray(thresholds, q.dtype)
-    margin = _batched_select(robot, stop=0.0)(q, T_base, thr)[0]
+    margin = _batched_select(robot, stop=0.0)(sg(q), sg(T_base), sg(thr))[0]
     return ~(margin >= 0)  # NaN anywhere: True (fail-safe)
 
 

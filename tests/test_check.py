@@ -506,7 +506,7 @@ def test_vmap_of_below_threshold_runs_the_batched_search(cyl_arm):
     bt = lambda q: jc.below_threshold(cyl_arm, q, thr)  # noqa: E731
     # The reference: exact pair distances against the thresholds.
     d = np.asarray(jc.check.pair_distances(cyl_arm, qs))
-    want = np.any(d < np.asarray(thr), axis=-1)
+    want = want0 = np.any(d < np.asarray(thr), axis=-1)
     assert want.any() and not want.all()
     vbt = jax.jit(jax.vmap(bt))
     np.testing.assert_array_equal(vbt(qs), want)
@@ -524,6 +524,12 @@ def test_vmap_of_below_threshold_runs_the_batched_search(cyl_arm):
     want = np.any(d < thrs, axis=-1)
     assert want.any() and not want.all()
     np.testing.assert_array_equal(per, want)
+    # Inside differentiated code the decision is a constant: grad, and a JVP under vmap, run.
+    f = lambda q: jnp.where(bt(q), 0.0, jnp.sum(q * q))  # noqa: E731
+    g = jax.jit(jax.vmap(jax.grad(f)))(qs)
+    np.testing.assert_allclose(g, np.where(want0[:, None], 0.0, 2 * np.asarray(qs)), atol=1e-6)
+    _, t = jax.jit(jax.vmap(lambda q: jax.jvp(f, (q,), (jnp.ones_like(q),))))(qs)
+    np.testing.assert_allclose(t, np.where(want0, 0.0, 2 * np.asarray(qs).sum(-1)), atol=1e-5)
 
 
 def test_second_derivatives(x64, cyl_arm):

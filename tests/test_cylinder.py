@@ -397,7 +397,7 @@ def test_penetration_regressions(dtype, x64):
 
 
 # Thin discs in deep penetration (radii ~0.4 m, 2-4 cm thick, nearly perpendicular) that the kernel
-# once reported too deep by up to 0.97 mm in float64 and 1.1 mm in float32 (the safe side, outside
+# once reported too deep by up to 0.97 mm in float64 and 1.45 mm in float32 (the safe side, outside
 # the floors): pairs 1698, 1741 and 18086 of the `disc` case of the support screen
 # (benchmarks/accuracy_cylinder.py, seed 500 + its index). One sign pattern of the rim-rim support
 # function held two local minima 50 degrees apart within 1 mm of each other, and its Newton,

@@ -41,7 +41,8 @@ In the separated case the sublevel sets {h <= t < 0} are convex cones, so each d
 global minimum of its piece; penetration is the non-convex part, covered by the samples and by two
 Newton seeds per sign pattern: its best sample and its best sample at least 45 degrees from that
 one. With one seed, thin discs (length << radius) in deep penetration were reported up to 0.97 mm
-too deep in float64 and 1.1 mm in float32 (1 and 2 of 5,000 screened disc pairs): there one
+too deep in float64 and 1.45 mm in float32 (1 and 2 of 5,000 screened disc pairs, the larger
+1.1 mm; 1.45 mm for pair 18,086 of the same draw): there one
 pattern's support function has local minima 50 degrees apart within 1 mm of each other
 (tests/test_cylinder.py::test_thin_disc_regressions). With two, ``benchmarks/accuracy_cylinder.py
 --screen 5000`` finds no miss beyond the floors in any case, in either dtype, nor did 20,000
