@@ -61,7 +61,7 @@ LIBRARY = {
     "min_distance_grad": "off",
     "monitor": "off",
 }
-DEFAULT_BUDGET = 82.0  # seconds for all cells: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 76.0  # seconds for all cells: ~70 % of run_all.LIMITS[this script]
 
 
 # ----------------------------------------------------------------------------------------------

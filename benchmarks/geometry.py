@@ -111,7 +111,7 @@ def time_coal(A, B, count):
     return best
 
 
-DEFAULT_BUDGET = 66.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 58.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 
 
 def _cell(t: dict | str | None) -> str:

@@ -226,7 +226,7 @@ def confusion(ours: np.ndarray, ref: np.ndarray) -> dict:
 
 
 TITLE = "URDF robots"
-DEFAULT_BUDGET = 48.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 55.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 LABEL = {"panda": "Panda", "ur5": "UR5", "kinova": "Kinova j2s6s200"}
 
 
@@ -383,7 +383,6 @@ def main(argv=None) -> int:
     rows: list = []
     skipped: dict = {}
     per_robot: list[float] = []
-    vamp_case = None
 
     def flush(final=False):
         text = markdown(rows, args, command, budget, skipped, final)
@@ -398,7 +397,7 @@ def main(argv=None) -> int:
             skipped[name] = budget.why(est)
             flush()
             continue
-        t_robot = time.perf_counter()
+        t_robot, t_extra = time.perf_counter(), 0.0
         urdf, _ = ROBOTS[name]
         model, gmodel = pin_models(urdf)
         ref = None
@@ -416,29 +415,27 @@ def main(argv=None) -> int:
             assert list(robot.pair_names) == ref_pairs
             ours32, t_ours = our_decisions(robot, Q, dtype=np.float32)
             ours = our_decisions(robot, Q, dtype=np.float64)[0] if args.f64 else ours32
-            if name == "panda" and fit == "cylinder":  # the boolean beside VAMP, at the end
-                vamp_case = (robot, Q, ours32.any(axis=-1))
+            t_any = disagree = None
+            if name == "panda" and fit == "cylinder":  # our boolean, beside VAMP's figure
+                t0 = time.perf_counter()
+                anyc, t_any = our_any_collision(robot, Q)
+                disagree = int(np.sum(anyc != ours32.any(axis=-1)))
+                t_extra += time.perf_counter() - t0
             c = confusion(ours, ref)
             c32 = confusion(ours32, ref)
             vol = sum(m.volume for m in imp.fits.values())
             hull = sum(m.hull_volume for m in imp.fits.values())
             row = dict(robot=name, fit=fit, pairs=len(robot.pairs), shape_pairs=robot.n_shape_pairs,
                        volume_ratio=vol / hull, t_ours_us=t_ours * 1e6, t_coal_us=t_coal * 1e6,
+                       t_any_us=None if t_any is None else t_any * 1e6, any_disagree=disagree,
 
                        load_s=t_load, f32_false_alarms=c32["false_alarms"],
                        f32_misses=c32["misses"], **c)  # fmt: skip
             rows.append(row)
             print(row, flush=True)
-        per_robot.append(time.perf_counter() - t_robot)
+        # The next robot's estimate leaves out the Panda's extra boolean compile.
+        per_robot.append(time.perf_counter() - t_robot - t_extra)
         flush()
-    # Our boolean on the Panda cylinders (beside VAMP's quoted figure), if the budget allows: one
-    # more compile (~15 s).
-    if vamp_case is not None and budget.fits(15.0):
-        robot, Q, per_pair = vamp_case
-        anyc, t_any = our_any_collision(robot, Q)
-        row = next(r for r in rows if r["robot"] == "panda" and r["fit"] == "cylinder")
-        row.update(t_any_us=t_any * 1e6, any_disagree=int(np.sum(anyc != per_pair)))
-        print(row, flush=True)
     flush(final=True)
     return 0
 
