@@ -388,14 +388,6 @@ def _oracle_and_kernel(rows, dtype):
     return want, _batched(cylinder_cylinder, pairs, dtype)[0]
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_penetration_regressions(dtype, x64):
-    want, sd = _oracle_and_kernel(_PENETRATION_REGRESSIONS, dtype)
-    assert np.all(want < -0.05)  # deep penetrations, as recorded
-    tol = 1e-6 if dtype == np.float64 else 1e-4
-    assert np.all(np.abs(sd - want) <= tol), sd - want
-
-
 # Thin discs in deep penetration (radii ~0.4 m, 2-4 cm thick, nearly perpendicular) that the kernel
 # once reported too deep by up to 0.97 mm in float64 and 1.45 mm in float32 (the safe side, outside
 # the floors): pairs 1698, 1741 and 18086 of the `disc` case of the support screen
@@ -419,9 +411,12 @@ _DISC_REGRESSIONS = [
 ]  # fmt: skip
 
 
+@pytest.mark.parametrize(
+    "rows", [_PENETRATION_REGRESSIONS, _DISC_REGRESSIONS], ids=["seeding", "thin_disc"]
+)
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_thin_disc_regressions(dtype, x64):
-    want, sd = _oracle_and_kernel(_DISC_REGRESSIONS, dtype)
+def test_penetration_regressions(dtype, rows, x64):
+    want, sd = _oracle_and_kernel(rows, dtype)
     assert np.all(want < -0.05)  # deep penetrations, as recorded
     tol = 1e-6 if dtype == np.float64 else 1e-4
     assert np.all(np.abs(sd - want) <= tol), sd - want

@@ -42,13 +42,13 @@ global minimum of its piece; penetration is the non-convex part, covered by the 
 Newton seeds per sign pattern: its best sample and its best sample at least 45 degrees from that
 one. With one seed, thin discs (length << radius) in deep penetration were reported up to 0.97 mm
 too deep in float64 and 1.45 mm in float32 (1 and 2 of 5,000 screened disc pairs, the larger
-1.1 mm; 1.45 mm for pair 18,086 of the same draw): there one
-pattern's support function has local minima 50 degrees apart within 1 mm of each other
-(tests/test_cylinder.py::test_thin_disc_regressions). With two, ``benchmarks/accuracy_cylinder.py
---screen 5000`` finds no miss beyond the floors in any case, in either dtype, nor did 20,000
-pairs each of the disc, deep, rim-rim, skew and near-parallel cases (2026-12-14); the second seeds
-cost ~12 % of the kernel's time (5.5 -> 6.1 us per pair, 65,536 random pairs, forward options).
-Iteration counts are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
+1.1 mm; 1.45 mm for pair 18,086 of the same draw): there one pattern's support function has local
+minima 50 degrees apart within 1 mm of each other (tests/test_cylinder.py's
+test_penetration_regressions, thin_disc). With two, ``benchmarks/accuracy_cylinder.py --screen
+5000`` finds no miss beyond the floors in any case, in either dtype, nor did 20,000 pairs each of
+the disc, deep, rim-rim, skew and near-parallel cases (2026-12-14); the second seeds cost ~12 % of
+the kernel's time (5.5 -> 6.1 us per pair, 65,536 random pairs, forward options). Iteration counts
+are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
 (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
 is exact where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on
