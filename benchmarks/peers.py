@@ -14,8 +14,9 @@ same random configurations (uniform within the joint limits, fixed seed) for eve
   XLA's buffer estimate of the executable (arguments + outputs + temporaries) and this process's
   peak RSS. A batch above 1e4 runs as calls of the 1e4 executable on device-resident slices
   (bounded memory, no extra compile), timed once; one whose pass would take longer than
-  ``--max-big-s`` (30 s; the pair distances: ~260 s) says not run, with its estimate. ``--monitor`` adds the single-configuration ``Monitor.step``
-  (NumPy in, Python bool out), which ``monitor_latency.py`` measures anyway.
+  ``--max-big-s`` (30 s; the pair distances: ~280 s) says not run, with its estimate.
+  ``--monitor`` adds the single-configuration ``Monitor.step`` (NumPy in, Python bool out), which
+  ``monitor_latency.py`` measures anyway.
 * **pinocchio + coal** (C++): ``computeDistances`` and ``computeCollisions(stop_at_first_collision)``
   per configuration from Python, on a pinocchio model built from the same joint tree and the same 37
   cylinders (coal's security margin set to each pair's threshold, so the boolean is the same abort).

@@ -162,6 +162,14 @@ def coal_distances(model, gmodel, groups, Qp: np.ndarray) -> tuple[np.ndarray, f
     return out, t / max(len(Qp), 1)
 
 
+def _padded(Q: np.ndarray, chunk: int, dtype) -> tuple[int, np.ndarray]:
+    """``(chunk, Qf)``: the chunk size (at most ``len(Q)``) and ``Q`` in ``dtype`` padded with
+    copies of its first row to a whole number of chunks (one compiled shape)."""
+    chunk = min(chunk, len(Q))
+    pad = (-len(Q)) % chunk
+    return chunk, np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(dtype)
+
+
 def our_decisions(robot, Q: np.ndarray, chunk: int = 20000, dtype=np.float64):
     """``(N, P)`` bool ``distance < 0`` from our batched check, and seconds per configuration
     (compile excluded: compiled ahead of time for the chunk's shape). float64 needs
@@ -173,9 +181,7 @@ def our_decisions(robot, Q: np.ndarray, chunk: int = 20000, dtype=np.float64):
     from jaxcollide.check import pair_distances
 
     n = len(Q)
-    chunk = min(chunk, n)
-    pad = (-n) % chunk
-    Qf = np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(dtype)
+    chunk, Qf = _padded(Q, chunk, dtype)
     # Compiled ahead of time for the chunk's shape (no warm-up run of a whole chunk).
     f = jax.jit(lambda q: pair_distances(robot, q) < 0.0).lower(jnp.asarray(Qf[:chunk])).compile()
     out = []
@@ -198,9 +204,7 @@ def our_any_collision(robot, Q: np.ndarray, chunk: int = 20000) -> tuple[np.ndar
     from jaxcollide.check import _below_threshold
 
     n = len(Q)
-    chunk = min(chunk, n)
-    pad = (-n) % chunk
-    Qf = np.concatenate([Q, np.repeat(Q[:1], pad, 0)]).astype(np.float32)
+    chunk, Qf = _padded(Q, chunk, np.float32)
     thr = jnp.zeros((len(robot.pairs),), jnp.float32)
     f = jax.jit(lambda q: _below_threshold(robot, q, None, thr))
     f = f.lower(jnp.asarray(Qf[:chunk])).compile(forward_options())
@@ -314,8 +318,8 @@ def markdown(rows: list, args, command: str, budget, skipped: dict, final: bool)
         )
         + " Throughput (last three columns): ours is one jitted batched float32 call per chunk of "
         "up to 20,000 configurations (compiled before timing, `block_until_ready`), for every "
-        "pair's decision and, on the Panda's cylinders (beside VAMP's figure below), for the boolean alone (some pair in "
-        "collision: `jaxcollide.below_threshold` with zero thresholds, which stops at a "
+        "pair's decision and, on the Panda's cylinders (beside VAMP's figure below), for the "
+        "boolean alone (some pair in collision: `jaxcollide.below_threshold` with zero thresholds, which stops at a "
         "configuration's first pair in collision and evaluates exact kernels only where a "
         "capsule or separating-axis bound is below zero; configurations where it disagrees with "
         "the per-pair decisions: "
@@ -428,7 +432,6 @@ def main(argv=None) -> int:
             row = dict(robot=name, fit=fit, pairs=len(robot.pairs), shape_pairs=robot.n_shape_pairs,
                        volume_ratio=vol / hull, t_ours_us=t_ours * 1e6, t_coal_us=t_coal * 1e6,
                        t_any_us=None if t_any is None else t_any * 1e6, any_disagree=disagree,
-
                        load_s=t_load, f32_false_alarms=c32["false_alarms"],
                        f32_misses=c32["misses"], **c)  # fmt: skip
             rows.append(row)
