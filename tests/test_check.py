@@ -16,6 +16,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from jaxpr_walk import equations
 from reference.support import RefShape, reference_signed_distance
 
 import jaxcollide as jc
@@ -439,21 +440,11 @@ def cyl_arm():
 
 def _while_carries(jaxpr) -> list:
     """The carry shapes of every ``while`` in a closed jaxpr (nested jaxprs included)."""
-    out = []
-
-    def visit(jx):
-        for eqn in jx.eqns:
-            if eqn.primitive.name == "while":
-                out.append(tuple(v.aval.shape for v in eqn.outvars))
-            for p in eqn.params.values():
-                for sub in p if isinstance(p, tuple | list) else (p,):
-                    if hasattr(sub, "jaxpr"):
-                        visit(sub.jaxpr if hasattr(sub.jaxpr, "eqns") else sub.jaxpr.jaxpr)
-                    elif hasattr(sub, "eqns"):
-                        visit(sub)
-
-    visit(jaxpr.jaxpr)
-    return out
+    return [
+        tuple(v.aval.shape for v in eqn.outvars)
+        for eqn in equations(jaxpr)
+        if eqn.primitive.name == "while"
+    ]
 
 
 def test_vmap_runs_the_batched_search(cyl_arm):

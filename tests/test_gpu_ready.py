@@ -1,8 +1,8 @@
 """GPU readiness of the hot paths (issue #4): no host round-trip inside a jitted program.
 
 A jitted function can only reach the host through a callback primitive (``pure_callback``,
-``io_callback``, ``debug_callback``, ``debug_print``, ...): anything else that needs a value on the host fails to
-trace. So each hot path is traced (``jax.make_jaxpr``, no compile) and its jaxpr, every nested
+``io_callback``, ``debug_callback``, ``debug_print``, ...): anything else that needs a value on
+the host fails to trace. So each hot path is traced (``jax.make_jaxpr``, no compile) and its jaxpr, every nested
 jaxpr included (loops, conditionals, custom derivative and batching rules, nested jits), is
 searched for such primitives. The walker is checked on a function that does call back, so the
 test can fail.
@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from jax.extend import core as jex_core
+from jaxpr_walk import equations
 
 import jaxcollide as jc
 from jaxcollide import check, monitor
@@ -22,35 +22,12 @@ from jaxcollide import check, monitor
 CALLBACKS = ("callback", "debug_print", "outside_call", "host", "infeed", "outfeed")
 
 
-def _subjaxprs(value):
-    """The jaxprs held by one equation parameter (a jaxpr, a closed jaxpr, a list of them)."""
-    if isinstance(value, jex_core.ClosedJaxpr):
-        yield value.jaxpr
-    elif isinstance(value, jex_core.Jaxpr):
-        yield value
-    elif isinstance(value, tuple | list):
-        for v in value:
-            yield from _subjaxprs(v)
-
-
 def host_primitives(jaxpr) -> set[str]:
-    """Names of the primitives in ``jaxpr`` (and every nested jaxpr) that reach the host."""
-    found, todo, seen = set(), [jaxpr.jaxpr if hasattr(jaxpr, "jaxpr") else jaxpr], set()
-    while todo:
-        jp = todo.pop()
-        if id(jp) in seen:
-            continue
-        seen.add(id(jp))
-        for eqn in jp.eqns:
-            name = eqn.primitive.name
-            if any(c in name for c in CALLBACKS):
-                found.add(name)
-            for v in eqn.params.values():
-                todo.extend(_subjaxprs(v))
-            # Custom derivative and batching rules keep their bodies as thunks or functions in
-            # the params; the traced bodies above are what runs, except for custom_vmap's rule,
-            # which is traced under vmap below.
-    return found
+    """Names of the primitives in ``jaxpr`` (and every nested jaxpr) that reach the host. Custom
+    derivative and batching rules keep their rules as functions in the params; the traced bodies
+    are what runs, and custom_vmap's rule is traced under vmap (the vmapped cases below)."""
+    names = (eqn.primitive.name for eqn in equations(jaxpr))
+    return {n for n in names if any(c in n for c in CALLBACKS)}
 
 
 def test_walker_finds_a_callback_in_a_loop():
