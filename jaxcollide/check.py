@@ -225,12 +225,20 @@ def _cylinder_sat_lower_bound(A, B) -> Array:
     """Separating-axis lower bound of two cylinders' signed distance (SoA, ``(*batch, G)``).
 
     With ``h(n)`` the support function of ``A - B`` (see :mod:`jaxcollide.geometry.cylinder`),
-    ``-h(n) <= sd`` for ANY unit ``n``, separated or penetrating. Three candidates, each in closed
-    form: the end-face normals ``a`` and ``b`` and the cross direction ``a x b`` (the sign of each
-    chosen so that ``d.n <= 0``). Where the closest features are end faces (the capsule bound's
-    worst case, off by up to a radius) one of them is usually exact. For (near-)parallel axes the
-    third direction is the part of the centre offset across the axes (side by side). Never
-    differentiated (only :func:`_select` uses it)."""
+    ``-h(n) <= sd`` for ANY unit ``n``, separated or penetrating. Four candidates, each in closed
+    form, the sign of each chosen so that ``d.n <= 0``: the end-face normals ``a`` and ``b``, the
+    cross direction ``a x b`` (side against side) and the part of the centre offset ``d`` across
+    ``a`` (side by side, for (near-)parallel axes). Where the closest features are end faces (the
+    capsule bound's worst case, off by up to a radius) one of them is usually exact. Never
+    differentiated (only :func:`_select` uses it).
+
+    Written so that XLA's CPU backend emits few loops (one with the legacy emitters): the terms
+    that vanish in exact arithmetic are simplified (at ``n = a``, ``|a x n| = 0`` and ``|b x n| =
+    |a x b|``), except the axial terms ``al |a.n|``, ``be |b.n|`` of the two side directions, which
+    are kept so that a rounded ``n`` still gives a bound; their radial terms ``|a x n|``, ``|b x n|``
+    are taken as 1, which can only lower the bound. The general form, with every term evaluated
+    (11 square roots and divisions per pair), compiled to 9 loops and cost 9.8 vs 3.2 ns per pair
+    (370,000 random pairs, float32, fusion emitters on; RESULTS.md's session table)."""
     (p0, p1, ra), (q0, q1, rb) = A, B
 
     def dot(u, v):
@@ -239,35 +247,35 @@ def _cylinder_sat_lower_bound(A, B) -> Array:
     ua = [p1[c] - p0[c] for c in range(3)]
     ub = [q1[c] - q0[c] for c in range(3)]
     la, lb = jnp.sqrt(dot(ua, ua)), jnp.sqrt(dot(ub, ub))
-    a = [ua[c] / la for c in range(3)]
-    b = [ub[c] / lb for c in range(3)]
+    inv_a, inv_b = 1.0 / la, 1.0 / lb
+    a = [ua[c] * inv_a for c in range(3)]
+    b = [ub[c] * inv_b for c in range(3)]
+    al, be = 0.5 * la, 0.5 * lb
     d = [0.5 * (p0[c] + p1[c] - q0[c] - q1[c]) for c in range(3)]
-
-    def neg_h(n):  # max over the sign of n of -h(n)
-        an, bn = dot(a, n), dot(b, n)
-        lat = ra * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
-        lat = lat + rb * jnp.sqrt(jnp.maximum(1.0 - bn * bn, 0.0))
-        return jnp.abs(dot(d, n)) - 0.5 * la * jnp.abs(an) - 0.5 * lb * jnp.abs(bn) - lat
-
     w = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    wl = jnp.sqrt(dot(w, w))
-    ok = wl > 1e-6
-    # (Near-)parallel axes: the side-by-side direction is the part of d across the axes (coaxial:
-    # fall back to a).
+    ww = dot(w, w)
+    wl = jnp.sqrt(ww)
+    ab = jnp.abs(dot(a, b))
     da = dot(d, a)
+    # End faces: n = a and n = b.
+    end_a = jnp.abs(da) - al - be * ab - rb * wl
+    end_b = jnp.abs(dot(d, b)) - al * ab - be - ra * wl
+    # Side against side: n = (a x b) / |a x b|.
+    ok = ww > 1e-12
+    inv_w = jnp.where(ok, 1.0 / jnp.where(ok, wl, 1.0), 0.0)
+    side = jnp.abs(dot(d, w)) - al * jnp.abs(dot(a, w)) - be * jnp.abs(dot(b, w))
+    side = jnp.where(ok, side * inv_w - ra - rb, -jnp.inf)
+    # Side by side: n = the part of d across a (coaxial: undefined, not used).
     dp = [d[c] - da * a[c] for c in range(3)]
-    dl = jnp.sqrt(dot(dp, dp))
-    okp = dl > 1e-9
-    wn = [
-        jnp.where(
-            ok, w[c] / jnp.where(ok, wl, 1.0), jnp.where(okp, dp[c] / jnp.where(okp, dl, 1.0), a[c])
-        )
-        for c in range(3)
-    ]
-    best = jnp.maximum(jnp.maximum(neg_h(a), neg_h(b)), neg_h(wn))
+    dd = dot(dp, dp)
+    okp = dd > 1e-18
+    inv_p = jnp.where(okp, lax.rsqrt(jnp.where(okp, dd, 1.0)), 0.0)
+    par = dd - al * jnp.abs(dot(a, dp)) - be * jnp.abs(dot(b, dp))
+    par = jnp.where(okp, par * inv_p - ra - rb, -jnp.inf)
+    best = jnp.maximum(jnp.maximum(end_a, end_b), jnp.maximum(side, par))
     # Same round-off slack as the capsule bound, so that the bound stays a bound in float32.
     scale = la + lb + jnp.sqrt(dot(d, d)) + ra + rb
-    return best - 64 * jnp.finfo(la.dtype).eps * scale
+    return best - 64 * jnp.finfo(best.dtype).eps * scale
 
 
 # ----------------------------------------------------------------------------------------------

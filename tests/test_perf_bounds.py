@@ -54,6 +54,56 @@ def test_sat_bound_never_above_the_oracle(x64):
     assert np.any(bound > capsule + 1e-3)
 
 
+def _near_parallel_pairs(n, seed):
+    """Pairs whose axes are parallel or within 1e-7..1e-2 rad of it, side by side, end to end or
+    overlapping (where the cross direction is ill-conditioned and the side-by-side one takes over)."""
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal((n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    tilt = rng.standard_normal((n, 3))
+    tilt -= np.sum(tilt * u, axis=1, keepdims=True) * u
+    tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
+    angle = np.where(np.arange(n) % 3 == 0, 0.0, 10.0 ** rng.uniform(-7, -2, n))
+    v = np.cos(angle)[:, None] * u + np.sin(angle)[:, None] * tilt
+    ca = rng.uniform(-0.5, 0.5, (n, 3))
+    cb = ca + rng.uniform(-1.5, 1.5, (n, 1)) * u + rng.uniform(-0.8, 0.8, (n, 1)) * tilt
+    ha, hb = rng.uniform(0.025, 1.0, (n, 1)), rng.uniform(0.025, 1.0, (n, 1))
+    ra, rb = rng.uniform(0.02, 0.4, n), rng.uniform(0.02, 0.4, n)
+    return (ca - ha * u, ca + ha * u, ra), (cb - hb * v, cb + hb * v, rb)
+
+
+def test_sat_bound_near_parallel_in_both_dtypes(x64):
+    (p0a, p1a, ra), (p0b, p1b, rb) = _near_parallel_pairs(30, seed=11)
+    truth = np.array(
+        [
+            reference_signed_distance(
+                Cylinder(p0a[i], p1a[i], ra[i]), Cylinder(p0b[i], p1b[i], rb[i])
+            )
+            for i in range(len(ra))
+        ]
+    )
+    assert np.any(truth < 0) and np.any(truth > 0)
+    for dtype in (jnp.float64, jnp.float32):
+        A = [[jnp.asarray(x[:, c], dtype) for c in range(3)] for x in (p0a, p1a)]
+        B = [[jnp.asarray(x[:, c], dtype) for c in range(3)] for x in (p0b, p1b)]
+        bound = np.asarray(
+            _cylinder_sat_lower_bound((*A, jnp.asarray(ra, dtype)), (*B, jnp.asarray(rb, dtype))),
+            np.float64,
+        )
+        # The inputs rounded to float32 move the truth by ~1e-7 m; the bound's slack is larger.
+        assert np.all(bound <= truth + (1e-9 if dtype == jnp.float64 else 2e-7)), (
+            dtype,
+            np.max(bound - truth),
+        )
+        if dtype == jnp.float64:
+            sat64 = bound
+    # Useful where the capsule bound is not: end to end (an end face closest) the capsule bound is
+    # off by centimetres and the separating-axis bound is the distance itself (seen: 6 of 30).
+    capsule = np.asarray(_segment_lower_bound(_soa(p0a, p1a, ra), _soa(p0b, p1b, rb)))
+    exact_where_capsule_is_not = (np.abs(sat64 - truth) < 1e-6) & (capsule < truth - 1e-2)
+    assert np.sum(exact_where_capsule_is_not) >= 3
+
+
 @pytest.mark.parametrize(
     "a, b, want",
     [
