@@ -10,6 +10,7 @@ than the tolerance.
 from functools import cache
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -467,6 +468,35 @@ def test_separated_robot_pair_regressions(dtype, x64):
     assert np.all(want > 0.2)  # separated, as recorded
     tol = 1e-7 if dtype == np.float64 else 1e-4
     assert np.all(np.abs(sd - want) <= tol), sd - want
+
+
+# The paper arm's base column (L0) under its lower boom (L3), axes 0.0024 rad from antiparallel,
+# end face over end face (random configuration 214 of seed 3 in tests/test_check.py): a rim-rim
+# minimum 0.015 rad from the pole n = a, in a valley where h changes by ~1e-7 m over 0.002 rad. The
+# float32 Newton modelled |a x n| as sqrt(1 - (a.n)^2), which near the pole keeps ~3 digits; it
+# stopped 0.002 rad off, and the gradient of the distance came out 15 % off (float64 and central
+# differences agree). Rows: p0a, p1a, ra, p0b, p1b, rb.
+_NEAR_COAXIAL = [
+    [0.0, 0.0, -1.0], [0.0, 0.0, 0.0], 0.3,
+    [0.48959650919852593, 0.10146555169424609, 0.6],
+    [0.48935245459838184, 0.1026431758069544, 0.10000144636329061], 0.2,
+]  # fmt: skip
+
+
+def test_float32_near_coaxial_normal_and_gradient(x64):
+    from jaxcollide.geometry import cylinder as cyl
+
+    def run(dtype):
+        args = [jnp.asarray(x, dtype) for x in _NEAR_COAXIAL]
+        sd, n = cyl.cylinder_cylinder(*args)
+        g = jax.grad(lambda p0b: cyl.cylinder_cylinder(*args[:3], p0b, *args[4:])[0])(args[3])
+        return float(sd), np.asarray(n, np.float64), np.asarray(g, np.float64)
+
+    sd64, n64, g64 = run(jnp.float64)
+    sd32, n32, g32 = run(jnp.float32)
+    assert abs(sd32 - sd64) <= 1e-6 and sd32 <= sd64 + 1e-6
+    assert np.linalg.norm(n32 - n64) < 2e-4, (n32, n64)  # was 2.1e-3
+    assert np.linalg.norm(g32 - g64) < 5e-3 * np.linalg.norm(g64), (g32, g64)
 
 
 def _certificate(pairs, dtype, iters):

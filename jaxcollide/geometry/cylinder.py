@@ -280,13 +280,15 @@ def _rim_newton(q, a, ra, b, rb, n0):
     dtype = jnp.result_type(q[0])
     tiny_clamp = 10 * jnp.finfo(dtype).eps
 
+    def sin2(u, n):
+        # |u x n|^2, not 1 - (u.n)^2: near a pole the latter loses all but a few digits in float32
+        # (u.n = cos 0.015 leaves 1 - (u.n)^2 with a relative error of ~5e-4), and a near-coaxial
+        # pair's rim-rim minimum there came out 0.002 rad off, its gradient 15 % off.
+        c = v3.cross(u, n)
+        return v3.dot(c, c)
+
     def value(n):
-        an, bn = v3.dot(a, n), v3.dot(b, n)
-        return (
-            v3.dot(q, n)
-            + ra * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
-            + rb * jnp.sqrt(jnp.maximum(1.0 - bn * bn, 0.0))
-        )
+        return v3.dot(q, n) + ra * jnp.sqrt(sin2(a, n)) + rb * jnp.sqrt(sin2(b, n))
 
     def body(it, state):
         n, f, radius = state
@@ -296,8 +298,8 @@ def _rim_newton(q, a, ra, b, rb, n0):
         b1, b2 = v3.dot(b, t1), v3.dot(b, t2)
         # Continuation: a soft pole model first (to leave a pole seed), the exact one after.
         clamp = jnp.maximum(_POLE_CLAMP * 0.1 ** jnp.asarray(it, dtype), tiny_clamp)
-        sa2 = jnp.maximum(1.0 - an * an, clamp)
-        sb2 = jnp.maximum(1.0 - bn * bn, clamp)
+        sa2 = jnp.maximum(sin2(a, n), clamp)
+        sb2 = jnp.maximum(sin2(b, n), clamp)
         ka, kb = ra * lax.rsqrt(sa2), rb * lax.rsqrt(sb2)
         g1 = v3.dot(q, t1) - ka * an * a1 - kb * bn * b1
         g2 = v3.dot(q, t2) - ka * an * a2 - kb * bn * b2
