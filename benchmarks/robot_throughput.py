@@ -4,9 +4,9 @@ Times, per configuration (compile separate via ``lower().compile()``, warm, ``bl
 the median of ``--repeats`` calls, or one timed call where a single call takes over a second):
 
 * ``min_distance``: the exact minimum via enclosing-capsule lower bounds and exact kernels only on the
-  pairs those bounds cannot rule out (:mod:`jaxcollide.check`), at the issue's batch sizes 1, 1e2,
-  1e4 and 1e6 (``--sizes``); a batch above ``--chunk`` (1e4) runs as calls of the 1e4 executable on
-  device-resident slices (no extra compile, bounded memory);
+  pairs those bounds cannot rule out (:mod:`jaxcollide.check`), at the issue's batch sizes 1,
+  1e2, 1e4, 1e5 and 1e6 (``--sizes``); a batch above ``--chunk`` (1e4) runs as calls of the 1e4
+  executable on device-resident slices (no extra compile, bounded memory);
 * ``self_collision``: the full report, the exact distance of all 25 body pairs (37 cylinder pairs),
   at ``--report-sizes`` (1e4);
 * pinocchio ``computeDistances`` / ``computeCollisions`` (coal, C++), called from a Python loop over
@@ -18,7 +18,7 @@ on cylinders, so this is a sanity check, not the reference), and batch-size inde
 executables compiled for the rows: no extra compile.
 
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the rows at 1, 1e2 and 1e4
-always run; the 1e6 pass and the ``self_collision`` rows run when their estimate (from the 1e4 rate
+always run; the 1e5 and 1e6 passes and the ``self_collision`` rows run when their estimate (from the 1e4 rate
 and the compile times seen) fits the ``--budget`` (``DEFAULT_BUDGET`` seconds from the process
 start, about 70 % of that limit), and otherwise say "not run" with the estimate. The section is
 rewritten after every row.
@@ -293,13 +293,14 @@ def markdown(args, rows, notes, budget, final: bool) -> str:
         )
     if "rss_gib" in notes:
         facts.append(f"Peak RSS of the process after the runs above: {notes['rss_gib']:.2f} GiB.")
-    measured = [(n, t) for name, n, _, t, _ in rows if name == MIN and t]
-    if measured:
-        n, t = measured[-1]
-        per = t["median"] / n * 1e6
+    measured = [(n, t["median"] / n * 1e6) for name, n, _, t, _ in rows if name == MIN and t]
+    floor_rows = [(n, per) for n, per in measured if n >= 100_000] or measured[-1:]
+    if floor_rows:
+        met = all(per <= 5 for _, per in floor_rows)
+        at = ", ".join(f"N = {n:,}: {per:.3g} µs" for n, per in floor_rows)
         facts.append(
-            f"Issue floor ≤ 5 µs per configuration: {'met' if per <= 5 else 'NOT met'} at the "
-            f"largest measured min_distance batch (N = {n:,}: {per:.3g} µs)."
+            f"Issue floor ≤ 5 µs per configuration at 1e5–1e6: {'met' if met else 'NOT met'} "
+            f"({at})."
         )
     lines.append(" ".join(facts))
     return "\n".join(lines)
@@ -307,7 +308,7 @@ def markdown(args, rows, notes, budget, final: bool) -> str:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--sizes", type=_ints, default=_ints("1,1e2,1e4,1e6"), help="min_distance")
+    p.add_argument("--sizes", type=_ints, default=_ints("1,1e2,1e4,1e5,1e6"), help="min_distance")
     p.add_argument("--report-sizes", type=_ints, default=_ints("1e4"), help="self_collision")
     p.add_argument("--chunk", type=int, default=10_000, help="larger batches: calls of this size")
     p.add_argument("--pin-configs", type=int, default=1000)
