@@ -373,6 +373,13 @@ CERTIFY_TOLERANCE = {"float32": 1e-5}
 CERTIFY_ITERS = 4
 # Certificates per configuration: for its pairs of smallest lower bound.
 CERTIFY_TOP = 2
+# Rounds on the gradient's path (``_select(witness=True)``), where the settled pair's candidate
+# direction is also the direction the gradient is taken at: the projection's direction must have
+# converged, not only its value. Measured against float64 on 300 random configurations
+# (tests/test_check.py::test_float32_certificates_against_float64, relative gradient error at the
+# 90th percentile / largest): 4 rounds 3.5e-3 / 2.7e-2, 8 rounds 8.6e-4 / 5.2e-2, 16 rounds within
+# the test's 1e-3 / 5e-2 (RESULTS.md's session table).
+CERTIFY_ITERS_WITNESS = 16
 
 
 def certify_tolerance(dtype) -> float | None:
@@ -407,14 +414,16 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
     whose bounds agree within the tolerance is settled at its lower bound, with no exact kernel
     call. The minimum is then within the tolerance below the exact one (the safe side; measured:
     the float32 values are closer to float64's than the float32 kernel's own). Not with
-    ``witness`` (the gradient's path keeps the exact search: certificates there made
-    ``vmap(grad(min_distance))`` compile 17.7 s instead of ~12) nor with ``certify=False`` (the
-    Monitor's exact step: see there).
+    ``certify=False`` (the Monitor's exact step: see there).
 
     With ``witness`` a fourth result: the winning candidate of the cylinder-cylinder kernel's
     search for each configuration's argmin pair (``cylinder.cylinder_cylinder_search``; meaningful
-    where that pair is in the cylinder-cylinder group), so that the gradient needs no second
-    search (:func:`_min_fast_jvp`)."""
+    where that pair is in the cylinder-cylinder group), or, where a certificate settled that pair,
+    the certificate's own candidate, so that the gradient needs no second search
+    (:func:`_min_fast_jvp`). On that path the certificates run :data:`CERTIFY_ITERS_WITNESS`
+    projection rounds. Measured (paper arm, float32, 1e4 configurations, RESULTS.md's session
+    table): value and gradient 18.6 -> 9.0 us per configuration with certificates on this path,
+    for 2.5-3 s more compile (``vmap(grad(min_distance))`` at 1,000: 7.1 -> 10.0 s)."""
     w = _World(robot, q, base_pose)
     B = math.prod(w.batch)
     best = jnp.full((B,), jnp.inf, w.dtype)
@@ -442,13 +451,13 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
         cyl = grp.kind_a == grp.kind_b == "cylinder"
         cyl_wit = witness and cyl
         # Not on the gradient's path (witness) nor where asked: the exact search only.
-        tol = certify_tolerance(w.dtype) if cyl and certify and not witness else None
+        tol = certify_tolerance(w.dtype) if cyl and certify else None
         settled = None
         if tol is not None:
             # The pairs of smallest bound (those bound-first would evaluate first) get a
             # certificate; those whose bounds agree within tol are settled at the lower one.
             top = _smallest(lb, min(CERTIFY_TOP, len(grp)))  # (B, K)
-            lo, up = _top_certificates(w, grp, top)
+            lo, up, *cert_wit = _top_certificates(w, grp, top, cyl_wit)
             if jnp.ndim(off):
                 o = jnp.take(off[0], top)
                 lo, up = lo - o, up - o
@@ -465,6 +474,17 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
             pick = jnp.argmin(val, axis=-1)[:, None]
             best_idx = jnp.where(better, jnp.take_along_axis(top, pick, -1)[:, 0], best_idx)
             best_grp = jnp.where(better, gi, best_grp)
+            if cert_wit:  # the settled pair's candidate, for the gradient
+                picked = [
+                    jnp.take_along_axis(x, pick, -1)[:, 0] for x in jax.tree.leaves(cert_wit[0])
+                ]
+                wit = jax.tree.unflatten(
+                    jax.tree.structure(wit),
+                    [
+                        jnp.where(better, x, old)
+                        for old, x in zip(jax.tree.leaves(wit), picked, strict=True)
+                    ],
+                )
         state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
         best, best_idx, best_grp, *rest = _bound_first(w, grp, gi, lb, state, off, stop, settled)
         if cyl_wit:
@@ -500,9 +520,9 @@ def _smallest(x: Array, k: int) -> Array:
     return jnp.stack(out, -1)
 
 
-def _top_certificates(w, grp, top):
-    """``cylinder.certificate`` ``(lower, upper)``, each ``(B, K)``, of the cylinder pairs ``top
-    (B, K)`` (indices into the group) of each configuration."""
+def _top_certificates(w, grp, top, witness=False):
+    """``cylinder.certificate`` ``(lower, upper[, witness])``, each ``(B, K)``, of the cylinder
+    pairs ``top (B, K)`` (indices into the group) of each configuration."""
     fields = w.gather_fields("cylinder")
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cfg = jnp.broadcast_to(jnp.arange(top.shape[0])[:, None], top.shape)
@@ -510,7 +530,14 @@ def _top_certificates(w, grp, top):
     sb = _gather_shapes("cylinder", fields, w, cfg, ib[top])
     u = v3.unpack
     return _cyl.certificate(
-        u(sa.p0), u(sa.p1), sa.radius, u(sb.p0), u(sb.p1), sb.radius, CERTIFY_ITERS
+        u(sa.p0),
+        u(sa.p1),
+        sa.radius,
+        u(sb.p0),
+        u(sb.p1),
+        sb.radius,
+        CERTIFY_ITERS_WITNESS if witness else CERTIFY_ITERS,
+        witness,
     )
 
 

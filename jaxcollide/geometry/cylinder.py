@@ -685,7 +685,7 @@ def _projection_candidates(d, a, al, ra, b, be, rb, iters: int):
     return upper, n, snaps, (coef_a, coef_b)
 
 
-def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int):
+def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
     """Cheap two-sided bounds of two cylinders' signed distance, elementwise over any batch shape
     (3-vectors as tuples of arrays; never differentiated). Returns ``(lower, upper)``, with
     ``lower <= sd <= upper``:
@@ -699,13 +699,41 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int):
 
     Where ``upper - lower`` is within a tolerance the pair is settled: its distance is within the
     tolerance above ``lower`` (the safe side). Penetrating pairs are never settled this way
-    (``upper >= 0 > sd``)."""
+    (``upper >= 0 > sd``).
+
+    With ``witness`` a third result: the candidate that gives ``lower``, in
+    :func:`cylinder_cylinder_search`'s form ``(kind, n, (cu, cv))``, so that
+    :func:`cylinder_cylinder_at` differentiates ``lower`` in closed form (the robot checks'
+    gradient of a pair settled this way: the envelope-theorem derivative at that direction)."""
     dtype = jnp.result_type(p0a[0])
     ca, a, al = _axis(p0a, p1a)
     cb, b, be = _axis(p0b, p1b)
     d = v3.sub(ca, cb)
-    upper, n_proj, snaps, _ = _projection_candidates(d, a, al, ra, b, be, rb, iters)
+    upper, n_proj, snaps, (coef_a, coef_b) = _projection_candidates(d, a, al, ra, b, be, rb, iters)
     pole_a, pole_b, cross, _ = _structural(d, a, b, dtype)
     cands = [pole_a, pole_b, cross, *snaps, n_proj]
     hs = [_h(n, d, a, al, ra, b, be, rb) for n in cands]
-    return -functools.reduce(jnp.minimum, hs), upper
+    if not witness:
+        return -functools.reduce(jnp.minimum, hs), upper
+    # As in _search: the first candidate within a few ulps of the minimum, so that a structural
+    # candidate (first in the list) wins a tie with a refined copy of the same direction; only it
+    # carries the whole derivative at a kink minimum (the cross direction lies on both kink
+    # circles). Kinds in _search's numbering: the snaps are circle candidates, the projection's
+    # direction refined. The value is the chosen candidate's own (lower by at most the tie
+    # tolerance: the safe side).
+    kinds = (_POLE_A, _POLE_B, _CROSS, _CIRCLE_A.start, _CIRCLE_B.start, _REFINED.start)
+    hmin = functools.reduce(jnp.minimum, hs)
+    tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
+    h, kind, n = hs[-1], jnp.full(hmin.shape, kinds[-1], jnp.int32), cands[-1]
+    cu, cv = jnp.zeros_like(h), jnp.zeros_like(h)
+    for k in range(len(cands) - 2, -1, -1):  # backwards: the first within tol is kept
+        take = hs[k] <= hmin + tol
+        h = jnp.where(take, hs[k], h)
+        kind = jnp.where(take, kinds[k], kind)
+        n = v3.where(take, cands[k], n)
+        if k in (3, 4):
+            coef = coef_a if k == 3 else coef_b
+            cu, cv = jnp.where(take, coef[0], cu), jnp.where(take, coef[1], cv)
+        else:
+            cu, cv = jnp.where(take, 0.0, cu), jnp.where(take, 0.0, cv)
+    return -h, upper, (kind, n, (cu, cv))
