@@ -525,3 +525,50 @@ def test_certificate_brackets_the_distance(x64):
     assert np.all(up[~sep] >= 0.0)  # never settles a penetrating pair
     # on separated pairs the projection converges: most meet to 1e-7, all to a millimetre
     assert np.mean(up[sep] - lo[sep] <= 1e-7) > 0.8 and np.all(up[sep] - lo[sep] <= 1e-3)
+
+
+def test_certificate_witness_reproduces_its_lower_bound(x64):
+    """certificate(witness=True)'s candidate, turned back into a distance by cylinder_cylinder_at
+    on the same shapes, is its lower bound (what the robot checks differentiate for a settled
+    pair), and where the minimum sits on a kink (the cross direction of two skew side-against-side
+    cylinders) the candidate is the structural one, whose derivative is the distance's."""
+    from jaxcollide.geometry import cylinder as cyl
+
+    rng = np.random.default_rng(12)
+    pairs = [_draw(rng.choice(["skew", "t_shape", "rim_rim", "parallel"]), rng) for _ in range(40)]
+    cols = [np.array([p[k][j] for p in pairs]) for k in (0, 1) for j in (0, 1, 2)]
+    u = lambda x: tuple(jnp.asarray(x[:, c]) for c in range(3))  # noqa: E731
+    args = (
+        u(cols[0]),
+        u(cols[1]),
+        jnp.asarray(cols[2]),
+        u(cols[3]),
+        u(cols[4]),
+        jnp.asarray(cols[5]),
+    )
+    lo, _, wit = cyl.certificate(*args, 16, witness=True)
+    lo_plain, _ = cyl.certificate(*args, 16)
+    vec = [jnp.stack(a, -1) if isinstance(a, tuple) else a for a in args]
+    at = jax.vmap(cyl.cylinder_cylinder_at)(*vec, wit)
+    np.testing.assert_allclose(np.asarray(at), np.asarray(lo), atol=1e-12)
+    # the tie rule may give up a few ulps, never more
+    assert np.all(np.asarray(lo) <= np.asarray(lo_plain) + 1e-15)
+    assert np.all(np.asarray(lo_plain) - np.asarray(lo) <= 1e-12)
+    # A kink minimum in float32: the paper arm's L5 (lower boom) against L7 at random
+    # configuration 211 of seed 3 (tests/test_check.py), side against side. The
+    # projection's direction reaches the cross direction to the last bits and, first at the
+    # minimum, was taken: the gradient then missed the kink's motion (13x off in the robot test).
+    pair = [
+        [4.83291482925415, 2.037203550338745, 2.2856063842773438],
+        [0.35488033294677734, 0.13879776000976562, 3.444594621658325], 0.15000000596046448,
+        [0.5785309672355652, 0.7955992221832275, 3.308241844177246],
+        [0.5490339994430542, 0.3569899797439575, 2.8998892307281494], 0.20000000298023224,
+    ]  # fmt: skip
+    one = [jnp.asarray(np.asarray(x, np.float32))[None] for x in pair]
+    soa = [tuple(x[:, c] for c in range(3)) if x.ndim == 2 else x for x in one]
+    lo1, up1, wit1 = cyl.certificate(*soa, 16, witness=True)
+    assert float(up1[0] - lo1[0]) <= 1e-5  # settled
+    assert int(wit1[0][0]) == 2  # the cross direction (cylinder._CROSS), not a refined copy
+    g = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder_at)(p, *one[1:], wit1)[0])(one[0])
+    g_true = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder)(p, *one[1:])[0][0])(one[0])
+    np.testing.assert_allclose(np.asarray(g), np.asarray(g_true), atol=1e-5)
