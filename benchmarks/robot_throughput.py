@@ -18,10 +18,10 @@ on cylinders, so this is a sanity check, not the reference), and batch-size inde
 executables compiled for the rows: no extra compile.
 
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the rows at 1, 1e2 and 1e4
-always run; the 1e5 and 1e6 passes and the ``self_collision`` rows run when their estimate (from the 1e4 rate
-and the compile times seen) fits the ``--budget`` (``DEFAULT_BUDGET`` seconds from the process
-start, about 70 % of that limit), and otherwise say "not run" with the estimate. The section is
-rewritten after every row.
+always run; the 1e5 and 1e6 passes and the ``self_collision`` rows run when their estimate (from
+the 1e4 rate and the compile times seen) fits the ``--budget`` (``DEFAULT_BUDGET`` seconds from the
+process start, about 70 % of that limit), and otherwise say "not run" with the estimate. The
+section is rewritten after every row.
 
 Usage::
 

@@ -262,14 +262,14 @@ def _cylinder_sat_lower_bound(A, B) -> Array:
     end_b = jnp.abs(dot(d, b)) - al * ab - be - ra * wl
     # Side against side: n = (a x b) / |a x b|.
     ok = ww > 1e-12
-    inv_w = jnp.where(ok, 1.0 / jnp.where(ok, wl, 1.0), 0.0)
+    inv_w = 1.0 / jnp.where(ok, wl, 1.0)
     side = jnp.abs(dot(d, w)) - al * jnp.abs(dot(a, w)) - be * jnp.abs(dot(b, w))
     side = jnp.where(ok, side * inv_w - ra - rb, -jnp.inf)
     # Side by side: n = the part of d across a (coaxial: undefined, not used).
     dp = [d[c] - da * a[c] for c in range(3)]
     dd = dot(dp, dp)
     okp = dd > 1e-18
-    inv_p = jnp.where(okp, lax.rsqrt(jnp.where(okp, dd, 1.0)), 0.0)
+    inv_p = lax.rsqrt(jnp.where(okp, dd, 1.0))
     par = dd - al * jnp.abs(dot(a, dp)) - be * jnp.abs(dot(b, dp))
     par = jnp.where(okp, par * inv_p - ra - rb, -jnp.inf)
     best = jnp.maximum(jnp.maximum(end_a, end_b), jnp.maximum(side, par))
@@ -450,7 +450,7 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
         cyl = grp.kind_a == grp.kind_b == "cylinder"
         cyl_wit = witness and cyl
-        # Not on the gradient's path (witness) nor where asked: the exact search only.
+        # Where asked (the Monitor's exact step), the exact search only.
         tol = certify_tolerance(w.dtype) if cyl and certify else None
         settled = None
         if tol is not None:
@@ -475,15 +475,12 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
             best_idx = jnp.where(better, jnp.take_along_axis(top, pick, -1)[:, 0], best_idx)
             best_grp = jnp.where(better, gi, best_grp)
             if cert_wit:  # the settled pair's candidate, for the gradient
-                picked = [
-                    jnp.take_along_axis(x, pick, -1)[:, 0] for x in jax.tree.leaves(cert_wit[0])
-                ]
-                wit = jax.tree.unflatten(
-                    jax.tree.structure(wit),
-                    [
-                        jnp.where(better, x, old)
-                        for old, x in zip(jax.tree.leaves(wit), picked, strict=True)
-                    ],
+                wit = jax.tree.map(
+                    lambda old, x, better=better, pick=pick: jnp.where(
+                        better, jnp.take_along_axis(x, pick, -1)[:, 0], old
+                    ),
+                    wit,
+                    cert_wit[0],
                 )
         state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
         best, best_idx, best_grp, *rest = _bound_first(w, grp, gi, lb, state, off, stop, settled)

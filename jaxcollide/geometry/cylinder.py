@@ -448,21 +448,26 @@ def _search(d, a, al, ra, b, be, rb):
     nr = _rim_newton(q, a, ra, b, rb, n0)
     cands += [tuple(x[k] for x in nr) for k in range(8)]
     cands += [n_proj, centre]
-    # The first candidate within a few ulps of the minimum: copies of one direction reached by
-    # different formulas differ in the last bits, and the structural candidates (first in the list)
-    # must win such ties, since only they carry the whole gradient at a kink minimum (see _solve).
-    # The value reported is the chosen candidate's own, so the clearance can only come out lower,
-    # by at most the tolerance: the safe side.
     n_all = _stack(cands, batch, dtype)
     h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
-    tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
-    j = jnp.argmax(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), axis=-1)
+    j = _first_at_minimum(h_all, d, al, ra, be, rb)
     n = tuple(_pick(x, j) for x in n_all)
     cu = jnp.stack([c[0] for c in coef], -1)
     cv = jnp.stack([c[1] for c in coef], -1)
     k = jnp.asarray(_COEF_OF, jnp.int32)[j]
     i = jnp.asarray(_KIND_OF, jnp.int32)[j]
     return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
+
+
+def _first_at_minimum(h_all, d, al, ra, be, rb):
+    """Index along the trailing axis of the first candidate within a few ulps of the minimum of
+    ``h_all``: copies of one direction reached by different formulas differ in the last bits, and
+    the structural candidates (first in the lists of :func:`_search` and :func:`certificate`) must
+    win such ties, since only they carry the whole gradient at a kink minimum (see :func:`_solve`).
+    The value reported is the chosen candidate's own, so the clearance can only come out lower, by
+    at most the tolerance: the safe side."""
+    tol = 16 * jnp.finfo(h_all.dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
+    return jnp.argmax(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), axis=-1)
 
 
 def _rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
@@ -715,25 +720,16 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
     hs = [_h(n, d, a, al, ra, b, be, rb) for n in cands]
     if not witness:
         return -functools.reduce(jnp.minimum, hs), upper
-    # As in _search: the first candidate within a few ulps of the minimum, so that a structural
-    # candidate (first in the list) wins a tie with a refined copy of the same direction; only it
-    # carries the whole derivative at a kink minimum (the cross direction lies on both kink
-    # circles). Kinds in _search's numbering: the snaps are circle candidates, the projection's
-    # direction refined. The value is the chosen candidate's own (lower by at most the tie
-    # tolerance: the safe side).
+    # _search's tie rule, on _search's kinds: the snaps are circle candidates, the projection's
+    # direction refined.
+    batch = hs[0].shape
+    h_all = jnp.stack(hs, -1)
+    j = _first_at_minimum(h_all, d, al, ra, be, rb)
+    n_all = _stack(cands, batch, dtype)
+    zero = jnp.zeros(batch, dtype)
+    cu = jnp.stack([zero, zero, zero, coef_a[0], coef_b[0], zero], -1)
+    cv = jnp.stack([zero, zero, zero, coef_a[1], coef_b[1], zero], -1)
     kinds = (_POLE_A, _POLE_B, _CROSS, _CIRCLE_A.start, _CIRCLE_B.start, _REFINED.start)
-    hmin = functools.reduce(jnp.minimum, hs)
-    tol = 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
-    h, kind, n = hs[-1], jnp.full(hmin.shape, kinds[-1], jnp.int32), cands[-1]
-    cu, cv = jnp.zeros_like(h), jnp.zeros_like(h)
-    for k in range(len(cands) - 2, -1, -1):  # backwards: the first within tol is kept
-        take = hs[k] <= hmin + tol
-        h = jnp.where(take, hs[k], h)
-        kind = jnp.where(take, kinds[k], kind)
-        n = v3.where(take, cands[k], n)
-        if k in (3, 4):
-            coef = coef_a if k == 3 else coef_b
-            cu, cv = jnp.where(take, coef[0], cu), jnp.where(take, coef[1], cv)
-        else:
-            cu, cv = jnp.where(take, 0.0, cu), jnp.where(take, 0.0, cv)
-    return -h, upper, (kind, n, (cu, cv))
+    kind = jnp.asarray(kinds, jnp.int32)[j]
+    n = tuple(_pick(x, j) for x in n_all)
+    return -_pick(h_all, j), upper, (kind, n, (_pick(cu, j), _pick(cv, j)))
