@@ -607,7 +607,9 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
         sa = _gather_shapes(grp.kind_a, fa, w, c, ia[pair])
         sb = _gather_shapes(grp.kind_b, fb, w, c, ib[pair])
         if with_wit:
-            d, found = jax.vmap(_cyl.cylinder_cylinder_search)(
+            # On the batch itself, not vmapped over single pairs: the kernel's leading-axis
+            # stages (cylinder._rim_rim) run along the contiguous batch that way.
+            d, found = _cyl.cylinder_cylinder_search(
                 sa.p0, sa.p1, sa.radius, sb.p0, sb.p1, sb.radius
             )
         else:

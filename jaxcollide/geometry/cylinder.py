@@ -27,7 +27,9 @@ global minimiser is among them. The minimiser is one of (the paper's Sec. II-A c
   and side against side for parallel axes; a 1-D problem in the circle's angle, solved by sampling
   plus Newton on each smooth branch (sign of b.n);
 * a smooth critical point in one of the four sign patterns of (a.n, b.n): rim against rim; a 2-D
-  problem, solved by Riemannian Newton on the sphere from two sampled directions in its region.
+  problem, solved by Riemannian Newton on the sphere from two sampled directions in its region,
+  and again as a 1-D problem along A's rim circle (the distance between two rim circles,
+  :func:`_rim_rim`), which finds the minima whose basins the sphere samples miss.
 
 One more candidate covers the separated case whatever the local solvers do: the direction between
 the points that a few rounds of alternating projection (closest point of A to B's point, then of B
@@ -53,6 +55,12 @@ are fixed (no data-dependent control flow). Gradients: the refined directions ar
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
 is exact where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on
 an axis). NaN in gives NaN out.
+
+Tiers (:func:`_search_tiered`): on a batch of at least :data:`TIER_MIN` pairs (the kernels called
+on a batch, and ``signed_distance``), every pair first gets a certificate; in float32 the pairs
+it settles (most separated ones) keep its bound, the others whose rim-rim minimum is impossible
+(:func:`_rim_possible`) run only the kink candidates, and the rest the whole search, each tier
+gathered into chunks. A vmapped single pair runs the whole search.
 
 Layout: inside the kernels a 3-vector is a tuple of three arrays of the batch shape (structure of
 arrays), never an array with a trailing axis of 3. Every operation is then elementwise over the
@@ -115,6 +123,7 @@ def _fibonacci(count: int) -> list[tuple[float, float, float]]:
 
 
 _SAMPLES = _fibonacci(_SPHERE_SAMPLES)
+_PATTERNS_NP = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
 # Each sign pattern's rim-rim Newton also starts from its best sample at least acos(0.7) = 45
 # degrees from its first seed (see the module docstring; at 30 degrees one float32 disc pair in
 # 20,000 still missed by 0.58 mm).
@@ -279,6 +288,9 @@ def _rim_newton(q, a, ra, b, rb, n0):
     radius doubles after a success and shrinks fourfold after a failure."""
     dtype = jnp.result_type(q[0])
     tiny_clamp = 10 * jnp.finfo(dtype).eps
+    # The geometry with the problems' leading axis (q and n0 carry one; no rank promotion).
+    a, b = (tuple(jnp.broadcast_to(x, q[0].shape) for x in u) for u in (a, b))
+    ra, rb = (jnp.broadcast_to(x, q[0].shape) for x in (ra, rb))
 
     def sin2(u, n):
         # |u x n|^2, not 1 - (u.n)^2: near a pole the latter loses all but a few digits in float32
@@ -329,6 +341,157 @@ def _rim_newton(q, a, ra, b, rb, n0):
     iters = _NEWTON_2D if dtype == jnp.float64 else _NEWTON_2D_F32
     n, _, _ = lax.fori_loop(0, iters, body, (n0, value(n0), radius0))
     return n
+
+
+# Rim against rim as the distance between two circles. A rim-rim critical point of h in the sign
+# pattern sigma is the direction of a critical point p = X - Y of the distance between A's rim
+# circle X (centre q_sigma = d + sigma_a al a + sigma_b be b, radius ra, normal a) and B's rim
+# circle Y (centre 0, radius rb, normal b), with Y the point of B's rim nearest to X: a 1-D
+# problem in X's angle theta. Along it, n(theta) = s p / |p| (s = sign(p.(p - q_sigma)), the side
+# on which X and -Y are support points of the rims) and H(theta) = h(n(theta)) >= min h, equal to
+# |p| where p lies on the boundary of A - B. H, not |p|, ranks the samples: |p| also has local
+# minima inside A - B, and the one that matters can sit on a slope of |p| between samples (seen:
+# 0.56 mm too deep, a pair of the 1e6 benchmark draw, tests/test_cylinder.py's
+# test_rim_rim_regressions). Each pattern's _RIM_KEEP best samples (not adjacent) are refined by
+# Newton steps on |p|^2, each at most half a sample spacing (from a sample in H's basin the Newton
+# stays in it; a step test on H as well cost 40 % more for no miss fewer on the 1e6 draw).
+_RIM_SAMPLES = 16
+_RIM_KEEP = 2
+_RIM_ITERS = 10
+_RIM_ITERS_F32 = 6
+_RIM_ANGLES = [
+    (math.cos(2 * math.pi * k / _RIM_SAMPLES), math.sin(2 * math.pi * k / _RIM_SAMPLES))
+    for k in range(_RIM_SAMPLES)
+]
+
+
+def _rim_point(cq, e1, e2, ra, b, rb, c, s):
+    """X = cq + ra (c e1 + s e2), Y the point of B's rim nearest to X, and p = X - Y."""
+    x = v3.add(cq, v3.add(v3.scale(ra * c, e1), v3.scale(ra * s, e2)))
+    z = v3.dot(x, b)
+    radial = v3.axpy(x, -z, b)
+    rho2 = v3.dot(radial, radial)
+    ok = rho2 > 1e-30
+    k = jnp.where(ok, rb * lax.rsqrt(jnp.where(ok, rho2, 1.0)), 0.0)
+    return x, z, rho2, v3.sub(x, v3.scale(k, radial))
+
+
+def _rim_dir(p, cq):
+    """n = s p / |p| with s = sign(p.(p - cq)) (see above)."""
+    s = jnp.where(v3.dot(p, v3.sub(p, cq)) >= 0, 1.0, -1.0)
+    return v3.scale(s * lax.rsqrt(jnp.maximum(v3.dot(p, p), 1e-30)), p)
+
+
+def _rim_rim(d, a, al, ra, b, be, rb):
+    """Candidate directions for rim against rim (see above): 4 sign patterns x _RIM_KEEP refined
+    angles, as a 3-vector of ``(4 * _RIM_KEEP, *batch)`` arrays (held constant: refined). The
+    pattern and sample axes lead, so that every operation runs along the contiguous batch (with
+    them trailing, after the batch, the same solver ran 5.9 instead of 3.3 us per pair, 16,384
+    random pairs, float32)."""
+    dtype = jnp.result_type(d[0])
+    batch = jnp.shape(d[0])
+    nb = len(batch)
+    e1, e2 = _perp_basis(a)
+    signs = np.asarray(_PATTERNS_NP)
+    # The geometry with two leading axes (pattern, sample), each of length 1 here.
+    lead = lambda x: jnp.asarray(x)[None, None]  # noqa: E731
+    sa, sb = (jnp.asarray(signs[:, k], dtype).reshape((4, 1) + (1,) * nb) for k in (0, 1))
+    cq = tuple(lead(d[c]) + sa * lead(al * a[c]) + sb * lead(be * b[c]) for c in range(3))
+    dk, ak, e1k, e2k, bk = (tuple(lead(x) for x in u) for u in (d, a, e1, e2, b))
+    alk, rak, bek, rbk = lead(al), lead(ra), lead(be), lead(rb)
+
+    def value(c, s):
+        _, _, _, p = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
+        return _h(_rim_dir(p, cq), dk, ak, alk, rak, bk, bek, rbk)
+
+    cs = np.asarray(_RIM_ANGLES)
+    col = lambda x: jnp.asarray(x, dtype).reshape((1, -1) + (1,) * nb)  # noqa: E731
+    ck, sk = col(cs[:, 0]), col(cs[:, 1])
+    hk = value(ck, sk)  # (4, K, *batch)
+    iota = jnp.arange(_RIM_SAMPLES, dtype=jnp.int32).reshape((1, -1) + (1,) * nb)
+    c0, s0 = [], []
+    for _ in range(_RIM_KEEP):
+        j = jnp.argmin(hk, axis=1, keepdims=True)  # (4, 1, *batch)
+        hit = iota == j
+        c0.append(jnp.sum(jnp.where(hit, ck, 0.0), axis=1, keepdims=True))
+        s0.append(jnp.sum(jnp.where(hit, sk, 0.0), axis=1, keepdims=True))
+        gap = jnp.abs(iota - j)
+        hk = jnp.where(jnp.minimum(gap, _RIM_SAMPLES - gap) <= 1, jnp.inf, hk)
+    c0, s0 = jnp.concatenate(c0, 1), jnp.concatenate(s0, 1)  # (4, R, *batch)
+    iters = _RIM_ITERS if dtype == jnp.float64 else _RIM_ITERS_F32
+    half = math.pi / _RIM_SAMPLES
+
+    def body(_, st):
+        c, s = st
+        x, z, rho2, _ = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
+        # d/dtheta of G = z^2 + (rho - rb)^2, from X' = ra (-s e1 + c e2) and X'' = cq - X.
+        x1 = v3.add(v3.scale(-rak * s, e1k), v3.scale(rak * c, e2k))
+        x2 = v3.sub(cq, x)
+        z1, z2 = v3.dot(x1, bk), v3.dot(x2, bk)
+        rho = jnp.sqrt(rho2)
+        inv = 1.0 / jnp.maximum(rho, 1e-30)
+        r1 = (v3.dot(x, x1) - z * z1) * inv
+        r2 = (v3.dot(x1, x1) + v3.dot(x, x2) - z1 * z1 - z * z2 - r1 * r1) * inv
+        g1 = z * z1 + (rho - rbk) * r1
+        g2 = z1 * z1 + z * z2 + r1 * r1 + (rho - rbk) * r2
+        step = jnp.where(g2 > 0, -safe_div(g1, g2), -half * jnp.sign(g1))
+        step = jnp.clip(step, -half, half)
+        k = lax.rsqrt(1.0 + step * step)
+        return (c - s * step) * k, (s + c * step) * k
+
+    c, s = lax.fori_loop(0, iters, body, (c0, s0))
+    _, _, _, p = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
+    n = _rim_dir(p, cq)
+    return tuple(x.reshape((4 * _RIM_KEEP, *batch)) for x in n)
+
+
+# A batch of at least this many pairs gathers the pairs that need _rim_rim into chunks; a smaller
+# one (a vmapped single pair, the monitor's few pairs) runs it on every pair.
+_RIM_GATHER_MIN = 256
+_RIM_CHUNK_MIN = 64
+
+
+def _rim_merge(found, d, a, al, ra, b, be, rb):
+    """``found`` with the best of :func:`_rim_rim`'s directions where that is lower than
+    ``found``'s value by more than the tie tolerance (a refined candidate, held constant)."""
+    h, n, i, coef = found
+    rim = _rim_rim(d, a, al, ra, b, be, rb)
+    lead = lambda x: x[None]  # noqa: E731
+    hr = _h(rim, *(tuple(map(lead, u)) for u in (d, a)), lead(al), lead(ra),
+            tuple(map(lead, b)), lead(be), lead(rb))  # fmt: skip
+    j = jnp.argmin(hr, axis=0)
+    hj = jnp.take_along_axis(hr, j[None], axis=0)[0]
+    nj = tuple(jnp.take_along_axis(x, j[None], axis=0)[0] for x in rim)
+    tol = 16 * jnp.finfo(h.dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
+    take = hj < h - tol
+    zero = jnp.zeros_like(h)
+    return (
+        jnp.where(take, hj, h),
+        v3.where(take, nj, n),
+        jnp.where(take, _REFINED.start, i),
+        tuple(jnp.where(take, zero, c) for c in coef),
+    )
+
+
+def _with_rim_rim(found, d, a, al, ra, b, be, rb):
+    """Add :func:`_rim_rim`'s candidates to ``found`` (``_search``'s result) on the pairs that may
+    need them: penetrating by ``found`` (``h > 0``; every miss it fixed was a penetration, and the
+    separated rim-rim minima are convex problems that the Newton and the projection reach) and
+    with a rim-rim minimum possible (:func:`_rim_possible`). On a batch of at least
+    :data:`_RIM_GATHER_MIN` pairs those are gathered into chunks (a robot check's pairs are mostly
+    separated)."""
+    h = found[0]
+    batch = jnp.shape(h)
+    m = math.prod(batch)
+    need = (h > 0) & _rim_possible(d, a, al, ra, b, be, rb, h)
+    if m < _RIM_GATHER_MIN:
+        merged = _rim_merge(found, d, a, al, ra, b, be, rb)
+        return jax.tree.map(lambda x, y: jnp.where(need, x, y), merged, found)
+    flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb), found, need))
+    geometry, found, need = flat
+    out = _run_tier(need, lambda f, *g: _rim_merge(f, *g), geometry, found,
+                    max(_RIM_CHUNK_MIN, m // 4), with_found=True)  # fmt: skip
+    return jax.tree.map(lambda x: x.reshape(batch), out)
 
 
 def _stack(vs, batch, dtype):
@@ -421,8 +584,10 @@ def _search(d, a, al, ra, b, be, rb):
     shape = (4,) + (1,) * len(batch)
     sa = jnp.asarray([p[0] for p in signs], dtype).reshape(shape)
     sb = jnp.asarray([p[1] for p in signs], dtype).reshape(shape)
-    q = v3.add(d, v3.add(v3.scale(sa * al, a), v3.scale(sb * be, b)))
-    q = tuple(jnp.broadcast_to(x, (4, *batch)) for x in q)
+    # Explicit leading axes (no rank promotion: the kernels also run on batches directly).
+    q = tuple(
+        d[c][None] + sa * al[None] * a[c][None] + sb * be[None] * b[c][None] for c in range(3)
+    )
     # Each pattern's seed is its best direction INSIDE its region (sign(a.n), sign(b.n)) = (sa, sb),
     # where h equals the smooth F of the pattern; a direction outside it is taken only when no
     # direction falls inside. Seeding from the best F over the whole sphere instead started
@@ -456,7 +621,8 @@ def _search(d, a, al, ra, b, be, rb):
     cv = jnp.stack([c[1] for c in coef], -1)
     k = jnp.asarray(_COEF_OF, jnp.int32)[j]
     i = jnp.asarray(_KIND_OF, jnp.int32)[j]
-    return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
+    found = (_pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k)))
+    return _with_rim_rim(found, d, a, al, ra, b, be, rb)
 
 
 def _first_at_minimum(h_all, d, al, ra, be, rb):
@@ -506,13 +672,13 @@ def _solve(d, a, al, ra, b, be, rb):
     gradient that XLA's CPU backend (jax 0.10, optimisation level >= 1) produced when the whole
     structure-of-arrays search was differentiated (tests/test_cylinder.py's finite-difference
     checks caught it)."""
-    h, n, _, _ = _search(d, a, al, ra, b, be, rb)
+    h, n, _, _ = _search_tiered(d, a, al, ra, b, be, rb)
     return h, n
 
 
 @_solve.defjvp
 def _solve_jvp(primals, tangents):
-    h, n, i, coef = _search(*primals)
+    h, n, i, coef = _search_tiered(*primals)
     n_const = v3.stop_gradient(n)
     coef = tuple(lax.stop_gradient(c) for c in coef)
     _, (dh, dn) = jax.jvp(lambda *p: _rebuild(i, n_const, coef, *p), primals, tangents)
@@ -710,10 +876,14 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
     :func:`cylinder_cylinder_search`'s form ``(kind, n, (cu, cv))``, so that
     :func:`cylinder_cylinder_at` differentiates ``lower`` in closed form (the robot checks'
     gradient of a pair settled this way: the envelope-theorem derivative at that direction)."""
-    dtype = jnp.result_type(p0a[0])
     ca, a, al = _axis(p0a, p1a)
     cb, b, be = _axis(p0b, p1b)
-    d = v3.sub(ca, cb)
+    return _certify(v3.sub(ca, cb), a, al, ra, b, be, rb, iters, witness)
+
+
+def _certify(d, a, al, ra, b, be, rb, iters: int, witness: bool):
+    """:func:`certificate` on the centre offset and axes (``_solve``'s arguments)."""
+    dtype = jnp.result_type(d[0])
     upper, n_proj, snaps, (coef_a, coef_b) = _projection_candidates(d, a, al, ra, b, be, rb, iters)
     pole_a, pole_b, cross, _ = _structural(d, a, b, dtype)
     cands = [pole_a, pole_b, cross, *snaps, n_proj]
@@ -733,3 +903,115 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
     kind = jnp.asarray(kinds, jnp.int32)[j]
     n = tuple(_pick(x, j) for x in n_all)
     return -_pick(h_all, j), upper, (kind, n, (_pick(cu, j), _pick(cv, j)))
+
+
+# ----------------------------------------------------------------------------------------------
+# Tiers: large batches settle most pairs without the whole search
+
+# Batches of at least this many pairs run the tiered search (:func:`_search_tiered`); smaller ones
+# (a vmapped single pair, the monitor's few pairs) the plain :func:`_search` on every pair.
+TIER_MIN = 2048
+# A pair whose certificate bounds agree within this many metres is settled at its lower bound
+# (float32 only, as the robot checks' ``check.CERTIFY_TOLERANCE``; float64 pairs all go on).
+TIER_TOLERANCE = {"float32": 1e-5}
+# Alternating-projection rounds of the tier certificates: the settled pair's candidate is also its
+# gradient's witness, whose direction needs more rounds than its value (``check.CERTIFY_ITERS_WITNESS``).
+TIER_ITERS = 16
+# Pairs per call of a later tier's search (at most; a smaller batch uses an eighth of itself).
+TIER_CHUNK = 8192
+
+
+def _search_kinks(d, a, al, ra, b, be, rb):
+    """:func:`_search` restricted to the kinks: the poles, the cross direction, the kink circles
+    and the projection's candidates, with no sampled directions and no rim-rim Newton. Exact where
+    no sign pattern can hold the rim-rim minimum (:func:`_rim_possible`); same results' form."""
+    d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
+    al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
+    dtype = jnp.result_type(d[0])
+    batch = jnp.shape(d[0])
+    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
+    circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype)
+    iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
+    _, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
+    coef = [*coef, *snap_coef]
+    cands = [pole_a, pole_b, cross, *circ, *snaps, n_proj, centre]
+    kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B, _CIRCLE_A.start)
+    kinds = (*kinds, _CIRCLE_B.start, _REFINED.start, _CENTRE)
+    coef_of = (0, 0, 0, *range(10), 0, 0)
+    n_all = _stack(cands, batch, dtype)
+    dk, ak, bk, alk, bek, rak, rbk = (_last(x) for x in (d, a, b, al, be, ra, rb))
+    h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
+    j = _first_at_minimum(h_all, d, al, ra, be, rb)
+    n = tuple(_pick(x, j) for x in n_all)
+    cu = jnp.stack([c[0] for c in coef], -1)
+    cv = jnp.stack([c[1] for c in coef], -1)
+    k = jnp.asarray(coef_of, jnp.int32)[j]
+    i = jnp.asarray(kinds, jnp.int32)[j]
+    return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
+
+
+def _rim_possible(d, a, al, ra, b, be, rb, bound):
+    """Whether some sign pattern may hold the global minimum of h as a smooth (rim-rim) critical
+    point, given ``bound >= |min h|``. At such a point n* of pattern sigma, the support point of
+    A - B, q_sigma + x_D(n*) (q_sigma = d + sigma_a al a + sigma_b be b the vertex of the axes'
+    parallelogram, x_D the support point of the two discs' sum, |x_D| <= ra + rb), equals
+    h(n*) n*, so |q_sigma| <= ra + rb + |h(n*)|. Where that fails for every pattern, the minimum
+    lies on a kink and :func:`_search_kinks` finds it. A relative slack of 1e-3 keeps rounding on
+    the side of the whole search."""
+    reach = (ra + rb + bound) * (1.0 + 1e-3) + 1e-6
+    possible = jnp.zeros(jnp.shape(bound), bool)
+    for sa, sb in _PATTERNS_NP:
+        q = v3.add(d, v3.add(v3.scale(sa * al, a), v3.scale(sb * be, b)))
+        possible = possible | (v3.dot(q, q) <= reach * reach)
+    return possible
+
+
+def _run_tier(mask, search, geometry, found, chunk: int, with_found: bool = False):
+    """Overwrite ``found`` (``(h, n, i, coef)`` of flat ``(M,)`` arrays) with ``search`` on the
+    pairs where ``mask`` holds, gathered ``chunk`` at a time into a loop that runs as many times as
+    there are chunks of such pairs (no host round trip; a batch with none runs none). With
+    ``with_found``, ``search`` also gets the chunk's ``found`` first."""
+    m = mask.shape[0]
+    count = jnp.sum(mask, dtype=jnp.int32)
+    idx = jnp.nonzero(mask, size=m + chunk, fill_value=m)[0].astype(jnp.int32)
+
+    def body(c, found):
+        ids = lax.dynamic_slice(idx, (c * chunk,), (chunk,))
+        take = jnp.minimum(ids, m - 1)
+        g = jax.tree.map(lambda x: x[take], geometry)
+        res = search(*g) if not with_found else search(jax.tree.map(lambda x: x[take], found), *g)
+        return jax.tree.map(lambda o, r: o.at[ids].set(r, mode="drop"), found, res)
+
+    return lax.fori_loop(0, (count + chunk - 1) // chunk, body, found)
+
+
+def _search_tiered(d, a, al, ra, b, be, rb):
+    """:func:`_search`'s results, cheaper on large batches (at least :data:`TIER_MIN` pairs):
+
+    1. every pair gets a certificate (:func:`_certify`, :data:`TIER_ITERS` rounds); in float32 a
+       pair whose bounds agree within :data:`TIER_TOLERANCE` is settled at its lower bound, with the
+       certificate's candidate as its witness (within the tolerance below the exact distance: the
+       safe side);
+    2. the other pairs where no sign pattern can hold a rim-rim minimum (:func:`_rim_possible`,
+       with the bound ``max(-lower, upper) >= |min h|``) run :func:`_search_kinks`;
+    3. the rest run the whole :func:`_search`.
+
+    Later tiers gather their pairs into chunks, so that a batch pays the expensive search only for
+    the pairs that need it. Smaller batches, and any batch under ``vmap`` of a single pair, run the
+    whole search on every pair."""
+    batch = jnp.shape(d[0])
+    m = math.prod(batch)
+    if m < TIER_MIN:
+        return _search(d, a, al, ra, b, be, rb)
+    sg = lax.stop_gradient
+    flat = jax.tree.map(lambda x: sg(x).reshape(m), (d, a, al, ra, b, be, rb))
+    dtype = jnp.result_type(flat[0][0])
+    lower, upper, (kind, n, coef) = _certify(*flat, TIER_ITERS, True)
+    tol = TIER_TOLERANCE.get(jnp.dtype(dtype).name)
+    settled = (upper - lower <= tol) if tol is not None else jnp.zeros(m, bool)
+    rim = _rim_possible(*flat, jnp.maximum(-lower, upper))
+    found = (-lower, n, kind, coef)
+    chunk = min(TIER_CHUNK, max(256, m // 8))
+    found = _run_tier(~settled & ~rim, _search_kinks, flat, found, chunk)
+    found = _run_tier(~settled & rim, _search, flat, found, chunk)
+    return jax.tree.map(lambda x: x.reshape(batch), found)

@@ -3,7 +3,8 @@
 ``signed_distance(a, b)``, ``closest_points(a, b)`` and ``intersects(a, b, margin)`` dispatch on the
 class attribute ``kind`` of each shape (never on ``isinstance``: a Capsule is a subclass of Cylinder)
 to one kernel per unordered kind pair, written for a single pair. The driver broadcasts the fields
-of both shapes to a common batch shape, flattens it, vmaps the kernel and restores the shape.
+of both shapes to a common batch shape, flattens it, vmaps the kernel (the cylinder kernels run on
+the flat batch itself: see ``_BATCHED``) and restores the shape.
 
 Sign convention, stated once: the signed distance is in metres, positive = clearance, negative =
 penetration depth (the length of the shortest translation of B that separates the pair); the normal
@@ -43,7 +44,7 @@ def _with_witness(kernel: Callable[..., tuple[Array, Array]]) -> Kernel:
 
     def k(*args):
         sd, n = kernel(*args)
-        return sd, n, jnp.full((3,), jnp.nan, sd.dtype)
+        return sd, n, jnp.full(n.shape, jnp.nan, sd.dtype)
 
     return k
 
@@ -74,6 +75,11 @@ def _kernels() -> dict[tuple[str, str], tuple[Kernel, bool]]:
 
 
 _TABLE = _kernels()
+# Kernels called on the whole flat batch instead of vmapped over single pairs: the cylinder
+# kernels' search is tiered over a batch (cylinder._search_tiered: most pairs of a large batch are
+# settled by a certificate or need only the kink candidates, and the others are gathered into the
+# whole search), which a vmapped single pair cannot do.
+_BATCHED = {("capsule", "cylinder"), ("cylinder", "cylinder")}
 
 
 def _check_shape(name: str, s: Any) -> str:
@@ -187,9 +193,8 @@ def _pair(a: Any, b: Any, witness: bool):
     kernel, exact_witness = _TABLE[(k1, k2)]
     n1 = len(f1)
 
-    def one(*args):
+    def finish(sd, n, p, *args):
         g1, g2 = list(args[:n1]), list(args[n1:])
-        sd, n, p = kernel(*g1, *g2)
         if witness and not exact_witness:
             p = _refine_witness(k1, g1, k2, g2, sd, n, p)
         elif witness:
@@ -210,7 +215,11 @@ def _pair(a: Any, b: Any, witness: bool):
         jnp.broadcast_to(x.astype(dtype), batch + trail).reshape((-1, *trail))
         for x, (_, trail) in zip(f1 + f2, specs, strict=True)
     ]
-    sd, n, p = jax.vmap(one)(*args)
+    if (k1, k2) in _BATCHED:
+        sd, n, p = kernel(*args)
+    else:
+        sd, n, p = jax.vmap(kernel)(*args)
+    sd, n, p = jax.vmap(finish)(sd, n, p, *args)
     return sd.reshape(batch), n.reshape((*batch, 3)), p.reshape((*batch, 3))
 
 
