@@ -1,7 +1,8 @@
 """The exact cylinder kernels, batched, against coal's distance on the same pairs.
 
-``jax.jit(jax.vmap(kernel))`` on float32 arrays (the kernels of :mod:`jaxcollide.geometry.cylinder`
-called directly, without the dispatch of ``signed_distance``), warm, ``block_until_ready``, at 1e3
+``jax.jit(kernel)`` on float32 batches (the kernels of :mod:`jaxcollide.geometry.cylinder` called
+directly on the batch, without the dispatch of ``signed_distance``: large batches run the tiered
+search), and ``jax.jit(jax.vmap(kernel))`` (every pair searched) for comparison, warm, ``block_until_ready``, at 1e3
 and 1e6 pairs by default (``--sizes``): the median of 5 runs, or one timed run of the already
 compiled executable where a single call takes over a second; compile time reported apart. coal's
 ``coal.distance`` runs on the same pairs from a Python loop (so its figure includes Python call
@@ -42,6 +43,10 @@ def _args(kind_a, A, B, n):
 
 FWD = "cylinder-forward"
 LABEL_FWD = "cylinder–cylinder, forward options (fusion emitters on)"
+PLAIN = "cylinder-plain"
+LABEL_PLAIN = "cylinder–cylinder, every pair searched (`jax.vmap` of single pairs, no tiers)"
+EXTRA = (FWD, PLAIN)
+LABELS = {FWD: LABEL_FWD, PLAIN: LABEL_PLAIN}
 DEFAULT_BUDGET = 52.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
 KERNELS = (
     ("cylinder", cyl.cylinder_cylinder),
@@ -56,6 +61,20 @@ def _cell(t, n: int) -> str:
     if isinstance(t, str):
         return t
     return C.fmt_s(t["median"] / n) + (" (1 run)" if t.get("single") else "")
+
+
+def tier_mix(x) -> dict:
+    """The fraction of penetrating pairs and of each tier (settled, kinks, whole) in the draw."""
+    sd, _ = jax.jit(cyl.cylinder_cylinder)(*x)
+    p0a, p1a, ra, p0b, p1b, rb = cyl._prep("vvsvvs", *x)
+    ca, a, al = cyl._axis(p0a, p1a)
+    cb, b, be = cyl._axis(p0b, p1b)
+    geo = (tuple(u - v for u, v in zip(ca, cb, strict=True)), a, al, ra, b, be, rb)
+    lower, upper, _ = cyl._certify(*geo, cyl.TIER_ITERS, True)
+    settled = np.asarray(upper - lower <= cyl.TIER_TOLERANCE["float32"])
+    rim = np.asarray(cyl._rim_possible(*geo, jax.numpy.maximum(-lower, upper)))
+    tiers = [settled.mean(), (~settled & ~rim).mean(), (~settled & rim).mean()]
+    return {"pen": float(np.mean(np.asarray(sd) < 0)), "tiers": [float(t) for t in tiers]}
 
 
 def main() -> None:
@@ -80,23 +99,20 @@ def main() -> None:
 
     def body(final: bool) -> str:
         rows = []
-        for kind_a in [k for k, _ in KERNELS] + [FWD]:
+        for kind_a in [k for k, _ in KERNELS] + list(EXTRA):
             r = res.get(kind_a)
             if r is None:
-                if kind_a != FWD:
+                if kind_a not in EXTRA:
                     rows.append([f"{kind_a}–cylinder", *(C.PENDING for _ in sizes), *(["—"] * 5)])
-                continue
-            if isinstance(r, str):  # the forward-options row, not run
-                rows.append([LABEL_FWD, *([r] * len(sizes)), *(["—"] * 5)])
                 continue
             big = r["times"][nmax]["median"] / nmax
             rate = r["flops"] / big
             rows.append(
                 [
-                    LABEL_FWD if kind_a == FWD else f"{kind_a}–cylinder",
+                    LABELS.get(kind_a, f"{kind_a}–cylinder"),
                     *(
                         "—"
-                        if kind_a == FWD and n not in r["times"]
+                        if kind_a in EXTRA and n not in r["times"]
                         else _cell(r["times"].get(n), n)
                         for n in sizes
                     ),
@@ -135,26 +151,30 @@ def main() -> None:
                 f"Command: `{C.command_line()}`",
                 *([] if final else [C.PARTIAL_NOTE]),
                 f"{C.cpu_model()}, {info['cores']} cores, {C.load_note()}, {info['date']}. "
-                "float32, `jax.jit(jax.vmap(kernel))` on the kernels of "
-                "`jaxcollide/geometry/cylinder.py`, warm (compiled beforehand), "
+                "float32, `jax.jit(kernel)` on the kernels of "
+                "`jaxcollide/geometry/cylinder.py` called on the whole batch (as "
+                "`signed_distance` calls them: batches of at least "
+                f"{cyl.TIER_MIN} pairs run the tiered search), warm (compiled beforehand), "
                 "`block_until_ready`, time per pair = batch time / batch size: the median of 5 "
                 'runs, or one timed run where a single call takes over 1 s (marked "1 run"). '
                 f"{budget_txt} Random arm-scale pairs (lengths 0.05–3 m, radii 0.02–0.5 m, "
-                "centres spread 0.6 m: about half penetrating). coal 3 `coal.distance` is called "
+                "A at the origin, B's centre spread 0.6 m). "
+                + mix_txt()
+                + " coal 3 `coal.distance` is called "
                 "once per pair from a Python loop over the same pairs (its time includes Python "
                 "call overhead; best of 3).",
                 C.table(headers, rows),
-                "XLA's static flop count takes each `fori_loop` body once. In float32 the "
-                "cylinder-cylinder kernel runs three stacked loops: 8 ellipse problems x 14 "
-                "iterations (about 25 flops and one exp each), 4 angle polishes x 5 iterations "
-                "(about 30 flops, no trigonometry) and 4 rim-rim trust-region Newton solves x 8 "
-                "iterations (about 200 flops, 4 square roots each): roughly 2.8k + 0.6k + 6.4k = "
-                "10k flops per pair more than the static figure (hand count). The capsule kernel "
-                "is the same solver with a zero radius; the "
-                "sphere kernel is closed form. The forward-options row is the cylinder kernel "
-                "compiled with `jaxcollide._xla.forward_options()` (XLA's CPU fusion emitters on "
-                "for that one program), as the library compiles its forward-only programs; its "
-                "other columns (flop count, coal) are the cylinder row's. " + peak_txt,
+                "XLA's static flop count takes each loop body once: the tiers' loops over "
+                "chunks and the solvers' iterations (8 ellipse problems x 14, 4 angle polishes "
+                "x 5, 8 rim-rim Newton solves x 6, 8 rim-circle solves x 8 in float32) each "
+                "count once, so it is a floor of the work, not the work. The capsule kernel is "
+                "the same solver with a zero radius; the sphere kernel is closed form. The "
+                "forward-options row is the cylinder kernel compiled with "
+                "`jaxcollide._xla.forward_options()` (XLA's CPU fusion emitters on for that one "
+                "program), as the library compiles its forward-only programs; the every-pair row "
+                "is `jax.jit(jax.vmap(kernel))`, where each pair is a batch of one and runs the "
+                "whole search (what the robot checks call on their few pairs). Their other "
+                "columns (flop count, coal) are the cylinder row's. " + peak_txt,
             ]
         )
 
@@ -165,23 +185,35 @@ def main() -> None:
         if final:
             print(text)
 
-    def forward_row() -> None:
-        # The cylinder kernel compiled as the library's forward-only programs are (min_distance,
-        # below_threshold and the Monitor on concrete inputs): XLA's CPU fusion emitters on.
-        fn, A, B = data["cylinder"]
+    def extra_row(key: str, fn, **opts) -> None:
+        # FWD: the cylinder kernel compiled as the library's forward-only programs are
+        # (min_distance, below_threshold and the Monitor on concrete inputs): XLA's CPU fusion
+        # emitters on. PLAIN: vmapped single pairs, each searched whole.
+        _, A, B = data["cylinder"]
         x = _args("cylinder", A, B, nmax)
-        exe, cs = C.compile_fn(fn, *x, compiler_options=forward_options())
+        exe, cs = C.compile_fn(fn, *x, **opts)
         t = C.time_sized(exe, *x, repeats=5, max_time=10.0)
         del exe
-        res[FWD] = {**res["cylinder"], "times": {nmax: t}, "compile": cs}
-        print(f"{LABEL_FWD} @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
+        res[key] = {**res["cylinder"], "times": {nmax: t}, "compile": cs}
+        print(f"{LABELS[key]} @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
         flush()
+
+    def mix_txt() -> str:
+        m = res.get("mix")
+        if m is None:
+            return ""
+        return (
+            f"Of the {C.fmt_n(nmax)} cylinder pairs, {100 * m['pen']:.1f} % penetrate; the tiers "
+            f"settle {100 * m['tiers'][0]:.1f} % by the certificate, run the kink candidates only "
+            f"on {100 * m['tiers'][1]:.1f} % and the whole search on {100 * m['tiers'][2]:.1f} % "
+            "(`cylinder._search_tiered`)."
+        )
 
     data = {}
     for kind_a, kernel in KERNELS:  # pass 1: the largest size, and coal
         A = random_shapes(kind_a, nmax, rng, 0.0)
         B = random_shapes("cylinder", nmax, rng, 0.6)
-        fn = jax.jit(jax.vmap(kernel))
+        fn = jax.jit(kernel)
         x = _args(kind_a, A, B, nmax)
         exe, cs = C.compile_fn(fn, *x)
         flops = C.xla_cost(exe).get("flops", float("nan")) / nmax
@@ -192,8 +224,10 @@ def main() -> None:
         data[kind_a] = (fn, A, B)
         print(f"{kind_a}–cylinder @ {C.fmt_n(nmax)}: compile {cs:.2f} s, {t}", flush=True)
         flush()
-        if kind_a == "cylinder":  # at once, so that the budget never cuts it
-            forward_row()
+        if kind_a == "cylinder":  # at once, so that the budget never cuts them
+            res["mix"] = tier_mix(x)
+            extra_row(FWD, fn, compiler_options=forward_options())
+            extra_row(PLAIN, jax.jit(jax.vmap(kernel)))
     for n in reversed(small):  # pass 2: smaller sizes while the budget allows
         for kind_a, _ in KERNELS:
             r = res[kind_a]

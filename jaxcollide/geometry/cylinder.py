@@ -953,16 +953,21 @@ def _search_kinks(d, a, al, ra, b, be, rb):
 def _rim_possible(d, a, al, ra, b, be, rb, bound):
     """Whether some sign pattern may hold the global minimum of h as a smooth (rim-rim) critical
     point, given ``bound >= |min h|``. At such a point n* of pattern sigma, the support point of
-    A - B, q_sigma + x_D(n*) (q_sigma = d + sigma_a al a + sigma_b be b the vertex of the axes'
-    parallelogram, x_D the support point of the two discs' sum, |x_D| <= ra + rb), equals
-    h(n*) n*, so |q_sigma| <= ra + rb + |h(n*)|. Where that fails for every pattern, the minimum
-    lies on a kink and :func:`_search_kinks` finds it. A relative slack of 1e-3 keeps rounding on
-    the side of the whole search."""
-    reach = (ra + rb + bound) * (1.0 + 1e-3) + 1e-6
+    A - B is p = X - Y = h(n*) n*, with X on A's rim circle (centre q_sigma = d + sigma_a al a +
+    sigma_b be b, radius ra, normal a) and Y on B's (centre 0, radius rb, normal b): so the two
+    circles come within |h(n*)| <= bound of each other. Their distance is at least |q_sigma| - ra -
+    rb, |a.q_sigma| - rb |a x b| (the distance of Y from X's plane) and |b.q_sigma| - ra |a x b|.
+    Where every pattern's circles lie farther apart, the minimum lies on a kink and
+    :func:`_search_kinks` finds it. A relative slack of 1e-3 keeps rounding on the side of the
+    whole search."""
+    reach = bound * (1.0 + 1e-3) + 1e-6 * (1.0 + ra + rb)
+    s = v3.safe_norm(v3.cross(a, b))
     possible = jnp.zeros(jnp.shape(bound), bool)
     for sa, sb in _PATTERNS_NP:
         q = v3.add(d, v3.add(v3.scale(sa * al, a), v3.scale(sb * be, b)))
-        possible = possible | (v3.dot(q, q) <= reach * reach)
+        gap = jnp.maximum(v3.safe_norm(q) - ra - rb, jnp.abs(v3.dot(a, q)) - rb * s)
+        gap = jnp.maximum(gap, jnp.abs(v3.dot(b, q)) - ra * s)
+        possible = possible | (gap <= reach)
     return possible
 
 
