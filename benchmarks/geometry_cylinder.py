@@ -70,9 +70,7 @@ def tier_mix(x) -> dict:
     ca, a, al = cyl._axis(p0a, p1a)
     cb, b, be = cyl._axis(p0b, p1b)
     geo = (tuple(u - v for u, v in zip(ca, cb, strict=True)), a, al, ra, b, be, rb)
-    lower, upper, _ = cyl._certify(*geo, cyl.TIER_ITERS, True)
-    settled = np.asarray(upper - lower <= cyl.TIER_TOLERANCE["float32"])
-    rim = np.asarray(cyl._rim_possible(*geo, jax.numpy.maximum(-lower, upper)))
+    settled, rim = (np.asarray(x) for x in cyl._tiers(*geo)[1:])
     tiers = [settled.mean(), (~settled & ~rim).mean(), (~settled & rim).mean()]
     return {"pen": float(np.mean(np.asarray(sd) < 0)), "tiers": [float(t) for t in tiers]}
 

@@ -35,16 +35,12 @@ def _draw(m: int, seed: int = 0):
 
 
 def _tiers(args):
-    """The tier of each pair (0 settled, 1 kinks only, 2 whole search), from the same tests
-    ``_search_tiered`` makes."""
+    """The tier of each pair (0 settled, 1 kinks only, 2 whole search): ``cylinder._tiers``, the
+    tests ``_search_tiered`` makes."""
     p0a, p1a, ra, p0b, p1b, rb = cyl._prep("vvsvvs", *args)
     ca, a, al = cyl._axis(p0a, p1a)
     cb, b, be = cyl._axis(p0b, p1b)
-    geo = (v3.sub(ca, cb), a, al, ra, b, be, rb)
-    lower, upper, _ = cyl._certify(*geo, cyl.TIER_ITERS, True)
-    tol = cyl.TIER_TOLERANCE.get(jnp.dtype(lower.dtype).name)
-    settled = (upper - lower <= tol) if tol is not None else jnp.zeros(lower.shape, bool)
-    rim = cyl._rim_possible(*geo, jnp.maximum(-lower, upper))
+    _, settled, rim = cyl._tiers(v3.sub(ca, cb), a, al, ra, b, be, rb)
     return np.asarray(jnp.where(settled, 0, jnp.where(rim, 2, 1)))
 
 
@@ -101,21 +97,29 @@ def test_tiered_gradient_matches_the_plain_gradient(x64):
     # finite-difference tolerance, rel. 1e-4.
     for g, p in zip(g64, p64, strict=True):
         np.testing.assert_allclose(g, p, rtol=1e-4, atol=1e-6)
-    # float32: the settled pairs' gradient comes from the certificate's candidate; against the
-    # float64 gradient, per pair (the largest relative error of the six fields' norms).
-    g32 = [np.asarray(g, np.float64) for g in grad(*[x.astype(np.float32) for x in args])]
-    tier = _tiers([x.astype(np.float32) for x in args])
-    err = np.max(
-        [
-            np.linalg.norm((a - b).reshape(M, -1), axis=1)
-            / np.maximum(np.linalg.norm(b.reshape(M, -1), axis=1), 1e-3)
-            for a, b in zip(g32, p64, strict=True)
-        ],
-        axis=0,
-    )
-    assert np.all(np.isfinite(err))
+    # float32: the settled pairs' gradient comes from the certificate's candidate. Against the
+    # float64 gradient, per pair (the largest relative error of the six fields' norms), the tiers
+    # must do no worse than the plain float32 search (which errs too, near kinks where float32
+    # and float64 take different sides).
+    a32 = [x.astype(np.float32) for x in args]
+    tier = _tiers(a32)
+
+    def err(gs):
+        return np.max(
+            [
+                np.linalg.norm((np.asarray(g, np.float64) - b).reshape(M, -1), axis=1)
+                / np.maximum(np.linalg.norm(b.reshape(M, -1), axis=1), 1e-3)
+                for g, b in zip(gs, p64, strict=True)
+            ],
+            axis=0,
+        )
+
+    tiered, every = err(grad(*a32)), err(plain(*a32))
+    assert np.all(np.isfinite(tiered))
     for t in range(3):
-        assert np.quantile(err[tier == t], 0.99) <= 1e-2, (t, np.quantile(err[tier == t], 0.99))
+        for q in (0.5, 0.9, 0.99):
+            got, ref = np.quantile(tiered[tier == t], q), np.quantile(every[tier == t], q)
+            assert got <= 1.5 * ref + 1e-3, (t, q, got, ref)
 
 
 def test_tiered_search_nan_in_nan_out():

@@ -950,6 +950,36 @@ def _search_kinks(d, a, al, ra, b, be, rb):
     return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
 
 
+def _inner_depth(x, c, u, hl, r):
+    """The distance from ``x`` to the boundary of the cylinder (centre ``c``, unit axis ``u``, half
+    length ``hl``, radius ``r``) if ``x`` is inside it; negative outside."""
+    rel = v3.sub(x, c)
+    t = v3.dot(rel, u)
+    rad = v3.axpy(rel, -t, u)
+    return jnp.minimum(hl - jnp.abs(t), r - v3.safe_norm(rad))
+
+
+def _depth_lower(d, a, al, ra, b, be, rb):
+    """A lower bound of the penetration depth (``-sd``), or a negative number: for any point c of
+    both cylinders, A - B contains the ball of radius dA(c) + dB(c) about the origin (dX the
+    distance from c to X's boundary), so the depth is at least that. c: a point of the segment
+    between the closest points of the two axes (the capsule solution), at its middle and at the
+    radii's ratio; for side against side, where those points lie inside both lengths, the bound
+    is the depth itself, ra + rb - |pB - pA| (the cross direction's value)."""
+    p0a, p1a = v3.axpy(d, -al, a), v3.axpy(d, al, a)
+    p0b, p1b = v3.scale(-be, b), v3.scale(be, b)
+    sa, tb, d1, d2 = _segment_params_v3(p0a, p1a, p0b, p1b)
+    pa, pb = v3.axpy(p0a, sa, d1), v3.axpy(p0b, tb, d2)
+    zero = 0.0 * d[0]
+    origin = (zero, zero, zero)
+    best = jnp.full_like(d[0], -jnp.inf)
+    for lam in (0.5, safe_div(ra, ra + rb)):
+        c = v3.add(pa, v3.scale(lam, v3.sub(pb, pa)))
+        da, db = _inner_depth(c, d, a, al, ra), _inner_depth(c, origin, b, be, rb)
+        best = jnp.maximum(best, jnp.where((da >= 0) & (db >= 0), da + db, -jnp.inf))
+    return best
+
+
 def _rim_possible(d, a, al, ra, b, be, rb, bound):
     """Whether some sign pattern may hold the global minimum of h as a smooth (rim-rim) critical
     point, given ``bound >= |min h|``. At such a point n* of pattern sigma, the support point of
@@ -990,13 +1020,30 @@ def _run_tier(mask, search, geometry, found, chunk: int, with_found: bool = Fals
     return lax.fori_loop(0, (count + chunk - 1) // chunk, body, found)
 
 
+def _tiers(d, a, al, ra, b, be, rb):
+    """The tier tests of :func:`_search_tiered`: ``((lower, upper, witness), settled, rim)``. A
+    pair is settled (float32 only) when its certificate's bounds agree within
+    :data:`TIER_TOLERANCE`, or, penetrating, when :func:`_depth_lower` matches the certificate's
+    lower bound; ``rim``: a rim-rim minimum is possible (:func:`_rim_possible`)."""
+    dtype = jnp.result_type(d[0])
+    lower, upper, witness = _certify(d, a, al, ra, b, be, rb, TIER_ITERS, True)
+    tol = TIER_TOLERANCE.get(jnp.dtype(dtype).name)
+    if tol is not None:
+        settled = (upper - lower <= tol) | (_depth_lower(d, a, al, ra, b, be, rb) + lower >= -tol)
+    else:
+        settled = jnp.zeros(jnp.shape(lower), bool)
+    rim = _rim_possible(d, a, al, ra, b, be, rb, jnp.maximum(-lower, upper))
+    return (lower, upper, witness), settled, rim
+
+
 def _search_tiered(d, a, al, ra, b, be, rb):
     """:func:`_search`'s results, cheaper on large batches (at least :data:`TIER_MIN` pairs):
 
     1. every pair gets a certificate (:func:`_certify`, :data:`TIER_ITERS` rounds); in float32 a
-       pair whose bounds agree within :data:`TIER_TOLERANCE` is settled at its lower bound, with the
-       certificate's candidate as its witness (within the tolerance below the exact distance: the
-       safe side);
+       pair whose bounds agree within :data:`TIER_TOLERANCE` (separated pairs; penetrating ones
+       where :func:`_depth_lower` meets the lower bound: side against side) is settled at its lower
+       bound, with the certificate's candidate as its witness (within the tolerance below the exact
+       distance: the safe side);
     2. the other pairs where no sign pattern can hold a rim-rim minimum (:func:`_rim_possible`,
        with the bound ``max(-lower, upper) >= |min h|``) run :func:`_search_kinks`;
     3. the rest run the whole :func:`_search`.
@@ -1010,11 +1057,7 @@ def _search_tiered(d, a, al, ra, b, be, rb):
         return _search(d, a, al, ra, b, be, rb)
     sg = lax.stop_gradient
     flat = jax.tree.map(lambda x: sg(x).reshape(m), (d, a, al, ra, b, be, rb))
-    dtype = jnp.result_type(flat[0][0])
-    lower, upper, (kind, n, coef) = _certify(*flat, TIER_ITERS, True)
-    tol = TIER_TOLERANCE.get(jnp.dtype(dtype).name)
-    settled = (upper - lower <= tol) if tol is not None else jnp.zeros(m, bool)
-    rim = _rim_possible(*flat, jnp.maximum(-lower, upper))
+    (lower, _, (kind, n, coef)), settled, rim = _tiers(*flat)
     found = (-lower, n, kind, coef)
     chunk = min(TIER_CHUNK, max(256, m // 8))
     found = _run_tier(~settled & ~rim, _search_kinks, flat, found, chunk)
