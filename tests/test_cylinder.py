@@ -561,7 +561,7 @@ def _certificate(pairs, dtype, iters):
 
 def test_certificate_brackets_the_distance(x64):
     """certificate's lower and upper bounds hold for every pair (separated or not) and meet on
-    separated pairs."""
+    separated pairs and on penetrating ones side against side."""
     rng = np.random.default_rng(11)
     pairs = [_draw(rng.choice(CASES[:-1]), rng) for _ in range(80)]
     pairs += _rows(_SEPARATED_REGRESSIONS)
@@ -573,7 +573,12 @@ def test_certificate_brackets_the_distance(x64):
     assert np.all(lo <= want + 5e-8) and np.all(want <= up + 5e-8)
     sep = want > 1e-3
     assert sep.sum() > 20 and (~sep).sum() > 20  # both kinds drawn
-    assert np.all(up[~sep] >= 0.0)  # never settles a penetrating pair
+    # A penetrating pair's upper bound is minus a depth bound (cylinder._depth_lower) where one
+    # exists: tight for side against side, so such pairs settle too, at the oracle's value.
+    pen = want < -1e-3
+    assert np.any(up[pen] < 0.0)
+    tight = pen & (up - lo <= 1e-7)
+    assert tight.sum() >= 3 and np.all(np.abs(lo[tight] - want[tight]) <= 2e-7)
     # on separated pairs the projection converges: most meet to 1e-7, all to a millimetre
     assert np.mean(up[sep] - lo[sep] <= 1e-7) > 0.8 and np.all(up[sep] - lo[sep] <= 1e-3)
 

@@ -445,10 +445,13 @@ def _rim_rim(d, a, al, ra, b, be, rb):
     return tuple(x.reshape((4 * _RIM_KEEP, *batch)) for x in n)
 
 
-# A batch of at least this many pairs gathers the pairs that need _rim_rim into chunks; a smaller
-# one (a vmapped single pair, the monitor's few pairs) runs it on every pair.
+# A batch of at least this many pairs gathers the pairs that need _rim_rim into chunks of a
+# 32nd of the batch (at least 16 pairs); a smaller one (a vmapped single pair, the monitor's few
+# pairs) runs it on every pair. The robot checks' passes hold a few such pairs each: chunks of a
+# quarter cost their min_distance ~0.1 us per configuration more (session rows).
 _RIM_GATHER_MIN = 256
-_RIM_CHUNK_MIN = 64
+_RIM_CHUNK_MIN = 16
+_RIM_CHUNK_DIV = 32
 
 
 def _rim_merge(found, d, a, al, ra, b, be, rb):
@@ -490,7 +493,7 @@ def _with_rim_rim(found, d, a, al, ra, b, be, rb):
     flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb), found, need))
     geometry, found, need = flat
     out = _run_tier(need, lambda f, *g: _rim_merge(f, *g), geometry, found,
-                    max(_RIM_CHUNK_MIN, m // 4), with_found=True)  # fmt: skip
+                    max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV), with_found=True)  # fmt: skip
     return jax.tree.map(lambda x: x.reshape(batch), out)
 
 
@@ -862,15 +865,17 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
     ``lower <= sd <= upper``:
 
     * ``upper``: the distance between a point of A and a point of B after ``iters`` rounds of
-      alternating projection (:func:`_projection`).
+      alternating projection (:func:`_projection`), or, if lower, minus a lower bound of a
+      penetration's depth (:func:`_depth_lower`).
     * ``lower``: ``-h(n)`` (a separating-axis bound, valid for ANY unit ``n``) at the best of the
       end-face poles, the cross direction, the projection's direction and that direction snapped
       onto each kink circle (side against rim): the candidates :func:`_search` adds from the
       projection, so that a settled pair gets what the kernel would report at least.
 
     Where ``upper - lower`` is within a tolerance the pair is settled: its distance is within the
-    tolerance above ``lower`` (the safe side). Penetrating pairs are never settled this way
-    (``upper >= 0 > sd``).
+    tolerance above ``lower`` (the safe side). A penetrating pair is settled this way where its
+    depth bound meets ``lower``: side against side, where the axes' common perpendicular lies
+    inside both lengths.
 
     With ``witness`` a third result: the candidate that gives ``lower``, in
     :func:`cylinder_cylinder_search`'s form ``(kind, n, (cu, cv))``, so that
@@ -885,6 +890,8 @@ def _certify(d, a, al, ra, b, be, rb, iters: int, witness: bool):
     """:func:`certificate` on the centre offset and axes (``_solve``'s arguments)."""
     dtype = jnp.result_type(d[0])
     upper, n_proj, snaps, (coef_a, coef_b) = _projection_candidates(d, a, al, ra, b, be, rb, iters)
+    # Penetrating: minus a lower bound of the depth is an upper bound too (side against side).
+    upper = jnp.minimum(upper, -_depth_lower(d, a, al, ra, b, be, rb))
     pole_a, pole_b, cross, _ = _structural(d, a, b, dtype)
     cands = [pole_a, pole_b, cross, *snaps, n_proj]
     hs = [_h(n, d, a, al, ra, b, be, rb) for n in cands]
@@ -1023,13 +1030,12 @@ def _run_tier(mask, search, geometry, found, chunk: int, with_found: bool = Fals
 def _tiers(d, a, al, ra, b, be, rb):
     """The tier tests of :func:`_search_tiered`: ``((lower, upper, witness), settled, rim)``. A
     pair is settled (float32 only) when its certificate's bounds agree within
-    :data:`TIER_TOLERANCE`, or, penetrating, when :func:`_depth_lower` matches the certificate's
-    lower bound; ``rim``: a rim-rim minimum is possible (:func:`_rim_possible`)."""
+    :data:`TIER_TOLERANCE`; ``rim``: a rim-rim minimum is possible (:func:`_rim_possible`)."""
     dtype = jnp.result_type(d[0])
     lower, upper, witness = _certify(d, a, al, ra, b, be, rb, TIER_ITERS, True)
     tol = TIER_TOLERANCE.get(jnp.dtype(dtype).name)
     if tol is not None:
-        settled = (upper - lower <= tol) | (_depth_lower(d, a, al, ra, b, be, rb) + lower >= -tol)
+        settled = upper - lower <= tol
     else:
         settled = jnp.zeros(jnp.shape(lower), bool)
     rim = _rim_possible(d, a, al, ra, b, be, rb, jnp.maximum(-lower, upper))
