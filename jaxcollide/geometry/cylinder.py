@@ -554,6 +554,40 @@ def _structural(d, a, b, dtype):
     return pole_a, pole_b, cross, centre
 
 
+def _kinks(d, a, al, ra, b, be, rb):
+    """The candidates on the kinks, shared by :func:`_search` and :func:`_search_kinks`: ``(cands,
+    coef, n_proj, centre)`` with ``cands`` the poles, the cross direction, the 8 kink-circle
+    candidates and the projection's 2 snapped directions, ``coef`` the circle coefficients of the
+    last 10. Inputs already held constant."""
+    dtype = jnp.result_type(d[0])
+    batch = jnp.shape(d[0])
+    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
+    # Kink circles: the side of A against B, and the side of B against A.
+    circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype)
+    # The direction of an alternating projection between the two (see _projection), and that
+    # direction snapped onto each kink circle: the separated minimum where the local solvers
+    # stop short of it (seen on robot pairs with perpendicular axes, up to 8e-5 m in float64).
+    iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
+    _, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
+    return [pole_a, pole_b, cross, *circ, *snaps], [*coef, *snap_coef], n_proj, centre
+
+
+def _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb):
+    """``(h_min, n_min, i, (cu, cv))`` over the candidate directions ``cands`` (tie rule:
+    :func:`_first_at_minimum`), with ``kinds[j]`` and ``coef[coef_of[j]]`` of the winner ``j``."""
+    dtype = jnp.result_type(d[0])
+    n_all = _stack(cands, jnp.shape(d[0]), dtype)
+    dk, ak, bk, alk, bek, rak, rbk = (_last(x) for x in (d, a, b, al, be, ra, rb))
+    h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
+    j = _first_at_minimum(h_all, d, al, ra, be, rb)
+    n = tuple(_pick(x, j) for x in n_all)
+    cu = jnp.stack([c[0] for c in coef], -1)
+    cv = jnp.stack([c[1] for c in coef], -1)
+    k = jnp.asarray(coef_of, jnp.int32)[j]
+    i = jnp.asarray(kinds, jnp.int32)[j]
+    return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
+
+
 def _search(d, a, al, ra, b, be, rb):
     """The global minimiser of h (not differentiated: every input is held constant). Returns
     ``(h_min, n_min, i, (cu, cv))``: ``i`` the kind of the winning candidate (see the constants
@@ -562,16 +596,7 @@ def _search(d, a, al, ra, b, be, rb):
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
     dtype = jnp.result_type(d[0])
     batch = jnp.shape(d[0])
-    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
-    # Kink circles: the side of A against B, and the side of B against A.
-    circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype)
-    # The direction of an alternating projection between the two (see _projection), and that
-    # direction snapped onto each kink circle: the separated minimum where the local solvers below
-    # stop short of it (seen on robot pairs with perpendicular axes, up to 8e-5 m in float64).
-    iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
-    _, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
-    coef = [*coef, *snap_coef]
-    cands = [pole_a, pole_b, cross, *circ, *snaps]
+    cands, coef, n_proj, centre = _kinks(d, a, al, ra, b, be, rb)
     # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
     # each sign pattern's best seeds its rim-rim Newton.
     dirs = _stack([*_SAMPLES, *cands], batch, dtype)
@@ -616,15 +641,7 @@ def _search(d, a, al, ra, b, be, rb):
     nr = _rim_newton(q, a, ra, b, rb, n0)
     cands += [tuple(x[k] for x in nr) for k in range(8)]
     cands += [n_proj, centre]
-    n_all = _stack(cands, batch, dtype)
-    h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
-    j = _first_at_minimum(h_all, d, al, ra, be, rb)
-    n = tuple(_pick(x, j) for x in n_all)
-    cu = jnp.stack([c[0] for c in coef], -1)
-    cv = jnp.stack([c[1] for c in coef], -1)
-    k = jnp.asarray(_COEF_OF, jnp.int32)[j]
-    i = jnp.asarray(_KIND_OF, jnp.int32)[j]
-    found = (_pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k)))
+    found = _best(cands, coef, _KIND_OF, _COEF_OF, d, a, al, ra, b, be, rb)
     return _with_rim_rim(found, d, a, al, ra, b, be, rb)
 
 
@@ -934,27 +951,11 @@ def _search_kinks(d, a, al, ra, b, be, rb):
     no sign pattern can hold the rim-rim minimum (:func:`_rim_possible`); same results' form."""
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
-    dtype = jnp.result_type(d[0])
-    batch = jnp.shape(d[0])
-    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
-    circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype)
-    iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
-    _, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
-    coef = [*coef, *snap_coef]
-    cands = [pole_a, pole_b, cross, *circ, *snaps, n_proj, centre]
+    cands, coef, n_proj, centre = _kinks(d, a, al, ra, b, be, rb)
     kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B, _CIRCLE_A.start)
     kinds = (*kinds, _CIRCLE_B.start, _REFINED.start, _CENTRE)
     coef_of = (0, 0, 0, *range(10), 0, 0)
-    n_all = _stack(cands, batch, dtype)
-    dk, ak, bk, alk, bek, rak, rbk = (_last(x) for x in (d, a, b, al, be, ra, rb))
-    h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
-    j = _first_at_minimum(h_all, d, al, ra, be, rb)
-    n = tuple(_pick(x, j) for x in n_all)
-    cu = jnp.stack([c[0] for c in coef], -1)
-    cv = jnp.stack([c[1] for c in coef], -1)
-    k = jnp.asarray(coef_of, jnp.int32)[j]
-    i = jnp.asarray(kinds, jnp.int32)[j]
-    return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
+    return _best([*cands, n_proj, centre], coef, kinds, coef_of, d, a, al, ra, b, be, rb)
 
 
 def _inner_depth(x, c, u, hl, r):
