@@ -465,8 +465,7 @@ def _rim_merge(found, d, a, al, ra, b, be, rb):
     j = jnp.argmin(hr, axis=0)
     hj = jnp.take_along_axis(hr, j[None], axis=0)[0]
     nj = tuple(jnp.take_along_axis(x, j[None], axis=0)[0] for x in rim)
-    tol = 16 * jnp.finfo(h.dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
-    take = hj < h - tol
+    take = hj < h - _tie_tolerance(h.dtype, d, al, ra, be, rb)
     zero = jnp.zeros_like(h)
     return (
         jnp.where(take, hj, h),
@@ -608,7 +607,7 @@ def _search(d, a, al, ra, b, be, rb):
     cands.append(tuple(_pick(x, i0) for x in dirs))
     # The four sign patterns of (a.n, b.n), stacked on a leading axis (twice, for the second seeds):
     # one Newton loop for all.
-    signs = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+    signs = _PATTERNS_NP
     shape = (4,) + (1,) * len(batch)
     sa = jnp.asarray([p[0] for p in signs], dtype).reshape(shape)
     sb = jnp.asarray([p[1] for p in signs], dtype).reshape(shape)
@@ -652,8 +651,13 @@ def _first_at_minimum(h_all, d, al, ra, be, rb):
     win such ties, since only they carry the whole gradient at a kink minimum (see :func:`_solve`).
     The value reported is the chosen candidate's own, so the clearance can only come out lower, by
     at most the tolerance: the safe side."""
-    tol = 16 * jnp.finfo(h_all.dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
+    tol = _tie_tolerance(h_all.dtype, d, al, ra, be, rb)
     return jnp.argmax(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), axis=-1)
+
+
+def _tie_tolerance(dtype, d, al, ra, be, rb):
+    """Values of h within this of each other are a tie (a few ulps of the pair's scale)."""
+    return 16 * jnp.finfo(dtype).eps * (v3.safe_norm(d) + al + be + ra + rb)
 
 
 def _rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
@@ -830,6 +834,15 @@ def _project(x, c, u, hl, r):
     return v3.add(v3.axpy(c, jnp.clip(t, -hl, hl), u), v3.scale(f, rad))
 
 
+def _axes_closest(d, a, al, b, be):
+    """The closest points of the two axis segments (A's centred at ``d``, B's at the origin):
+    the capsule solution, where :func:`_projection` starts and :func:`_depth_lower` looks."""
+    p0a, p1a = v3.axpy(d, -al, a), v3.axpy(d, al, a)
+    p0b, p1b = v3.scale(-be, b), v3.scale(be, b)
+    s, t, d1, d2 = _segment_params_v3(p0a, p1a, p0b, p1b)
+    return v3.axpy(p0a, s, d1), v3.axpy(p0b, t, d2)
+
+
 def _projection(d, a, al, ra, b, be, rb, iters: int):
     """Alternating projection between A (centre ``d``) and B (centre 0), started from the closest
     points of the two axes (the capsule solution). Returns ``(upper, n)``: the distance between the
@@ -837,11 +850,9 @@ def _projection(d, a, al, ra, b, be, rb, iters: int):
     overlap), and the unit direction from A's point to B's. For separated cylinders the points
     converge to the closest points, and ``-h(n)`` to sd."""
     zero = 0.0 * d[0]
-    p0a, p1a = v3.axpy(d, -al, a), v3.axpy(d, al, a)
-    p0b, p1b = v3.scale(-be, b), v3.scale(be, b)
-    _, t, _, d2 = _segment_params_v3(p0a, p1a, p0b, p1b)
+    _, pb = _axes_closest(d, a, al, b, be)
     origin = (zero, zero, zero)
-    wa = _project(v3.axpy(p0b, t, d2), d, a, al, ra)
+    wa = _project(pb, d, a, al, ra)
     wb = _project(wa, origin, b, be, rb)
 
     def body(_, w):  # a loop, not unrolled: the rounds would multiply every program's compile time
@@ -974,10 +985,7 @@ def _depth_lower(d, a, al, ra, b, be, rb):
     between the closest points of the two axes (the capsule solution), at its middle and at the
     radii's ratio; for side against side, where those points lie inside both lengths, the bound
     is the depth itself, ra + rb - |pB - pA| (the cross direction's value)."""
-    p0a, p1a = v3.axpy(d, -al, a), v3.axpy(d, al, a)
-    p0b, p1b = v3.scale(-be, b), v3.scale(be, b)
-    sa, tb, d1, d2 = _segment_params_v3(p0a, p1a, p0b, p1b)
-    pa, pb = v3.axpy(p0a, sa, d1), v3.axpy(p0b, tb, d2)
+    pa, pb = _axes_closest(d, a, al, b, be)
     zero = 0.0 * d[0]
     origin = (zero, zero, zero)
     best = jnp.full_like(d[0], -jnp.inf)
