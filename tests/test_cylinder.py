@@ -628,3 +628,76 @@ def test_certificate_witness_reproduces_its_lower_bound(x64):
     g = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder_at)(p, *one[1:], wit1)[0])(one[0])
     g_true = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder)(p, *one[1:])[0][0])(one[0])
     np.testing.assert_allclose(np.asarray(g), np.asarray(g_true), atol=1e-5)
+
+
+# A pair of benchmarks/geometry.py's 1e6 draw (index 322,777): the alternating projection's
+# direction lies within ~1e-6 rad of B's axis, where cylinder._snap's test on it flips. With XLA's
+# CPU fusion emitters on (jaxcollide._xla.forward_options, what the library compiles its
+# forward-only programs with), each component of the snapped candidate was computed in its own
+# fusion and took its own side of that test: the candidate came out as (0, 0, -0.66), its value at
+# that shorter vector won, and the kernel reported -0.1252 m against the true -0.1282 (3 mm too
+# high, the unsafe side) with |n| = 0.66, on a batch of two copies. Rows: p0a, p1a, ra, p0b, p1b, rb.
+_BRANCH_MIXED = [
+    [-0.6469815969467163, -0.4324052631855011, -0.01081371121108532],
+    [0.6469815969467163, 0.4324052631855011, 0.01081371121108532],
+    0.3418908715248108,
+    [0.0988486036658287, 0.40472888946533203, -0.8993211984634399],
+    [0.4622074067592621, 0.6093790531158447, -0.4832508862018585],
+    0.4532374441623688,
+]
+
+
+def test_branch_mixed_candidate():
+    from jaxcollide._xla import forward_options
+
+    p = [np.asarray(x, np.float64) for x in _BRANCH_MIXED]
+    want = reference_signed_distance(_ref("cylinder", p[:3]), _ref("cylinder", p[3:]))
+    args = [jnp.asarray(np.repeat(np.asarray(x, np.float32)[None], 2, 0)) for x in _BRANCH_MIXED]
+    for opts in ({}, forward_options(), {"xla_backend_optimization_level": 0}):
+        sd, n = jax.jit(cylinder_cylinder).lower(*args).compile(opts)(*args)
+        assert np.allclose(np.linalg.norm(np.asarray(n), axis=-1), 1.0, atol=1e-5), (opts, n)
+        assert np.all(np.abs(np.asarray(sd) - want) <= 1e-4), (opts, sd, want)
+
+
+def _h64(p0a, p1a, ra, p0b, p1b, rb, n):
+    """The support function of A - B at ``n`` in float64 (rows of a batch)."""
+    ca, cb = (p0a + p1a) / 2, (p0b + p1b) / 2
+    a, b = p1a - p0a, p1b - p0b
+    al, be = np.linalg.norm(a, axis=-1) / 2, np.linalg.norm(b, axis=-1) / 2
+    a, b = a / (2 * al[:, None]), b / (2 * be[:, None])
+    dot = lambda u, v: np.sum(u * v, axis=-1)  # noqa: E731
+    lat = lambda u, r: r * np.linalg.norm(np.cross(u, n), axis=-1)  # noqa: E731
+    return (
+        dot(ca - cb, n) + al * np.abs(dot(a, n)) + be * np.abs(dot(b, n)) + lat(a, ra) + lat(b, rb)
+    )
+
+
+def test_reported_value_is_the_normals():
+    """On a tiered batch (8,192 random pairs, the branch-mixed pair first) compiled three ways (the default, the fusion emitters
+    on, XLA's optimisation level 0), every normal is a unit vector and every distance is minus the
+    support function at it (so a valid lower bound of the truth, whatever XLA made of the search):
+    tests/test_cylinder.py's branch-mixed pair showed that neither held by construction."""
+    from jaxcollide._xla import forward_options
+
+    rng = np.random.default_rng(5)
+    m = 8192
+    a = rng.normal(size=(m, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = rng.normal(size=(m, 3))
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    la, lb = rng.uniform(0.025, 1.5, (2, m, 1))
+    cb = 0.6 * rng.normal(size=(m, 3))
+    rows = [-la * a, la * a, rng.uniform(0.02, 0.5, m), cb - lb * b, cb + lb * b]
+    rows.append(rng.uniform(0.02, 0.5, m))
+    # With the branch-mixed pair in the first two rows.
+    rows = [
+        np.concatenate([np.repeat(np.asarray(p)[None], 2, 0), x[2:]])
+        for p, x in zip(_BRANCH_MIXED, rows, strict=True)
+    ]
+    args = [jnp.asarray(x, jnp.float32) for x in rows]
+    p64 = [np.asarray(x, np.float64) for x in args]
+    for opts in ({}, forward_options(), {"xla_backend_optimization_level": 0}):
+        sd, n = jax.jit(cylinder_cylinder).lower(*args).compile(opts)(*args)
+        sd, n = np.asarray(sd, np.float64), np.asarray(n, np.float64)
+        assert np.max(np.abs(np.linalg.norm(n, axis=-1) - 1.0)) < 1e-5, opts
+        assert np.max(np.abs(sd + _h64(*p64, n))) < 2e-5, opts

@@ -146,6 +146,19 @@ def _h(n, d, a, al, ra, b, be, rb):
     )
 
 
+def _h_unit(n, d, a, al, ra, b, be, rb):
+    """:func:`_h` at ``n / |n|`` (h is positively homogeneous), ``inf`` where ``|n| < 1/2``: the
+    value of a candidate direction, a valid bound even if its components came out of different
+    branches of a ``where`` near its threshold. XLA's CPU backend may compute each component in
+    its own fusion, with its own rounding: with the fusion emitters on, the projection's direction
+    snapped onto B's kink circle came out as ``(0, 0, -0.66)`` (one component from each side of
+    :func:`_snap`'s test), and its value at that shorter vector won, 0.41 m too deep after
+    :func:`_rebuild` (``test_branch_mixed_candidate`` in tests/test_cylinder.py)."""
+    norm = v3.safe_norm(n)
+    ok = norm > 0.5
+    return jnp.where(ok, _h(n, d, a, al, ra, b, be, rb) / jnp.where(ok, norm, 1.0), jnp.inf)
+
+
 def _ellipse_normal(q0, q1, e0, e1, iters):
     """Outward unit normal (2-D) of the ellipse x0^2/e0^2 + x1^2/e1^2 = 1 (e0 >= e1) at the boundary
     point closest to q, for q outside or inside (Eberly's root of F(s) = (e0 y0/(s + e0^2 - e1^2))^2
@@ -514,6 +527,21 @@ def _pick(x, i):
     return jnp.take_along_axis(x, i[..., None], axis=-1)[..., 0]
 
 
+def _pick_chain(x, i):
+    """:func:`_pick` as a chain of selections, for the certificates: there it made the tiers'
+    certificate 0.22 -> 0.14 us per pair (65,536 random pairs, float32, session 10; a gather ran
+    6-15x slower than the chain in a micro-benchmark of 6-45 entries). Not in :func:`_best` and the
+    seeds: there the same change gave one pair of the 1e6 benchmark draw (pair 873,289 of
+    ``benchmarks/geometry.py``'s draw, in the whole-search tier) a distance 0.13 m too high, which
+    the same search on that pair's chunk alone did not reproduce, and the same program compiled
+    with the fusion emitters on, or at optimisation level 0, got right: a miscompile in XLA's CPU
+    backend (jax 0.10), as the test suite has met before (see :func:`_solve`)."""
+    out = x[..., -1]
+    for k in range(x.shape[-1] - 2, -1, -1):
+        out = jnp.where(i == k, x[..., k], out)
+    return out
+
+
 def _last(u):
     """A scalar field or a 3-vector with a trailing length-1 axis, to broadcast against ``_stack``."""
     return tuple(x[..., None] for x in u) if isinstance(u, tuple) else u[..., None]
@@ -577,7 +605,7 @@ def _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb):
     dtype = jnp.result_type(d[0])
     n_all = _stack(cands, jnp.shape(d[0]), dtype)
     dk, ak, bk, alk, bek, rak, rbk = (_last(x) for x in (d, a, b, al, be, ra, rb))
-    h_all = _h(n_all, dk, ak, alk, rak, bk, bek, rbk)
+    h_all = _h_unit(n_all, dk, ak, alk, rak, bk, bek, rbk)
     j = _first_at_minimum(h_all, d, al, ra, be, rb)
     n = tuple(_pick(x, j) for x in n_all)
     cu = jnp.stack([c[0] for c in coef], -1)
@@ -667,12 +695,24 @@ def _rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
     refined direction (sampled, Newton) is held constant. A minimum on a kink (a pole, a kink
     circle, their intersections) moves with the kink: its structural candidate follows it (the
     poles and the cross direction exactly; a circle candidate keeps its angle in the circle's
-    frame, which turns with the axis)."""
+    frame, which turns with the axis).
+
+    The constant direction and the circle coefficients are normalised here and h is evaluated at
+    the direction built, so that ``-h`` is a valid lower bound of the distance whatever the search
+    handed over: XLA's CPU backend may compute each component of a candidate in its own fusion,
+    and copies that round differently can take different branches of a ``where`` near its
+    threshold (see :func:`_h_unit`; seen with the fusion emitters on: one pair of the 1e6 draw of
+    ``benchmarks/geometry.py`` came out with ``|n| = 0.66`` and a distance 3 mm too high)."""
     dtype = jnp.result_type(d[0])
     pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
     ua, va = _perp_basis(a)
     ub, vb = _perp_basis(b)
     cu, cv = coef
+    r2 = cu * cu + cv * cv
+    ok = r2 > 0
+    k = lax.rsqrt(jnp.where(ok, r2, 1.0))
+    cu, cv = jnp.where(ok, cu * k, 1.0), jnp.where(ok, cv * k, 0.0)
+    n_const = v3.safe_normalize(n_const, centre)
     n = v3.where(i == _CENTRE, centre, n_const)
     n = v3.where((i >= _CIRCLE_B.start) & (i < _CIRCLE_B.stop), _on_circle(ub, vb, cu, cv, True), n)
     n = v3.where(
@@ -696,17 +736,16 @@ def _solve(d, a, al, ra, b, be, rb):
     gradient that XLA's CPU backend (jax 0.10, optimisation level >= 1) produced when the whole
     structure-of-arrays search was differentiated (tests/test_cylinder.py's finite-difference
     checks caught it)."""
-    h, n, _, _ = _search_tiered(d, a, al, ra, b, be, rb)
-    return h, n
+    _, n, i, coef = _search_tiered(d, a, al, ra, b, be, rb)
+    return _rebuild(i, n, coef, d, a, al, ra, b, be, rb)
 
 
 @_solve.defjvp
 def _solve_jvp(primals, tangents):
-    h, n, i, coef = _search_tiered(*primals)
+    _, n, i, coef = _search_tiered(*primals)
     n_const = v3.stop_gradient(n)
     coef = tuple(lax.stop_gradient(c) for c in coef)
-    _, (dh, dn) = jax.jvp(lambda *p: _rebuild(i, n_const, coef, *p), primals, tangents)
-    return (h, n), (dh, dn)
+    return jax.jvp(lambda *p: _rebuild(i, n_const, coef, *p), primals, tangents)
 
 
 def _axis(p0, p1):
@@ -764,8 +803,12 @@ def cylinder_cylinder_search(p0a, p1a, ra, p0b, p1b, rb):
     p0a, p1a, ra, p0b, p1b, rb = _prep("vvsvvs", p0a, p1a, ra, p0b, p1b, rb)
     ca, a, al = _axis(p0a, p1a)
     cb, b, be = _axis(p0b, p1b)
-    h, n, i, coef = _search(v3.sub(ca, cb), a, al, ra, b, be, rb)
-    return -h, (i, n, coef)
+    d = v3.sub(ca, cb)
+    _, n, i, coef = _search(d, a, al, ra, b, be, rb)
+    # The value at the candidate as cylinder_cylinder_at rebuilds it (see _rebuild: a valid bound
+    # whatever the search handed over).
+    h, n = _rebuild(i, n, coef, d, a, al, ra, b, be, rb)
+    return -lax.stop_gradient(h), (i, v3.stop_gradient(n), coef)
 
 
 def cylinder_cylinder_at(p0a, p1a, ra, p0b, p1b, rb, witness):
@@ -922,7 +965,7 @@ def _certify(d, a, al, ra, b, be, rb, iters: int, witness: bool):
     upper = jnp.minimum(upper, -_depth_lower(d, a, al, ra, b, be, rb))
     pole_a, pole_b, cross, _ = _structural(d, a, b, dtype)
     cands = [pole_a, pole_b, cross, *snaps, n_proj]
-    hs = [_h(n, d, a, al, ra, b, be, rb) for n in cands]
+    hs = [_h_unit(n, d, a, al, ra, b, be, rb) for n in cands]
     if not witness:
         return -functools.reduce(jnp.minimum, hs), upper
     # _search's tie rule, on _search's kinds: the snaps are circle candidates, the projection's
@@ -936,8 +979,8 @@ def _certify(d, a, al, ra, b, be, rb, iters: int, witness: bool):
     cv = jnp.stack([zero, zero, zero, coef_a[1], coef_b[1], zero], -1)
     kinds = (_POLE_A, _POLE_B, _CROSS, _CIRCLE_A.start, _CIRCLE_B.start, _REFINED.start)
     kind = jnp.asarray(kinds, jnp.int32)[j]
-    n = tuple(_pick(x, j) for x in n_all)
-    return -_pick(h_all, j), upper, (kind, n, (_pick(cu, j), _pick(cv, j)))
+    n = tuple(_pick_chain(x, j) for x in n_all)
+    return -_pick_chain(h_all, j), upper, (kind, n, (_pick_chain(cu, j), _pick_chain(cv, j)))
 
 
 # ----------------------------------------------------------------------------------------------
