@@ -530,12 +530,12 @@ def _pick(x, i):
 def _pick_chain(x, i):
     """:func:`_pick` as a chain of selections, for the certificates: there it made the tiers'
     certificate 0.22 -> 0.14 us per pair (65,536 random pairs, float32, session 10; a gather ran
-    6-15x slower than the chain in a micro-benchmark of 6-45 entries). Not in :func:`_best` and the
-    seeds: there the same change gave one pair of the 1e6 benchmark draw (pair 873,289 of
-    ``benchmarks/geometry.py``'s draw, in the whole-search tier) a distance 0.13 m too high, which
-    the same search on that pair's chunk alone did not reproduce, and the same program compiled
-    with the fusion emitters on, or at optimisation level 0, got right: a miscompile in XLA's CPU
-    backend (jax 0.10), as the test suite has met before (see :func:`_solve`)."""
+    6-15x slower than the chain in a micro-benchmark of 6-45 entries). The index must come from a
+    reduction (``argmax`` here): with the index itself computed by a chain of selections (an
+    elementwise value, which XLA may compute once per consumer, each copy rounding its own way),
+    and these picks in :func:`_best` and the seeds, one pair of the 1e6 draw of
+    ``benchmarks/geometry.py`` came out 0.13 m too high in the default compile (session 10;
+    before :func:`_h_unit`)."""
     out = x[..., -1]
     for k in range(x.shape[-1] - 2, -1, -1):
         out = jnp.where(i == k, x[..., k], out)
