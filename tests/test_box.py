@@ -347,3 +347,49 @@ def test_gradients_match_finite_differences(kind, x64):
         for g, d in zip(jax.tree.leaves(ga) + jax.tree.leaves(gb), da + db, strict=True)
     )
     np.testing.assert_allclose(ad, fd, rtol=1e-4, atol=1e-6)
+
+
+def _arm_scale_draw(n, seed):
+    """benchmarks/geometry.py's random capsules (at the origin) and boxes (spread 0.6), float32."""
+    rng = np.random.default_rng(seed)
+    c = (rng.normal(size=(n, 3)) * 0.0).astype(np.float32)
+    a = rng.normal(size=(n, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    hl = rng.uniform(0.025, 1.5, (n, 1))
+    caps = jc.Capsule(
+        (c - hl * a).astype(np.float32),
+        (c + hl * a).astype(np.float32),
+        rng.uniform(0.02, 0.5, n).astype(np.float32),
+    )
+    cb = (rng.normal(size=(n, 3)) * 0.6).astype(np.float32)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    rot = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    ).astype(np.float32)
+    boxes = jc.Box(cb, rot, rng.uniform(0.02, 0.5, (n, 3)).astype(np.float32))
+    return caps, boxes
+
+
+def test_closest_points_capsule_box_depth():
+    """``closest_points`` of penetrating capsule-box pairs reports the depth, as
+    ``signed_distance`` does. On the first 4,096 pairs of this draw (benchmarks/geometry.py's, seed
+    1, 262,144 pairs) segment_box once decided separation by ``dist > 0``; where XLA computed that
+    test in another fusion than the value, rounding put some crossing segments a hair above zero
+    and the pair came out at minus the radius: 0.33 m too high on pair 3,854 (depth 0.72 m)."""
+    caps, boxes = _arm_scale_draw(262_144, 1)
+    a, b = (jax.tree.map(lambda x: x[:4096], s) for s in (caps, boxes))
+    sd = np.asarray(jax.jit(jc.signed_distance)(a, b))
+    cp = jax.jit(jc.closest_points)(a, b)
+    assert np.max(np.abs(np.asarray(cp.distance) - sd)) < 1e-5
+    worst = [3854, 3374, 430, 2501]
+    for i in worst:
+        ai, bi = (jax.tree.map(lambda x, i=i: np.asarray(x[i], np.float64), s) for s in (a, b))
+        want = reference_signed_distance(ai, bi)
+        assert abs(float(cp.distance[i]) - want) < 1e-4, (i, float(cp.distance[i]), want)

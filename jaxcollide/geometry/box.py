@@ -138,7 +138,14 @@ def segment_box(p0: Array, p1: Array, c: Array, R: Array, e: Array) -> tuple[Arr
     sym = 0.5 * jnp.abs(U @ d) + jax.vmap(lambda u: _box_sym(R, e, u))(U)
     m = 0.5 * (p0 + p1)
     sat, n_sat = _sat_best(c - m, U, sym)
-    separated = dist > 0
+    # The axes decide separation, as in box_box (they are the zonotope's face normals, so sat > 0
+    # exactly when the two are apart). Not ``dist > 0``: a segment crossing the box can come out
+    # of the clamped closest-point computation a rounding error above zero, and where XLA computed
+    # that test in another fusion than the value (closest_points, which also asks for n and the
+    # witness) 0.5 % of random penetrating capsule-box pairs reported minus the radius instead of
+    # the depth, up to 0.47 m too high (tests/test_box.py's test_closest_points_capsule_box_depth).
+    # Both branches agree where sat is near zero, so a test that rounds either way there is safe.
+    separated = sat > 0
     n_sep = safe_normalize(y - x_sep, n_sat)
     # Penetrating witness: the segment's support point along n (midpoint when parallel to a face).
     x_pen = m + 0.5 * jnp.sign(jnp.dot(n_sat, d)) * d
