@@ -707,11 +707,7 @@ def _rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
     pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
     ua, va = _perp_basis(a)
     ub, vb = _perp_basis(b)
-    cu, cv = coef
-    r2 = cu * cu + cv * cv
-    ok = r2 > 0
-    k = lax.rsqrt(jnp.where(ok, r2, 1.0))
-    cu, cv = jnp.where(ok, cu * k, 1.0), jnp.where(ok, cv * k, 0.0)
+    cu, cv = _unit_coef(*coef, 0.0)
     n_const = v3.safe_normalize(n_const, centre)
     n = v3.where(i == _CENTRE, centre, n_const)
     n = v3.where((i >= _CIRCLE_B.start) & (i < _CIRCLE_B.stop), _on_circle(ub, vb, cu, cv, True), n)
@@ -911,9 +907,14 @@ def _snap(n, u, v, flip: bool):
     """``n`` projected onto the kink circle spanned by ``(u, v)`` as unit coefficients in that frame
     (:func:`_on_circle`'s form); any point of the circle where ``n`` is at its pole."""
     sign = -1.0 if flip else 1.0
-    cu, cv = sign * v3.dot(n, u), sign * v3.dot(n, v)
+    return _unit_coef(sign * v3.dot(n, u), sign * v3.dot(n, v), 1e-12)
+
+
+def _unit_coef(cu, cv, tiny):
+    """Circle coefficients ``(cu, cv)`` scaled to unit length, ``(1, 0)`` where
+    ``cu^2 + cv^2 <= tiny``."""
     r2 = cu * cu + cv * cv
-    ok = r2 > 1e-12
+    ok = r2 > tiny
     k = lax.rsqrt(jnp.where(ok, r2, 1.0))
     return jnp.where(ok, cu * k, 1.0), jnp.where(ok, cv * k, 0.0)
 
