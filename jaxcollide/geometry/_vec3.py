@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 V3 = tuple[Any, Any, Any]
@@ -20,9 +22,40 @@ _TINY2 = 1e-30
 
 
 def unpack(x: Any) -> V3:
-    """``(..., 3)`` array → tuple of three ``(...)`` arrays."""
+    """``(..., 3)`` array → tuple of three ``(...)`` arrays.
+
+    Differentiated through dot products: the tangent of component c is ``t @ e_c`` (exact: one
+    product by 1, two by 0), so that the gradient assembles the ``(..., 3)`` cotangent by the
+    dots' transposes. With the slices' own transposes (pads; a split's is a concatenate), XLA's
+    CPU backend fused the three components' whole backward expressions into the loop that writes
+    the ``(..., 3)`` cotangent, recomputing them for every element. Measured on the 2-core CPU
+    (jax 0.10, float32, session 11): ``vmap(grad)`` of ``cylinder_cylinder_at`` on 10,000 pairs
+    ran 11.9 ms with slices vs 0.9 ms with dots under the legacy emitters, 166 vs 1.1 ms with
+    the fusion emitters on, and ``vmap(grad(signed_distance))`` with the emitters on 1,761 vs
+    59 ms. The value itself is sliced: as a dot each component is a call of its own, which cost
+    the monitor's step ~20 us (47 -> 69 us median, Fig. 10). A non-finite tangent component
+    makes the other two NaN (``inf * 0``)."""
     x = jnp.asarray(x)
+    if jnp.issubdtype(x.dtype, jnp.floating):
+        return _unpack_float(x)
+    return _slices(x)
+
+
+def _slices(x):
     return (x[..., 0], x[..., 1], x[..., 2])
+
+
+@jax.custom_jvp
+def _unpack_float(x):
+    return _slices(x)
+
+
+@_unpack_float.defjvp
+def _unpack_float_jvp(primals, tangents):
+    (x,), (t,) = primals, tangents
+    e = np.eye(3, dtype=x.dtype)
+    hi = lax.Precision.HIGHEST  # exact on every backend (no reduced-precision passes)
+    return _slices(x), tuple(jnp.matmul(t, e[c], precision=hi) for c in range(3))
 
 
 def pack(v: V3) -> Any:
