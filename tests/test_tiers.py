@@ -44,6 +44,16 @@ def _tiers(args):
     return np.asarray(jnp.where(settled, 0, jnp.where(rim, 2, 1)))
 
 
+def _possible_patterns(args):
+    """How many of the four sign patterns may hold each pair's rim-rim minimum
+    (``cylinder._tier_patterns``)."""
+    p0a, p1a, ra, p0b, p1b, rb = cyl._prep("vvsvvs", *args)
+    ca, a, al = cyl._axis(p0a, p1a)
+    cb, b, be = cyl._axis(p0b, p1b)
+    _, _, oks = cyl._tier_patterns(v3.sub(ca, cb), a, al, ra, b, be, rb)
+    return np.sum([np.asarray(ok) for ok in oks], axis=0)
+
+
 _TIERED = jax.jit(lambda *x: cyl.cylinder_cylinder(*x)[0])
 _PLAIN = jax.jit(jax.vmap(lambda *x: cyl.cylinder_cylinder(*x)[0]))
 
@@ -57,6 +67,11 @@ def test_tiered_search_matches_the_plain_search(dtype, x64):
         assert counts.min() >= 200, counts  # every tier exercised
     else:
         assert counts[0] == 0 and counts[1:].min() >= 200, counts  # float64 settles nothing
+    # The whole tier runs its rim-rim solvers on the possible sign patterns only, two at a time:
+    # pairs with one, two and more than two of them are all drawn.
+    patterns = np.bincount(_possible_patterns(args)[tier == 2], minlength=5)
+    assert patterns[0] == 0 and patterns[1] >= 200 and patterns[2] >= 50, patterns
+    assert patterns[3:].sum() >= 10, patterns  # the second pass of _run_pattern_pairs
     tiered = np.asarray(_TIERED(*args), np.float64)
     plain = np.asarray(_PLAIN(*args), np.float64)
     tol = 1e-9 if dtype == np.float64 else 2e-5
@@ -141,3 +156,72 @@ def test_signed_distance_runs_the_tiers_and_vmaps():
     sd2 = np.asarray(jax.jit(jax.vmap(jc.signed_distance))(*two))
     np.testing.assert_allclose(sd2[0], sd, atol=2e-5)
     np.testing.assert_allclose(sd2[1], sd[::-1], atol=2e-5)
+
+
+# Pairs whose rim-rim minimum lies in their third or fourth possible sign pattern, so that only the
+# second pass of ``cylinder._run_pattern_pairs`` finds it: pairs of the 1e6 draw of
+# ``benchmarks/geometry.py`` with three or four possible patterns, both cylinders' end points
+# swapped (which maps pattern (sa, sb) to (-sa, -sb)). Without the second pass these came out up to
+# 6.4 mm too deep (float64; 127 of 19,678 such pairs off by more than 1e-7 m, session 11).
+_SECOND_PASS = [
+    (
+        [0.18100480735301971, 0.05259513854980469, -0.03714078664779663],
+        [-0.18100480735301971, -0.05259513854980469, 0.03714078664779663],
+        0.4009024500846863,
+        [0.4090714752674103, -0.3723492920398712, -0.2641430199146271],
+        [0.10104240477085114, -0.4532327950000763, -0.21258772909641266],
+        0.38641107082366943,
+    ),
+    (
+        [0.244643896818161, -0.3846779763698578, 0.05399085581302643],
+        [-0.244643896818161, 0.3846779763698578, -0.05399085581302643],
+        0.44437581300735474,
+        [0.4578329920768738, -0.11161323636770248, -0.19962885975837708],
+        [0.3245142698287964, 0.06088113784790039, -0.27749693393707275],
+        0.45243120193481445,
+    ),
+    (
+        [0.007418151944875717, 0.09882345795631409, -0.005302162375301123],
+        [-0.007418151944875717, -0.09882345795631409, 0.005302162375301123],
+        0.19159241020679474,
+        [0.046071797609329224, 0.4562581777572632, 0.3696836531162262],
+        [0.23855656385421753, 0.3274531960487366, 0.3199581205844879],
+        0.46479302644729614,
+    ),
+    (
+        [0.14689677953720093, -0.07423195242881775, 0.1942456066608429],
+        [-0.14689677953720093, 0.07423195242881775, -0.1942456066608429],
+        0.4385041296482086,
+        [0.38683122396469116, -0.048424284905195236, -0.07953377813100815],
+        [0.4132001996040344, -0.18136531114578247, -0.09934913367033005],
+        0.3066669702529907,
+    ),
+    (
+        [-0.0121976463124156, -0.041491907089948654, -0.15690162777900696],
+        [0.0121976463124156, 0.041491907089948654, 0.15690162777900696],
+        0.2675149440765381,
+        [-0.3453148305416107, 0.1346541941165924, -0.34279122948646545],
+        [-0.37209799885749817, -0.2520304024219513, -0.3854024112224579],
+        0.45058175921440125,
+    ),
+    (
+        [0.0002179426228394732, -0.09740491211414337, 0.04117661342024803],
+        [-0.0002179426228394732, 0.09740491211414337, -0.04117661342024803],
+        0.41961565613746643,
+        [0.36395734548568726, 0.004041388630867004, 0.32058078050613403],
+        [0.3947049379348755, -0.050294503569602966, 0.3006884455680847],
+        0.3583291471004486,
+    ),
+]
+
+
+def test_tiered_search_runs_the_later_sign_patterns(x64):
+    rows = np.asarray([np.concatenate([np.ravel(v) for v in r]) for r in _SECOND_PASS])
+    reps = -(-cyl.TIER_MIN // len(rows))
+    rows = np.tile(rows, (reps, 1))
+    args = [rows[:, 0:3], rows[:, 3:6], rows[:, 6], rows[:, 7:10], rows[:, 10:13], rows[:, 13]]
+    args = [jnp.asarray(x, jnp.float64) for x in args]
+    assert np.all(_possible_patterns(args) >= 3) and np.all(_tiers(args) == 2)
+    tiered = np.asarray(_TIERED(*args))
+    plain = np.asarray(_PLAIN(*args))
+    np.testing.assert_allclose(tiered, plain, rtol=0, atol=1e-9)

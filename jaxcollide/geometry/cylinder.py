@@ -59,7 +59,8 @@ an axis). NaN in gives NaN out.
 Tiers (:func:`_search_tiered`): on a batch of at least :data:`TIER_MIN` pairs (the kernels called
 on a batch, and ``signed_distance``), every pair first gets a certificate; in float32 the pairs
 it settles (most separated ones) keep its bound, the others whose rim-rim minimum is impossible
-(:func:`_rim_possible`) run only the kink candidates, and the rest the whole search, each tier
+(:func:`_rim_possible`) run only the kink candidates, and the rest the whole search with the
+rim-rim solvers on the sign patterns that may hold the minimum only (two at a time), each tier
 gathered into chunks. A vmapped single pair runs the whole search.
 
 Layout: inside the kernels a 3-vector is a tuple of three arrays of the batch shape (structure of
@@ -395,20 +396,26 @@ def _rim_dir(p, cq):
     return v3.scale(s * lax.rsqrt(jnp.maximum(v3.dot(p, p), 1e-30)), p)
 
 
-def _rim_rim(d, a, al, ra, b, be, rb):
-    """Candidate directions for rim against rim (see above): 4 sign patterns x _RIM_KEEP refined
-    angles, as a 3-vector of ``(4 * _RIM_KEEP, *batch)`` arrays (held constant: refined). The
-    pattern and sample axes lead, so that every operation runs along the contiguous batch (with
-    them trailing, after the batch, the same solver ran 5.9 instead of 3.3 us per pair, 16,384
-    random pairs, float32)."""
+def _rim_rim(d, a, al, ra, b, be, rb, signs=None):
+    """Candidate directions for rim against rim (see above): 4 sign patterns (or the P patterns
+    ``signs``, a list of per-pair ``(sa, sb)`` arrays: see :func:`_pattern_signs`) x _RIM_KEEP
+    refined angles, as a 3-vector of ``(P * _RIM_KEEP, *batch)`` arrays (held constant: refined).
+    The pattern and sample axes lead, so that every operation runs along the contiguous batch
+    (with them trailing, after the batch, the same solver ran 5.9 instead of 3.3 us per pair,
+    16,384 random pairs, float32)."""
     dtype = jnp.result_type(d[0])
     batch = jnp.shape(d[0])
     nb = len(batch)
     e1, e2 = _perp_basis(a)
-    signs = np.asarray(_PATTERNS_NP)
     # The geometry with two leading axes (pattern, sample), each of length 1 here.
     lead = lambda x: jnp.asarray(x)[None, None]  # noqa: E731
-    sa, sb = (jnp.asarray(signs[:, k], dtype).reshape((4, 1) + (1,) * nb) for k in (0, 1))
+    if signs is None:
+        npat = 4
+        table = np.asarray(_PATTERNS_NP)
+        sa, sb = (jnp.asarray(table[:, k], dtype).reshape((4, 1) + (1,) * nb) for k in (0, 1))
+    else:
+        npat = len(signs)
+        sa, sb = (jnp.stack([sg[k] for sg in signs], 0)[:, None] for k in (0, 1))
     cq = tuple(lead(d[c]) + sa * lead(al * a[c]) + sb * lead(be * b[c]) for c in range(3))
     dk, ak, e1k, e2k, bk = (tuple(lead(x) for x in u) for u in (d, a, e1, e2, b))
     alk, rak, bek, rbk = lead(al), lead(ra), lead(be), lead(rb)
@@ -455,7 +462,7 @@ def _rim_rim(d, a, al, ra, b, be, rb):
     c, s = lax.fori_loop(0, iters, body, (c0, s0))
     _, _, _, p = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
     n = _rim_dir(p, cq)
-    return tuple(x.reshape((4 * _RIM_KEEP, *batch)) for x in n)
+    return tuple(x.reshape((npat * _RIM_KEEP, *batch)) for x in n)
 
 
 # A batch of at least this many pairs gathers the pairs that need _rim_rim into chunks of a
@@ -467,11 +474,11 @@ _RIM_CHUNK_MIN = 16
 _RIM_CHUNK_DIV = 32
 
 
-def _rim_merge(found, d, a, al, ra, b, be, rb):
+def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None):
     """``found`` with the best of :func:`_rim_rim`'s directions where that is lower than
     ``found``'s value by more than the tie tolerance (a refined candidate, held constant)."""
     h, n, i, coef = found
-    rim = _rim_rim(d, a, al, ra, b, be, rb)
+    rim = _rim_rim(d, a, al, ra, b, be, rb, signs)
     lead = lambda x: x[None]  # noqa: E731
     hr = _h(rim, *(tuple(map(lead, u)) for u in (d, a)), lead(al), lead(ra),
             tuple(map(lead, b)), lead(be), lead(rb))  # fmt: skip
@@ -488,24 +495,33 @@ def _rim_merge(found, d, a, al, ra, b, be, rb):
     )
 
 
-def _with_rim_rim(found, d, a, al, ra, b, be, rb):
+def _with_rim_rim(found, d, a, al, ra, b, be, rb, pats=None):
     """Add :func:`_rim_rim`'s candidates to ``found`` (``_search``'s result) on the pairs that may
     need them: penetrating by ``found`` (``h > 0``; every miss it fixed was a penetration, and the
     separated rim-rim minima are convex problems that the Newton and the projection reach) and
     with a rim-rim minimum possible (:func:`_rim_possible`). On a batch of at least
     :data:`_RIM_GATHER_MIN` pairs those are gathered into chunks (a robot check's pairs are mostly
-    separated)."""
+    separated). With ``pats`` (pattern indices, see :func:`_pattern_signs`) only those
+    patterns."""
     h = found[0]
     batch = jnp.shape(h)
     m = math.prod(batch)
-    need = (h > 0) & _rim_possible(d, a, al, ra, b, be, rb, h)
+    dtype = jnp.result_type(h)
+    signs = None if pats is None else _pattern_signs(pats, dtype)
+    need = (h > 0) & _rim_possible(d, a, al, ra, b, be, rb, h, signs)
     if m < _RIM_GATHER_MIN:
-        merged = _rim_merge(found, d, a, al, ra, b, be, rb)
+        merged = _rim_merge(found, d, a, al, ra, b, be, rb, signs)
         return jax.tree.map(lambda x, y: jnp.where(need, x, y), merged, found)
-    flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb), found, need))
+    pats = () if pats is None else tuple(pats)
+    flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb, *pats), found, need))
     geometry, found, need = flat
-    out = _run_tier(need, lambda f, *g: _rim_merge(f, *g), geometry, found,
-                    max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV), with_found=True)  # fmt: skip
+
+    def merge(f, *g):
+        sg = _pattern_signs(g[7:], dtype) if pats else None
+        return _rim_merge(f, *g[:7], signs=sg)
+
+    out = _run_tier(need, merge, geometry, found, max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV),
+                    with_found=True)  # fmt: skip
     return jax.tree.map(lambda x: x.reshape(batch), out)
 
 
@@ -559,6 +575,21 @@ _CENTRE = 16
 # of its circle coefficients (8 circle candidates, then the 2 snaps).
 _KIND_OF = (0, 1, 2, *range(3, 11), 3, 7, *range(11, 16), *(11,) * 4, 11, 16)
 _COEF_OF = (0, 0, 0, *range(8), 8, 9, *(0,) * 11)
+
+
+def _kind_of(npat: int):
+    """``(_KIND_OF, _COEF_OF)`` for a search over ``npat`` sign patterns (4: the tables above)."""
+    kinds = (0, 1, 2, *range(3, 11), 3, 7, 11, *range(12, 12 + npat), *(11,) * npat, 11, 16)
+    return kinds, (0, 0, 0, *range(8), 8, 9, *(0,) * (3 + 2 * npat))
+
+
+def _pattern_signs(pats, dtype):
+    """Per-pair sign patterns: indices into :data:`_PATTERNS_NP` (int arrays) → a list of
+    ``(sa, sb)`` float arrays."""
+    return [
+        (jnp.where(p < 2, 1.0, -1.0).astype(dtype), jnp.where(p % 2 == 0, 1.0, -1.0).astype(dtype))
+        for p in pats
+    ]
 
 
 def _structural(d, a, b, dtype):
@@ -615,10 +646,15 @@ def _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb):
     return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
 
 
-def _search(d, a, al, ra, b, be, rb):
+def _search(d, a, al, ra, b, be, rb, pats=None):
     """The global minimiser of h (not differentiated: every input is held constant). Returns
     ``(h_min, n_min, i, (cu, cv))``: ``i`` the kind of the winning candidate (see the constants
-    above) and, for a kink-circle candidate, its coefficients in the circle's frame."""
+    above) and, for a kink-circle candidate, its coefficients in the circle's frame.
+
+    ``pats``: the sign patterns whose rim-rim minima are searched, a tuple of P int arrays of the
+    batch shape (indices into :data:`_PATTERNS_NP`); default all four. The tiers pass the
+    patterns that :func:`_rim_patterns` leaves possible: a pattern it rules out cannot hold the
+    global minimum as a rim-rim point, and every kink candidate is searched whatever ``pats``."""
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
     dtype = jnp.result_type(d[0])
@@ -635,10 +671,16 @@ def _search(d, a, al, ra, b, be, rb):
     cands.append(tuple(_pick(x, i0) for x in dirs))
     # The four sign patterns of (a.n, b.n), stacked on a leading axis (twice, for the second seeds):
     # one Newton loop for all.
-    signs = _PATTERNS_NP
-    shape = (4,) + (1,) * len(batch)
-    sa = jnp.asarray([p[0] for p in signs], dtype).reshape(shape)
-    sb = jnp.asarray([p[1] for p in signs], dtype).reshape(shape)
+    if pats is None:
+        signs = _PATTERNS_NP
+        shape = (4,) + (1,) * len(batch)
+        sa = jnp.asarray([p[0] for p in signs], dtype).reshape(shape)
+        sb = jnp.asarray([p[1] for p in signs], dtype).reshape(shape)
+        seed_signs = signs
+    else:
+        signs = _pattern_signs(pats, dtype)
+        sa, sb = (jnp.stack([sg[k] for sg in signs], 0) for k in (0, 1))
+        seed_signs = [(_last(x), _last(y)) for x, y in signs]
     # Explicit leading axes (no rank promotion: the kernels also run on batches directly).
     q = tuple(
         d[c][None] + sa * al[None] * a[c][None] + sb * be[None] * b[c][None] for c in range(3)
@@ -651,7 +693,7 @@ def _search(d, a, al, ra, b, be, rb):
     # tests/test_cylinder.py::test_penetration_regressions).
     outside = 4.0 * (v3.safe_norm(d) + al + be + ra + rb) + 1.0
     seeds, seeds2 = [], []
-    for ska, skb in signs:
+    for ska, skb in seed_signs:
         f_sigma = dn + ska * alk * an + skb * bek * bn + lat
         inside = (ska * an >= 0) & (skb * bn >= 0)
         fo = jnp.where(inside, f_sigma, f_sigma + _last(outside))
@@ -666,10 +708,11 @@ def _search(d, a, al, ra, b, be, rb):
     n0 = tuple(jnp.stack([sd[c] for sd in seeds + seeds2], 0) for c in range(3))
     q = tuple(jnp.concatenate([x, x], 0) for x in q)
     nr = _rim_newton(q, a, ra, b, rb, n0)
-    cands += [tuple(x[k] for x in nr) for k in range(8)]
+    cands += [tuple(x[k] for x in nr) for k in range(2 * len(signs))]
     cands += [n_proj, centre]
-    found = _best(cands, coef, _KIND_OF, _COEF_OF, d, a, al, ra, b, be, rb)
-    return _with_rim_rim(found, d, a, al, ra, b, be, rb)
+    kinds, coef_of = _kind_of(len(signs))
+    found = _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb)
+    return _with_rim_rim(found, d, a, al, ra, b, be, rb, pats)
 
 
 def _first_at_minimum(h_all, d, al, ra, be, rb):
@@ -1040,7 +1083,7 @@ def _depth_lower(d, a, al, ra, b, be, rb):
     return best
 
 
-def _rim_possible(d, a, al, ra, b, be, rb, bound):
+def _rim_possible(d, a, al, ra, b, be, rb, bound, signs=None):
     """Whether some sign pattern may hold the global minimum of h as a smooth (rim-rim) critical
     point, given ``bound >= |min h|``. At such a point n* of pattern sigma, the support point of
     A - B is p = X - Y = h(n*) n*, with X on A's rim circle (centre q_sigma = d + sigma_a al a +
@@ -1050,15 +1093,24 @@ def _rim_possible(d, a, al, ra, b, be, rb, bound):
     Where every pattern's circles lie farther apart, the minimum lies on a kink and
     :func:`_search_kinks` finds it. A relative slack of 1e-3 keeps rounding on the side of the
     whole search."""
+    possible = jnp.zeros(jnp.shape(bound), bool)
+    for ok in _rim_patterns(d, a, al, ra, b, be, rb, bound, signs):
+        possible = possible | ok
+    return possible
+
+
+def _rim_patterns(d, a, al, ra, b, be, rb, bound, signs=None):
+    """:func:`_rim_possible` per sign pattern (``signs``: default the four of
+    :data:`_PATTERNS_NP`, or per-pair ``(sa, sb)`` arrays): a list of boolean arrays."""
     reach = bound * (1.0 + 1e-3) + 1e-6 * (1.0 + ra + rb)
     s = v3.safe_norm(v3.cross(a, b))
-    possible = jnp.zeros(jnp.shape(bound), bool)
-    for sa, sb in _PATTERNS_NP:
+    out = []
+    for sa, sb in _PATTERNS_NP if signs is None else signs:
         q = v3.add(d, v3.add(v3.scale(sa * al, a), v3.scale(sb * be, b)))
         gap = jnp.maximum(v3.safe_norm(q) - ra - rb, jnp.abs(v3.dot(a, q)) - rb * s)
         gap = jnp.maximum(gap, jnp.abs(v3.dot(b, q)) - ra * s)
-        possible = possible | (gap <= reach)
-    return possible
+        out.append(gap <= reach)
+    return out
 
 
 def _run_tier(mask, search, geometry, found, chunk: int, with_found: bool = False):
@@ -1084,6 +1136,13 @@ def _tiers(d, a, al, ra, b, be, rb):
     """The tier tests of :func:`_search_tiered`: ``((lower, upper, witness), settled, rim)``. A
     pair is settled (float32 only) when its certificate's bounds agree within
     :data:`TIER_TOLERANCE`; ``rim``: a rim-rim minimum is possible (:func:`_rim_possible`)."""
+    bounds, settled, oks = _tier_patterns(d, a, al, ra, b, be, rb)
+    return bounds, settled, functools.reduce(jnp.logical_or, oks)
+
+
+def _tier_patterns(d, a, al, ra, b, be, rb):
+    """:func:`_tiers` with the rim-rim test per sign pattern (:func:`_rim_patterns`, a list of
+    four boolean arrays) instead of their union."""
     dtype = jnp.result_type(d[0])
     lower, upper, witness = _certify(d, a, al, ra, b, be, rb, TIER_ITERS, True)
     tol = TIER_TOLERANCE.get(jnp.dtype(dtype).name)
@@ -1091,8 +1150,8 @@ def _tiers(d, a, al, ra, b, be, rb):
         settled = upper - lower <= tol
     else:
         settled = jnp.zeros(jnp.shape(lower), bool)
-    rim = _rim_possible(d, a, al, ra, b, be, rb, jnp.maximum(-lower, upper))
-    return (lower, upper, witness), settled, rim
+    oks = _rim_patterns(d, a, al, ra, b, be, rb, jnp.maximum(-lower, upper))
+    return (lower, upper, witness), settled, oks
 
 
 def _search_tiered(d, a, al, ra, b, be, rb):
@@ -1105,7 +1164,13 @@ def _search_tiered(d, a, al, ra, b, be, rb):
        distance: the safe side);
     2. the other pairs where no sign pattern can hold a rim-rim minimum (:func:`_rim_possible`,
        with the bound ``max(-lower, upper) >= |min h|``) run :func:`_search_kinks`;
-    3. the rest run the whole :func:`_search`.
+    3. the rest run the whole :func:`_search`, its rim-rim solvers (sampled Newton, rim
+       circles) on the sign patterns that :func:`_rim_patterns` leaves possible only, two at a
+       time (:func:`_run_pattern_pairs`; a pair with three or four possible patterns runs twice).
+       Measured on the 2-core CPU (AMD EPYC, float32, 65,536 pairs of this tier from the 1e6
+       draw of ``benchmarks/geometry.py``, interleaved with the four-pattern search): 6.9 vs
+       8.9 us per pair; float64, 65,536 pairs of the draw: 9.3 vs 11.8 us per pair, the same
+       values to 4e-16 m (session 11).
 
     Later tiers gather their pairs into chunks, so that a batch pays the expensive search only for
     the pairs that need it. Smaller batches, and any batch under ``vmap`` of a single pair, run the
@@ -1116,9 +1181,56 @@ def _search_tiered(d, a, al, ra, b, be, rb):
         return _search(d, a, al, ra, b, be, rb)
     sg = lax.stop_gradient
     flat = jax.tree.map(lambda x: sg(x).reshape(m), (d, a, al, ra, b, be, rb))
-    (lower, _, (kind, n, coef)), settled, rim = _tiers(*flat)
+    (lower, _, (kind, n, coef)), settled, oks = _tier_patterns(*flat)
     found = (-lower, n, kind, coef)
     chunk = min(TIER_CHUNK, max(256, m // 8))
-    found = _run_tier(~settled & ~rim, _search_kinks, flat, found, chunk)
-    found = _run_tier(~settled & rim, _search, flat, found, chunk)
+    count = functools.reduce(jnp.add, [ok.astype(jnp.int32) for ok in oks])
+    found = _run_tier(~settled & (count == 0), _search_kinks, flat, found, chunk)
+    # The k-th possible pattern of each pair (k = 1..4; pattern 0 where there is none).
+    rank = jnp.cumsum(jnp.stack([ok.astype(jnp.int32) for ok in oks], 0), axis=0)
+    nth = [
+        functools.reduce(jnp.add, [jnp.where(oks[j] & (rank[j] == k), j, 0) for j in range(4)])
+        for k in (1, 2, 3, 4)
+    ]
+    first = (nth[0], jnp.where(count >= 2, nth[1], nth[0]))
+    second = (nth[2], jnp.where(count >= 4, nth[3], nth[2]))
+    found = _run_pattern_pairs(~settled & (count >= 1), ~settled & (count >= 3), first, second,
+                               flat, found, chunk)  # fmt: skip
     return jax.tree.map(lambda x: x.reshape(batch), found)
+
+
+def _run_pattern_pairs(mask1, mask2, pats1, pats2, geometry, found, chunk: int):
+    """The whole search (:func:`_search`) over two sign patterns at a time: first on the pairs of
+    ``mask1`` with the patterns ``pats1`` (its result replaces ``found``), then on those of
+    ``mask2`` with ``pats2`` (kept where it is lower than the first by more than the tie
+    tolerance). One loop over the chunks of both, the second's starting on a chunk of its own
+    (no pair twice in a chunk), so that the search is compiled once. Most pairs of the whole
+    tier leave one or two patterns possible (62 % and 30 % of the tier in the 1e6 draw of
+    ``benchmarks/geometry.py``): the rim-rim Newton and circle solvers then run on two patterns
+    instead of four."""
+    m = mask1.shape[0]
+    n1 = (jnp.sum(mask1, dtype=jnp.int32) + chunk - 1) // chunk
+    n2 = (jnp.sum(mask2, dtype=jnp.int32) + chunk - 1) // chunk
+    idx1 = jnp.nonzero(mask1, size=m + chunk, fill_value=m)[0].astype(jnp.int32)
+    idx2 = jnp.nonzero(mask2, size=m + chunk, fill_value=m)[0].astype(jnp.int32)
+
+    def body(c, found):
+        later = c >= n1
+        ids = jnp.where(
+            later,
+            lax.dynamic_slice(idx2, ((c - n1) * chunk,), (chunk,)),
+            lax.dynamic_slice(idx1, (c * chunk,), (chunk,)),
+        )
+        take = jnp.minimum(ids, m - 1)
+        g = jax.tree.map(lambda x: x[take], geometry)
+        pats = tuple(
+            jnp.where(later, p2[take], p1[take]) for p1, p2 in zip(pats1, pats2, strict=True)
+        )
+        res = _search(*g, pats=pats)
+        old = jax.tree.map(lambda x: x[take], found)
+        d, _, al, ra, _, be, rb = g
+        keep = later & ~(res[0] < old[0] - _tie_tolerance(res[0].dtype, d, al, ra, be, rb))
+        res = jax.tree.map(lambda o, r: jnp.where(keep, o, r), old, res)
+        return jax.tree.map(lambda o, r: o.at[ids].set(r, mode="drop"), found, res)
+
+    return lax.fori_loop(0, n1 + n2, body, found)
