@@ -10,6 +10,16 @@ emitters off vs on: ``signed_distance`` of 10,000 cylinder pairs compiles in 4.3
 ``--xla_cpu_use_fusion_emitters=false``: every compile is shorter and the gradients (what planners,
 maps and avoidance use) run ~6x faster, for forward passes ~15-30 % slower. XLA reads ``XLA_FLAGS`` when its
 backend starts, so appending the flag at import time works as long as no JAX computation has run yet.
+
+The gradients' slowness with the emitters on had one cause, found in session 11: the transpose of
+slicing a ``(..., 3)`` input into its components is a pad, and XLA fused the three components'
+whole backward expressions into the loop that assembles the ``(..., 3)`` cotangent, evaluating them
+for every element. :func:`jaxcollide.geometry._vec3.unpack` now differentiates through dot
+products instead; ``vmap(grad(signed_distance))`` of 10,000 cylinder pairs then ran in 97 ms with
+the emitters off and 59 ms with them on (1761 ms before; AMD EPYC, benchmarks/RESULTS.md's session
+table). The default stays off for the compile times: ``benchmarks/compile_times.py`` measured every
+program 1.1-1.8x longer to compile with the emitters on (the same run: ``min_distance`` of 1,000
+configurations 9.35 vs 16.6 s), and the test suite is compile-bound.
 Set ``JAXCOLLIDE_KEEP_XLA_FLAGS=1`` to leave ``XLA_FLAGS`` untouched. The flag only affects the CPU
 backend; GPU backends ignore it.
 

@@ -217,8 +217,7 @@ _SECOND_PASS = [
 
 def test_tiered_search_runs_the_later_sign_patterns(x64):
     rows = np.asarray([np.concatenate([np.ravel(v) for v in r]) for r in _SECOND_PASS])
-    reps = -(-cyl.TIER_MIN // len(rows))
-    rows = np.tile(rows, (reps, 1))
+    rows = np.tile(rows, (-(-M // len(rows)), 1))[:M]  # M pairs: the programs compiled above
     args = [rows[:, 0:3], rows[:, 3:6], rows[:, 6], rows[:, 7:10], rows[:, 10:13], rows[:, 13]]
     args = [jnp.asarray(x, jnp.float64) for x in args]
     assert np.all(_possible_patterns(args) >= 3) and np.all(_tiers(args) == 2)
