@@ -34,23 +34,25 @@ def _draw(m: int, seed: int = 0):
     return out
 
 
-def _tiers(args):
-    """The tier of each pair (0 settled, 1 kinks only, 2 whole search): ``cylinder._tiers``, the
-    tests ``_search_tiered`` makes."""
+def _geometry(args):
+    """The kernel's six arguments → the centre offset, axes, half lengths and radii of ``_solve``."""
     p0a, p1a, ra, p0b, p1b, rb = cyl._prep("vvsvvs", *args)
     ca, a, al = cyl._axis(p0a, p1a)
     cb, b, be = cyl._axis(p0b, p1b)
-    _, settled, rim = cyl._tiers(v3.sub(ca, cb), a, al, ra, b, be, rb)
+    return v3.sub(ca, cb), a, al, ra, b, be, rb
+
+
+def _tiers(args):
+    """The tier of each pair (0 settled, 1 kinks only, 2 whole search): ``cylinder._tiers``, the
+    tests ``_search_tiered`` makes."""
+    _, settled, rim = cyl._tiers(*_geometry(args))
     return np.asarray(jnp.where(settled, 0, jnp.where(rim, 2, 1)))
 
 
 def _possible_patterns(args):
     """How many of the four sign patterns may hold each pair's rim-rim minimum
     (``cylinder._tier_patterns``)."""
-    p0a, p1a, ra, p0b, p1b, rb = cyl._prep("vvsvvs", *args)
-    ca, a, al = cyl._axis(p0a, p1a)
-    cb, b, be = cyl._axis(p0b, p1b)
-    _, _, oks = cyl._tier_patterns(v3.sub(ca, cb), a, al, ra, b, be, rb)
+    _, _, oks = cyl._tier_patterns(*_geometry(args))
     return np.sum([np.asarray(ok) for ok in oks], axis=0)
 
 

@@ -409,13 +409,8 @@ def _rim_rim(d, a, al, ra, b, be, rb, signs=None):
     e1, e2 = _perp_basis(a)
     # The geometry with two leading axes (pattern, sample), each of length 1 here.
     lead = lambda x: jnp.asarray(x)[None, None]  # noqa: E731
-    if signs is None:
-        npat = 4
-        table = np.asarray(_PATTERNS_NP)
-        sa, sb = (jnp.asarray(table[:, k], dtype).reshape((4, 1) + (1,) * nb) for k in (0, 1))
-    else:
-        npat = len(signs)
-        sa, sb = (jnp.stack([sg[k] for sg in signs], 0)[:, None] for k in (0, 1))
+    npat = 4 if signs is None else len(signs)
+    sa, sb = (x[:, None] for x in _pattern_axes(signs, dtype, nb))
     cq = tuple(lead(d[c]) + sa * lead(al * a[c]) + sb * lead(be * b[c]) for c in range(3))
     dk, ak, e1k, e2k, bk = (tuple(lead(x) for x in u) for u in (d, a, e1, e2, b))
     alk, rak, bek, rbk = lead(al), lead(ra), lead(be), lead(rb)
@@ -495,29 +490,27 @@ def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None):
     )
 
 
-def _with_rim_rim(found, d, a, al, ra, b, be, rb, pats=None):
+def _with_rim_rim(found, d, a, al, ra, b, be, rb, signs=None):
     """Add :func:`_rim_rim`'s candidates to ``found`` (``_search``'s result) on the pairs that may
     need them: penetrating by ``found`` (``h > 0``; every miss it fixed was a penetration, and the
     separated rim-rim minima are convex problems that the Newton and the projection reach) and
     with a rim-rim minimum possible (:func:`_rim_possible`). On a batch of at least
     :data:`_RIM_GATHER_MIN` pairs those are gathered into chunks (a robot check's pairs are mostly
-    separated). With ``pats`` (pattern indices, see :func:`_pattern_signs`) only those
-    patterns."""
+    separated). With ``signs`` (per-pair ``(sa, sb)`` arrays, see :func:`_pattern_signs`) only
+    those patterns."""
     h = found[0]
     batch = jnp.shape(h)
     m = math.prod(batch)
-    dtype = jnp.result_type(h)
-    signs = None if pats is None else _pattern_signs(pats, dtype)
     need = (h > 0) & _rim_possible(d, a, al, ra, b, be, rb, h, signs)
     if m < _RIM_GATHER_MIN:
         merged = _rim_merge(found, d, a, al, ra, b, be, rb, signs)
         return jax.tree.map(lambda x, y: jnp.where(need, x, y), merged, found)
-    pats = () if pats is None else tuple(pats)
-    flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb, *pats), found, need))
+    extra = () if signs is None else tuple(x for sg in signs for x in sg)
+    flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb, *extra), found, need))
     geometry, found, need = flat
 
     def merge(f, *g):
-        sg = _pattern_signs(g[7:], dtype) if pats else None
+        sg = list(zip(g[7::2], g[8::2], strict=True)) if extra else None
         return _rim_merge(f, *g[:7], signs=sg)
 
     out = _run_tier(need, merge, geometry, found, max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV),
@@ -569,16 +562,15 @@ _CIRCLE_A = range(3, 7)  # on a.n = 0
 _CIRCLE_B = range(7, 11)  # on b.n = 0
 _REFINED = range(11, 16)  # best sample and the rim-rim Newton results: held constant
 _CENTRE = 16
-# _search's candidate list: the kinds above, with the projection's snapped directions (a circle
-# candidate each) after the circles, the four Newton results from the second seeds (refined) after
-# the first four, then the projection's direction (refined). The kind of each entry, and the index
-# of its circle coefficients (8 circle candidates, then the 2 snaps).
-_KIND_OF = (0, 1, 2, *range(3, 11), 3, 7, *range(11, 16), *(11,) * 4, 11, 16)
-_COEF_OF = (0, 0, 0, *range(8), 8, 9, *(0,) * 11)
 
 
 def _kind_of(npat: int):
-    """``(_KIND_OF, _COEF_OF)`` for a search over ``npat`` sign patterns (4: the tables above)."""
+    """For :func:`_search`'s candidate list over ``npat`` sign patterns: the kind of each entry
+    and the index of its circle coefficients (8 circle candidates, then the 2 snaps). The list: the
+    kinds above, with the projection's snapped directions (a circle candidate each) after the
+    circles, the best sample and the ``npat`` Newton results from the first seeds, the ``npat``
+    from the second seeds (refined), then the projection's direction (refined) and the centre
+    direction."""
     kinds = (0, 1, 2, *range(3, 11), 3, 7, 11, *range(12, 12 + npat), *(11,) * npat, 11, 16)
     return kinds, (0, 0, 0, *range(8), 8, 9, *(0,) * (3 + 2 * npat))
 
@@ -586,10 +578,18 @@ def _kind_of(npat: int):
 def _pattern_signs(pats, dtype):
     """Per-pair sign patterns: indices into :data:`_PATTERNS_NP` (int arrays) → a list of
     ``(sa, sb)`` float arrays."""
-    return [
-        (jnp.where(p < 2, 1.0, -1.0).astype(dtype), jnp.where(p % 2 == 0, 1.0, -1.0).astype(dtype))
-        for p in pats
-    ]
+    table = np.asarray(_PATTERNS_NP)
+    return [tuple(jnp.asarray(table[:, k], dtype)[p] for k in (0, 1)) for p in pats]
+
+
+def _pattern_axes(signs, dtype, nb: int):
+    """``(sa, sb)`` with a leading pattern axis: the four of :data:`_PATTERNS_NP` as constants of
+    shape ``(4, 1, ...)`` (``nb`` ones) where ``signs`` is None, else the per-pair ``signs``
+    stacked, ``(P, *batch)``."""
+    if signs is None:
+        table = np.asarray(_PATTERNS_NP)
+        return tuple(jnp.asarray(table[:, k], dtype).reshape((4,) + (1,) * nb) for k in (0, 1))
+    return tuple(jnp.stack([sg[k] for sg in signs], 0) for k in (0, 1))
 
 
 def _structural(d, a, b, dtype):
@@ -671,16 +671,9 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
     cands.append(tuple(_pick(x, i0) for x in dirs))
     # The four sign patterns of (a.n, b.n), stacked on a leading axis (twice, for the second seeds):
     # one Newton loop for all.
-    if pats is None:
-        signs = _PATTERNS_NP
-        shape = (4,) + (1,) * len(batch)
-        sa = jnp.asarray([p[0] for p in signs], dtype).reshape(shape)
-        sb = jnp.asarray([p[1] for p in signs], dtype).reshape(shape)
-        seed_signs = signs
-    else:
-        signs = _pattern_signs(pats, dtype)
-        sa, sb = (jnp.stack([sg[k] for sg in signs], 0) for k in (0, 1))
-        seed_signs = [(_last(x), _last(y)) for x, y in signs]
+    signs = None if pats is None else _pattern_signs(pats, dtype)
+    sa, sb = _pattern_axes(signs, dtype, len(batch))
+    seed_signs = _PATTERNS_NP if signs is None else [(_last(x), _last(y)) for x, y in signs]
     # Explicit leading axes (no rank promotion: the kernels also run on batches directly).
     q = tuple(
         d[c][None] + sa * al[None] * a[c][None] + sb * be[None] * b[c][None] for c in range(3)
@@ -708,11 +701,11 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
     n0 = tuple(jnp.stack([sd[c] for sd in seeds + seeds2], 0) for c in range(3))
     q = tuple(jnp.concatenate([x, x], 0) for x in q)
     nr = _rim_newton(q, a, ra, b, rb, n0)
-    cands += [tuple(x[k] for x in nr) for k in range(2 * len(signs))]
+    cands += [tuple(x[k] for x in nr) for k in range(2 * len(seed_signs))]
     cands += [n_proj, centre]
-    kinds, coef_of = _kind_of(len(signs))
+    kinds, coef_of = _kind_of(len(seed_signs))
     found = _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb)
-    return _with_rim_rim(found, d, a, al, ra, b, be, rb, pats)
+    return _with_rim_rim(found, d, a, al, ra, b, be, rb, signs)
 
 
 def _first_at_minimum(h_all, d, al, ra, be, rb):
@@ -1093,10 +1086,7 @@ def _rim_possible(d, a, al, ra, b, be, rb, bound, signs=None):
     Where every pattern's circles lie farther apart, the minimum lies on a kink and
     :func:`_search_kinks` finds it. A relative slack of 1e-3 keeps rounding on the side of the
     whole search."""
-    possible = jnp.zeros(jnp.shape(bound), bool)
-    for ok in _rim_patterns(d, a, al, ra, b, be, rb, bound, signs):
-        possible = possible | ok
-    return possible
+    return functools.reduce(jnp.logical_or, _rim_patterns(d, a, al, ra, b, be, rb, bound, signs))
 
 
 def _rim_patterns(d, a, al, ra, b, be, rb, bound, signs=None):
@@ -1184,10 +1174,11 @@ def _search_tiered(d, a, al, ra, b, be, rb):
     (lower, _, (kind, n, coef)), settled, oks = _tier_patterns(*flat)
     found = (-lower, n, kind, coef)
     chunk = min(TIER_CHUNK, max(256, m // 8))
-    count = functools.reduce(jnp.add, [ok.astype(jnp.int32) for ok in oks])
+    # The rank of each possible pattern among its pair's (1..4), and their count.
+    rank = jnp.cumsum(jnp.stack([ok.astype(jnp.int32) for ok in oks], 0), axis=0)
+    count = rank[-1]
     found = _run_tier(~settled & (count == 0), _search_kinks, flat, found, chunk)
     # The k-th possible pattern of each pair (k = 1..4; pattern 0 where there is none).
-    rank = jnp.cumsum(jnp.stack([ok.astype(jnp.int32) for ok in oks], 0), axis=0)
     nth = [
         functools.reduce(jnp.add, [jnp.where(oks[j] & (rank[j] == k), j, 0) for j in range(4)])
         for k in (1, 2, 3, 4)
