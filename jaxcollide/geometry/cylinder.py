@@ -97,7 +97,8 @@ _NEWTON_2D_F32 = 6  # float32: within its tolerance (benchmarks/accuracy_cylinde
 # RESULTS.md's session table): at 8, 6 and 5 the float32 misses beyond its 1e-4 m floor were 2, 2
 # and 4 (all thin-disc deep penetrations, ~1 mm, on the safe side), nothing else above 2.3e-5 m; 6
 # costs 5.5 instead of 6.1 us per pair (65,536 random pairs, forward options).
-_ELLIPSE_ITERS_F32 = 14
+_ELLIPSE_ITERS_F32 = 10
+_ELLIPSE_ITERS_F64 = 16
 # Alternating-projection rounds of the extra separated-case candidate (see _projection).
 _PROJECTION_ITERS = 8
 _PROJECTION_ITERS_F32 = 4
@@ -163,9 +164,18 @@ def _h_unit(n, d, a, al, ra, b, be, rb):
 def _ellipse_normal(q0, q1, e0, e1, iters):
     """Outward unit normal (2-D) of the ellipse x0^2/e0^2 + x1^2/e1^2 = 1 (e0 >= e1) at the boundary
     point closest to q, for q outside or inside (Eberly's root of F(s) = (e0 y0/(s + e0^2 - e1^2))^2
-    + (e1 y1/s)^2 - 1, s = t + e1^2, on the first-quadrant reflection y = |q|). The root is bracketed
-    by [e1 y1, |(e0 y0, e1 y1)|] where F changes sign; safeguarded Newton in u = log s (bisection
-    when a step leaves the bracket) keeps thin ellipses and points near the axes well conditioned."""
+    + (e1 y1/s)^2 - 1, s = t + e1^2, on the first-quadrant reflection y = |q|).
+
+    F is convex and decreasing for s > 0, so Newton's method started left of the root climbs to it
+    monotonically (each tangent stays below F, so no step overshoots): no bracket, no safeguard, one
+    loop-carried array. (XLA's CPU backend compiled the earlier safeguarded Newton in log s, whose
+    loop carried the bracket too, into six kernels per iteration, each another pass over the
+    stacked problems: 4.5x the time per pair on this machine.) The start is the larger of two lower
+    bounds of the root that follow from its upper bound S = |(e0 y0, e1 y1)| (F(S) <= 0):
+    c0/(s+k)^2 = 1 - c1/s^2 >= 1 - c1/S^2 gives s >= S - k, and c1/s^2 = 1 - c0/(s+k)^2 >=
+    1 - c0/(S+k)^2 gives s >= (S+k) sqrt(c1/(c1 + k(2S+k))) (both written without cancellation).
+    Slowest are points near the evolute's cusp on the major axis, where the root is a near-triple
+    one (benchmarks/RESULTS.md's session table measures the iterations)."""
     tiny = 1e-15
     y0 = jnp.maximum(jnp.abs(q0), tiny)
     y1 = jnp.maximum(jnp.abs(q1), tiny)
@@ -173,23 +183,17 @@ def _ellipse_normal(q0, q1, e0, e1, iters):
     e1 = jnp.maximum(e1, tiny)
     k = jnp.maximum(e0 * e0 - e1 * e1, 0.0)
     c0, c1 = (e0 * y0) ** 2, (e1 * y1) ** 2
-    lo = jnp.log(e1 * y1)
-    hi = 0.5 * jnp.log(c0 + c1)
+    big = jnp.sqrt(c0 + c1)
+    # e1 y1 (= sqrt(c1), formed without squaring) keeps s > 0 where c1 underflows.
+    s = jnp.maximum(big - k, (big + k) * jnp.sqrt(safe_div(c1, c1 + k * (2.0 * big + k))))
+    s = jnp.maximum(s, e1 * y1)
 
-    def body(_, state):
-        lo, hi, u = state
-        s = jnp.exp(u)
+    def body(_, s):
         r0, r1 = 1.0 / (s + k), 1.0 / s
-        f = c0 * r0 * r0 + c1 * r1 * r1 - 1.0
-        df = -2.0 * s * (c0 * r0 * r0 * r0 + c1 * r1 * r1 * r1)  # dF/du
-        lo = jnp.where(f > 0, u, lo)
-        hi = jnp.where(f > 0, hi, u)
-        un = u - safe_div(f, df)
-        un = jnp.where((un > lo) & (un < hi), un, 0.5 * (lo + hi))
-        return lo, hi, un
+        a0, a1 = c0 * r0 * r0, c1 * r1 * r1
+        return s + safe_div(a0 + a1 - 1.0, 2.0 * (a0 * r0 + a1 * r1))
 
-    _, _, u = lax.fori_loop(0, iters, body, (lo, hi, 0.5 * (lo + hi)))
-    s = jnp.exp(u)
+    s = lax.fori_loop(0, iters, body, s)
     m1 = jnp.where(q1 >= 0, 1.0, -1.0) * y1 / s
     m0 = jnp.where(q0 >= 0, 1.0, -1.0) * y0 / (s + k)
     inv = lax.rsqrt(m0 * m0 + m1 * m1)
@@ -263,7 +267,7 @@ def _circle_candidates(d, a, al, ra, b, be, rb, batch, dtype):
     ``while`` per stage keeps the program small; many sibling loops also drew a miscompiled
     gradient from XLA's CPU backend, measured on jax 0.10)."""
     circles = [_circle_problems(d, a, b, be, rb), _circle_problems(v3.neg(d), b, a, al, ra)]
-    iters = 24 if dtype == jnp.float64 else _ELLIPSE_ITERS_F32
+    iters = _ELLIPSE_ITERS_F64 if dtype == jnp.float64 else _ELLIPSE_ITERS_F32
 
     def stack(xs):
         return jnp.stack([jnp.broadcast_to(x, batch) for x in xs], 0)
