@@ -173,7 +173,8 @@ def _ellipse_normal(q0, q1, e0, e1, iters):
     stacked problems: 4.5x the time per pair on this machine.) The start is the larger of two lower
     bounds of the root that follow from its upper bound S = |(e0 y0, e1 y1)| (F(S) <= 0):
     c0/(s+k)^2 = 1 - c1/s^2 >= 1 - c1/S^2 gives s >= S - k, and c1/s^2 = 1 - c0/(s+k)^2 >=
-    1 - c0/(S+k)^2 gives s >= (S+k) sqrt(c1/(c1 + k(2S+k))) (both written without cancellation).
+    1 - c0/(S+k)^2 gives s >= (S+k) sqrt(c1/(c1 + k(2S+k))) (both written without cancellation;
+    c0 = (e0 y0)^2, c1 = (e1 y1)^2, k = e0^2 - e1^2).
     Slowest are points near the evolute's cusp on the major axis, where the root is a near-triple
     one (benchmarks/RESULTS.md's session table measures the iterations)."""
     tiny = 1e-15
@@ -182,15 +183,18 @@ def _ellipse_normal(q0, q1, e0, e1, iters):
     e0 = jnp.maximum(e0, tiny)
     e1 = jnp.maximum(e1, tiny)
     k = jnp.maximum(e0 * e0 - e1 * e1, 0.0)
-    c0, c1 = (e0 * y0) ** 2, (e1 * y1) ** 2
-    big = jnp.sqrt(c0 + c1)
-    # e1 y1 (= sqrt(c1), formed without squaring) keeps s > 0 where c1 underflows.
-    s = jnp.maximum(big - k, (big + k) * jnp.sqrt(safe_div(c1, c1 + k * (2.0 * big + k))))
-    s = jnp.maximum(s, e1 * y1)
+    # F = (p0/(s+k))^2 + (p1/s)^2 - 1, the ratios formed before squaring: p1 = e1 y1 underflows
+    # when squared in float32 for a thin ellipse and a point near its major axis (and XLA's CPU
+    # backend flushes subnormals to zero), while s >= p1 keeps p1/s <= 1.
+    p0, p1 = e0 * y0, e1 * y1
+    big = jnp.sqrt(p0 * p0 + p1 * p1)
+    s = jnp.maximum(big - k, safe_div((big + k) * p1, jnp.sqrt(p1 * p1 + k * (2.0 * big + k))))
+    s = jnp.maximum(s, p1)
 
     def body(_, s):
         r0, r1 = 1.0 / (s + k), 1.0 / s
-        a0, a1 = c0 * r0 * r0, c1 * r1 * r1
+        t0, t1 = p0 * r0, p1 * r1
+        a0, a1 = t0 * t0, t1 * t1
         return s + safe_div(a0 + a1 - 1.0, 2.0 * (a0 * r0 + a1 * r1))
 
     s = lax.fori_loop(0, iters, body, s)
