@@ -226,3 +226,20 @@ def test_tiered_search_runs_the_later_sign_patterns(x64):
     tiered = np.asarray(_TIERED(*args))
     plain = np.asarray(_PLAIN(*args))
     np.testing.assert_allclose(tiered, plain, rtol=0, atol=1e-9)
+
+
+def test_first_tier_in_chunks_is_exact(monkeypatch):
+    """Large batches run the first tier over chunks (``cylinder.map_chunks``, the last one padded):
+    with chunks of 1,000 pairs the 4,096-pair draw (no chunking at the default size) gives the very
+    same distances and normals."""
+    args = [jnp.asarray(x, np.float32) for x in _draw(M, seed=4)]
+    whole = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)
+    monkeypatch.setattr(cyl, "TIER_FIRST_CHUNK", 1000)
+    chunked = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)
+    for w, c in zip(whole, chunked, strict=True):
+        np.testing.assert_array_equal(np.asarray(w), np.asarray(c))
+    # and the chunking itself: a padded map over a function of several arrays
+    x = jnp.arange(10.0)
+    out = cyl.map_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
+    np.testing.assert_array_equal(out[0], 2 * x * x)
+    np.testing.assert_array_equal(out[1], x > 4)
