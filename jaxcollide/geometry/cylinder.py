@@ -310,9 +310,12 @@ def _rim_newton(q, a, ra, b, rb, n0):
     radius doubles after a success and shrinks fourfold after a failure."""
     dtype = jnp.result_type(q[0])
     tiny_clamp = 10 * jnp.finfo(dtype).eps
-    # The geometry with the problems' leading axis (q and n0 carry one; no rank promotion).
-    a, b = (tuple(jnp.broadcast_to(x, q[0].shape) for x in u) for u in (a, b))
-    ra, rb = (jnp.broadcast_to(x, q[0].shape) for x in (ra, rb))
+    # The geometry with a leading axis of length 1 against the problems' (q and n0 carry one; no
+    # rank promotion). Not broadcast to the problems' shape: XLA's CPU backend materialised that
+    # broadcast and read it in every kernel of the loop, 1332 vs 910 ns per pair (8,192 whole-tier
+    # pairs of the 1e6 draw, two patterns, float32; session 12).
+    a, b = (tuple(x[None] for x in u) for u in (a, b))
+    ra, rb = ra[None], rb[None]
 
     def sin2(u, n):
         # |u x n|^2, not 1 - (u.n)^2: near a pole the latter loses all but a few digits in float32
