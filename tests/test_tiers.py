@@ -243,3 +243,26 @@ def test_first_tier_in_chunks_is_exact(monkeypatch):
     out = cyl.map_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
     np.testing.assert_array_equal(out[0], 2 * x * x)
     np.testing.assert_array_equal(out[1], x > 4)
+
+
+def test_argmin_helpers_match_jax():
+    """``cylinder._argmin`` / ``_first_true`` (two single-output reductions) give jnp.argmin's and
+    jnp.argmax's indices exactly: ties (the first), NaN (the first NaN), infinities, all-False."""
+    rng = np.random.default_rng(5)
+    x = rng.integers(0, 4, (500, 7)).astype(np.float32)  # many ties
+    x[rng.random(x.shape) < 0.05] = np.nan
+    x[rng.random(x.shape) < 0.05] = np.inf
+    x[rng.random(x.shape) < 0.05] = -np.inf
+    x[:3] = np.nan
+    for axis in (0, 1, -1):
+        want = np.asarray(jnp.argmin(x, axis=axis))
+        np.testing.assert_array_equal(
+            np.asarray(jax.jit(cyl._argmin, static_argnums=1)(x, axis)), want
+        )
+    kept = np.asarray(jax.jit(lambda v: cyl._argmin(v, 1, keepdims=True))(x))
+    np.testing.assert_array_equal(kept[:, 0], np.asarray(jnp.argmin(x, axis=1)))
+    mask = rng.random((500, 7)) < 0.2
+    mask[:5] = False
+    np.testing.assert_array_equal(
+        np.asarray(cyl._first_true(jnp.asarray(mask), -1)), mask.argmax(-1)
+    )

@@ -437,7 +437,7 @@ def _rim_rim(d, a, al, ra, b, be, rb, signs=None):
     iota = jnp.arange(_RIM_SAMPLES, dtype=jnp.int32).reshape((1, -1) + (1,) * nb)
     c0, s0 = [], []
     for _ in range(_RIM_KEEP):
-        j = jnp.argmin(hk, axis=1, keepdims=True)  # (4, 1, *batch)
+        j = _argmin(hk, 1, keepdims=True)  # (4, 1, *batch)
         hit = iota == j
         c0.append(jnp.sum(jnp.where(hit, ck, 0.0), axis=1, keepdims=True))
         s0.append(jnp.sum(jnp.where(hit, sk, 0.0), axis=1, keepdims=True))
@@ -678,7 +678,7 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
     dk, ak, bk, alk, bek, rak, rbk = (_last(x) for x in (d, a, b, al, be, ra, rb))
     dn, an, bn = v3.dot(dirs, dk), v3.dot(dirs, ak), v3.dot(dirs, bk)
     lat = _lateral(ak, rak, bk, rbk, dirs)
-    i0 = jnp.argmin(dn + alk * jnp.abs(an) + bek * jnp.abs(bn) + lat, axis=-1)
+    i0 = _argmin(dn + alk * jnp.abs(an) + bek * jnp.abs(bn) + lat, -1)
     cands.append(tuple(_pick(x, i0) for x in dirs))
     # The four sign patterns of (a.n, b.n), stacked on a leading axis (twice, for the second seeds):
     # one Newton loop for all.
@@ -701,13 +701,13 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
         f_sigma = dn + ska * alk * an + skb * bek * bn + lat
         inside = (ska * an >= 0) & (skb * bn >= 0)
         fo = jnp.where(inside, f_sigma, f_sigma + _last(outside))
-        jk = jnp.argmin(fo, axis=-1)
+        jk = _argmin(fo, -1)
         seed = tuple(_pick(x, jk) for x in dirs)
         seeds.append(seed)
         # The second seed: the pattern's best sample at least 45 degrees from the first (a
         # penetration's pattern can hold two local minima; see the module docstring).
         far = v3.dot(dirs, _last(seed)) < _SECOND_SEED_COS
-        jk2 = jnp.argmin(jnp.where(far, fo, fo + _last(outside)), axis=-1)
+        jk2 = _argmin(jnp.where(far, fo, fo + _last(outside)), -1)
         seeds2.append(tuple(_pick(x, jk2) for x in dirs))
     n0 = tuple(jnp.stack([sd[c] for sd in seeds + seeds2], 0) for c in range(3))
     q = tuple(jnp.concatenate([x, x], 0) for x in q)
@@ -719,6 +719,30 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
     return _with_rim_rim(found, d, a, al, ra, b, be, rb, signs)
 
 
+def _argmin(x, axis: int, keepdims: bool = False):
+    """``jnp.argmin(x, axis)``, the same index (the first minimum; the first NaN where there is
+    one), as two single-output reductions (a ``min``, then the ``min`` of the indices where ``x``
+    is at it) instead of XLA's variadic value-and-index reduction, which its CPU backend runs
+    ~3x slower: 855 vs 688 us for (8192, 45), 2060 vs 1192 us with a producer of two square roots
+    fused in (session 12)."""
+    axis = axis % x.ndim
+    # One buffer for both reductions: XLA could otherwise fuse a copy of x's producer into each,
+    # and two copies may round differently (then no entry equals the minimum).
+    x = lax.optimization_barrier(x)
+    m = jnp.min(x, axis=axis, keepdims=True)
+    return _first_true((x == m) | (jnp.isnan(x) & jnp.isnan(m)), axis, keepdims)
+
+
+def _first_true(mask, axis: int, keepdims: bool = False):
+    """``jnp.argmax(mask, axis)`` of a boolean ``mask`` (the first True; 0 where there is none) as
+    a ``min`` reduction of indices (see :func:`_argmin`)."""
+    axis = axis % mask.ndim
+    k = mask.shape[axis]
+    iota = lax.broadcasted_iota(jnp.int32, mask.shape, axis)
+    j = jnp.min(jnp.where(mask, iota, k), axis=axis, keepdims=keepdims)
+    return jnp.where(j == k, 0, j)
+
+
 def _first_at_minimum(h_all, d, al, ra, be, rb):
     """Index along the trailing axis of the first candidate within a few ulps of the minimum of
     ``h_all``: copies of one direction reached by different formulas differ in the last bits, and
@@ -727,7 +751,7 @@ def _first_at_minimum(h_all, d, al, ra, be, rb):
     The value reported is the chosen candidate's own, so the clearance can only come out lower, by
     at most the tolerance: the safe side."""
     tol = _tie_tolerance(h_all.dtype, d, al, ra, be, rb)
-    return jnp.argmax(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), axis=-1)
+    return _first_true(h_all <= jnp.min(h_all, axis=-1, keepdims=True) + _last(tol), -1)
 
 
 def _tie_tolerance(dtype, d, al, ra, be, rb):
