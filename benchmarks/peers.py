@@ -894,7 +894,7 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_BUDGET = 206.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 190.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
 
 
 def main(argv=None) -> dict:

@@ -51,11 +51,11 @@ ORDER = (
 # DEFAULT_BUDGET in the script, at most 75 % of the entry here (tests/test_benchmarks_smoke.py).
 LIMITS = {
     "machine_limit.py": 12,
-    "geometry_cylinder.py": 70,
+    "geometry_cylinder.py": 91,
     "geometry.py": 78,
     "robot_throughput.py": 62,
     "monitor_latency.py": 18,
-    "peers.py": 275,
+    "peers.py": 254,
     "compile_times.py": 102,
     "urdf_validation.py": 74,
     "maps.py": 80,
