@@ -723,8 +723,9 @@ def _argmin(x, axis: int, keepdims: bool = False):
     """``jnp.argmin(x, axis)``, the same index (the first minimum; the first NaN where there is
     one), as two single-output reductions (a ``min``, then the ``min`` of the indices where ``x``
     is at it) instead of XLA's variadic value-and-index reduction, which its CPU backend runs
-    ~3x slower: 855 vs 688 us for (8192, 45), 2060 vs 1192 us with a producer of two square roots
-    fused in (session 12)."""
+    1.2-1.7x slower: 855 vs 688 us for (8192, 45), 2060 vs 1192 us with a producer of two square
+    roots fused in; the kernel on the 1e6 draw of ``benchmarks/geometry.py`` 940 vs 780 ns per
+    pair (session 12)."""
     axis = axis % x.ndim
     # One buffer for both reductions: XLA could otherwise fuse a copy of x's producer into each,
     # and two copies may round differently (then no entry equals the minimum).
