@@ -229,7 +229,7 @@ def test_tiered_search_runs_the_later_sign_patterns(x64):
 
 
 def test_first_tier_in_chunks_is_exact(monkeypatch):
-    """Large batches run the first tier over chunks (``cylinder.map_chunks``, the last one padded):
+    """Large batches run the first tier over chunks (``cylinder._map_in_chunks``, the last one padded):
     with chunks of 1,000 pairs the 4,096-pair draw (no chunking at the default size) gives the very
     same distances and normals."""
     args = [jnp.asarray(x, np.float32) for x in _draw(M, seed=4)]
@@ -240,7 +240,7 @@ def test_first_tier_in_chunks_is_exact(monkeypatch):
         np.testing.assert_array_equal(np.asarray(w), np.asarray(c))
     # and the chunking itself: a padded map over a function of several arrays
     x = jnp.arange(10.0)
-    out = cyl.map_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
+    out = cyl._map_in_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
     np.testing.assert_array_equal(out[0], 2 * x * x)
     np.testing.assert_array_equal(out[1], x > 4)
 

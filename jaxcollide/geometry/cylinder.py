@@ -1071,7 +1071,7 @@ TIER_ITERS = 16
 # Pairs per call of a later tier's search (at most; a smaller batch uses an eighth of itself).
 TIER_CHUNK = 8192
 # The first tier (certificates and rim-rim tests, on every pair) runs over chunks of this many
-# pairs (:func:`map_chunks`): on the whole 1e6 draw of ``benchmarks/geometry.py`` its ~30 arrays
+# pairs (:func:`_map_in_chunks`): on the whole 1e6 draw of ``benchmarks/geometry.py`` its ~30 arrays
 # per pair went through DRAM between XLA's kernels, 359 ns per pair against 236 ns in chunks of
 # 32,768 and 233 in chunks of 65,536, 314 in chunks of 4,096 (interleaved, AMD EPYC, session 12).
 TIER_FIRST_CHUNK = 32768
@@ -1144,11 +1144,13 @@ def _rim_patterns(d, a, al, ra, b, be, rb, bound, signs=None):
     return out
 
 
-def map_chunks(f, args, chunk: int):
+def _map_in_chunks(f, args, chunk: int):
     """``f(*args)`` for an elementwise ``f`` of flat ``(M,)`` arrays (pytrees of them), computed
     ``chunk`` pairs at a time in a loop (:func:`jax.lax.map`) when ``M > chunk``, so that the
     intermediate arrays of each chunk stay in cache. The last chunk is padded with copies of the
-    last pair; the results are those of ``f(*args)`` exactly (elementwise)."""
+    last pair; the results are those of ``f(*args)`` exactly (elementwise). Traced, inside one
+    program: not :func:`jaxcollide.sharding.map_chunks`, which drives compiled chunk steps from
+    the host."""
     m = jax.tree.leaves(args)[0].shape[0]
     if m <= chunk:
         return f(*args)
@@ -1227,7 +1229,9 @@ def _search_tiered(d, a, al, ra, b, be, rb):
         return _search(d, a, al, ra, b, be, rb)
     sg = lax.stop_gradient
     flat = jax.tree.map(lambda x: sg(x).reshape(m), (d, a, al, ra, b, be, rb))
-    (lower, _, (kind, n, coef)), settled, oks = map_chunks(_tier_patterns, flat, TIER_FIRST_CHUNK)
+    (lower, _, (kind, n, coef)), settled, oks = _map_in_chunks(
+        _tier_patterns, flat, TIER_FIRST_CHUNK
+    )
     found = (-lower, n, kind, coef)
     chunk = min(TIER_CHUNK, max(256, m // 8))
     # The rank of each possible pattern among its pair's (1..4), and their count.
