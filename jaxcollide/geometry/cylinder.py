@@ -488,7 +488,7 @@ def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None):
     lead = lambda x: x[None]  # noqa: E731
     hr = _h(rim, *(tuple(map(lead, u)) for u in (d, a)), lead(al), lead(ra),
             tuple(map(lead, b)), lead(be), lead(rb))  # fmt: skip
-    j = jnp.argmin(hr, axis=0)
+    j = _argmin(hr, 0)
     hj = jnp.take_along_axis(hr, j[None], axis=0)[0]
     nj = tuple(jnp.take_along_axis(x, j[None], axis=0)[0] for x in rim)
     take = hj < h - _tie_tolerance(h.dtype, d, al, ra, be, rb)
