@@ -394,8 +394,9 @@ def _oracle_and_kernel(rows, dtype):
 # the floors): pairs 1698, 1741 and 18086 of the `disc` case of the support screen
 # (benchmarks/accuracy_cylinder.py, seed 500 + its index). One sign pattern of the rim-rim support
 # function held two local minima 50 degrees apart within 1 mm of each other, and its Newton,
-# seeded from the pattern's best sample, found the other one; each pattern now also gets a second
-# seed, its best sample at least 45 degrees from the first (cylinder._SECOND_SEED_COS).
+# seeded from the pattern's best sample, found the other one. A second Newton seed per pattern (its
+# best sample at least 45 degrees from the first) fixed them until session 13; the rim circles,
+# keeping three samples per pattern, cover them now.
 _DISC_REGRESSIONS = [
     [[1.5351669181249137, -0.849271509939039, -0.036641309810485675],
      [1.550780360892312, -0.8282367765093465, -0.04487505873718371], 0.4211826504301872,
@@ -421,6 +422,48 @@ def test_penetration_regressions(dtype, rows, x64):
     assert np.all(want < -0.05)  # deep penetrations, as recorded
     tol = 1e-6 if dtype == np.float64 else 1e-4
     assert np.all(np.abs(sd - want) <= tol), sd - want
+
+
+# Pairs of geometry.py's benchmark draw (1e6 random arm-scale pairs, seed 0; index at the end of
+# each row) that came out too low by 0.80, 0.40 and 0.55 mm in float32 once the second Newton seeds
+# were dropped (session 13): two separated pairs with near-perpendicular axes, where the sphere
+# Newton from the pattern's best sample stalls short of the rim-rim minimum (its trust region
+# alternating accepted and rejected steps), and a deep disc penetration. The plain search keeps the
+# second seeds; the tiers' whole search has none, and its rim circles cover these pairs: they also
+# run on separated pairs there, and keep three samples per pattern.
+_SEPARATED_STALL = [
+    [[0.3382733464241028, -0.26707547903060913, 0.30091607570648193],
+     [-0.3382733464241028, 0.26707547903060913, -0.30091607570648193], 0.40247029066085815,
+     [-0.2261868119239807, 1.247218132019043, 0.34336480498313904],
+     [-0.2397187054157257, 0.7077829241752625, -0.1671483963727951], 0.16258856654167175],  # 332046
+    [[0.00036880283732898533, -0.07150179892778397, -0.3306744396686554],
+     [-0.00036880283732898533, 0.07150179892778397, 0.3306744396686554], 0.2621697783470154,
+     [-0.30662408471107483, 0.731700599193573, -0.7969448566436768],
+     [-0.3524506390094757, 0.1830800622701645, -0.7140346765518188], 0.46666568517684937],  # 349123
+    [[0.2793336808681488, 0.08544857054948807, 0.007167069241404533],
+     [-0.2793336808681488, -0.08544857054948807, -0.007167069241404533], 0.4453064799308777,
+     [-0.17510247230529785, 0.15246495604515076, 0.6005812287330627],
+     [-0.13116472959518433, 0.2446216344833374, 0.4396304786205292], 0.43574070930480957],  # 902727
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_separated_newton_stall_regressions(dtype, x64):
+    from jaxcollide.geometry import cylinder as cyl
+
+    want, sd = _oracle_and_kernel(_SEPARATED_STALL, dtype)  # the plain search (vmapped pairs)
+    assert np.all(want[:2] > 0.01) and want[2] < -0.2  # as recorded
+    tol = np.where(want > 0, 1e-7, 1e-6) if dtype == np.float64 else 1e-4
+    assert np.all(np.abs(sd - want) <= tol), sd - want
+    # The tiers' whole search: the rows tiled into one batch of TIER_MIN pairs or more.
+    rows = np.asarray([np.concatenate([np.ravel(v) for v in r]) for r in _SEPARATED_STALL])
+    rows = np.tile(rows, (-(-cyl.TIER_MIN // len(rows)), 1))
+    cols = [rows[:, 0:3], rows[:, 3:6], rows[:, 6], rows[:, 7:10], rows[:, 10:13], rows[:, 13]]
+    tiered = jax.jit(lambda *x: cyl.cylinder_cylinder(*x)[0])(
+        *[jnp.asarray(c, dtype) for c in cols]
+    )
+    tiered = np.asarray(tiered, np.float64).reshape(-1, len(want))
+    assert np.all(np.abs(tiered - want) <= tol), np.abs(tiered - want).max(0)
 
 
 # Penetrating pairs of geometry.py's benchmark draw (1e6 random arm-scale pairs, seed 0; index at

@@ -40,17 +40,23 @@ with the distance of the projected points as an upper bound, is :func:`certifica
 robot checks use in float32 to settle a pair without the search.
 
 In the separated case the sublevel sets {h <= t < 0} are convex cones, so each descent converges to the
-global minimum of its piece; penetration is the non-convex part, covered by the samples and by two
-Newton seeds per sign pattern: its best sample and its best sample at least 45 degrees from that
-one. With one seed, thin discs (length << radius) in deep penetration were reported up to 0.97 mm
-too deep in float64 and 1.45 mm in float32 (1 and 2 of 5,000 screened disc pairs, the larger
-1.1 mm; 1.45 mm for pair 18,086 of the same draw): there one pattern's support function has local
-minima 50 degrees apart within 1 mm of each other (tests/test_cylinder.py's
-test_penetration_regressions, thin_disc). With two, ``benchmarks/accuracy_cylinder.py --screen
-5000`` finds no miss beyond the floors in any case, in either dtype, nor did 20,000 pairs each of
-the disc, deep, rim-rim, skew and near-parallel cases (2026-12-14); the second seeds cost ~12 % of
-the kernel's time (5.5 -> 6.1 us per pair, 65,536 random pairs, forward options). Iteration counts
-are fixed (no data-dependent control flow). Gradients: the refined directions are held constant
+global minimum of its piece; penetration is the non-convex part, covered by the samples, the
+sphere Newton from each sign pattern's best sample, and the rim circles. Thin discs (length <<
+radius) in deep penetration, where one pattern's support function has local minima 50 degrees
+apart within 1 mm of each other (tests/test_cylinder.py's test_penetration_regressions,
+thin_disc), need more: the plain search starts each pattern's Newton a second time, from its best
+sample at least 45 degrees from the first seed (with one seed they came out up to 0.97 mm too
+deep in float64 and 1.45 mm in float32). The tiers' whole search (:func:`_search_tiered`) has no
+second seeds since session 13: its rim circles keep three samples per pattern instead of two and
+also run on separated pairs where a rim-rim minimum is possible, since in float32 the sphere
+Newton can stall short of a separated rim-rim minimum (two pairs of the 1e6 draw of
+``benchmarks/geometry.py``, 0.4 and 0.8 mm too low without the second seeds;
+tests/test_cylinder.py's test_separated_newton_stall_regressions). That draw then runs ~5-9 %
+faster (interleaved, 754 -> 686 and 852 -> 805 ns per pair) and ``benchmarks/accuracy_cylinder.py
+--screen 5000`` finds no miss beyond the floors in any case, in either dtype (benchmarks/RESULTS.md,
+session 13). The plain search keeps the second seeds: the rim circles on separated pairs made the
+robot checks' passes, mostly separated pairs, 16 % slower. Iteration counts are fixed (no
+data-dependent control flow). Gradients: the refined directions are held constant
 (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
 the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
 is exact where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on
@@ -107,6 +113,10 @@ _PROJECTION_ITERS_F32 = 4
 # leave a pole seed (seen in float32, where 1 - (a.n)^2 rounds to 0); the clamp then shrinks so that
 # minima near a pole still converge. Steps are accepted only if the true value drops.
 _POLE_CLAMP = 1e-4
+# The plain search's second Newton seed per pattern: its best sample at least acos(0.7) = 45
+# degrees from the first (see the module docstring; at 30 degrees one float32 disc pair in 20,000
+# still missed by 0.58 mm).
+_SECOND_SEED_COS = 0.7
 
 _perp_basis = v3.perp_basis
 
@@ -126,10 +136,6 @@ def _fibonacci(count: int) -> list[tuple[float, float, float]]:
 
 _SAMPLES = _fibonacci(_SPHERE_SAMPLES)
 _PATTERNS_NP = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
-# Each sign pattern's rim-rim Newton also starts from its best sample at least acos(0.7) = 45
-# degrees from its first seed (see the module docstring; at 30 degrees one float32 disc pair in
-# 20,000 still missed by 0.58 mm).
-_SECOND_SEED_COS = 0.7
 
 
 def _lateral(a, ra, b, rb, n):
@@ -379,9 +385,12 @@ def _rim_newton(q, a, ra, b, rb, n0):
 # 0.56 mm too deep, a pair of the 1e6 benchmark draw, tests/test_cylinder.py's
 # test_rim_rim_regressions). Each pattern's _RIM_KEEP best samples (not adjacent) are refined by
 # Newton steps on |p|^2, each at most half a sample spacing (from a sample in H's basin the Newton
-# stays in it; a step test on H as well cost 40 % more for no miss fewer on the 1e6 draw).
+# stays in it; a step test on H as well cost 40 % more for no miss fewer on the 1e6 draw). The
+# tiers' whole search, which has no second Newton seeds, keeps three (session 13): with two, a deep
+# disc pair of that draw (902,727) came out 0.55 mm too deep.
 _RIM_SAMPLES = 16
 _RIM_KEEP = 2
+_RIM_KEEP_TIERED = 3
 _RIM_ITERS = 10
 _RIM_ITERS_F32 = 6
 _RIM_ANGLES = [
@@ -407,10 +416,10 @@ def _rim_dir(p, cq):
     return v3.scale(s * lax.rsqrt(jnp.maximum(v3.dot(p, p), 1e-30)), p)
 
 
-def _rim_rim(d, a, al, ra, b, be, rb, signs=None):
+def _rim_rim(d, a, al, ra, b, be, rb, signs=None, keep: int = _RIM_KEEP):
     """Candidate directions for rim against rim (see above): 4 sign patterns (or the P patterns
-    ``signs``, a list of per-pair ``(sa, sb)`` arrays: see :func:`_pattern_signs`) x _RIM_KEEP
-    refined angles, as a 3-vector of ``(P * _RIM_KEEP, *batch)`` arrays (held constant: refined).
+    ``signs``, a list of per-pair ``(sa, sb)`` arrays: see :func:`_pattern_signs`) x ``keep``
+    refined angles, as a 3-vector of ``(P * keep, *batch)`` arrays (held constant: refined).
     The pattern and sample axes lead, so that every operation runs along the contiguous batch
     (with them trailing, after the batch, the same solver ran 5.9 instead of 3.3 us per pair,
     16,384 random pairs, float32)."""
@@ -436,7 +445,7 @@ def _rim_rim(d, a, al, ra, b, be, rb, signs=None):
     hk = value(ck, sk)  # (4, K, *batch)
     iota = jnp.arange(_RIM_SAMPLES, dtype=jnp.int32).reshape((1, -1) + (1,) * nb)
     c0, s0 = [], []
-    for _ in range(_RIM_KEEP):
+    for _ in range(keep):
         j = _argmin(hk, 1, keepdims=True)  # (4, 1, *batch)
         hit = iota == j
         c0.append(jnp.sum(jnp.where(hit, ck, 0.0), axis=1, keepdims=True))
@@ -468,7 +477,7 @@ def _rim_rim(d, a, al, ra, b, be, rb, signs=None):
     c, s = lax.fori_loop(0, iters, body, (c0, s0))
     _, _, _, p = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
     n = _rim_dir(p, cq)
-    return tuple(x.reshape((npat * _RIM_KEEP, *batch)) for x in n)
+    return tuple(x.reshape((npat * keep, *batch)) for x in n)
 
 
 # A batch of at least this many pairs gathers the pairs that need _rim_rim into chunks of a
@@ -480,11 +489,11 @@ _RIM_CHUNK_MIN = 16
 _RIM_CHUNK_DIV = 32
 
 
-def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None):
+def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None, keep: int = _RIM_KEEP):
     """``found`` with the best of :func:`_rim_rim`'s directions where that is lower than
     ``found``'s value by more than the tie tolerance (a refined candidate, held constant)."""
     h, n, i, coef = found
-    rim = _rim_rim(d, a, al, ra, b, be, rb, signs)
+    rim = _rim_rim(d, a, al, ra, b, be, rb, signs, keep)
     lead = lambda x: x[None]  # noqa: E731
     hr = _h(rim, *(tuple(map(lead, u)) for u in (d, a)), lead(al), lead(ra),
             tuple(map(lead, b)), lead(be), lead(rb))  # fmt: skip
@@ -501,20 +510,29 @@ def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None):
     )
 
 
-def _with_rim_rim(found, d, a, al, ra, b, be, rb, signs=None):
-    """Add :func:`_rim_rim`'s candidates to ``found`` (``_search``'s result) on the pairs that may
-    need them: penetrating by ``found`` (``h > 0``; every miss it fixed was a penetration, and the
-    separated rim-rim minima are convex problems that the Newton and the projection reach) and
-    with a rim-rim minimum possible (:func:`_rim_possible`). On a batch of at least
+def _with_rim_rim(found, upper, d, a, al, ra, b, be, rb, signs=None):
+    """Add :func:`_rim_rim`'s candidates to ``found`` (``_search``'s result) on the pairs where a
+    rim-rim minimum is possible (:func:`_rim_possible`). With ``upper`` (an upper bound of the
+    signed distance, :func:`_kinks`; the tiers' whole search) on every such pair, with the bound
+    ``max(h, upper) >= |min h|`` (``h`` of ``found`` bounds a penetration's depth, ``upper`` a
+    clearance), and keeping three samples per pattern: without the second Newton seeds the sphere
+    Newton can stall short of a separated rim-rim minimum in float32 (see the module docstring).
+    Without it (the plain search, which has the second seeds) on the pairs penetrating by
+    ``found`` only (``h > 0``), keeping two. On a batch of at least
     :data:`_RIM_GATHER_MIN` pairs those are gathered into chunks (a robot check's pairs are mostly
     separated). With ``signs`` (per-pair ``(sa, sb)`` arrays, see :func:`_pattern_signs`) only
     those patterns."""
     h = found[0]
     batch = jnp.shape(h)
     m = math.prod(batch)
-    need = (h > 0) & _rim_possible(d, a, al, ra, b, be, rb, h, signs)
+    if upper is None:
+        need = (h > 0) & _rim_possible(d, a, al, ra, b, be, rb, h, signs)
+        keep = _RIM_KEEP
+    else:
+        need = _rim_possible(d, a, al, ra, b, be, rb, jnp.maximum(h, upper), signs)
+        keep = _RIM_KEEP_TIERED
     if m < _RIM_GATHER_MIN:
-        merged = _rim_merge(found, d, a, al, ra, b, be, rb, signs)
+        merged = _rim_merge(found, d, a, al, ra, b, be, rb, signs, keep)
         return jax.tree.map(lambda x, y: jnp.where(need, x, y), merged, found)
     extra = () if signs is None else tuple(x for sg in signs for x in sg)
     flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb, *extra), found, need))
@@ -522,7 +540,7 @@ def _with_rim_rim(found, d, a, al, ra, b, be, rb, signs=None):
 
     def merge(f, *g):
         sg = list(zip(g[7::2], g[8::2], strict=True)) if extra else None
-        return _rim_merge(f, *g[:7], signs=sg)
+        return _rim_merge(f, *g[:7], signs=sg, keep=keep)
 
     out = _run_tier(need, merge, geometry, found, max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV),
                     with_found=True)  # fmt: skip
@@ -575,15 +593,16 @@ _REFINED = range(11, 16)  # best sample and the rim-rim Newton results: held con
 _CENTRE = 16
 
 
-def _kind_of(npat: int):
+def _kind_of(npat: int, second: bool):
     """For :func:`_search`'s candidate list over ``npat`` sign patterns: the kind of each entry
     and the index of its circle coefficients (8 circle candidates, then the 2 snaps). The list: the
     kinds above, with the projection's snapped directions (a circle candidate each) after the
-    circles, the best sample and the ``npat`` Newton results from the first seeds, the ``npat``
-    from the second seeds (refined), then the projection's direction (refined) and the centre
-    direction."""
-    kinds = (0, 1, 2, *range(3, 11), 3, 7, 11, *range(12, 12 + npat), *(11,) * npat, 11, 16)
-    return kinds, (0, 0, 0, *range(8), 8, 9, *(0,) * (3 + 2 * npat))
+    circles, the best sample and the ``npat`` Newton results from the first seeds, with ``second``
+    the ``npat`` from the second seeds (refined), then the projection's direction (refined) and the
+    centre direction."""
+    n2 = npat if second else 0
+    kinds = (0, 1, 2, *range(3, 11), 3, 7, 11, *range(12, 12 + npat), *(11,) * n2, 11, 16)
+    return kinds, (0, 0, 0, *range(8), 8, 9, *(0,) * (3 + npat + n2))
 
 
 def _pattern_signs(pats, dtype):
@@ -625,9 +644,10 @@ def _structural(d, a, b, dtype):
 
 def _kinks(d, a, al, ra, b, be, rb):
     """The candidates on the kinks, shared by :func:`_search` and :func:`_search_kinks`: ``(cands,
-    coef, n_proj, centre)`` with ``cands`` the poles, the cross direction, the 8 kink-circle
+    coef, n_proj, centre, upper)`` with ``cands`` the poles, the cross direction, the 8 kink-circle
     candidates and the projection's 2 snapped directions, ``coef`` the circle coefficients of the
-    last 10. Inputs already held constant."""
+    last 10, ``upper`` the projection's upper bound of the signed distance (the distance between a
+    point of A and one of B). Inputs already held constant."""
     dtype = jnp.result_type(d[0])
     batch = jnp.shape(d[0])
     pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
@@ -637,8 +657,8 @@ def _kinks(d, a, al, ra, b, be, rb):
     # direction snapped onto each kink circle: the separated minimum where the local solvers
     # stop short of it (seen on robot pairs with perpendicular axes, up to 8e-5 m in float64).
     iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
-    _, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
-    return [pole_a, pole_b, cross, *circ, *snaps], [*coef, *snap_coef], n_proj, centre
+    upper, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
+    return [pole_a, pole_b, cross, *circ, *snaps], [*coef, *snap_coef], n_proj, centre, upper
 
 
 def _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb):
@@ -670,7 +690,7 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
     dtype = jnp.result_type(d[0])
     batch = jnp.shape(d[0])
-    cands, coef, n_proj, centre = _kinks(d, a, al, ra, b, be, rb)
+    cands, coef, n_proj, centre, upper = _kinks(d, a, al, ra, b, be, rb)
     # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
     # each sign pattern's best seeds its rim-rim Newton.
     dirs = _stack([*_SAMPLES, *cands], batch, dtype)
@@ -680,8 +700,7 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
     lat = _lateral(ak, rak, bk, rbk, dirs)
     i0 = _argmin(dn + alk * jnp.abs(an) + bek * jnp.abs(bn) + lat, -1)
     cands.append(tuple(_pick(x, i0) for x in dirs))
-    # The four sign patterns of (a.n, b.n), stacked on a leading axis (twice, for the second seeds):
-    # one Newton loop for all.
+    # The four sign patterns of (a.n, b.n), stacked on a leading axis: one Newton loop for all.
     signs = None if pats is None else _pattern_signs(pats, dtype)
     sa, sb = _pattern_axes(signs, dtype, len(batch))
     seed_signs = _PATTERNS_NP if signs is None else [(_last(x), _last(y)) for x, y in signs]
@@ -696,6 +715,11 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
     # up to 13 mm (2 in 15,000 random arm-scale pairs, 19 in 5,000 disc pairs; see
     # tests/test_cylinder.py::test_penetration_regressions).
     outside = 4.0 * (v3.safe_norm(d) + al + be + ra + rb) + 1.0
+    # The plain search (``pats`` None: small batches, a vmapped single pair, the robot checks'
+    # passes) also starts each pattern's Newton from its best sample at least 45 degrees from the
+    # first seed; the tiers' whole search does not, and runs the rim circles instead (see the
+    # module docstring).
+    second = pats is None
     seeds, seeds2 = [], []
     for ska, skb in seed_signs:
         f_sigma = dn + ska * alk * an + skb * bek * bn + lat
@@ -704,19 +728,19 @@ def _search(d, a, al, ra, b, be, rb, pats=None):
         jk = _argmin(fo, -1)
         seed = tuple(_pick(x, jk) for x in dirs)
         seeds.append(seed)
-        # The second seed: the pattern's best sample at least 45 degrees from the first (a
-        # penetration's pattern can hold two local minima; see the module docstring).
-        far = v3.dot(dirs, _last(seed)) < _SECOND_SEED_COS
-        jk2 = _argmin(jnp.where(far, fo, fo + _last(outside)), -1)
-        seeds2.append(tuple(_pick(x, jk2) for x in dirs))
+        if second:
+            far = v3.dot(dirs, _last(seed)) < _SECOND_SEED_COS
+            jk2 = _argmin(jnp.where(far, fo, fo + _last(outside)), -1)
+            seeds2.append(tuple(_pick(x, jk2) for x in dirs))
     n0 = tuple(jnp.stack([sd[c] for sd in seeds + seeds2], 0) for c in range(3))
-    q = tuple(jnp.concatenate([x, x], 0) for x in q)
+    if second:
+        q = tuple(jnp.concatenate([x, x], 0) for x in q)
     nr = _rim_newton(q, a, ra, b, rb, n0)
-    cands += [tuple(x[k] for x in nr) for k in range(2 * len(seed_signs))]
+    cands += [tuple(x[k] for x in nr) for k in range(len(seeds) + len(seeds2))]
     cands += [n_proj, centre]
-    kinds, coef_of = _kind_of(len(seed_signs))
+    kinds, coef_of = _kind_of(len(seed_signs), second)
     found = _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb)
-    return _with_rim_rim(found, d, a, al, ra, b, be, rb, signs)
+    return _with_rim_rim(found, None if second else upper, d, a, al, ra, b, be, rb, signs)
 
 
 def _argmin(x, axis: int, keepdims: bool = False):
@@ -1083,7 +1107,7 @@ def _search_kinks(d, a, al, ra, b, be, rb):
     no sign pattern can hold the rim-rim minimum (:func:`_rim_possible`); same results' form."""
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
-    cands, coef, n_proj, centre = _kinks(d, a, al, ra, b, be, rb)
+    cands, coef, n_proj, centre, _ = _kinks(d, a, al, ra, b, be, rb)
     kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B, _CIRCLE_A.start)
     kinds = (*kinds, _CIRCLE_B.start, _REFINED.start, _CENTRE)
     coef_of = (0, 0, 0, *range(10), 0, 0)
