@@ -18,6 +18,10 @@ not ruled out.
 Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): the oracle costs about 0.25 s
 per pair on this machine, so the default is N = 60; the README's figures came from ``--n 300``.
 The screen's default of 1,000 pairs per case takes about 25 s.
+
+The kernel is called as ``jax.vmap`` of single pairs: the plain search, which the robot checks and
+small batches run. ``--tiered`` calls it on the whole batch instead, so that batches of at least
+``cylinder.TIER_MIN`` pairs (``--screen 5000``) run the tiered search of ``signed_distance``.
 """
 
 from __future__ import annotations
@@ -191,8 +195,16 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--screen", type=int, default=1000, help="screened pairs per case (0: none)")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument(
+        "--tiered",
+        action="store_true",
+        help="call the kernel on whole batches (the tiered search of signed_distance) instead of "
+        "vmapped single pairs (the plain search); implies --no-write",
+    )
     args = ap.parse_args(argv)
-    kernel = jax.jit(jax.vmap(cylinder_cylinder))
+    kernel = jax.jit(cylinder_cylinder if args.tiered else jax.vmap(cylinder_cylinder))
+    if args.tiered:
+        args.no_write = True
 
     pairs = _random_pairs(np.random.default_rng(args.seed), args.n)
     oracle_cols = [np.array([p[k] for p in pairs], np.float64) for k in range(6)]

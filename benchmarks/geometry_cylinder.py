@@ -164,9 +164,10 @@ def main() -> None:
                 C.table(headers, rows),
                 "XLA's static flop count takes each loop body once: the tiers' loops over "
                 "chunks and the solvers' iterations (8 ellipse problems x "
-                f"{cyl._ELLIPSE_ITERS_F32}, 4 angle polishes x 5, 8 rim-rim Newton solves x "
-                f"{cyl._NEWTON_2D_F32} and 8 rim-circle solves x {cyl._RIM_ITERS_F32} in float32, 4 "
-                "of each in the tiers' whole search, two sign patterns at a time) each "
+                f"{cyl._ELLIPSE_ITERS_F32}, 4 angle polishes x 5, "
+                f"{4 * (cyl._RIM_KEEP_H + cyl._RIM_KEEP_G)} rim-circle solves x "
+                f"{cyl._RIM_ITERS_F32} in float32, half of them in the tiers' whole search, two "
+                "sign patterns at a time) each "
                 "count once, so it is a floor of the work, not the work. The capsule kernel is "
                 "the same solver with a zero radius; the sphere kernel is closed form. The "
                 "forward-options row is the cylinder kernel compiled with "

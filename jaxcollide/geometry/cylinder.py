@@ -26,47 +26,42 @@ global minimiser is among them. The minimiser is one of (the paper's Sec. II-A c
 * a critical point on a kink circle a.n = 0 (or b.n = 0): the side of one against the rim of the other,
   and side against side for parallel axes; a 1-D problem in the circle's angle, solved by sampling
   plus Newton on each smooth branch (sign of b.n);
-* a smooth critical point in one of the four sign patterns of (a.n, b.n): rim against rim; a 2-D
-  problem, solved by Riemannian Newton on the sphere from two sampled directions in its region,
-  and again as a 1-D problem along A's rim circle (the distance between two rim circles,
-  :func:`_rim_rim`), which finds the minima whose basins the sphere samples miss.
+* a smooth critical point in one of the four sign patterns of (a.n, b.n): rim against rim, where
+  the support points are a point X of A's rim circle and a point Y of B's, Y the point of B's rim
+  nearest to X; a 1-D problem in X's angle along the rim (:func:`_rim_rim`), solved by sampling
+  plus Newton from the best samples by h and by |X - Y|, on the pairs where such a minimum is
+  possible at all (:func:`_rim_possible`).
 
 One more candidate covers the separated case whatever the local solvers do: the direction between
 the points that a few rounds of alternating projection (closest point of A to B's point, then of B
 to A's, from the axes' closest points) reach, and that direction snapped onto each kink circle. On
-robot pairs with perpendicular axes the Newton stopped short of a rim-rim minimum (up to 8e-5 m in
-float64; tests/test_cylinder.py::test_separated_robot_pair_regressions). The same construction,
-with the distance of the projected points as an upper bound, is :func:`certificate`, which the
-robot checks use in float32 to settle a pair without the search.
+robot pairs with perpendicular axes the local solvers stopped short of a rim-rim minimum (up to
+8e-5 m in float64; tests/test_cylinder.py::test_separated_robot_pair_regressions). The same
+construction, with the distance of the projected points as an upper bound, is :func:`certificate`,
+which the robot checks use in float32 to settle a pair without the search.
 
-In the separated case the sublevel sets {h <= t < 0} are convex cones, so each descent converges to the
-global minimum of its piece; penetration is the non-convex part, covered by the samples, the
-sphere Newton from each sign pattern's best sample, and the rim circles. Thin discs (length <<
-radius) in deep penetration, where one pattern's support function has local minima 50 degrees
-apart within 1 mm of each other (tests/test_cylinder.py's test_penetration_regressions,
-thin_disc), need more: the plain search starts each pattern's Newton a second time, from its best
-sample at least 45 degrees from the first seed (with one seed they came out up to 0.97 mm too
-deep in float64 and 1.45 mm in float32). The tiers' whole search (:func:`_search_tiered`) has no
-second seeds since session 13: its rim circles keep three samples per pattern instead of two and
-also run on separated pairs where a rim-rim minimum is possible, since in float32 the sphere
-Newton can stall short of a separated rim-rim minimum (two pairs of the 1e6 draw of
-``benchmarks/geometry.py``, 0.4 and 0.8 mm too low without the second seeds;
-tests/test_cylinder.py's test_separated_newton_stall_regressions). That draw then runs ~5-9 %
-faster (interleaved, 754 -> 686 and 852 -> 805 ns per pair) and ``benchmarks/accuracy_cylinder.py
---screen 5000`` finds no miss beyond the floors in any case, in either dtype (benchmarks/RESULTS.md,
-session 13). The plain search keeps the second seeds: the rim circles on separated pairs made the
-robot checks' passes, mostly separated pairs, 16 % slower. Iteration counts are fixed (no
-data-dependent control flow). Gradients: the refined directions are held constant
-(``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not see them) while
-the structural candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad``
-is exact where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on
-an axis). NaN in gives NaN out.
+Until session 13 the rim-rim minima were also sought on the sphere: a Riemannian Newton per sign
+pattern from its best of 32 sampled directions (and, in the plain search, from a second sample 45
+degrees away, for thin discs in deep penetration). With the rim circles seeded by |X - Y| as well
+as by h it found nothing they miss: on the 139,042 pairs of the whole tier of the 1e6 draw of
+``benchmarks/geometry.py`` the kinks and the rim circles alone came within 4.3e-5 m of the float64
+search in float32 (three seeds by h alone missed 224 pairs by up to 4.1 cm, all rim-rim minima
+the sphere Newton found), ``benchmarks/accuracy_cylinder.py --screen 5000`` finds no miss beyond
+the floors in any case in either dtype, on the tiers and on the plain search, and the regression
+pairs that each earlier miss left in tests/test_cylinder.py pass. Dropping the sphere search made
+that draw 731 -> 576 ns per pair, the paper arm's ``min_distance`` 4.51 -> 4.09 us per
+configuration (benchmarks/RESULTS.md, session 14). Iteration counts are fixed (no data-dependent
+control flow). Gradients: the refined directions are held constant (``stop_gradient``; by the
+envelope theorem the derivative of a smooth minimum does not see them) while the structural
+candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad`` is exact
+where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on an
+axis). NaN in gives NaN out.
 
 Tiers (:func:`_search_tiered`): on a batch of at least :data:`TIER_MIN` pairs (the kernels called
 on a batch, and ``signed_distance``), every pair first gets a certificate; in float32 the pairs
 it settles (most separated ones) keep its bound, the others whose rim-rim minimum is impossible
 (:func:`_rim_possible`) run only the kink candidates, and the rest the whole search with the
-rim-rim solvers on the sign patterns that may hold the minimum only (two at a time), each tier
+rim circles on the sign patterns that may hold the minimum only (two at a time), each tier
 gathered into chunks. A vmapped single pair runs the whole search.
 
 Layout: inside the kernels a 3-vector is a tuple of three arrays of the batch shape (structure of
@@ -87,6 +82,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxcollide import _compact
 from jaxcollide.geometry import _vec3 as v3
 from jaxcollide.geometry.primitives import _segment_params_v3, safe_div
 
@@ -95,46 +91,14 @@ Array = jax.Array
 __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
 # Also, for the robot checks: cylinder_cylinder_search and cylinder_cylinder_at (see there).
 
-# Sampled sphere directions and Riemannian Newton iterations for the rim-rim case.
-_SPHERE_SAMPLES = 32
-_NEWTON_2D = 16  # float64 (12 left deep disc-disc penetrations short of the minimum)
-_NEWTON_2D_F32 = 6  # float32: within its tolerance (benchmarks/accuracy_cylinder.py; see below)
-# float32 Newton iterations, screened with `benchmarks/accuracy_cylinder.py --screen 5000` (2026-12-14,
-# RESULTS.md's session table): at 8, 6 and 5 the float32 misses beyond its 1e-4 m floor were 2, 2
-# and 4 (all thin-disc deep penetrations, ~1 mm, on the safe side), nothing else above 2.3e-5 m; 6
-# costs 5.5 instead of 6.1 us per pair (65,536 random pairs, forward options).
+# Newton iterations of the kink circles' ellipse problems (see _ellipse_normal).
 _ELLIPSE_ITERS_F32 = 10
 _ELLIPSE_ITERS_F64 = 16
 # Alternating-projection rounds of the extra separated-case candidate (see _projection).
 _PROJECTION_ITERS = 8
 _PROJECTION_ITERS_F32 = 4
-# The quadratic model of the rim term |a x n| is clamped at |a x n|^2 >= _POLE_CLAMP * 10^-k in Newton
-# iteration k: at a pole the cone kink makes the exact model infinitely stiff and Newton could never
-# leave a pole seed (seen in float32, where 1 - (a.n)^2 rounds to 0); the clamp then shrinks so that
-# minima near a pole still converge. Steps are accepted only if the true value drops.
-_POLE_CLAMP = 1e-4
-# The plain search's second Newton seed per pattern: its best sample at least acos(0.7) = 45
-# degrees from the first (see the module docstring; at 30 degrees one float32 disc pair in 20,000
-# still missed by 0.58 mm).
-_SECOND_SEED_COS = 0.7
-
 _perp_basis = v3.perp_basis
-
-
-def _fibonacci(count: int) -> list[tuple[float, float, float]]:
-    """``count`` near-uniform unit directions (a Fibonacci lattice), as Python floats: constants
-    folded into the elementwise code."""
-    i = np.arange(count, dtype=np.float64) + 0.5
-    z = 1.0 - 2.0 * i / count
-    rho = np.sqrt(1.0 - z * z)
-    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
-    return [
-        (float(x), float(y), float(w))
-        for x, y, w in zip(rho * np.cos(phi), rho * np.sin(phi), z, strict=True)
-    ]
-
-
-_SAMPLES = _fibonacci(_SPHERE_SAMPLES)
+# The sign patterns (sign(a.n), sign(b.n)) of the rim-rim problems.
 _PATTERNS_NP = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
 
 
@@ -308,72 +272,6 @@ def _on_circle(u, v, cu, cv, flip: bool):
     return v3.neg(n) if flip else n
 
 
-def _rim_newton(q, a, ra, b, rb, n0):
-    """Riemannian trust-region Newton on the sphere for F(n) = q.n + ra |a x n| + rb |b x n| (one
-    sign pattern of (a.n, b.n): rim against rim). For this positively homogeneous F the Riemannian
-    Hessian in a tangent basis (t1, t2) is T^T H T - F I. A step is kept only if it lowers F (the
-    poles n = +-a, +-b are cone-like kinks next to which the quadratic model overshoots); the trust
-    radius doubles after a success and shrinks fourfold after a failure."""
-    dtype = jnp.result_type(q[0])
-    tiny_clamp = 10 * jnp.finfo(dtype).eps
-    # The geometry with a leading axis of length 1 against the problems' (q and n0 carry one; no
-    # rank promotion). Not broadcast to the problems' shape: XLA's CPU backend materialised that
-    # broadcast and read it in every kernel of the loop, 1332 vs 910 ns per pair (8,192 whole-tier
-    # pairs of the 1e6 draw, two patterns, float32; session 12).
-    a, b = (tuple(x[None] for x in u) for u in (a, b))
-    ra, rb = ra[None], rb[None]
-
-    def sin2(u, n):
-        # |u x n|^2, not 1 - (u.n)^2: near a pole the latter loses all but a few digits in float32
-        # (u.n = cos 0.015 leaves 1 - (u.n)^2 with a relative error of ~5e-4), and a near-coaxial
-        # pair's rim-rim minimum there came out 0.002 rad off, its gradient 15 % off.
-        c = v3.cross(u, n)
-        return v3.dot(c, c)
-
-    def value(n):
-        return v3.dot(q, n) + ra * jnp.sqrt(sin2(a, n)) + rb * jnp.sqrt(sin2(b, n))
-
-    def body(it, state):
-        n, f, radius = state
-        t1, t2 = _perp_basis(n)
-        an, bn = v3.dot(a, n), v3.dot(b, n)
-        a1, a2 = v3.dot(a, t1), v3.dot(a, t2)
-        b1, b2 = v3.dot(b, t1), v3.dot(b, t2)
-        # Continuation: a soft pole model first (to leave a pole seed), the exact one after.
-        clamp = jnp.maximum(_POLE_CLAMP * 0.1 ** jnp.asarray(it, dtype), tiny_clamp)
-        sa2 = jnp.maximum(sin2(a, n), clamp)
-        sb2 = jnp.maximum(sin2(b, n), clamp)
-        ka, kb = ra * lax.rsqrt(sa2), rb * lax.rsqrt(sb2)
-        g1 = v3.dot(q, t1) - ka * an * a1 - kb * bn * b1
-        g2 = v3.dot(q, t2) - ka * an * a2 - kb * bn * b2
-        h11 = ka * (1.0 - a1 * a1 / sa2) + kb * (1.0 - b1 * b1 / sb2) - f
-        h22 = ka * (1.0 - a2 * a2 / sa2) + kb * (1.0 - b2 * b2 / sb2) - f
-        h12 = -ka * a1 * a2 / sa2 - kb * b1 * b2 / sb2
-        det = h11 * h22 - h12 * h12
-        pd = (det > 0) & (h11 > 0)
-        inv = safe_div(1.0, det)
-        n1 = jnp.where(pd, -(h22 * g1 - h12 * g2) * inv, -g1)
-        n2 = jnp.where(pd, -(h11 * g2 - h12 * g1) * inv, -g2)
-        # Newton steps are capped at the trust radius; where the model is not convex (penetration
-        # is non-convex) the gradient step is taken at the full trust radius, not at the length
-        # of the gradient, which crawled (a thin-disc pair needed hundreds of iterations).
-        scale = radius * lax.rsqrt(jnp.maximum(n1 * n1 + n2 * n2, 1e-30))
-        step = jnp.where(pd, jnp.minimum(1.0, scale), scale)
-        m = v3.add(n, v3.add(v3.scale(step * n1, t1), v3.scale(step * n2, t2)))
-        m = v3.scale(lax.rsqrt(v3.dot(m, m)), m)
-        fm = value(m)
-        better = fm < f
-        n = v3.where(better, m, n)
-        f = jnp.where(better, fm, f)
-        radius = jnp.where(better, jnp.minimum(2.0 * radius, 0.5), 0.25 * radius)
-        return n, f, radius
-
-    radius0 = jnp.full_like(value(n0), 0.3)
-    iters = _NEWTON_2D if dtype == jnp.float64 else _NEWTON_2D_F32
-    n, _, _ = lax.fori_loop(0, iters, body, (n0, value(n0), radius0))
-    return n
-
-
 # Rim against rim as the distance between two circles. A rim-rim critical point of h in the sign
 # pattern sigma is the direction of a critical point p = X - Y of the distance between A's rim
 # circle X (centre q_sigma = d + sigma_a al a + sigma_b be b, radius ra, normal a) and B's rim
@@ -383,14 +281,20 @@ def _rim_newton(q, a, ra, b, rb, n0):
 # |p| where p lies on the boundary of A - B. H, not |p|, ranks the samples: |p| also has local
 # minima inside A - B, and the one that matters can sit on a slope of |p| between samples (seen:
 # 0.56 mm too deep, a pair of the 1e6 benchmark draw, tests/test_cylinder.py's
-# test_rim_rim_regressions). Each pattern's _RIM_KEEP best samples (not adjacent) are refined by
-# Newton steps on |p|^2, each at most half a sample spacing (from a sample in H's basin the Newton
-# stays in it; a step test on H as well cost 40 % more for no miss fewer on the 1e6 draw). The
-# tiers' whole search, which has no second Newton seeds, keeps three (session 13): with two, a deep
-# disc pair of that draw (902,727) came out 0.55 mm too deep.
+# test_rim_rim_regressions). But where the pair is separated or barely penetrating, p is short near
+# the minimum and n(theta) turns fast with theta, so H is large at the samples next to it (seen: 1.4
+# and 0.4 m at the two samples about a minimum of -2.2 mm, where samples 3 rad away had 0.09 m):
+# there |p| ranks them. Each pattern keeps its _RIM_KEEP_H best samples by H, then its _RIM_KEEP_G
+# best by |p|, none adjacent to one taken before, and refines them by Newton steps on |p|^2, each at
+# most half a sample spacing (from a sample in a basin the Newton stays in it; a step test on H as
+# well cost 40 % more for no miss fewer on the 1e6 draw). With the |p| seeds these solves find
+# every rim-rim minimum that the sphere-sampled Newton of sessions 1-13 found: on the 139,042 pairs
+# of that draw's whole tier (float32 against the float64 search), two H seeds and two |p| seeds
+# missed none by more than 4.3e-5 m, while three H seeds alone missed 224 (by up to 4.1 cm), and
+# more samples did not help (24 and 32 samples, three seeds: 326 and 324 misses; session 14).
 _RIM_SAMPLES = 16
-_RIM_KEEP = 2
-_RIM_KEEP_TIERED = 3
+_RIM_KEEP_H = 2
+_RIM_KEEP_G = 2
 _RIM_ITERS = 10
 _RIM_ITERS_F32 = 6
 _RIM_ANGLES = [
@@ -410,16 +314,28 @@ def _rim_point(cq, e1, e2, ra, b, rb, c, s):
     return x, z, rho2, v3.sub(x, v3.scale(k, radial))
 
 
+def _rim_gap2(cq, e1, e2, ra, b, rb, c, s):
+    """``|p|^2`` of :func:`_rim_point`, to rank the samples, written apart from it (``rho^2`` as
+    ``|x|^2 - z^2``): with ``|p|^2`` taken from its ``p``, XLA's CPU backend stored ``p`` for
+    both rankings, and the seeds' selection cost 2.2x (8,192 whole-tier pairs of the 1e6 draw of
+    ``benchmarks/geometry.py``, two patterns, float32, session 14)."""
+    x = v3.add(cq, v3.add(v3.scale(ra * c, e1), v3.scale(ra * s, e2)))
+    z = v3.dot(x, b)
+    rho = jnp.sqrt(jnp.maximum(v3.dot(x, x) - z * z, 0.0))
+    return z * z + (rho - rb) * (rho - rb)
+
+
 def _rim_dir(p, cq):
     """n = s p / |p| with s = sign(p.(p - cq)) (see above)."""
     s = jnp.where(v3.dot(p, v3.sub(p, cq)) >= 0, 1.0, -1.0)
     return v3.scale(s * lax.rsqrt(jnp.maximum(v3.dot(p, p), 1e-30)), p)
 
 
-def _rim_rim(d, a, al, ra, b, be, rb, signs=None, keep: int = _RIM_KEEP):
+def _rim_rim(d, a, al, ra, b, be, rb, signs=None):
     """Candidate directions for rim against rim (see above): 4 sign patterns (or the P patterns
-    ``signs``, a list of per-pair ``(sa, sb)`` arrays: see :func:`_pattern_signs`) x ``keep``
-    refined angles, as a 3-vector of ``(P * keep, *batch)`` arrays (held constant: refined).
+    ``signs``, a list of per-pair ``(sa, sb)`` arrays: see :func:`_pattern_signs`) x R refined
+    angles (``R = _RIM_KEEP_H + _RIM_KEEP_G``), as a 3-vector of ``(P * R, *batch)`` arrays (held
+    constant: refined).
     The pattern and sample axes lead, so that every operation runs along the contiguous batch
     (with them trailing, after the batch, the same solver ran 5.9 instead of 3.3 us per pair,
     16,384 random pairs, float32)."""
@@ -435,23 +351,25 @@ def _rim_rim(d, a, al, ra, b, be, rb, signs=None, keep: int = _RIM_KEEP):
     dk, ak, e1k, e2k, bk = (tuple(lead(x) for x in u) for u in (d, a, e1, e2, b))
     alk, rak, bek, rbk = lead(al), lead(ra), lead(be), lead(rb)
 
-    def value(c, s):
-        _, _, _, p = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
-        return _h(_rim_dir(p, cq), dk, ak, alk, rak, bk, bek, rbk)
-
     cs = np.asarray(_RIM_ANGLES)
     col = lambda x: jnp.asarray(x, dtype).reshape((1, -1) + (1,) * nb)  # noqa: E731
     ck, sk = col(cs[:, 0]), col(cs[:, 1])
-    hk = value(ck, sk)  # (4, K, *batch)
+    _, _, _, pk = _rim_point(cq, e1k, e2k, rak, bk, rbk, ck, sk)
+    hk = _h(_rim_dir(pk, cq), dk, ak, alk, rak, bk, bek, rbk)  # (4, K, *batch)
+    gk = _rim_gap2(cq, e1k, e2k, rak, bk, rbk, ck, sk)
     iota = jnp.arange(_RIM_SAMPLES, dtype=jnp.int32).reshape((1, -1) + (1,) * nb)
+    keep = _RIM_KEEP_H + _RIM_KEEP_G
     c0, s0 = [], []
-    for _ in range(keep):
-        j = _argmin(hk, 1, keepdims=True)  # (4, 1, *batch)
+    for r in range(keep):
+        rank = hk if r < _RIM_KEEP_H else gk
+        j = _argmin(rank, 1, keepdims=True)  # (4, 1, *batch)
         hit = iota == j
         c0.append(jnp.sum(jnp.where(hit, ck, 0.0), axis=1, keepdims=True))
         s0.append(jnp.sum(jnp.where(hit, sk, 0.0), axis=1, keepdims=True))
         gap = jnp.abs(iota - j)
-        hk = jnp.where(jnp.minimum(gap, _RIM_SAMPLES - gap) <= 1, jnp.inf, hk)
+        near = jnp.minimum(gap, _RIM_SAMPLES - gap) <= 1
+        hk = jnp.where(near, jnp.inf, hk)
+        gk = jnp.where(near, jnp.inf, gk)
     c0, s0 = jnp.concatenate(c0, 1), jnp.concatenate(s0, 1)  # (4, R, *batch)
     iters = _RIM_ITERS if dtype == jnp.float64 else _RIM_ITERS_F32
     half = math.pi / _RIM_SAMPLES
@@ -475,8 +393,19 @@ def _rim_rim(d, a, al, ra, b, be, rb, signs=None, keep: int = _RIM_KEEP):
         return (c - s * step) * k, (s + c * step) * k
 
     c, s = lax.fori_loop(0, iters, body, (c0, s0))
-    _, _, _, p = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
+    x, z, _, p = _rim_point(cq, e1k, e2k, rak, bk, rbk, c, s)
     n = _rim_dir(p, cq)
+    # At a critical point p is perpendicular to both rims' tangents, so n is also +-(tX x tY),
+    # on the side of its sign pattern: where the rims touch, p vanishes and only that form gives
+    # the direction (seen: exactly touching pairs 1.2e-5 m too deep in float64 with n from p).
+    tx = v3.add(v3.scale(-rak * s, e1k), v3.scale(rak * c, e2k))
+    nc = v3.cross(tx, v3.cross(bk, v3.axpy(x, -z, bk)))
+    an, bn = v3.dot(ak, nc), v3.dot(bk, nc)
+    flip = jnp.where(jnp.abs(an) >= jnp.abs(bn), sa * an, sb * bn) < 0
+    nc2 = v3.dot(nc, nc)
+    ok = nc2 > 1e-30
+    k = jnp.where(flip, -1.0, 1.0) * lax.rsqrt(jnp.where(ok, nc2, 1.0))
+    n = v3.where(ok, v3.scale(k, nc), n)
     return tuple(x.reshape((npat * keep, *batch)) for x in n)
 
 
@@ -489,11 +418,11 @@ _RIM_CHUNK_MIN = 16
 _RIM_CHUNK_DIV = 32
 
 
-def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None, keep: int = _RIM_KEEP):
+def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None):
     """``found`` with the best of :func:`_rim_rim`'s directions where that is lower than
     ``found``'s value by more than the tie tolerance (a refined candidate, held constant)."""
     h, n, i, coef = found
-    rim = _rim_rim(d, a, al, ra, b, be, rb, signs, keep)
+    rim = _rim_rim(d, a, al, ra, b, be, rb, signs)
     lead = lambda x: x[None]  # noqa: E731
     hr = _h(rim, *(tuple(map(lead, u)) for u in (d, a)), lead(al), lead(ra),
             tuple(map(lead, b)), lead(be), lead(rb))  # fmt: skip
@@ -510,39 +439,23 @@ def _rim_merge(found, d, a, al, ra, b, be, rb, signs=None, keep: int = _RIM_KEEP
     )
 
 
-def _with_rim_rim(found, upper, d, a, al, ra, b, be, rb, signs=None):
-    """Add :func:`_rim_rim`'s candidates to ``found`` (``_search``'s result) on the pairs where a
-    rim-rim minimum is possible (:func:`_rim_possible`). With ``upper`` (an upper bound of the
-    signed distance, :func:`_kinks`; the tiers' whole search) on every such pair, with the bound
-    ``max(h, upper) >= |min h|`` (``h`` of ``found`` bounds a penetration's depth, ``upper`` a
-    clearance), and keeping three samples per pattern: without the second Newton seeds the sphere
-    Newton can stall short of a separated rim-rim minimum in float32 (see the module docstring).
-    Without it (the plain search, which has the second seeds) on the pairs penetrating by
-    ``found`` only (``h > 0``), keeping two. On a batch of at least
+def _with_rim_rim(found, upper, d, a, al, ra, b, be, rb):
+    """Add :func:`_rim_rim`'s candidates to ``found`` (the kinks' result) on the pairs where a
+    rim-rim minimum is possible (:func:`_rim_possible`, with the bound ``max(h, upper) >= |min
+    h|``: ``h`` of ``found`` bounds a penetration's depth, ``upper``, an upper bound of the
+    signed distance from :func:`_kinks`, a clearance). On a batch of at least
     :data:`_RIM_GATHER_MIN` pairs those are gathered into chunks (a robot check's pairs are mostly
-    separated). With ``signs`` (per-pair ``(sa, sb)`` arrays, see :func:`_pattern_signs`) only
-    those patterns."""
+    separated, most of them with the minimum on a kink)."""
     h = found[0]
     batch = jnp.shape(h)
     m = math.prod(batch)
-    if upper is None:
-        need = (h > 0) & _rim_possible(d, a, al, ra, b, be, rb, h, signs)
-        keep = _RIM_KEEP
-    else:
-        need = _rim_possible(d, a, al, ra, b, be, rb, jnp.maximum(h, upper), signs)
-        keep = _RIM_KEEP_TIERED
+    need = _rim_possible(d, a, al, ra, b, be, rb, jnp.maximum(h, upper))
     if m < _RIM_GATHER_MIN:
-        merged = _rim_merge(found, d, a, al, ra, b, be, rb, signs, keep)
+        merged = _rim_merge(found, d, a, al, ra, b, be, rb)
         return jax.tree.map(lambda x, y: jnp.where(need, x, y), merged, found)
-    extra = () if signs is None else tuple(x for sg in signs for x in sg)
-    flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb, *extra), found, need))
+    flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb), found, need))
     geometry, found, need = flat
-
-    def merge(f, *g):
-        sg = list(zip(g[7::2], g[8::2], strict=True)) if extra else None
-        return _rim_merge(f, *g[:7], signs=sg, keep=keep)
-
-    out = _run_tier(need, merge, geometry, found, max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV),
+    out = _run_tier(need, _rim_merge, geometry, found, max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV),
                     with_found=True)  # fmt: skip
     return jax.tree.map(lambda x: x.reshape(batch), out)
 
@@ -589,20 +502,8 @@ def _last(u):
 _POLE_A, _POLE_B, _CROSS = 0, 1, 2
 _CIRCLE_A = range(3, 7)  # on a.n = 0
 _CIRCLE_B = range(7, 11)  # on b.n = 0
-_REFINED = range(11, 16)  # best sample and the rim-rim Newton results: held constant
+_REFINED = range(11, 16)  # the projection's and the rim circles' directions: held constant
 _CENTRE = 16
-
-
-def _kind_of(npat: int, second: bool):
-    """For :func:`_search`'s candidate list over ``npat`` sign patterns: the kind of each entry
-    and the index of its circle coefficients (8 circle candidates, then the 2 snaps). The list: the
-    kinds above, with the projection's snapped directions (a circle candidate each) after the
-    circles, the best sample and the ``npat`` Newton results from the first seeds, with ``second``
-    the ``npat`` from the second seeds (refined), then the projection's direction (refined) and the
-    centre direction."""
-    n2 = npat if second else 0
-    kinds = (0, 1, 2, *range(3, 11), 3, 7, 11, *range(12, 12 + npat), *(11,) * n2, 11, 16)
-    return kinds, (0, 0, 0, *range(8), 8, 9, *(0,) * (3 + npat + n2))
 
 
 def _pattern_signs(pats, dtype):
@@ -677,70 +578,16 @@ def _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb):
     return _pick(h_all, j), n, i, (_pick(cu, k), _pick(cv, k))
 
 
-def _search(d, a, al, ra, b, be, rb, pats=None):
+def _search(d, a, al, ra, b, be, rb):
     """The global minimiser of h (not differentiated: every input is held constant). Returns
     ``(h_min, n_min, i, (cu, cv))``: ``i`` the kind of the winning candidate (see the constants
-    above) and, for a kink-circle candidate, its coefficients in the circle's frame.
-
-    ``pats``: the sign patterns whose rim-rim minima are searched, a tuple of P int arrays of the
-    batch shape (indices into :data:`_PATTERNS_NP`); default all four. The tiers pass the
-    patterns that :func:`_rim_patterns` leaves possible: a pattern it rules out cannot hold the
-    global minimum as a rim-rim point, and every kink candidate is searched whatever ``pats``."""
+    above) and, for a kink-circle candidate, its coefficients in the circle's frame. The kink
+    candidates (:func:`_search_kinks`), and the rim circles (:func:`_rim_rim`, all four sign
+    patterns) on the pairs where a rim-rim minimum is possible."""
+    found, upper = _kinks_best(d, a, al, ra, b, be, rb)
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
-    dtype = jnp.result_type(d[0])
-    batch = jnp.shape(d[0])
-    cands, coef, n_proj, centre, upper = _kinks(d, a, al, ra, b, be, rb)
-    # Sampled directions, plus the structural candidates so far: the best is itself a candidate and
-    # each sign pattern's best seeds its rim-rim Newton.
-    dirs = _stack([*_SAMPLES, *cands], batch, dtype)
-    # The geometry with a trailing axis, to broadcast against the candidates (suffix k).
-    dk, ak, bk, alk, bek, rak, rbk = (_last(x) for x in (d, a, b, al, be, ra, rb))
-    dn, an, bn = v3.dot(dirs, dk), v3.dot(dirs, ak), v3.dot(dirs, bk)
-    lat = _lateral(ak, rak, bk, rbk, dirs)
-    i0 = _argmin(dn + alk * jnp.abs(an) + bek * jnp.abs(bn) + lat, -1)
-    cands.append(tuple(_pick(x, i0) for x in dirs))
-    # The four sign patterns of (a.n, b.n), stacked on a leading axis: one Newton loop for all.
-    signs = None if pats is None else _pattern_signs(pats, dtype)
-    sa, sb = _pattern_axes(signs, dtype, len(batch))
-    seed_signs = _PATTERNS_NP if signs is None else [(_last(x), _last(y)) for x, y in signs]
-    # Explicit leading axes (no rank promotion: the kernels also run on batches directly).
-    q = tuple(
-        d[c][None] + sa * al[None] * a[c][None] + sb * be[None] * b[c][None] for c in range(3)
-    )
-    # Each pattern's seed is its best direction INSIDE its region (sign(a.n), sign(b.n)) = (sa, sb),
-    # where h equals the smooth F of the pattern; a direction outside it is taken only when no
-    # direction falls inside. Seeding from the best F over the whole sphere instead started
-    # Newton outside the region, in another basin, and missed the minimum of deep penetrations by
-    # up to 13 mm (2 in 15,000 random arm-scale pairs, 19 in 5,000 disc pairs; see
-    # tests/test_cylinder.py::test_penetration_regressions).
-    outside = 4.0 * (v3.safe_norm(d) + al + be + ra + rb) + 1.0
-    # The plain search (``pats`` None: small batches, a vmapped single pair, the robot checks'
-    # passes) also starts each pattern's Newton from its best sample at least 45 degrees from the
-    # first seed; the tiers' whole search does not, and runs the rim circles instead (see the
-    # module docstring).
-    second = pats is None
-    seeds, seeds2 = [], []
-    for ska, skb in seed_signs:
-        f_sigma = dn + ska * alk * an + skb * bek * bn + lat
-        inside = (ska * an >= 0) & (skb * bn >= 0)
-        fo = jnp.where(inside, f_sigma, f_sigma + _last(outside))
-        jk = _argmin(fo, -1)
-        seed = tuple(_pick(x, jk) for x in dirs)
-        seeds.append(seed)
-        if second:
-            far = v3.dot(dirs, _last(seed)) < _SECOND_SEED_COS
-            jk2 = _argmin(jnp.where(far, fo, fo + _last(outside)), -1)
-            seeds2.append(tuple(_pick(x, jk2) for x in dirs))
-    n0 = tuple(jnp.stack([sd[c] for sd in seeds + seeds2], 0) for c in range(3))
-    if second:
-        q = tuple(jnp.concatenate([x, x], 0) for x in q)
-    nr = _rim_newton(q, a, ra, b, rb, n0)
-    cands += [tuple(x[k] for x in nr) for k in range(len(seeds) + len(seeds2))]
-    cands += [n_proj, centre]
-    kinds, coef_of = _kind_of(len(seed_signs), second)
-    found = _best(cands, coef, kinds, coef_of, d, a, al, ra, b, be, rb)
-    return _with_rim_rim(found, None if second else upper, d, a, al, ra, b, be, rb, signs)
+    return _with_rim_rim(found, upper, d, a, al, ra, b, be, rb)
 
 
 def _argmin(x, axis: int, keepdims: bool = False):
@@ -788,7 +635,7 @@ def _rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
     """The winning candidate as a differentiable function of the geometry, and h there.
 
     By the envelope theorem the derivative of a smooth minimum does not see the minimiser move, so a
-    refined direction (sampled, Newton) is held constant. A minimum on a kink (a pole, a kink
+    refined direction (the projection's, the rim circles') is held constant. A minimum on a kink (a pole, a kink
     circle, their intersections) moves with the kink: its structural candidate follows it (the
     poles and the cross direction exactly; a circle candidate keeps its angle in the circle's
     frame, which turns with the axis).
@@ -1103,15 +950,33 @@ TIER_FIRST_CHUNK = 32768
 
 def _search_kinks(d, a, al, ra, b, be, rb):
     """:func:`_search` restricted to the kinks: the poles, the cross direction, the kink circles
-    and the projection's candidates, with no sampled directions and no rim-rim Newton. Exact where
-    no sign pattern can hold the rim-rim minimum (:func:`_rim_possible`); same results' form."""
+    and the projection's candidates, without the rim circles. Exact where no sign pattern can
+    hold the rim-rim minimum (:func:`_rim_possible`); same results' form."""
+    return _kinks_best(d, a, al, ra, b, be, rb)[0]
+
+
+def _kinks_best(d, a, al, ra, b, be, rb):
+    """:func:`_search_kinks`'s result and the projection's upper bound of the signed distance."""
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
-    cands, coef, n_proj, centre, _ = _kinks(d, a, al, ra, b, be, rb)
+    cands, coef, n_proj, centre, upper = _kinks(d, a, al, ra, b, be, rb)
     kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B, _CIRCLE_A.start)
     kinds = (*kinds, _CIRCLE_B.start, _REFINED.start, _CENTRE)
     coef_of = (0, 0, 0, *range(10), 0, 0)
-    return _best([*cands, n_proj, centre], coef, kinds, coef_of, d, a, al, ra, b, be, rb)
+    found = _best([*cands, n_proj, centre], coef, kinds, coef_of, d, a, al, ra, b, be, rb)
+    return found, upper
+
+
+def _search_rim(d, a, al, ra, b, be, rb, pats):
+    """The tiers' whole search: :func:`_search_kinks`, then the rim circles (:func:`_rim_rim`) on
+    the sign patterns ``pats`` (a tuple of P int arrays of the batch shape, indices into
+    :data:`_PATTERNS_NP`: those that :func:`_rim_patterns` leaves possible; a pattern it rules
+    out cannot hold the global minimum as a rim-rim point) on every pair."""
+    found = _search_kinks(d, a, al, ra, b, be, rb)
+    d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
+    al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
+    signs = _pattern_signs(pats, jnp.result_type(d[0]))
+    return _rim_merge(found, d, a, al, ra, b, be, rb, signs)
 
 
 def _inner_depth(x, c, u, hl, r):
@@ -1192,7 +1057,7 @@ def _run_tier(mask, search, geometry, found, chunk: int, with_found: bool = Fals
     ``with_found``, ``search`` also gets the chunk's ``found`` first."""
     m = mask.shape[0]
     count = jnp.sum(mask, dtype=jnp.int32)
-    idx = jnp.nonzero(mask, size=m + chunk, fill_value=m)[0].astype(jnp.int32)
+    idx = _compact.nonzero(mask, m + chunk, m)
 
     def body(c, found):
         ids = lax.dynamic_slice(idx, (c * chunk,), (chunk,))
@@ -1236,13 +1101,13 @@ def _search_tiered(d, a, al, ra, b, be, rb):
        distance: the safe side);
     2. the other pairs where no sign pattern can hold a rim-rim minimum (:func:`_rim_possible`,
        with the bound ``max(-lower, upper) >= |min h|``) run :func:`_search_kinks`;
-    3. the rest run the whole :func:`_search`, its rim-rim solvers (sampled Newton, rim
-       circles) on the sign patterns that :func:`_rim_patterns` leaves possible only, two at a
-       time (:func:`_run_pattern_pairs`; a pair with three or four possible patterns runs twice).
+    3. the rest run the whole search (:func:`_search_rim`), its rim circles on the sign
+       patterns that :func:`_rim_patterns` leaves possible only, two at a time
+       (:func:`_run_pattern_pairs`; a pair with three or four possible patterns runs twice).
        Measured on the 2-core CPU (AMD EPYC, float32, 65,536 pairs of this tier from the 1e6
-       draw of ``benchmarks/geometry.py``, interleaved with the four-pattern search): 6.9 vs
-       8.9 us per pair; float64, 65,536 pairs of the draw: 9.3 vs 11.8 us per pair, the same
-       values to 4e-16 m (session 11).
+       draw of ``benchmarks/geometry.py``, interleaved with the four-pattern search, session
+       11, when the search still had the sphere Newton): 6.9 vs 8.9 us per pair; float64,
+       65,536 pairs of the draw: 9.3 vs 11.8 us per pair, the same values to 4e-16 m.
 
     Later tiers gather their pairs into chunks, so that a batch pays the expensive search only for
     the pairs that need it. Smaller batches, and any batch under ``vmap`` of a single pair, run the
@@ -1261,7 +1126,6 @@ def _search_tiered(d, a, al, ra, b, be, rb):
     # The rank of each possible pattern among its pair's (1..4), and their count.
     rank = jnp.cumsum(jnp.stack([ok.astype(jnp.int32) for ok in oks], 0), axis=0)
     count = rank[-1]
-    found = _run_tier(~settled & (count == 0), _search_kinks, flat, found, chunk)
     # The k-th possible pattern of each pair (k = 1..4; pattern 0 where there is none).
     nth = [
         functools.reduce(jnp.add, [jnp.where(oks[j] & (rank[j] == k), j, 0) for j in range(4)])
@@ -1269,25 +1133,25 @@ def _search_tiered(d, a, al, ra, b, be, rb):
     ]
     first = (nth[0], jnp.where(count >= 2, nth[1], nth[0]))
     second = (nth[2], jnp.where(count >= 4, nth[3], nth[2]))
+    found = _run_tier(~settled & (count == 0), _search_kinks, flat, found, chunk)
     found = _run_pattern_pairs(~settled & (count >= 1), ~settled & (count >= 3), first, second,
                                flat, found, chunk)  # fmt: skip
     return jax.tree.map(lambda x: x.reshape(batch), found)
 
 
 def _run_pattern_pairs(mask1, mask2, pats1, pats2, geometry, found, chunk: int):
-    """The whole search (:func:`_search`) over two sign patterns at a time: first on the pairs of
+    """The whole search (:func:`_search_rim`) over two sign patterns at a time: first on the pairs of
     ``mask1`` with the patterns ``pats1`` (its result replaces ``found``), then on those of
     ``mask2`` with ``pats2`` (kept where it is lower than the first by more than the tie
     tolerance). One loop over the chunks of both, the second's starting on a chunk of its own
     (no pair twice in a chunk), so that the search is compiled once. Most pairs of the whole
     tier leave one or two patterns possible (62 % and 30 % of the tier in the 1e6 draw of
-    ``benchmarks/geometry.py``): the rim-rim Newton and circle solvers then run on two patterns
-    instead of four."""
+    ``benchmarks/geometry.py``): the rim circles then run on two patterns instead of four."""
     m = mask1.shape[0]
     n1 = (jnp.sum(mask1, dtype=jnp.int32) + chunk - 1) // chunk
     n2 = (jnp.sum(mask2, dtype=jnp.int32) + chunk - 1) // chunk
-    idx1 = jnp.nonzero(mask1, size=m + chunk, fill_value=m)[0].astype(jnp.int32)
-    idx2 = jnp.nonzero(mask2, size=m + chunk, fill_value=m)[0].astype(jnp.int32)
+    idx1 = _compact.nonzero(mask1, m + chunk, m)
+    idx2 = _compact.nonzero(mask2, m + chunk, m)
 
     def body(c, found):
         later = c >= n1
@@ -1301,7 +1165,7 @@ def _run_pattern_pairs(mask1, mask2, pats1, pats2, geometry, found, chunk: int):
         pats = tuple(
             jnp.where(later, p2[take], p1[take]) for p1, p2 in zip(pats1, pats2, strict=True)
         )
-        res = _search(*g, pats=pats)
+        res = _search_rim(*g, pats=pats)
         old = jax.tree.map(lambda x: x[take], found)
         d, _, al, ra, _, be, rb = g
         keep = later & ~(res[0] < old[0] - _tie_tolerance(res[0].dtype, d, al, ra, be, rb))
