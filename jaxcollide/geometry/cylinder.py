@@ -292,7 +292,10 @@ def _on_circle(u, v, cu, cv, flip: bool):
 # of that draw's whole tier (float32 against the float64 search), two H seeds and two |p| seeds
 # missed none by more than 4.3e-5 m, while three H seeds alone missed 224 (by up to 4.1 cm), and
 # more samples did not help (24 and 32 samples, three seeds: 326 and 324 misses; session 14).
-_RIM_SAMPLES = 16
+# 12 samples instead of 16 gave the same results there and on the screens (float64 within
+# 7e-16 m of the 16-sample search), with the rim circles ~20 % cheaper: 587 vs 618 ns per pair
+# on that draw (benchmarks/RESULTS.md, session 14).
+_RIM_SAMPLES = 12
 _RIM_KEEP_H = 2
 _RIM_KEEP_G = 2
 _RIM_ITERS = 10
