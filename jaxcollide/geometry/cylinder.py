@@ -939,9 +939,14 @@ TIER_MIN = 2048
 # A pair whose certificate bounds agree within this many metres is settled at its lower bound
 # (float32 only, as the robot checks' ``check.CERTIFY_TOLERANCE``; float64 pairs all go on).
 TIER_TOLERANCE = {"float32": 1e-5}
-# Alternating-projection rounds of the tier certificates: the settled pair's candidate is also its
-# gradient's witness, whose direction needs more rounds than its value (``check.CERTIFY_ITERS_WITNESS``).
-TIER_ITERS = 16
+# Alternating-projection rounds of the tier certificates. The settled pair's candidate is also its
+# gradient's witness, whose direction converges more slowly than its value: with 8 rounds instead
+# of 16 the float32 gradients of settled pairs (tests/test_tiers.py's gradient test, relative error
+# against float64) came out 9.6e-7 / 3.1e-5 / 3.2e-3 at the 50th / 90th / 99th percentile against
+# 7.4e-7 / 1.1e-5 / 1.4e-3, 71.8 % of geometry.py's 1e6 draw settled instead of 74.0 %, and the
+# kernel ran 5-7 % faster on that draw (benchmarks/RESULTS.md, session 14). Values are unaffected:
+# a pair settles only where its bounds agree within TIER_TOLERANCE.
+TIER_ITERS = 8
 # Pairs per call of a later tier's search (at most; a smaller batch uses an eighth of itself).
 TIER_CHUNK = 8192
 # The first tier (certificates and rim-rim tests, on every pair) runs over chunks of this many
@@ -958,6 +963,25 @@ def _search_kinks(d, a, al, ra, b, be, rb):
     return _kinks_best(d, a, al, ra, b, be, rb)[0]
 
 
+def _search_kinks_after(found, d, a, al, ra, b, be, rb):
+    """:func:`_search_kinks` for the tiers' later tiers, whose pairs already hold the first
+    tier's certificate ``found`` (the best of the poles, the cross direction and the projection's
+    candidates after :data:`TIER_ITERS` rounds, more than :func:`_kinks` runs): the kink circles,
+    the poles, the cross and the centre direction, then ``found`` where it is lower by more than
+    the tie tolerance (the structural candidates win ties). The projection is not run again."""
+    d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
+    al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
+    dtype = jnp.result_type(d[0])
+    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
+    circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, jnp.shape(d[0]), dtype)
+    kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B, _CENTRE)
+    coef_of = (0, 0, 0, *range(8), 0)
+    res = _best([pole_a, pole_b, cross, *circ, centre], coef, kinds, coef_of, d, a, al, ra, b, be,
+                rb)  # fmt: skip
+    old = found[0] < res[0] - _tie_tolerance(res[0].dtype, d, al, ra, be, rb)
+    return jax.tree.map(lambda o, r: jnp.where(old, o, r), found, res)
+
+
 def _kinks_best(d, a, al, ra, b, be, rb):
     """:func:`_search_kinks`'s result and the projection's upper bound of the signed distance."""
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
@@ -970,12 +994,13 @@ def _kinks_best(d, a, al, ra, b, be, rb):
     return found, upper
 
 
-def _search_rim(d, a, al, ra, b, be, rb, pats):
-    """The tiers' whole search: :func:`_search_kinks`, then the rim circles (:func:`_rim_rim`) on
-    the sign patterns ``pats`` (a tuple of P int arrays of the batch shape, indices into
-    :data:`_PATTERNS_NP`: those that :func:`_rim_patterns` leaves possible; a pattern it rules
-    out cannot hold the global minimum as a rim-rim point) on every pair."""
-    found = _search_kinks(d, a, al, ra, b, be, rb)
+def _search_rim(found, d, a, al, ra, b, be, rb, pats):
+    """The tiers' whole search: :func:`_search_kinks_after` (``found``: the first tier's
+    certificate), then the rim circles (:func:`_rim_rim`) on the sign patterns ``pats`` (a tuple
+    of P int arrays of the batch shape, indices into :data:`_PATTERNS_NP`: those that
+    :func:`_rim_patterns` leaves possible; a pattern it rules out cannot hold the global minimum
+    as a rim-rim point) on every pair."""
+    found = _search_kinks_after(found, d, a, al, ra, b, be, rb)
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
     signs = _pattern_signs(pats, jnp.result_type(d[0]))
@@ -1103,7 +1128,8 @@ def _search_tiered(d, a, al, ra, b, be, rb):
        bound, with the certificate's candidate as its witness (within the tolerance below the exact
        distance: the safe side);
     2. the other pairs where no sign pattern can hold a rim-rim minimum (:func:`_rim_possible`,
-       with the bound ``max(-lower, upper) >= |min h|``) run :func:`_search_kinks`;
+       with the bound ``max(-lower, upper) >= |min h|``) run the kink candidates
+       (:func:`_search_kinks_after`: the certificate stands in for their projection);
     3. the rest run the whole search (:func:`_search_rim`), its rim circles on the sign
        patterns that :func:`_rim_patterns` leaves possible only, two at a time
        (:func:`_run_pattern_pairs`; a pair with three or four possible patterns runs twice).
@@ -1136,7 +1162,8 @@ def _search_tiered(d, a, al, ra, b, be, rb):
     ]
     first = (nth[0], jnp.where(count >= 2, nth[1], nth[0]))
     second = (nth[2], jnp.where(count >= 4, nth[3], nth[2]))
-    found = _run_tier(~settled & (count == 0), _search_kinks, flat, found, chunk)
+    found = _run_tier(~settled & (count == 0), _search_kinks_after, flat, found, chunk,
+                      with_found=True)  # fmt: skip
     found = _run_pattern_pairs(~settled & (count >= 1), ~settled & (count >= 3), first, second,
                                flat, found, chunk)  # fmt: skip
     return jax.tree.map(lambda x: x.reshape(batch), found)
@@ -1168,8 +1195,10 @@ def _run_pattern_pairs(mask1, mask2, pats1, pats2, geometry, found, chunk: int):
         pats = tuple(
             jnp.where(later, p2[take], p1[take]) for p1, p2 in zip(pats1, pats2, strict=True)
         )
-        res = _search_rim(*g, pats=pats)
         old = jax.tree.map(lambda x: x[take], found)
+        # Each pass merges into the pair's result so far: the first tier's certificate, then the
+        # first pass's (kept by the second unless it is lower by more than the tie tolerance).
+        res = _search_rim(old, *g, pats=pats)
         d, _, al, ra, _, be, rb = g
         keep = later & ~(res[0] < old[0] - _tie_tolerance(res[0].dtype, d, al, ra, be, rb))
         res = jax.tree.map(lambda o, r: jnp.where(keep, o, r), old, res)
