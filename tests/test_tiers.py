@@ -238,11 +238,14 @@ def test_first_tier_in_chunks_is_exact(monkeypatch):
     chunked = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)
     for w, c in zip(whole, chunked, strict=True):
         np.testing.assert_array_equal(np.asarray(w), np.asarray(c))
-    # and the chunking itself: a padded map over a function of several arrays
-    x = jnp.arange(10.0)
-    out = cyl._map_in_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
-    np.testing.assert_array_equal(out[0], 2 * x * x)
-    np.testing.assert_array_equal(out[1], x > 4)
+    # and the chunking itself, over a function of several arrays: equal chunks where a few more
+    # of them divide the length (10 = 5 x 2 for chunks of 3), a padded last chunk where none does
+    # (13, prime)
+    for n in (10, 13):
+        x = jnp.arange(float(n))
+        out = cyl._map_in_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
+        np.testing.assert_array_equal(out[0], 2 * x * x)
+        np.testing.assert_array_equal(out[1], x > 4)
 
 
 def test_argmin_helpers_match_jax():

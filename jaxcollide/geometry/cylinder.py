@@ -1063,19 +1063,26 @@ def _rim_patterns(d, a, al, ra, b, be, rb, bound, signs=None):
 
 def _map_in_chunks(f, args, chunk: int):
     """``f(*args)`` for an elementwise ``f`` of flat ``(M,)`` arrays (pytrees of them), computed
-    ``chunk`` pairs at a time in a loop (:func:`jax.lax.map`) when ``M > chunk``, so that the
-    intermediate arrays of each chunk stay in cache. The last chunk is padded with copies of the
-    last pair; the results are those of ``f(*args)`` exactly (elementwise). Traced, inside one
+    about ``chunk`` pairs at a time in a loop (:func:`jax.lax.map`) when ``M > chunk``, so that
+    the intermediate arrays of each chunk stay in cache. Where no slightly smaller chunk divides
+    M, the last chunk is padded with copies of the last pair; the results are those of
+    ``f(*args)`` exactly (elementwise). Traced, inside one
     program: not :func:`jaxcollide.sharding.map_chunks`, which drives compiled chunk steps from
     the host."""
     m = jax.tree.leaves(args)[0].shape[0]
     if m <= chunk:
         return f(*args)
     count = -(-m // chunk)
+    # Equal chunks where a few more of them divide M (1e6: 32 of 31,250 instead of 31 of 32,768
+    # and a padded last one), so that neither the inputs are padded nor the results sliced
+    # (copies of every array): geometry.py's 1e6 draw 580 -> 551 ns per pair (session 14).
+    count = next((k for k in range(count, min(2 * count, count + 8) + 1) if m % k == 0), count)
+    chunk = -(-m // count)
     pad = count * chunk - m
-    blocks = jax.tree.map(lambda x: jnp.pad(x, (0, pad), mode="edge").reshape(count, chunk), args)
-    out = lax.map(lambda g: f(*g), blocks)
-    return jax.tree.map(lambda x: x.reshape(count * chunk)[:m], out)
+    if pad:
+        args = jax.tree.map(lambda x: jnp.pad(x, (0, pad), mode="edge"), args)
+    out = lax.map(lambda g: f(*g), jax.tree.map(lambda x: x.reshape(count, chunk), args))
+    return jax.tree.map(lambda x: x.reshape(count * chunk)[:m] if pad else x.reshape(m), out)
 
 
 def _run_tier(mask, search, geometry, found, chunk: int, with_found: bool = False):
