@@ -91,8 +91,10 @@ Array = jax.Array
 __all__ = ["capsule_cylinder", "cylinder_cylinder", "sphere_cylinder"]
 # Also, for the robot checks: cylinder_cylinder_search and cylinder_cylinder_at (see there).
 
-# Newton iterations of the kink circles' ellipse problems (see _ellipse_normal).
-_ELLIPSE_ITERS_F32 = 10
+# Newton iterations of the kink circles' ellipse problems (see _ellipse_normal). float32: 8 (10
+# until session 14; on session 12's adversarial problems 8 left a value error of 2.2e-6 m, the
+# 1e6 draw of geometry.py moved by at most 2.4e-7 m and ran 1.7-6.6 % faster, both screens clean).
+_ELLIPSE_ITERS_F32 = 8
 _ELLIPSE_ITERS_F64 = 16
 # Alternating-projection rounds of the extra separated-case candidate (see _projection).
 _PROJECTION_ITERS = 8
