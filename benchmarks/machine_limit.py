@@ -169,13 +169,15 @@ def markdown(res: dict, command: str) -> str:
     )
     return "\n".join(
         [
-            f"Command: `{command}` ({C.load_note()}). All cores, float32, best of "
-            f"{s['reps']} runs; CPU: {C.cpu_model()}.",
+            f"Command: `{command}` ({C.load_note()}, {C.machine_info()['date']}). All cores, "
+            f"float32, best of {s['reps']} runs; CPU: {C.cpu_model()}.",
             "",
             C.table(["measurement", "rate"], rows),
             "",
-            f"By hand: {hand}. The ceilings used by the peers table below: "
-            f"{res['peak_flops'] * g:.1f} GFLOP/s and {res['peak_bw'] * g:.1f} GB/s (best measured).",
+            f"By hand: {hand}. The ceilings this run leaves for the scripts run after it "
+            f"(peers.py and geometry.py read them; their sections give their own dates): "
+            f"{res['peak_flops'] * g:.1f} GFLOP/s and {res['peak_bw'] * g:.1f} GB/s (best measured). "
+            "This machine's speed varies by up to ~30 % between runs minutes apart.",
         ]
     )
 
