@@ -49,9 +49,10 @@ search in float32 (three seeds by h alone missed 224 pairs by up to 4.1 cm, all 
 the sphere Newton found), ``benchmarks/accuracy_cylinder.py --screen 5000`` finds no miss beyond
 the floors in any case in either dtype, on the tiers and on the plain search, and the regression
 pairs that each earlier miss left in tests/test_cylinder.py pass. Dropping the sphere search made
-that draw 731 -> 576 ns per pair, the paper arm's ``min_distance`` 4.51 -> 4.09 us per
-configuration (benchmarks/RESULTS.md, session 14). Iteration counts are fixed (no data-dependent
-control flow). Gradients: the refined directions are held constant (``stop_gradient``; by the
+that draw 731 -> 576 ns per pair, and the paper arm's ``min_distance`` of 10,000 configurations
+ran 4.51 -> 4.09 us per configuration (3.98 -> 3.94 us in a later run with the touching fix
+below; its value and gradient 8.05 -> 7.61 us; benchmarks/RESULTS.md, session 14). Iteration
+counts are fixed (no data-dependent control flow). Gradients: the refined directions are held constant (``stop_gradient``; by the
 envelope theorem the derivative of a smooth minimum does not see them) while the structural
 candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad`` is exact
 where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on an
@@ -968,9 +969,10 @@ def _search_kinks(d, a, al, ra, b, be, rb):
 def _search_kinks_after(found, d, a, al, ra, b, be, rb):
     """:func:`_search_kinks` for the tiers' later tiers, whose pairs already hold the first
     tier's certificate ``found`` (the best of the poles, the cross direction and the projection's
-    candidates after :data:`TIER_ITERS` rounds, more than :func:`_kinks` runs): the kink circles,
-    the poles, the cross and the centre direction, then ``found`` where it is lower by more than
-    the tie tolerance (the structural candidates win ties). The projection is not run again."""
+    candidates after :data:`TIER_ITERS` rounds, at least as many as :func:`_kinks` runs): the kink
+    circles, the poles, the cross and the centre direction, then ``found`` where it is lower by
+    more than the tie tolerance (the structural candidates win ties). The projection is not run
+    again."""
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
     dtype = jnp.result_type(d[0])
