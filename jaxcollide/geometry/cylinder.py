@@ -52,11 +52,11 @@ pairs that each earlier miss left in tests/test_cylinder.py pass. Dropping the s
 that draw 731 -> 576 ns per pair, and the paper arm's ``min_distance`` of 10,000 configurations
 ran 4.51 -> 4.09 us per configuration (3.98 -> 3.94 us in a later run with the touching fix
 below; its value and gradient 8.05 -> 7.61 us; benchmarks/RESULTS.md, session 14). Iteration
-counts are fixed (no data-dependent control flow). Gradients: the refined directions are held constant (``stop_gradient``; by the
-envelope theorem the derivative of a smooth minimum does not see them) while the structural
-candidates (poles, cross directions, circle frames) stay differentiable, so ``jax.grad`` is exact
-where sd is smooth and finite everywhere (parallel and coaxial axes, exact contact, a point on an
-axis). NaN in gives NaN out.
+counts are fixed (no data-dependent control flow). Gradients: the refined directions are held
+constant (``stop_gradient``; by the envelope theorem the derivative of a smooth minimum does not
+see them) while the structural candidates (poles, cross directions, circle frames) stay
+differentiable, so ``jax.grad`` is exact where sd is smooth and finite everywhere (parallel and
+coaxial axes, exact contact, a point on an axis). NaN in gives NaN out.
 
 Tiers (:func:`_search_tiered`): on a batch of at least :data:`TIER_MIN` pairs (the kernels called
 on a batch, and ``signed_distance``), every pair first gets a certificate; in float32 the pairs
