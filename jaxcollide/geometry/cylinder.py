@@ -549,12 +549,13 @@ def _structural(d, a, b, dtype):
     return pole_a, pole_b, cross, centre
 
 
-def _kinks(d, a, al, ra, b, be, rb):
+def _kinks(d, a, al, ra, b, be, rb, projection: bool = True):
     """The candidates on the kinks, shared by :func:`_search` and :func:`_search_kinks`: ``(cands,
     coef, n_proj, centre, upper)`` with ``cands`` the poles, the cross direction, the 8 kink-circle
     candidates and the projection's 2 snapped directions, ``coef`` the circle coefficients of the
     last 10, ``upper`` the projection's upper bound of the signed distance (the distance between a
-    point of A and one of B). Inputs already held constant."""
+    point of A and one of B). Inputs already held constant. Without ``projection`` neither the
+    snapped directions nor the projection's are computed (``n_proj`` and ``upper`` None)."""
     dtype = jnp.result_type(d[0])
     batch = jnp.shape(d[0])
     pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
@@ -563,6 +564,8 @@ def _kinks(d, a, al, ra, b, be, rb):
     # The direction of an alternating projection between the two (see _projection), and that
     # direction snapped onto each kink circle: the separated minimum where the local solvers
     # stop short of it (seen on robot pairs with perpendicular axes, up to 8e-5 m in float64).
+    if not projection:
+        return [pole_a, pole_b, cross, *circ], coef, None, centre, None
     iters = _PROJECTION_ITERS if dtype == jnp.float64 else _PROJECTION_ITERS_F32
     upper, n_proj, snaps, snap_coef = _projection_candidates(d, a, al, ra, b, be, rb, iters)
     return [pole_a, pole_b, cross, *circ, *snaps], [*coef, *snap_coef], n_proj, centre, upper
@@ -973,28 +976,26 @@ def _search_kinks_after(found, d, a, al, ra, b, be, rb):
     circles, the poles, the cross and the centre direction, then ``found`` where it is lower by
     more than the tie tolerance (the structural candidates win ties). The projection is not run
     again."""
-    d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
-    al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
-    dtype = jnp.result_type(d[0])
-    pole_a, pole_b, cross, centre = _structural(d, a, b, dtype)
-    circ, coef = _circle_candidates(d, a, al, ra, b, be, rb, jnp.shape(d[0]), dtype)
-    kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B, _CENTRE)
-    coef_of = (0, 0, 0, *range(8), 0)
-    res = _best([pole_a, pole_b, cross, *circ, centre], coef, kinds, coef_of, d, a, al, ra, b, be,
-                rb)  # fmt: skip
+    res = _kinks_best(d, a, al, ra, b, be, rb, projection=False)[0]
     old = found[0] < res[0] - _tie_tolerance(res[0].dtype, d, al, ra, be, rb)
     return jax.tree.map(lambda o, r: jnp.where(old, o, r), found, res)
 
 
-def _kinks_best(d, a, al, ra, b, be, rb):
-    """:func:`_search_kinks`'s result and the projection's upper bound of the signed distance."""
+def _kinks_best(d, a, al, ra, b, be, rb, projection: bool = True):
+    """:func:`_search_kinks`'s result and the projection's upper bound of the signed distance
+    (without ``projection``: the kink candidates of :func:`_kinks` without the projection's, and
+    no bound)."""
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
     al, ra, be, rb = (lax.stop_gradient(x) for x in (al, ra, be, rb))
-    cands, coef, n_proj, centre, upper = _kinks(d, a, al, ra, b, be, rb)
-    kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B, _CIRCLE_A.start)
-    kinds = (*kinds, _CIRCLE_B.start, _REFINED.start, _CENTRE)
-    coef_of = (0, 0, 0, *range(10), 0, 0)
-    found = _best([*cands, n_proj, centre], coef, kinds, coef_of, d, a, al, ra, b, be, rb)
+    cands, coef, n_proj, centre, upper = _kinks(d, a, al, ra, b, be, rb, projection)
+    kinds = (_POLE_A, _POLE_B, _CROSS, *_CIRCLE_A, *_CIRCLE_B)
+    coef_of = (0, 0, 0, *range(8))
+    if projection:  # the snaps (circle candidates) and the projection's direction (refined)
+        kinds = (*kinds, _CIRCLE_A.start, _CIRCLE_B.start, _REFINED.start)
+        coef_of = (*coef_of, 8, 9, 0)
+        cands = [*cands, n_proj]
+    found = _best([*cands, centre], coef, (*kinds, _CENTRE), (*coef_of, 0), d, a, al, ra, b, be,
+                  rb)  # fmt: skip
     return found, upper
 
 
