@@ -1,7 +1,7 @@
 """Shared helpers for the benchmark scripts: timing, compile time, memory, machine facts, RESULTS.md.
 
 Every benchmark script imports this module first (it imports :mod:`jaxcollide`, which sets the XLA CPU
-flag before JAX starts a backend). Timing rules (STYLE.md, principle 9): compile time is measured apart
+flag before JAX starts a backend, and opts in to :func:`jaxcollide.retain_freed_memory`). Timing rules (STYLE.md, principle 9): compile time is measured apart
 from run time (``jax.jit(f).lower(...).compile()``), every timed call ends with ``block_until_ready``,
 the figure reported is the median of several warm runs, and the device and batch size go with it.
 
@@ -27,7 +27,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import jaxcollide  # noqa: F401  (sets XLA_FLAGS before any JAX backend starts)
+import jaxcollide  # sets XLA_FLAGS before any JAX backend starts
+
+# The benchmarks measure the library as a throughput user runs it: with glibc keeping freed memory
+# (jaxcollide.retain_freed_memory, an opt-in; docs/performance.md).
+RETAINED_MEMORY = jaxcollide.retain_freed_memory()
 
 ROOT = Path(__file__).resolve().parent.parent
 # run_all.py passes its --results path down to the scripts it runs.

@@ -7,7 +7,6 @@ clearance and negative for penetration depth; a rotation matrix maps local to wo
 from jaxcollide._xla import configure_xla_flags, enable_compilation_cache, retain_freed_memory
 
 configure_xla_flags()
-retain_freed_memory()
 
 from jaxcollide.check import (  # noqa: E402
     CollisionReport,
@@ -72,6 +71,7 @@ __all__ = [
     "min_distance",
     "min_distance_chunked",
     "pair_thresholds",
+    "retain_freed_memory",
     "save_robot",
     "scalar_threshold",
     "self_collision",

@@ -1,83 +1,28 @@
-"""XLA settings applied before JAX compiles anything.
+"""XLA settings, applied when jaxcollide is imported (before JAX compiles anything).
 
-With JAX 0.10's default CPU fusion emitters, vmapped gradients of elementwise geometry kernels were
-reported (before this project) to compile for over 100 s and run ~100x slower. With the structure-of-
-arrays kernels (jaxcollide/geometry/cylinder.py, whose gradient is a custom JVP of a small closed
-form), ``benchmarks/compile_times.py`` measured on the 2-core CPU (load 1.4, benchmarks/RESULTS.md),
-emitters off vs on: ``signed_distance`` of 10,000 cylinder pairs compiles in 4.3 vs 5.1 s and runs in
-77 vs 58 ms; its vmapped gradient compiles in 6.5 vs 8.7 s and runs in 86 vs 507 ms; the paper arm's
-``min_distance`` of 1,000 configurations compiles in 7.3 vs 9.3 s and runs in 36 vs 31 ms. We keep
-``--xla_cpu_use_fusion_emitters=false``: every compile is shorter and the gradients (what planners,
-maps and avoidance use) run ~6x faster, for forward passes ~15-30 % slower. XLA reads ``XLA_FLAGS`` when its
-backend starts, so appending the flag at import time works as long as no JAX computation has run yet.
+What :func:`configure_xla_flags` sets, and why (figures: benchmarks/RESULTS.md, "Compile times"):
 
-The gradients' slowness with the emitters on had one cause, found in session 11: the transpose of
-slicing a ``(..., 3)`` input into its components is a pad, and XLA fused the three components'
-whole backward expressions into the loop that assembles the ``(..., 3)`` cotangent, evaluating them
-for every element. :func:`jaxcollide.geometry._vec3.unpack` now differentiates through dot
-products instead; ``vmap(grad(signed_distance))`` of 10,000 cylinder pairs then ran in 97 ms with
-the emitters off and 59 ms with them on (1761 ms before; AMD EPYC, benchmarks/RESULTS.md's session
-table). The default stays off for the compile times: ``benchmarks/compile_times.py`` measured every
-program 1.1-1.8x longer to compile with the emitters on (the same run: ``min_distance`` of 1,000
-configurations 9.35 vs 16.6 s), and the test suite is compile-bound.
-Set ``JAXCOLLIDE_KEEP_XLA_FLAGS=1`` to leave ``XLA_FLAGS`` untouched. The flag only affects the CPU
-backend; GPU backends ignore it.
+* ``--xla_cpu_use_fusion_emitters=false``: the legacy CPU emitters compile every program of the
+  library faster, and gradients of the geometry kernels run fast with them. Forward-only programs
+  that run on concrete arrays turn the new emitters back on for themselves
+  (:func:`forward_options`, :func:`forward_jit`), where they run faster.
+* ``--xla_backend_optimization_level=1``: compiles faster than XLA's default level and runs these
+  programs as fast.
+* ``--xla_cpu_experimental_ynn_fusion_type=…DOT,…CONVOLUTION`` (jaxlib 0.10 only; XLA aborts on
+  a flag it does not know): YNNPACK for matrix products only. As the kernel of small reductions
+  (the minimum over a pair's candidate directions) it ran slower and less steadily than XLA's own.
+* ``jax_cpu_enable_async_dispatch=False``: a jitted call runs on the calling thread instead of
+  being handed to a worker thread and waited for, which shortens the real-time monitor's step.
 
-Forward-only programs compile with the new emitters after all: the flag above is the process-wide
-default, and :func:`forward_options` gives the ``compiler_options`` that turn the emitters back on
-for one top-level program that is never differentiated (the batched ``min_distance`` and
-``below_threshold`` called on concrete arrays, ``signed_distance``, ``closest_points`` and
-``intersects`` called on concrete arrays, the monitor's executables: :func:`forward_jit`). Measured on the 2-core
-CPU (float32, 65,536 random cylinder pairs, ``jax.jit(vmap(cylinder_cylinder))``): 7.6 vs 4.3 us per
-pair with the emitters off vs on; the paper arm's ``min_distance`` of 10,000 configurations 22.9 vs
-19.5 us per configuration, ``below_threshold`` 24.7 vs 20.9 us (benchmarks/RESULTS.md's session
-table). Gradients keep the legacy emitters: JAX allows ``compiler_options`` only on a top-level
-``jit``, so a traced call (under ``grad``, ``vmap`` or the user's ``jit``) takes the default.
+``XLA_FLAGS`` is read when the backend starts, so these take effect only if jaxcollide is imported
+before the first JAX computation. Flags already present in ``XLA_FLAGS`` are kept;
+``JAXCOLLIDE_KEEP_XLA_FLAGS=1`` leaves ``XLA_FLAGS`` and the dispatch setting alone, and an
+explicit ``JAX_CPU_ENABLE_ASYNC_DISPATCH`` leaves the dispatch setting alone. GPU backends ignore
+the CPU flags.
 
-Second setting: CPU dispatch is made synchronous (``jax_cpu_enable_async_dispatch=False``, read when the
-CPU client is created, so it too must be set before the first computation). A jitted call then runs on
-the calling thread instead of being handed to a worker thread and waited for: measured on the 2-core
-CPU, ``Monitor.step`` medians went from 94 to 81 us (a configuration the capsule prefilter decides) and
-from 157 to 101 us (256 random configurations), one configuration's exact pair distances from 660 to
-560 us, while batched kernels and ``min_distance`` of 1e4 configurations ran at the same speed (7.8 us
-per cylinder pair, 23 us per configuration). An explicit ``JAX_CPU_ENABLE_ASYNC_DISPATCH`` in the
-environment, or ``JAXCOLLIDE_KEEP_XLA_FLAGS=1``, leaves it alone.
-
-Third setting, the backend optimisation level 1 (XLA's default is higher): it compiles faster and,
-for these programs, runs as fast. Measured on the 2-core CPU with the legacy emitters (compile, run):
-the paper arm's ``min_distance`` of 10,000 configurations 7.5 s, 23.4 us/config at the default vs
-5.5 s, 20.1 us/config at level 1; ``below_threshold`` 9.2 s, 25.3 us vs 5.7 s, 21.7 us; the
-gradient of its sum over 1,000 configurations 12.1 s, 28.4 ms vs 7.6 s, 28.7 ms; 65,536 cylinder
-pairs 4.6 s, 8.5 us/pair vs 3.7 s, 8.5 us/pair. An ``xla_backend_optimization_level`` already in
-``XLA_FLAGS`` is kept.
-
-Fourth setting, YNNPACK for matrix products only
-(``--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT,...``): by default
-jax 0.10's CPU backend also hands small reductions (the ``min`` over a pair's candidate
-directions) to YNNPACK kernels, which ran the cylinder kernel's slowest and least steady: one
-such kernel took 7.6 ms in one profile of ``signed_distance`` of 1e6 pairs and 38.9 ms in the
-next, of the same program. Measured on the 2-core CPU (session 15, each program compiled with
-and without the flag as a compile option in one process, calls alternating, median): that
-program with the forward options 350 vs 330 ms per call, traced 403 vs 400 ms;
-``vmap(grad(signed_distance))`` of 10,000 pairs 43.2 vs 39.5 ms; the paper arm's
-``min_distance`` of 10,000 configurations 52.0 vs 51.6 ms and its ``vmap(grad)`` of 1,000 8.45 vs
-8.27 ms; XLA's compile of the forward program 6.96 vs 5.66 s; a 2048 x 2048 matrix product keeps
-YNNPACK (175-185 GFLOP/s; 137 with YNNPACK off altogether). Set only with jaxlib 0.10 (XLA
-aborts on a flag it does not know).
-
-Fifth setting, outside XLA: glibc's allocator keeps freed memory (:func:`retain_freed_memory`).
-XLA's CPU runtime allocates every execution's temporary buffer and its results afresh, and glibc
-serves a block that large with ``mmap`` and gives it back with ``munmap`` when it is freed, so each
-call touches new pages and pays a page fault per 4 KiB. ``signed_distance`` of 1e6 cylinder pairs
-needs 183 MB of temporaries: 44,700 minor faults per call and 0.11-0.13 s of system time on the
-2-core CPU, 510-545 ms per call against 437-478 ms with the memory kept (0 faults; the same
-executable, one process each, 2026-12-22, benchmarks/RESULTS.md's session table). The price:
-the process keeps its peak memory, and large NumPy arrays (aligned to 16 bytes only) no longer
-all sit 16 bytes past a page boundary as ``mmap`` put them, so a copy between two of them may
-meet the source and destination at an unlucky offset: glibc's ``memcpy`` of 512 MiB ran at 7-9
-GB/s where the destination sat 16-64 bytes (mod 4 KiB) past the source, against 26-29 GB/s at
-the same offset (XLA's own buffers are 64-byte aligned and its copies were unaffected: 33-41
-GB/s). Set ``JAXCOLLIDE_KEEP_MALLOC=1`` to leave the allocator alone.
+Opt-in, never applied at import: :func:`retain_freed_memory` (glibc keeps freed memory, so a large
+batch's temporaries reuse the last call's pages instead of faulting in fresh ones) and
+:func:`enable_compilation_cache` (JAX's persistent compilation cache; the command line turns it on).
 """
 
 from __future__ import annotations
@@ -101,8 +46,7 @@ _YNN_FLAG_SERIES = "0.10."
 
 
 def _jaxlib_version() -> str:
-    # jaxlib's own module (2.5 ms to import, and jax imports it anyway), not importlib.metadata
-    # (50 ms at every import of jaxcollide, measured on the 2-core CPU).
+    # jaxlib's own module (jax imports it anyway), not importlib.metadata, which is slow to import.
     try:
         from jaxlib.version import __version__
     except ImportError:
@@ -137,13 +81,21 @@ _M_MMAP_MAX = -4
 
 
 def retain_freed_memory() -> bool:
-    """Make glibc's ``malloc`` keep the memory that large blocks free for reuse instead of
-    returning it to the system (``mallopt``: no ``mmap`` for large blocks, no trimming of the
-    heap), so that XLA's buffers of one call are the pages of the last (see the module docstring).
-    The process's resident memory then stays at its peak. Returns whether the settings were
-    applied: not with ``JAXCOLLIDE_KEEP_MALLOC`` set, off Linux, or where the C library has no
-    ``mallopt`` (musl)."""
-    if os.environ.get("JAXCOLLIDE_KEEP_MALLOC") or not sys.platform.startswith("linux"):
+    """Opt in: make glibc's ``malloc`` keep the memory that large blocks free, for reuse, instead
+    of returning it to the system (``mallopt``: no ``mmap`` for large blocks, no heap trimming).
+
+    XLA's CPU runtime allocates each call's temporaries afresh; glibc serves blocks that large
+    with ``mmap`` and unmaps them when freed, so every call on a large batch pays a page fault per
+    4 KiB it touches. Kept, one call's buffers are the pages of the last (``tests/test_xla.py``
+    counts the faults both ways). The price: the process's resident memory stays at its peak,
+    and large NumPy copies may meet an unlucky page offset and run slower. Call it once, early;
+    it stays for the life of the process.
+
+    Returns:
+      whether the settings were applied (not off Linux, nor where the C library has no
+      ``mallopt``, e.g. musl).
+    """
+    if not sys.platform.startswith("linux"):
         return False
     try:
         mallopt = ctypes.CDLL(None).mallopt
@@ -202,11 +154,6 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
     1 s by default) is written there. If a cache directory is already configured (for example by
     ``JAX_COMPILATION_CACHE_DIR``) it is kept and returned. The command line calls this unless
     ``JAXCOLLIDE_NO_CACHE`` is set; the library never does on its own.
-
-    Measured on the 2-core CPU (benchmarks/RESULTS.md's session table): ``jaxcollide check
-    --robot paper`` 8.7 s cold, 4.5 s with the cache filled (2.2 s of it importing JAX and
-    jaxcollide); building ``Monitor(paper, 0.1)`` 10.0 vs 4.0 s; a first ``min_distance`` of 1,000
-    configurations 11.7 vs 2.3 s.
 
     Args:
       path: the directory (created if missing); default :func:`default_cache_dir`.

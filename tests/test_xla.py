@@ -12,9 +12,11 @@ from jaxcollide import _xla
 # A fresh process per setting: glibc's allocator settings stay for the life of a process.
 _PROBE = textwrap.dedent(
     """
-    import resource
+    import resource, sys
     import jax, jax.numpy as jnp
-    import jaxcollide  # applies the settings (or not, with JAXCOLLIDE_KEEP_MALLOC)
+    import jaxcollide
+    if sys.argv[1] == "retain":
+        assert jaxcollide.retain_freed_memory()
     f = jax.jit(lambda x: x * 2.0 + 1.0).lower(jnp.zeros(1 << 23)).compile()
     x = jnp.ones(1 << 23)
     for _ in range(3):
@@ -29,13 +31,11 @@ _PROBE = textwrap.dedent(
 )
 
 
-def _faults(keep_malloc: bool) -> list[int]:
+def _faults(retain: bool) -> list[int]:
     """Minor page faults of each of seven warm calls in a fresh process."""
-    env = {k: v for k, v in os.environ.items() if k != "JAXCOLLIDE_KEEP_MALLOC"}
-    if keep_malloc:
-        env["JAXCOLLIDE_KEEP_MALLOC"] = "1"
+    arg = "retain" if retain else "default"
     out = subprocess.run(
-        [sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, check=True
+        [sys.executable, "-c", _PROBE, arg], capture_output=True, text=True, check=True
     )
     return [int(x) for x in out.stdout.split()[-7:]]
 
@@ -43,18 +43,24 @@ def _faults(keep_malloc: bool) -> list[int]:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt: Linux only")
 def test_retained_memory_spares_the_page_faults_of_each_call():
     """Each call's 32 MiB result lands on the pages the previous one freed: with the allocator
-    left alone, every call maps fresh pages (8,192 faults of 4 KiB per call). Kept, the heap may
-    still grow once (a clean-clone CI run saw one call of seven fault its 8,192 pages), so the
-    typical call is what is asserted."""
-    assert _xla.retain_freed_memory()  # glibc: applied (again; idempotent)
-    retained, glibc = _faults(keep_malloc=False), _faults(keep_malloc=True)
+    left alone (importing jaxcollide does not touch it), every call maps fresh pages (8,192
+    faults of 4 KiB per call). Opted in, the heap may still grow once (a clean-clone CI run saw
+    one call of seven fault its 8,192 pages), so the typical call is what is asserted."""
+    retained, glibc = _faults(retain=True), _faults(retain=False)
     assert min(glibc) > 4000, glibc
     assert sorted(retained)[3] < 1000, retained
 
 
-def test_retain_freed_memory_opt_out(monkeypatch):
-    monkeypatch.setenv("JAXCOLLIDE_KEEP_MALLOC", "1")
-    assert not _xla.retain_freed_memory()
+def test_import_leaves_the_allocator_alone():
+    """Importing jaxcollide applies no allocator setting: the opt-in is explicit."""
+    probe = (
+        "import jaxcollide, jaxcollide._xla as x, unittest.mock as m\n"
+        "with m.patch.object(x, 'retain_freed_memory') as r:\n"
+        "    import importlib; importlib.reload(jaxcollide)\n"
+        "print(r.call_count)"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "0"
 
 
 def test_ynnpack_runs_matrix_products_only():
