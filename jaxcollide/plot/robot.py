@@ -1,8 +1,5 @@
-"""Pictures: a robot's collision shapes in 3-D, and clearance along a trajectory.
-
-Matplotlib is an optional dependency (the ``plot`` extra); it is imported when a function here is
-first called, with the non-interactive ``Agg`` backend unless a backend was already chosen. Every
-function returns the matplotlib ``Figure`` and, given ``path``, also writes it as a PNG.
+"""A robot's collision shapes in 3-D: surface meshes of every shape kind, and the robot at one
+configuration with a highlighted pair and a zoom on it.
 
 Drawing is done in NumPy on the host (these are pictures, not hot paths). Lengths in metres.
 """
@@ -14,20 +11,11 @@ from typing import Any
 
 import numpy as np
 
-# Colours: neutral bodies, the highlighted (closest) pair, the threshold line.
+from jaxcollide.plot.backend import pyplot
+
+# Colours: neutral bodies, the highlighted (closest) pair.
 _BODY_COLOR = "#8da0cb"
 _HIGHLIGHT_COLORS = ("#e41a1c", "#ff7f00")
-_THRESHOLD_COLOR = "#d62728"
-
-
-def _mpl():
-    import matplotlib
-
-    if "matplotlib.pyplot" not in __import__("sys").modules:
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _orthonormal_frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -145,7 +133,7 @@ def draw_bodies(
     Returns:
       the matplotlib Figure.
     """
-    plt = _mpl()
+    plt = pyplot()
     if ax is None:
         fig = plt.figure(figsize=(7, 7))
         ax = fig.add_subplot(projection="3d")
@@ -196,59 +184,6 @@ def draw_bodies(
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    if title:
-        ax.set_title(title, fontsize=10)
-    if path is not None:
-        fig.savefig(path, dpi=110, bbox_inches="tight")
-    return fig
-
-
-def plot_clearance(
-    times: np.ndarray,
-    distances: dict[str, np.ndarray],
-    threshold: np.ndarray | float,
-    *,
-    abort_index: int | None = None,
-    title: str | None = None,
-    path: str | None = None,
-    xlabel: str = "time [s]",
-    threshold_label: str = "threshold (eq. 3)",
-):
-    """Distances along a trajectory with the safety threshold and the abort step marked.
-
-    Args:
-      times: ``(N,)`` the abscissa (time or step index).
-      distances: ``{label: (N,) distance in metres}``, drawn in order (the first one bold).
-      threshold: scalar or ``(N,)`` threshold in metres.
-      abort_index: the first aborting step (drawn as a vertical line), or None.
-      title, path: as in :func:`draw_bodies`.
-
-    Returns:
-      the matplotlib Figure.
-    """
-    plt = _mpl()
-    times = np.asarray(times, float)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for k, (label, d) in enumerate(distances.items()):
-        ax.plot(
-            times,
-            np.asarray(d, float),
-            label=label,
-            color=f"C{k}",
-            linewidth=2.0 if k == 0 else 1.0,
-            alpha=1.0 if k == 0 else 0.7,
-        )
-    thr = np.broadcast_to(np.asarray(threshold, float), times.shape)
-    ax.plot(times, thr, "--", color=_THRESHOLD_COLOR, label=threshold_label)
-    ax.axhline(0.0, color="black", linewidth=0.8)
-    if abort_index is not None:
-        ax.axvline(
-            times[abort_index], color="gray", linestyle=":", label=f"abort (step {abort_index})"
-        )
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("signed distance [m]")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
     if title:
         ax.set_title(title, fontsize=10)
     if path is not None:
@@ -317,7 +252,7 @@ def plot_robot(
             bodies, highlight=highlight or (), segment=segment, title=title, path=path, ax=ax
         )
     # Two panels: the whole arm, and a zoom on the highlighted pair (same scale on all axes).
-    plt = _mpl()
+    plt = pyplot()
     fig = plt.figure(figsize=(13, 6.5))
     ax_full = fig.add_subplot(1, 2, 1, projection="3d")
     ax_zoom = fig.add_subplot(1, 2, 2, projection="3d")
