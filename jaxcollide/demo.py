@@ -4,18 +4,18 @@
    paper names and its distance, and whether they agree.
 2. A joint trajectory (joints 2 and 3 at their velocity limit, one row per control period, ending
    past the Fig 13 configuration where L4 hits the base column L0) streamed through
-   :meth:`jaxcollide.monitor.Monitor.step` until it aborts (s1–s4); the whole trajectory is also
-   checked in one batched call (:meth:`Monitor.run`) and the two must agree.
+   :meth:`jaxcollide.monitor.Monitor.step`, stopping at the first abort (s1–s4); the whole
+   trajectory is also checked in one batched call (:meth:`Monitor.run`) and the two must agree.
 3. The batched throughput of the exact check on random configurations.
 4. Pictures (PNG): the arm at each figure configuration with the closest pair highlighted, and the
    clearance along the trajectory with the threshold.
 
-Every number printed is computed when the demo runs (the throughput is measured on this machine).
+Every number printed is computed when the demo runs (the throughput is measured on the machine
+that runs it). ``jaxcollide demo`` (:mod:`jaxcollide.cli.demo`) runs it from the command line.
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -62,7 +62,7 @@ def run_demo(
 ) -> dict:
     """Run the demo, print its report through ``echo`` and write PNGs to ``out_dir`` (None: no
     pictures). Returns the numbers it printed (for tests)."""
-    from jaxcollide.cli import load_preset
+    from jaxcollide.model_file import load_preset
     from jaxcollide.monitor import Monitor
 
     t_start = time.perf_counter()
@@ -233,36 +233,6 @@ def run_demo(
         throughput=rate,
         files=[str(p) for p in files],
     )
-
-
-def _run(args: argparse.Namespace) -> int:
-    run_demo(args.out, batch=args.batch, control_period=args.period)
-    return 0
-
-
-def add_cli(subparsers) -> None:
-    """Add the ``demo`` subcommand."""
-    from jaxcollide.cli import _positive, _positive_int
-
-    p = subparsers.add_parser(
-        "demo",
-        help="the paper's scenario end to end (figures, monitor, throughput, pictures)",
-        description=__doc__.split("\n\n")[0],
-    )
-    p.add_argument("--out", default="out/demo", help="directory for the PNGs (default out/demo)")
-    p.add_argument(
-        "--batch",
-        type=_positive_int,
-        default=8192,
-        help="random configurations for the throughput measurement (default 8192)",
-    )
-    p.add_argument(
-        "--period",
-        type=_positive,
-        default=0.1,
-        help="control period T in seconds (default 0.1)",
-    )
-    p.set_defaults(func=_run)
 
 
 __all__ = ["FIGURES", "demo_trajectory", "run_demo"]

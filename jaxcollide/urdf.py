@@ -34,13 +34,12 @@ error, not a silently "recovered" document) and builds:
 URDF's own directory.
 
 :func:`load_urdf` returns the robot together with the per-mesh fit report (volumes against each
-mesh's convex hull). The ``jaxcollide fit`` subcommand writes the imported model as a TOML model file
-(:func:`jaxcollide.model_file.save_robot`) for inspection and editing.
+mesh's convex hull). ``jaxcollide fit`` (:mod:`jaxcollide.cli.fit`) writes the imported model as a
+TOML model file (:func:`jaxcollide.model_file.save_robot`) for inspection and editing.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -56,7 +55,6 @@ from jaxcollide.robot import Body, Robot, make_shape
 
 __all__ = [
     "UrdfImport",
-    "add_cli",
     "from_urdf",
     "load_urdf",
     "read_srdf",
@@ -421,88 +419,3 @@ def from_urdf(
     return load_urdf(
         path, srdf, package_dirs, mesh_fit, margin, segments, mimic, fixed_joints
     ).robot
-
-
-# ----------------------------------------------------------------------------------------------
-# `jaxcollide fit`
-# ----------------------------------------------------------------------------------------------
-
-
-def _fit_command(args: argparse.Namespace) -> int:
-    from jaxcollide.cli import UsageError
-    from jaxcollide.model_file import save_robot
-
-    fixed = {}
-    for item in args.fix or []:
-        name, _, value = item.partition("=")
-        try:
-            fixed[name] = float(value)
-        except ValueError:
-            raise UsageError(f"--fix {item!r}: expected JOINT=VALUE") from None
-    try:
-        imp = load_urdf(
-            args.urdf,
-            srdf=args.srdf,
-            package_dirs=args.package_dirs,
-            mesh_fit=args.mesh_fit,
-            margin=args.margin,
-            segments=args.segments,
-            mimic=args.mimic,
-            fixed_joints=fixed,
-        )
-        save_robot(imp.robot, args.out)
-    except (ValueError, OSError) as err:
-        raise UsageError(str(err)) from None
-    r = imp.robot
-    print(f"{args.urdf}: {r.dof} joints ({', '.join(r.joint_names)}), {len(r.bodies)} bodies")
-    print(
-        f"{len(r.pairs)} pairs checked, {len(r.excluded)} excluded ({len(imp.disabled)} from SRDF)"
-    )
-    if imp.fits:
-        print(f"mesh fits ({args.mesh_fit}, margin {args.margin} m): volume / convex-hull volume")
-        for key, mf in imp.fits.items():
-            print(f"  {key:40s} {len(mf.shapes)} shape(s)  {mf.volume:.3e} m^3  x{mf.ratio:.2f}")
-    print(f"wrote {args.out}")
-    return 0
-
-
-def add_cli(subparsers) -> None:
-    """Add ``jaxcollide fit URDF [--srdf] [--package-dir DIR] --out robot.toml``."""
-    p = subparsers.add_parser(
-        "fit",
-        help="import a URDF (meshes -> fitted cylinders) and write a TOML model file",
-        description="Import a URDF, replace meshes by fitted enclosing shapes, write a TOML model.",
-    )
-    p.add_argument("urdf", help="the .urdf file")
-    p.add_argument("--srdf", default=None, help="SRDF with disable_collisions pairs")
-    p.add_argument(
-        "--package-dir",
-        action="append",
-        default=[],
-        dest="package_dirs",
-        help="directory package:// URIs resolve against (repeatable)",
-    )
-    p.add_argument("--out", required=True, help="output TOML model file")
-    p.add_argument(
-        "--mesh-fit",
-        default="cylinder",
-        choices=["cylinder", "capsule", "cylinders", "pyroki_capsule"],
-        help="shape fitted to each mesh (default: cylinder)",
-    )
-    p.add_argument("--margin", type=float, default=0.0, help="safety margin in metres (default 0)")
-    p.add_argument(
-        "--segments", type=int, default=3, help="pieces per mesh for --mesh-fit cylinders"
-    )
-    p.add_argument(
-        "--mimic",
-        default="error",
-        choices=["error", "independent"],
-        help="mimic joints: refuse (default) or treat as independent joints",
-    )
-    p.add_argument(
-        "--fix",
-        action="append",
-        metavar="JOINT=VALUE",
-        help="freeze a movable joint at a value (repeatable)",
-    )
-    p.set_defaults(func=_fit_command)

@@ -1,21 +1,30 @@
-"""The ``jaxcollide`` command line: ``check`` output (text and JSON, checked against coal), every
-bad-input path (one line on stderr, exit status 2), and the installed script as a subprocess."""
+"""The ``jaxcollide`` command line: ``check`` output (text and JSON, checked against coal), the shared
+parsing (lists that start with a minus sign, no abbreviations, the same robot options everywhere,
+output paths checked first), the subcommand registry and the ``plan`` entry point, the layout (no
+library module imports the CLI; no import cycles), every bad-input path (one line on stderr, exit
+status 2), and the installed script as a subprocess."""
 
+import argparse
+import ast
 import json
 import os
 import subprocess
 import sys
+from importlib.metadata import entry_points
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from jaxcollide import cli
+from jaxcollide.cli import args as cli_args
+from jaxcollide.model_file import load_preset
 from jaxcollide.monitor import pair_thresholds
 
 FIG10 = "89,-74,180,180,34,-73,153"
 FIG13 = "-97,-11,-137,91,9,6,20"
 SCRIPT = Path(sys.executable).with_name("jaxcollide")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_main(capsys, *argv):
@@ -34,6 +43,18 @@ def assert_usage_error(capsys, *argv, match: str):
     return lines[0]
 
 
+def leaf_parsers(parser=None, path=()):
+    """``{("map", "joints"): parser, ...}``: every subcommand parser without subcommands."""
+    parser = parser or cli.build_parser()
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return {path: parser}
+    out = {}
+    for name, p in subs[0].choices.items():
+        out.update(leaf_parsers(p, (*path, name)))
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # Bad input: each through main(argv)
 
@@ -46,6 +67,7 @@ def assert_usage_error(capsys, *argv, match: str):
         (["check", "--deg", "1,2,x,4,5,6,7"], "'x'"),
         (["check", "--deg", "1,2,,4,5,6,7"], "cannot parse"),
         (["check", "--deg", "1,2,nan,4,5,6,7"], "not a finite number"),
+        (["check", "--deg", "-1,2,nan,4,5,6,7"], "not a finite number"),
         (["check", "--robot", "no_such_robot", "--deg", FIG10], "no_such_robot"),
         (["check", "--robot", "/nonexistent/arm.toml", "--deg", FIG10], "/nonexistent/arm.toml"),
         (["check", "--deg", FIG10, "--base", "0,0,0,1,0,0"], "--base: expected 7"),
@@ -57,6 +79,7 @@ def assert_usage_error(capsys, *argv, match: str):
         (["check"], "--deg"),
         (["check", "--deg", FIG10, "--rad", FIG10], "not allowed"),
         (["check", "--deg"], "--deg"),
+        (["check", "--deg", FIG10, "--top", "1e400"], "--top"),
         (["frobnicate"], "frobnicate"),
         ([], "required"),
     ],
@@ -78,20 +101,6 @@ def test_bad_model_file(capsys, tmp_path):
     assert_usage_error(capsys, "check", "--robot", str(unreadable), "--deg", "0", match="dir.toml")
 
 
-def test_negative_list_values_parse():
-    """``--deg -49,-13,...`` must not be read as an option (the leading minus)."""
-    args = cli.build_parser().parse_args(cli._join_list_values(["check", "--deg", "-49,-13,1"]))
-    assert cli.parse_floats(args.deg, "--deg") == [-49.0, -13.0, 1.0]
-
-
-def test_command_modules_registry():
-    """Every listed module contributes a subcommand through add_cli(subparsers)."""
-    parser = cli.build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command")
-    assert {"check", "demo"} <= set(sub.choices)
-    assert "jaxcollide.demo" in cli._COMMAND_MODULES
-
-
 def test_bad_input_through_installed_script():
     assert SCRIPT.exists(), SCRIPT
     env = dict(os.environ, PYTHONWARNINGS="ignore")
@@ -109,12 +118,285 @@ def test_bad_input_through_installed_script():
 
 
 # ----------------------------------------------------------------------------------------------
+# Lists that start with a minus sign, in every list-valued option of every subcommand
+
+NEG7 = "-97,0,0,91,9,6,20"
+NEG7_RAD = "-1.5,-.25,0,1e-3,-1e-3,0,0.5"
+
+# (argv, dest, expected value): every option that takes a comma-separated list, given one that
+# starts with a minus sign, separated from its option by a space as users type it.
+NEGATIVE_LISTS = [
+    (["check", "--deg", NEG7], "deg", (-97, 0, 0, 91, 9, 6, 20)),
+    (["check", "--rad", NEG7_RAD], "rad", (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
+    (["check", "--rad", "0", "--base", "-1,-2,-3,1,0,0,0"], "base", (-1, -2, -3, 1, 0, 0, 0)),
+    (["map", "joints", "--joints", "2,3", "--out", "s.png", "--at-deg", NEG7], "at_deg",
+     (-97, 0, 0, 91, 9, 6, 20)),
+    (["map", "joints", "--joints", "2,3", "--out", "s.png", "--at-rad", NEG7_RAD], "at_rad",
+     (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
+    (["map", "workspace", "--out", "w.png", "--point", "-0.1,-2,0"], "point", (-0.1, -2, 0)),
+    (["plan", "--goal-deg", "0", "--out", "t.npz", "--start-deg", NEG7], "start_deg",
+     (-97, 0, 0, 91, 9, 6, 20)),
+    (["plan", "--goal-deg", "0", "--out", "t.npz", "--start-rad", NEG7_RAD], "start_rad",
+     (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
+    (["plan", "--start-deg", "0", "--out", "t.npz", "--goal-deg", NEG7], "goal_deg",
+     (-97, 0, 0, 91, 9, 6, 20)),
+    (["plan", "--start-deg", "0", "--out", "t.npz", "--goal-rad", NEG7_RAD], "goal_rad",
+     (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("argv", "dest", "want"), NEGATIVE_LISTS)
+def test_list_starting_with_a_minus_sign(argv, dest, want):
+    args = cli.build_parser().parse_args(argv)
+    np.testing.assert_allclose(getattr(args, dest), want)
+
+
+def test_every_list_option_is_covered():
+    """The table above names every list-valued option of every subcommand (plugins included)."""
+    found = set()
+    for path, p in leaf_parsers().items():
+        for a in p._actions:
+            if isinstance(a.type, cli_args.NumberList) or a.type is cli_args.base_pose:
+                found.add((path[0], a.dest))
+    listed = {(argv[0], dest) for argv, dest, _ in NEGATIVE_LISTS}
+    assert found == listed
+
+
+def test_negative_values_for_number_options_and_fixed_joints():
+    args = cli.build_parser().parse_args(["fit", "a.urdf", "--out", "a.toml", "--fix", "j1=-0.5"])
+    assert args.fix == [("j1", -0.5)]
+    # A negative number where a positive one is required is a value, refused by its type.
+    with pytest.raises(cli_args.UsageError, match="--period: must be a positive number"):
+        cli.build_parser().parse_args(["check", "--deg", "0", "--period", "-0.1"])
+
+
+def test_map_joints_at_deg_negative_end_to_end_is_exact(capsys, tmp_path, paper):
+    """``map joints --at-deg -97,...`` as users type it, at the default method: the slice holds the
+    exact distances (coal's at the cells without penetration), not the capsule lower bound."""
+    from test_monitor import coal_pair_distances
+
+    out = tmp_path / "s.npz"
+    rc, printed, err = run_main(capsys, "map", "joints", "--robot", "paper", "--joints", "2,3",
+                                "--res", "3", "--at-deg", FIG13, "--chunk", "16", "--quiet",
+                                "--out", str(out))  # fmt: skip
+    assert rc == 0, err
+    assert "wrote" in printed and "lower bound" not in printed
+    with np.load(out) as z:
+        assert str(z["method"]) == "exact"
+        np.testing.assert_allclose(z["q"], np.radians([float(v) for v in FIG13.split(",")]))
+        checked = 0
+        for i, a in enumerate(z["axis0"]):
+            for j, b in enumerate(z["axis1"]):
+                q = np.array(z["q"], np.float64)
+                q[1], q[2] = a, b
+                ref = coal_pair_distances(paper, q)
+                if ref.min() > 1e-3:  # coal's GJK distance is meaningful without penetration
+                    assert z["min_distance"][i, j] == pytest.approx(ref.min(), abs=1e-4)
+                    checked += 1
+        assert checked >= 2
+
+
+# ----------------------------------------------------------------------------------------------
+# No abbreviations; the same options everywhere
+
+
+def test_abbreviated_options_are_unknown(capsys):
+    """A prefix of an option is an unknown option in every subcommand (never a silent match)."""
+    line = assert_usage_error(capsys, "check", "--de", NEG7, match="unrecognized option --de")
+    assert "check" in line
+    n, parser = 0, cli.build_parser()
+    for path, p in leaf_parsers(parser).items():
+        for opt in p._option_string_actions:
+            short = opt[:-1]
+            if not opt.startswith("--") or len(opt) < 5 or short in p._option_string_actions:
+                continue
+            with pytest.raises(cli_args.UsageError, match=f"unrecognized option {short}"):
+                parser.parse_args([*path, short, "1"])
+            n += 1
+    assert n > 40
+
+
+ROBOT_OPTIONS = ["--srdf", "--package-dir", "--mesh-fit", "--segments", "--shape-margin",
+                 "--mimic", "--fix"]  # fmt: skip
+ROBOT_COMMANDS = [
+    ("check",),
+    ("acm",),
+    ("map", "joints"),
+    ("map", "workspace"),
+    ("plan",),
+    ("fit",),
+]
+
+
+def test_every_robot_command_takes_every_robot_option():
+    leaves = leaf_parsers()
+    for path in ROBOT_COMMANDS:
+        p = leaves[path]
+        for opt in ROBOT_OPTIONS:
+            assert opt in p._option_string_actions, (path, opt)
+        assert ("--robot" in p._option_string_actions) == (path != ("fit",)), path
+    # The same meaning everywhere: every command parses them to the same values.
+    extra = ["--srdf", "x.srdf", "--package-dir", "d1", "--package-dir", "d2", "--mesh-fit",
+             "capsule", "--segments", "2", "--shape-margin", "0.01", "--mimic", "independent",
+             "--fix", "j=0.5"]  # fmt: skip
+    need = {
+        ("check",): ["--robot", "r.urdf", "--rad", "0"],
+        ("acm",): ["--robot", "r.urdf"],
+        ("map", "joints"): ["--robot", "r.urdf", "--joints", "1,2", "--out", "s.png"],
+        ("map", "workspace"): ["--robot", "r.urdf", "--out", "w.png"],
+        ("plan",): ["--robot", "r.urdf", "--start-rad", "0", "--goal-rad", "0", "--out", "t.npz"],
+        ("fit",): ["r.urdf", "--out", "r.toml"],
+    }
+    for path in ROBOT_COMMANDS:
+        a = cli.build_parser().parse_args([*path, *need[path], *extra])
+        assert a.robot == "r.urdf" and a.srdf == "x.srdf" and a.package_dirs == ["d1", "d2"]
+        assert (a.mesh_fit, a.segments, a.shape_margin, a.mimic) == (
+            "capsule",
+            2,
+            0.01,
+            "independent",
+        )
+        assert a.fix == [("j", 0.5)]
+
+
+def test_urdf_options_are_refused_for_a_preset(capsys):
+    for opt, value in [("--mimic", "independent"), ("--mesh-fit", "capsule"), ("--fix", "q1=0"),
+                       ("--package-dir", "."), ("--segments", "2"), ("--shape-margin", "0.1")]:  # fmt: skip
+        assert_usage_error(capsys, "check", "--deg", FIG10, opt, value,
+                           match=f"{opt}: applies to a URDF robot only")  # fmt: skip
+
+
+def test_srdf_of_a_preset_is_applied_not_ignored(capsys, tmp_path):
+    from jaxcollide.cli.args import load_robot_from_args
+
+    paper = load_preset("paper")
+    a, b = paper.pair_names[0]
+    srdf = tmp_path / "p.srdf"
+    srdf.write_text(f'<robot name="p"><disable_collisions link1="{a}" link2="{b}" reason="Never"/>'
+                    "</robot>")  # fmt: skip
+    args = cli.build_parser().parse_args(["check", "--deg", FIG10, "--srdf", str(srdf)])
+    robot = load_robot_from_args(args)
+    assert robot.pair_names == paper.pair_names[1:]
+    missing = str(tmp_path / "missing.srdf")
+    assert_usage_error(capsys, "check", "--deg", FIG10, "--srdf", missing, match="missing.srdf")
+
+
+# ----------------------------------------------------------------------------------------------
+# Output paths are checked before any computation (the robot below would fail to load)
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["map", "joints", "--joints", "2,3", "--out", "{dir}"], "is a directory"),
+        (["map", "joints", "--joints", "2,3", "--out", "{dir}/no/x.png"], "does not exist"),
+        (["map", "joints", "--joints", "2,3", "--out", "{file}/x.png"], "not a directory"),
+        (["map", "joints", "--joints", "2,3", "--out", "x.jpg"], ".npz, .png, .pdf or .svg"),
+        (["map", "workspace", "--out", "{dir}"], "is a directory"),
+        (["plan", "--start-deg", "0", "--goal-deg", "0", "--out", "{dir}/t"], "ending in .npz"),
+        (["plan", "--start-deg", "0", "--goal-deg", "0", "--out", "{dir}"], "is a directory"),
+        (["plan", "--start-deg", "0", "--goal-deg", "0", "--out", "{dir}/t.npz", "--plot", "{dir}"],
+         "--plot"),
+        (["acm", "--out", "{dir}"], "is a directory"),
+        (["acm", "--out", "{dir}/no/x.srdf"], "does not exist"),
+        (["demo", "--out", "{file}"], "is not a directory"),
+        (["fit", "{dir}/robot.urdf", "--out", "{dir}"], "is a directory"),
+    ],
+)  # fmt: skip
+def test_output_paths_are_checked_first(capsys, tmp_path, argv, match):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    argv = [a.format(dir=tmp_path, file=blocker) for a in argv]
+    if argv[0] != "fit" and argv[0] != "demo":
+        argv += ["--robot", str(tmp_path / "missing.toml")]
+    line = assert_usage_error(capsys, *argv, match=match)
+    assert "missing.toml" not in line
+
+
+# ----------------------------------------------------------------------------------------------
+# Registry, entry point and layout
+
+
+def test_core_commands_and_the_plan_entry_point():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert {"check", "demo", "fit", "acm", "map", "plan"} == set(sub.choices)
+    assert "jaxcollide.cli.demo" in cli.COMMANDS
+    assert not any("planners" in m for m in cli.COMMANDS)
+    (ep,) = [e for e in entry_points(group=cli.ENTRY_POINT_GROUP) if e.name == "plan"]
+    assert ep.value == "planners.cli:add_cli"
+    assert sub.choices["plan"].prog == "jaxcollide plan"
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module a file imports, at any depth (function-level imports included)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names}
+    return out
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for pkg in ("jaxcollide", "planners"):
+        for f in (ROOT / pkg).rglob("*.py"):
+            parts = list(f.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            mods[".".join(parts)] = f
+    return mods
+
+
+def test_no_library_module_imports_the_cli():
+    cli_dir = ROOT / "jaxcollide" / "cli"
+    offenders = []
+    for name, f in _modules().items():
+        if cli_dir in f.parents or name == "planners.cli":
+            continue
+        bad = {m for m in _imports(f) if m == "jaxcollide.cli" or m.startswith("jaxcollide.cli.")}
+        if bad:
+            offenders.append((name, sorted(bad)))
+    assert offenders == []
+    # The core does not name the planners anywhere (plan arrives through its entry point).
+    core = [n for n, f in _modules().items() if n.startswith("jaxcollide")]
+    assert [n for n in core if any(m.startswith("planners") for m in _imports(_modules()[n]))] == []
+
+
+def test_no_import_cycles():
+    """The import graph of jaxcollide and planners (function-level imports included, a package's
+    own parents excluded: importing a.b always imports a first) has no cycle."""
+    mods = _modules()
+    graph = {}
+    for name, f in mods.items():
+        parents = {name.rsplit(".", k)[0] for k in range(1, name.count(".") + 1)}
+        graph[name] = {m for m in _imports(f) if m in mods and m != name and m not in parents}
+    state: dict[str, int] = {}
+
+    def visit(n, stack):
+        state[n] = 1
+        for m in sorted(graph[n]):
+            if state.get(m) == 1:
+                raise AssertionError("import cycle: " + " -> ".join([*stack, m]))
+            if m not in state:
+                visit(m, [*stack, m])
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])
+
+
+# ----------------------------------------------------------------------------------------------
 # check: results, against coal
 
 
 @pytest.fixture(scope="module")
 def paper():
-    return cli.load_preset("paper")
+    return load_preset("paper")
 
 
 def test_check_json_against_coal(capsys, paper):
@@ -125,7 +407,7 @@ def test_check_json_against_coal(capsys, paper):
     res = json.loads(out)
     assert {"min_distance", "closest_pair", "abort", "threshold", "pairs"} <= set(res)
     pairs = res["pairs"]
-    assert [(p["a"], p["b"]) for p in pairs] == paper.pair_names
+    assert [(p["a"], p["b"]) for p in pairs] == list(paper.pair_names)
     ref = coal_pair_distances(paper, np.radians([float(v) for v in FIG10.split(",")]))
     np.testing.assert_allclose([p["distance"] for p in pairs], ref, atol=1e-4)
     assert res["closest_pair"] == ["L6", "L8"]
@@ -133,7 +415,7 @@ def test_check_json_against_coal(capsys, paper):
     thr = pair_thresholds(paper, cli.DEFAULT_PERIOD)
     np.testing.assert_allclose([p["threshold"] for p in pairs], thr)
     assert res["abort"] == bool(np.any(ref < thr)) and res["abort"] is False
-    k = paper.pair_names.index(tuple(res["critical_pair"]))
+    k = list(paper.pair_names).index(tuple(res["critical_pair"]))
     assert res["threshold"] == pytest.approx(thr[k])
 
 

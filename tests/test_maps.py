@@ -10,16 +10,10 @@ import numpy as np
 import pytest
 from test_collision_matrix import POST, RING_C, RING_R, TARGET, numpy_points, synthetic_arm
 
-from jaxcollide.cli import main
-from jaxcollide.collision_matrix import sampler
-from jaxcollide.maps import (
-    joint_slice,
-    load_map,
-    plot_joint_slice,
-    plot_workspace,
-    reach_bound,
-    workspace_map,
-)
+from jaxcollide.cli import build_parser, main
+from jaxcollide.maps import joint_slice, load_map, reach_bound, workspace_map
+from jaxcollide.plot import plot_joint_slice, plot_workspace
+from jaxcollide.sampling import sampler
 
 # (moving sphere, its radius, base sphere centre, its radius) for every checked pair.
 PAIRS = {
@@ -208,8 +202,14 @@ def test_cli_map_joints_npz(tmp_path, robot_toml, sl, capsys):
         (["map", "joints", "--joints", "0,1", "--out", "x.png"], "out of range"),
         (["map", "joints", "--joints", "3,3", "--out", "x.png"], "must differ"),
         (["map", "joints", "--joints", "3,a", "--out", "x.png"], "cannot parse"),
-        (["map", "joints", "--joints", "3,4", "--out", "x.jpg"], ".npz or .png"),
+        (["map", "joints", "--joints", "3,4", "--out", "x.jpg"], ".npz, .png"),
         (["map", "joints", "--joints", "3,4", "--res", "1", "--out", "x.png"], "must be >= 2"),
+        (["map", "joints", "--joints", "3,4", "--res", "100000", "--out", "x.png"], "<= 8192"),
+        (
+            ["map", "joints", "--joints", "3,4", "--method", "auto", "--out", "x.png"],
+            "invalid choice",
+        ),
+        (["map", "workspace", "--res", "1000", "--out", "x.png"], "<= 256"),
         (["map", "joints", "--joints", "3,4", "--at-deg", "1,2", "--out", "x.png"], "7 joints"),
         (["map", "joints", "--joints", "3,4", "--out", "/no/such/dir/x.png"], "does not exist"),
         (["map", "joints", "--robot", "nope", "--joints", "3,4", "--out", "x.png"], "nope"),
@@ -220,6 +220,8 @@ def test_cli_map_joints_npz(tmp_path, robot_toml, sl, capsys):
         (["acm", "--samples", "abc"], "cannot parse"),
         (["acm", "--always", "2"], "--always"),
         (["acm", "--robot", "/no/such/file.toml"], "file.toml"),
+        (["acm", "--srdf", "in.srdf"], "write the matrix's SRDF with --out"),
+        (["acm", "--out", "/no/such/dir/x.srdf"], "does not exist"),
     ],
 )
 def test_cli_bad_arguments(argv, msg, capsys):
@@ -228,10 +230,19 @@ def test_cli_bad_arguments(argv, msg, capsys):
     assert len(err.splitlines()) == 1 and msg in err, err
 
 
+def test_cli_maps_default_to_exact_distances():
+    """``--method exact`` unless ``--method lower`` is asked for (the capsule lower bound)."""
+    p = build_parser()
+    assert p.parse_args(["map", "joints", "--joints", "1,2", "--out", "m.png"]).method == "exact"
+    assert p.parse_args(["map", "workspace", "--out", "w.png"]).method == "exact"
+    args = p.parse_args(["map", "workspace", "--method", "lower", "--out", "w.png"])
+    assert args.method == "lower"
+
+
 def test_cli_acm_writes_srdf(tmp_path, robot_toml, capsys):
     out = tmp_path / "arm.srdf"
     rc = main(["acm", "--robot", robot_toml, "--samples", "2000", "--clearance", "0",
-               "--no-adversarial", "--srdf", str(out), "--quiet"])  # fmt: skip
+               "--no-adversarial", "--out", str(out), "--quiet"])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
     assert "hub-knuckle" in text and "Default" in text
@@ -241,3 +252,13 @@ def test_cli_acm_writes_srdf(tmp_path, robot_toml, capsys):
     assert disabled[frozenset(("hub", "knuckle"))] == "Default"
     assert disabled[frozenset(("post", "tip"))] == "Never"
     assert frozenset(("hub", "upper")) not in disabled  # collides sometimes: checked
+    # Read back through --srdf of any subcommand: the disabled pairs are not checked.
+    from jaxcollide.cli.args import load_robot_from_args
+
+    args = build_parser().parse_args(
+        ["check", "--robot", robot_toml, "--srdf", str(out), "--rad", "0"]
+    )
+    robot = load_robot_from_args(args)
+    names = {frozenset(p) for p in robot.pair_names}
+    assert names and not names & set(disabled)
+    assert names <= {frozenset(p) for p in sphere_robot().pair_names}

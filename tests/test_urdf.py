@@ -461,6 +461,31 @@ def test_fit_command_writes_a_model_that_loads_back(tmp_path, small_urdf, capsys
     assert "jaxcollide fit: error:" in err and "not found" in err and err.count("\n") == 1
 
 
+def test_fit_command_takes_every_robot_option(tmp_path, small_urdf, capsys):
+    """--mesh-fit, --segments, --shape-margin and --fix reach load_urdf as their keywords."""
+    from jaxcollide.cli import main
+    from jaxcollide.model_file import load_robot
+
+    d, urdf, srdf = small_urdf
+    out = tmp_path / "opts.toml"
+    argv = ["fit", str(urdf), "--srdf", str(srdf), "--package-dir", str(d / "pkgs"), "--mesh-fit",
+            "cylinders", "--segments", "2", "--shape-margin", "0.01", "--fix", "j3=0.05",
+            "--mimic", "independent", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "mesh fits (cylinders, margin 0.01 m)" in printed
+    direct = from_urdf(urdf, srdf=srdf, package_dirs=[d / "pkgs"], mesh_fit="cylinders",
+                       segments=2, margin=0.01, fixed_joints={"j3": 0.05}, mimic="independent")  # fmt: skip
+    loaded = load_robot(out)
+    assert loaded.joint_names == direct.joint_names == ("j1", "j2")
+    assert loaded.pair_names == direct.pair_names
+    for a, b in zip(loaded.bodies, direct.bodies, strict=True):
+        assert [s.kind for s in a.shapes] == [s.kind for s in b.shapes]
+        for sa, sb in zip(a.shapes, b.shapes, strict=True):
+            for f in sa._fields:
+                np.testing.assert_allclose(getattr(sa, f), getattr(sb, f), atol=1e-9)
+
+
 def test_check_command_takes_a_urdf(small_urdf, capsys):
     from jaxcollide.cli import main
 
