@@ -7,80 +7,72 @@ Writes ``traj.npz`` with ``q`` (waypoints x joints, radians; first row the start
 ``t`` (seconds, within the joint velocity limits), ``clearance`` (the certified minimum clearance,
 metres) and ``success``. Exit status: 0 for a verified plan, 1 when none was found (the file is still
 written, with ``success = False``, for inspection), 2 for bad input (one line on stderr).
+
+The command reaches ``jaxcollide`` through the entry point group ``jaxcollide.commands``
+(``plan = "planners.cli:add_cli"`` in pyproject.toml); the core does not name it.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+
+from jaxcollide.cli.args import (
+    PICTURE_SUFFIXES,
+    UsageError,
+    add_command,
+    add_joint_vector,
+    add_robot_options,
+    check_output_file,
+    int_at_least,
+    joint_vector,
+    load_robot_from_args,
+    positive_float,
+)
+from jaxcollide.plot import plot_trajectory
+
+__all__ = ["add_cli", "plot_trajectory", "run_plan"]
 
 
 def add_cli(subparsers) -> None:
-    """Add the ``plan`` subcommand (called by :func:`jaxcollide.cli.build_parser`)."""
-    from jaxcollide import cli
-
-    # Values like "-49,-13,..." must not be read as options: the CLI's argv pre-pass joins the
-    # options listed in cli._LIST_OPTIONS with their value; add ours (build_parser runs first).
-    extra = ("--start-deg", "--goal-deg", "--start-rad", "--goal-rad")
-    cli._LIST_OPTIONS = tuple(dict.fromkeys((*cli._LIST_OPTIONS, *extra)))
-
-    p = subparsers.add_parser(
+    """Add the ``plan`` subcommand (the ``jaxcollide.commands`` entry point)."""
+    p = add_command(
+        subparsers,
         "plan",
+        run_plan,
         help="plan a verified, smooth, collision-free joint trajectory",
         description="Trajectory optimisation (optax) with exact, dense verification; exit 0 only "
         "for a verified plan, 1 when none is found, 2 for bad input.",
     )
-    cli.add_robot_options(p)
-    start = p.add_mutually_exclusive_group(required=True)
-    start.add_argument("--start-deg", help="start joint angles in degrees, comma separated")
-    start.add_argument("--start-rad", help="start joint values in radians, comma separated")
-    goal = p.add_mutually_exclusive_group(required=True)
-    goal.add_argument("--goal-deg", help="goal joint angles in degrees, comma separated")
-    goal.add_argument("--goal-rad", help="goal joint values in radians, comma separated")
+    add_robot_options(p)
+    add_joint_vector(p, "start-", what="start joint values")
+    add_joint_vector(p, "goal-", what="goal joint values")
     p.add_argument("--out", required=True, help="output .npz file (q, t, clearance, success)")
-    p.add_argument("--plot", default=None, help="optional PNG: joint angles and clearance vs time")
-    p.add_argument(
-        "--margin", type=cli._positive, default=0.05, help="required clearance in metres (0.05)"
-    )
-    p.add_argument("--seeds", type=cli._positive_int, default=4, help="parallel seeds (4)")
+    p.add_argument("--plot", default=None,
+                   help="optional picture (.png/.pdf/.svg): joint angles and clearance vs time")  # fmt: skip
+    p.add_argument("--margin", type=positive_float, default=0.05,
+                   help="required clearance in metres (0.05)")  # fmt: skip
+    p.add_argument("--seeds", type=int_at_least(1), default=4, help="parallel seeds (4)")
     p.add_argument("--seed", type=int, default=0, help="random seed (0)")
     p.add_argument(
         "--rrt", action="store_true", help="use OMPL RRTConnect (same checker) instead of trajopt"
     )
-    p.set_defaults(func=run_plan)
-
-
-def _joints(args, which: str, dof: int) -> list[float]:
-    from jaxcollide import cli
-
-    deg = getattr(args, f"{which}_deg")
-    if deg is not None:
-        v = cli.parse_floats(deg, f"--{which}-deg")
-        if len(v) != dof:
-            raise cli.UsageError(f"--{which}-deg: the robot has {dof} joints, got {len(v)} values")
-        return [math.radians(x) for x in v]
-    v = cli.parse_floats(getattr(args, f"{which}_rad"), f"--{which}-rad")
-    if len(v) != dof:
-        raise cli.UsageError(f"--{which}-rad: the robot has {dof} joints, got {len(v)} values")
-    return v
 
 
 def run_plan(args: argparse.Namespace) -> int:
-    """Plan, write the .npz (and the PNG), print a summary; returns the exit status."""
+    """Plan, write the .npz (and the picture), print a summary; returns the exit status."""
     import numpy as np
 
-    from jaxcollide import cli
-    from planners.trajopt import _validate_joint_vector, get_planner
+    from planners.trajopt import get_planner, validate_joint_vector
 
-    robot = cli.load_robot_from_args(args)
-    start = _joints(args, "start", robot.dof)
-    goal = _joints(args, "goal", robot.dof)
-    try:
-        start = _validate_joint_vector(robot, "--start", start)
-        goal = _validate_joint_vector(robot, "--goal", goal)
-        planner = get_planner(robot, margin=args.margin, n_seeds=args.seeds)
-    except ValueError as err:
-        raise cli.UsageError(str(err)) from None
+    check_output_file(args.out, "--out", (".npz",))
+    if args.plot:
+        check_output_file(args.plot, "--plot", PICTURE_SUFFIXES)
+    robot = load_robot_from_args(args)
+    start = joint_vector(args, robot.dof, "start-")
+    goal = joint_vector(args, robot.dof, "goal-")
+    start = validate_joint_vector(robot, "--start", start)
+    goal = validate_joint_vector(robot, "--goal", goal)
+    planner = get_planner(robot, margin=args.margin, n_seeds=args.seeds)
     if args.rrt:
         from planners.batched import rrt_plan
 
@@ -97,7 +89,7 @@ def run_plan(args: argparse.Namespace) -> int:
             margin=np.float64(args.margin),
         )
     except OSError as err:
-        raise cli.UsageError(f"--out {args.out}: {err.strerror or err}") from None
+        raise UsageError(f"--out {args.out}: {err.strerror or err}") from None
     a, b = res.worst_pair
     status = "verified" if res.success else "NOT verified"
     print(
@@ -113,45 +105,3 @@ def run_plan(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {args.out}")
     return 0 if res.success else 1
-
-
-def plot_trajectory(robot, planner, res, path: str, samples: int = 200) -> None:
-    """PNG: joint angles (degrees) over time, and the exact minimum clearance over time with the
-    margin and the certified bound."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from jaxcollide.check import min_distance_chunked
-
-    q, t = np.asarray(res.q), np.asarray(res.t)
-    # Dense samples uniform in time on the piecewise-linear path (t is uniform per segment).
-    ts = np.linspace(t[0], t[-1], samples) if t[-1] > 0 else np.zeros(samples)
-    qs = (
-        np.stack([np.interp(ts, t, q[:, j]) for j in range(q.shape[1])], axis=1)
-        if t[-1] > 0
-        else (np.repeat(q[:1], samples, axis=0))
-    )
-    dmin = np.asarray(min_distance_chunked(robot, np.asarray(qs, np.float32), chunk=1024))
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for j in range(q.shape[1]):
-        ax1.plot(ts, np.degrees(qs[:, j]), label=robot.joint_names[j])
-    ax1.plot(t, np.degrees(q), "k.", ms=3)
-    ax1.set_ylabel("joint angle (deg)")
-    ax1.legend(ncol=min(q.shape[1], 7), fontsize=7, loc="upper center")
-    ax1.grid(alpha=0.3)
-    ax2.plot(ts, dmin, "C0", label="min clearance (exact, all pairs)")
-    ax2.axhline(planner.margin, color="C3", ls="--", label=f"margin {planner.margin:g} m")
-    ax2.axhline(res.clearance, color="C2", ls=":", label=f"certified bound {res.clearance:.3f} m")
-    ax2.set_xlabel("time (s)")
-    ax2.set_ylabel("clearance (m)")
-    ax2.set_ylim(min(0.0, dmin.min()) - 0.02, max(dmin.max(), planner.margin) * 1.1 + 0.02)
-    ax2.legend(fontsize=8)
-    ax2.grid(alpha=0.3)
-    status = "verified" if res.success else "NOT verified"
-    fig.suptitle(f"{robot.name}: planned trajectory ({status})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
