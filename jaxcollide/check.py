@@ -29,26 +29,14 @@ import numpy as np
 from jax import lax
 
 from jaxcollide._xla import concrete, forward_jit
-from jaxcollide.geometry import _vec3 as v3
-from jaxcollide.geometry import cylinder as _cyl
+from jaxcollide.bounds import CLOSED_FORM_KINDS, group_lower_bound, top_certificates
+from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry.distance import signed_distance
-from jaxcollide.geometry.primitives import _segment_params_v3
-from jaxcollide.kinematics import (
-    _compose,
-    _const_T,
-    _float_dtype,
-    _materialise,
-    apply_entries,
-    base_pose_matrix,
-    fk_entries,
-    prepare,
-)
-from jaxcollide.robot import _CLASSES, _FIELDS, Robot
+from jaxcollide.kinematics import base_pose_matrix, float_dtype, prepare
+from jaxcollide.robot import Robot
+from jaxcollide.world import World, body_pair_values, i32
 
 Array = jax.Array
-
-# Shape fields that are the same in every configuration (not moved by the kinematics).
-_STATIC_FIELDS = ("radius", "half_extents")
 
 
 @dataclass(frozen=True)
@@ -90,209 +78,7 @@ jax.tree_util.register_pytree_node(
 
 
 # ----------------------------------------------------------------------------------------------
-# Shapes in the world
-
-
-class _World:
-    """Every shape moved into the world, per kind: lists (one item per shape) of entry triples.
-
-    Entries are floats (static) or arrays of the batch shape (see ``kinematics.fk_entries``)."""
-
-    def __init__(self, robot: Robot, q: Any, base_pose: Any):
-        kin = robot.kinematics
-        q, T_base, batch = prepare(kin, q, base_pose)
-        self.batch, self.dtype = batch, q.dtype
-        Ts = [_const_T(np.eye(4)), *fk_entries(kin, q, T_base)]  # robot frame order: world first
-        self.points: dict[str, dict[str, list]] = {}
-        for kind, st in robot._shapes.items():
-            fr = st["frame"]
-            if kind in ("cylinder", "capsule"):
-                pts = {
-                    "p0": [apply_entries(Ts[f], p) for f, p in zip(fr, st["p0"], strict=True)],
-                    "p1": [apply_entries(Ts[f], p) for f, p in zip(fr, st["p1"], strict=True)],
-                }
-            else:
-                pts = {
-                    "center": [
-                        apply_entries(Ts[f], p) for f, p in zip(fr, st["center"], strict=True)
-                    ]
-                }
-            if kind == "box":
-                pts["rotation"] = [
-                    _compose(Ts[f], (np.asarray(R).tolist(), [0.0, 0.0, 0.0]))[0]
-                    for f, R in zip(fr, st["rotation"], strict=True)
-                ]
-            self.points[kind] = pts
-        self.static = {k: st for k, st in robot._shapes.items()}
-        self._gathered: dict[str, dict[str, Array]] = {}  # see gather_fields
-
-    def mat(self, e) -> Array:
-        return _materialise(e, self.batch, self.dtype)
-
-    def coord(self, kind: str, field: str, idx: np.ndarray, c: int) -> Array:
-        """``(*batch, len(idx))`` coordinate ``c`` of ``field`` of the shapes ``idx``. Pairs trail:
-        the bounds built from these are ``(*batch, G)`` as their consumers want them; computing
-        them ``(G, *batch)`` and transposing made XLA's CPU backend lay out the whole bound
-        computation transposed (measured: 11.4 vs 5.1 us per configuration, 38 pairs)."""
-        return jnp.stack([self.mat(self.points[kind][field][i][c]) for i in idx], -1)
-
-    def aos(self, kind: str, field: str) -> Array:
-        """``(*batch, N, 3)`` (or ``(*batch, N, 3, 3)`` for rotations) for all shapes of ``kind``."""
-        items = self.points[kind][field]
-        if field == "rotation":
-            return jnp.stack(
-                [
-                    jnp.stack([jnp.stack([self.mat(e) for e in row], -1) for row in R], -2)
-                    for R in items
-                ],
-                -3,
-            )
-        return jnp.stack([jnp.stack([self.mat(e) for e in p], -1) for p in items], -2)
-
-    def gather_fields(self, kind: str) -> dict:
-        """The world coordinates of every shape of ``kind`` as ``(B, N, ...)`` arrays (the batch
-        flattened), one per non-static field: what :func:`_gather_shapes` picks items from. Built
-        once per world and kind (the certificates and the bound-first loop of a cylinder group,
-        and both sides of it, share them)."""
-        if kind not in self._gathered:
-            B, n = math.prod(self.batch), len(self.batch)
-            aos = {f: self.aos(kind, f) for f in _FIELDS[kind] if f not in _STATIC_FIELDS}
-            self._gathered[kind] = {f: x.reshape((B, *x.shape[n:])) for f, x in aos.items()}
-        return self._gathered[kind]
-
-    def shapes(self, kind: str, idx: Array | np.ndarray, dynamic: bool):
-        """The shapes ``idx`` of ``kind`` as one batched shape: static ``idx (G,)`` or per-config
-        ``idx (*batch, k)``."""
-        out = []
-        for f in _FIELDS[kind]:
-            if f in _STATIC_FIELDS and not dynamic:
-                x = jnp.asarray(np.asarray(self.static[kind][f])[np.asarray(idx)], self.dtype)
-            elif f in _STATIC_FIELDS:
-                x = jnp.asarray(self.static[kind][f], self.dtype)[idx]
-            elif dynamic:
-                x = self.aos(kind, f)
-                extra = (None,) * (x.ndim - len(self.batch) - 1)
-                x = jnp.take_along_axis(x, idx[(..., *extra)], axis=len(self.batch))
-            else:
-                x = jnp.take(self.aos(kind, f), _i32(idx), axis=len(self.batch))
-            out.append(x)
-        return _CLASSES[kind].tree_unflatten(None, tuple(out))
-
-    def segments(self, kind: str, idx: np.ndarray):
-        """An enclosing capsule of each shape ``idx`` as SoA coordinates ``(p0 xyz, p1 xyz, radius)``,
-        each ``(*batch, len(idx))``: a cylinder's own capsule (same segment and radius contains
-        it), a box's bounding sphere."""
-        st = self.static[kind]
-        if kind in ("cylinder", "capsule"):
-            p0 = [self.coord(kind, "p0", idx, c) for c in range(3)]
-            p1 = [self.coord(kind, "p1", idx, c) for c in range(3)]
-            r = st["radius"][idx]
-        else:
-            p0 = [self.coord(kind, "center", idx, c) for c in range(3)]
-            p1 = p0
-            r = (
-                st["radius"][idx]
-                if kind == "sphere"
-                else np.linalg.norm(st["half_extents"][idx], axis=-1)
-            )
-        return p0, p1, jnp.broadcast_to(jnp.asarray(r, self.dtype), (*self.batch, len(idx)))
-
-
-def _i32(idx) -> Array:
-    """A static index as an int32 device array, for ``jnp.take``: indexing with a NumPy array
-    (``x[..., np_idx]``) mixed int32 and int64 and raised after ``jax_enable_x64`` was switched on
-    mid-process (seen inside custom_jvp and in eager calls)."""
-    return jnp.asarray(np.asarray(idx, np.int32))
-
-
-def _segment_lower_bound(A, B) -> Array:
-    """Distance between the enclosing capsules (SoA, ``(*batch, G)``): a lower bound of the shapes'
-    signed distance, since each shape lies inside its capsule. The clamped closed form of
-    ``primitives.segment_segment_params`` on coordinate arrays, so it runs as fused elementwise
-    loops. Never differentiated."""
-    (p0, p1, ra), (q0, q1, rb) = A, B
-    s, t, d1, d2 = _segment_params_v3(p0, p1, q0, q1)
-    r = v3.sub(p0, q0)
-    gap = v3.sub(v3.axpy(r, s, d1), v3.scale(t, d2))
-    dist = jnp.sqrt(v3.dot(gap, gap)) - ra - rb
-    # Float round-off could put the closed form a hair above the true capsule distance; subtract a
-    # slack of a few ulps of the coordinates' scale so the bound stays a bound.
-    scale = jnp.sqrt(v3.dot(d1, d1)) + jnp.sqrt(v3.dot(d2, d2)) + jnp.sqrt(v3.dot(r, r)) + ra + rb
-    return dist - 64 * jnp.finfo(dist.dtype).eps * scale
-
-
-def _cylinder_sat_lower_bound(A, B) -> Array:
-    """Separating-axis lower bound of two cylinders' signed distance (SoA, ``(*batch, G)``).
-
-    With ``h(n)`` the support function of ``A - B`` (see :mod:`jaxcollide.geometry.cylinder`),
-    ``-h(n) <= sd`` for ANY unit ``n``, separated or penetrating. Four candidates, each in closed
-    form, the sign of each chosen so that ``d.n <= 0``: the end-face normals ``a`` and ``b``, the
-    cross direction ``a x b`` (side against side) and the part of the centre offset ``d`` across
-    ``a`` (side by side, for (near-)parallel axes). Where the closest features are end faces (the
-    capsule bound's worst case, off by up to a radius) one of them is usually exact. Never
-    differentiated (only :func:`_select` uses it).
-
-    Written so that XLA's CPU backend emits few loops (one with the legacy emitters): the terms
-    that vanish in exact arithmetic are simplified (at ``n = a``, ``|a x n| = 0`` and ``|b x n| =
-    |a x b|``), except the axial terms ``al |a.n|``, ``be |b.n|`` of the two side directions, which
-    are kept so that a rounded ``n`` still gives a bound; their radial terms ``|a x n|``, ``|b x n|``
-    are taken as 1, which can only lower the bound. The general form, with every term evaluated
-    (11 square roots and divisions per pair), compiled to 9 loops and cost 9.8 vs 3.2 ns per pair
-    (370,000 random pairs, float32, fusion emitters on; RESULTS.md's session table)."""
-    (p0, p1, ra), (q0, q1, rb) = A, B
-
-    def dot(u, v):
-        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-    ua = [p1[c] - p0[c] for c in range(3)]
-    ub = [q1[c] - q0[c] for c in range(3)]
-    la, lb = jnp.sqrt(dot(ua, ua)), jnp.sqrt(dot(ub, ub))
-    inv_a, inv_b = 1.0 / la, 1.0 / lb
-    a = [ua[c] * inv_a for c in range(3)]
-    b = [ub[c] * inv_b for c in range(3)]
-    al, be = 0.5 * la, 0.5 * lb
-    d = [0.5 * (p0[c] + p1[c] - q0[c] - q1[c]) for c in range(3)]
-    w = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    ww = dot(w, w)
-    wl = jnp.sqrt(ww)
-    ab = jnp.abs(dot(a, b))
-    da = dot(d, a)
-    # End faces: n = a and n = b.
-    end_a = jnp.abs(da) - al - be * ab - rb * wl
-    end_b = jnp.abs(dot(d, b)) - al * ab - be - ra * wl
-    # Side against side: n = (a x b) / |a x b|.
-    ok = ww > 1e-12
-    inv_w = 1.0 / jnp.where(ok, wl, 1.0)
-    side = jnp.abs(dot(d, w)) - al * jnp.abs(dot(a, w)) - be * jnp.abs(dot(b, w))
-    side = jnp.where(ok, side * inv_w - ra - rb, -jnp.inf)
-    # Side by side: n = the part of d across a (coaxial: undefined, not used).
-    dp = [d[c] - da * a[c] for c in range(3)]
-    dd = dot(dp, dp)
-    okp = dd > 1e-18
-    inv_p = lax.rsqrt(jnp.where(okp, dd, 1.0))
-    par = dd - al * jnp.abs(dot(a, dp)) - be * jnp.abs(dot(b, dp))
-    par = jnp.where(okp, par * inv_p - ra - rb, -jnp.inf)
-    best = jnp.maximum(jnp.maximum(end_a, end_b), jnp.maximum(side, par))
-    # Same round-off slack as the capsule bound, so that the bound stays a bound in float32.
-    scale = la + lb + jnp.sqrt(dot(d, d)) + ra + rb
-    return best - 64 * jnp.finfo(best.dtype).eps * scale
-
-
-# ----------------------------------------------------------------------------------------------
 # Exact distances of every pair (the report)
-
-
-def _gather_pairs(d: Array, robot: Robot) -> Array:
-    """``(..., P, k)``: the shape-pair values ``d (..., S + 1)`` of each body pair (slot S: +inf
-    padding)."""
-    return jnp.take(d, _i32(robot._pair_gather), axis=-1)
-
-
-def _group_distances(w: _World, grp) -> Array:
-    """``(*batch, G)`` exact distances of every shape pair of a kind group: one vmapped kernel."""
-    a = w.shapes(grp.kind_a, grp.ia, dynamic=False)
-    b = w.shapes(grp.kind_b, grp.ib, dynamic=False)
-    return signed_distance(a, b)
 
 
 def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
@@ -301,36 +87,11 @@ def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     Use :func:`self_collision` for the full report; this is its core, for callers that compose it
     inside their own ``jit``.
     """
-    w = _World(robot, q, base_pose)
-    parts = []
-    for grp in robot._groups:
-        parts.append(_group_distances(w, grp))
+    w = World(robot, q, base_pose)
+    parts = [w.group_distances(grp) for grp in robot.groups]
     parts.append(jnp.full((*w.batch, 1), jnp.inf, w.dtype))  # the padding slot of the gather
     d = jnp.concatenate(parts, axis=-1)
-    return jnp.min(_gather_pairs(d, robot), axis=-1)
-
-
-def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
-    """``(..., P)`` a safe lower bound of every checked body pair's signed distance, in closed form
-    (no validation; traceable).
-
-    Pairs of spheres and capsules get their exact distance; a pair with a cylinder (or a box) the
-    larger of its enclosing capsules' distance and, for two cylinders, the separating-axis bound of
-    the end-face and cross directions (exact when an end face is the closest feature, where the
-    capsule bound is off by up to a radius). Each is <= the exact distance, so the result is.
-    """
-    w = _World(robot, q, base_pose)
-    B = math.prod(w.batch)
-    flat = lambda x: x.reshape((B, *x.shape[len(w.batch) :]))  # noqa: E731
-    parts = []
-    for grp in robot._groups:
-        if grp.kind_a in _CLOSED_FORM and grp.kind_b in _CLOSED_FORM:
-            parts.append(flat(_group_distances(w, grp)))
-        else:
-            parts.append(_group_lower_bound(w, grp, flat))
-    parts.append(jnp.full((B, 1), jnp.inf, w.dtype))  # the padding slot of the gather
-    d = jnp.concatenate(parts, axis=-1)
-    return jnp.min(_gather_pairs(d, robot), axis=-1).reshape((*w.batch, -1))
+    return jnp.min(body_pair_values(d, robot), axis=-1)
 
 
 def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
@@ -356,13 +117,9 @@ _report_jit = jax.jit(_report)
 # ----------------------------------------------------------------------------------------------
 # The exact minimum, fast: lower bounds for every shape pair, exact kernels only where needed
 
-# Shape pairs evaluated exactly per pass of the bound-first loop, as a fraction of the batch.
-# Measured by hand on the paper arm (float32, uniform configurations, min_distance, us per
-# configuration; RESULTS.md's session table): 1/4: 10.4 (65,536) and 11.1 (1e4); 1/8: 9.4, 10.1
-# and 8.8 (1e6); 1/16: 9.25, 9.2 and 7.8; 1/32: 10.0, 9.6 and 7.8.
+# Shape pairs evaluated exactly per pass of the bound-first loop, as a fraction of the batch (a
+# sweep of 1/4 to 1/32 on the paper arm ran fastest at 1/16, about equal to 1/32).
 CAPACITY_FRACTION = 0.0625
-# Kind pairs whose exact kernel is a closed form about as cheap as a lower bound: evaluated densely.
-_CLOSED_FORM = {"sphere", "capsule"}
 
 
 # Certificates (``cylinder.certificate``): a cylinder pair whose lower and upper bounds agree
@@ -373,12 +130,10 @@ CERTIFY_TOLERANCE = {"float32": 1e-5}
 CERTIFY_ITERS = 4
 # Certificates per configuration: for its pairs of smallest lower bound.
 CERTIFY_TOP = 2
-# Rounds on the gradient's path (``_select(witness=True)``), where the settled pair's candidate
-# direction is also the direction the gradient is taken at: the projection's direction must have
-# converged, not only its value. Measured against float64 on 300 random configurations
-# (tests/test_check.py::test_float32_certificates_against_float64, relative gradient error at the
-# 90th percentile / largest): 4 rounds 3.5e-3 / 2.7e-2, 8 rounds 8.6e-4 / 5.2e-2, 16 rounds within
-# the test's 1e-3 / 5e-2 (RESULTS.md's session table).
+# Rounds on the gradient's path (``bound_first_minimum(witness=True)``), where the settled pair's
+# candidate direction is also the direction the gradient is taken at: the projection's direction
+# must have converged, not only its value (16 rounds keep the float32 gradient within
+# tests/test_check.py::test_float32_certificates_against_float64's bounds; 4 and 8 do not).
 CERTIFY_ITERS_WITNESS = 16
 
 
@@ -391,7 +146,9 @@ def _capacity(batch_size: int) -> int:
     return max(min(batch_size, 64), math.ceil(CAPACITY_FRACTION * batch_size))
 
 
-def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, certify=True):
+def bound_first_minimum(
+    robot: Robot, q, base_pose, offset=None, stop=None, witness=False, certify=True
+):
     """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
 
@@ -412,8 +169,7 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
     in each configuration (the ones bound-first would evaluate first) first get a certificate
     (``cylinder.certificate``: a lower and an upper bound from an alternating projection); a pair
     whose bounds agree within the tolerance is settled at its lower bound, with no exact kernel
-    call. The minimum is then within the tolerance below the exact one (the safe side; measured:
-    the float32 values are closer to float64's than the float32 kernel's own). Not with
+    call. The minimum is then within the tolerance below the exact one (the safe side). Not with
     ``certify=False`` (the Monitor's exact step: see there).
 
     With ``witness`` a fourth result: the winning candidate of the cylinder-cylinder kernel's
@@ -421,24 +177,22 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
     where that pair is in the cylinder-cylinder group), or, where a certificate settled that pair,
     the certificate's own candidate, so that the gradient needs no second search
     (:func:`_min_fast_jvp`). On that path the certificates run :data:`CERTIFY_ITERS_WITNESS`
-    projection rounds. Measured (paper arm, float32, 1e4 configurations, RESULTS.md's session
-    table): value and gradient 18.6 -> 9.0 us per configuration with certificates on this path,
-    for 2.5-3 s more compile (``vmap(grad(min_distance))`` at 1,000: 7.1 -> 10.0 s)."""
-    w = _World(robot, q, base_pose)
-    B = math.prod(w.batch)
+    projection rounds: they halve the cost of a value and gradient, for a few seconds more
+    compile."""
+    w = World(robot, q, base_pose)
+    B = w.size
     best = jnp.full((B,), jnp.inf, w.dtype)
     best_grp = jnp.zeros((B,), jnp.int32)
     best_idx = jnp.zeros((B,), jnp.int32)
     nan = jnp.zeros((B,), bool)
     zero = jnp.zeros((B,), w.dtype)
     wit = (jnp.zeros((B,), jnp.int32), (zero, zero, zero), (zero, zero))
-    flat = lambda x: x.reshape((B, *x.shape[len(w.batch) :]))  # noqa: E731
-    for gi, grp in enumerate(robot._groups):
+    for gi, grp in enumerate(robot.groups):
         off = 0.0
         if offset is not None:
-            off = jnp.take(offset, _i32(grp.pair))[None, :]
-        if grp.kind_a in _CLOSED_FORM and grp.kind_b in _CLOSED_FORM:
-            d = flat(_group_distances(w, grp)) - off
+            off = jnp.take(offset, i32(grp.pair))[None, :]
+        if grp.kind_a in CLOSED_FORM_KINDS and grp.kind_b in CLOSED_FORM_KINDS:
+            d = w.flat(w.group_distances(grp)) - off
             nan = nan | jnp.any(jnp.isnan(d), axis=-1)
             dj = jnp.min(d, axis=-1)
             better = dj < best
@@ -446,7 +200,7 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
             best_idx = jnp.where(better, jnp.argmin(d, axis=-1).astype(jnp.int32), best_idx)
             best_grp = jnp.where(better, gi, best_grp)
             continue
-        lb = _group_lower_bound(w, grp, flat) - off
+        lb = group_lower_bound(w, grp) - off
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
         cyl = grp.kind_a == grp.kind_b == "cylinder"
         cyl_wit = witness and cyl
@@ -457,7 +211,8 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
             # The pairs of smallest bound (those bound-first would evaluate first) get a
             # certificate; those whose bounds agree within tol are settled at the lower one.
             top = _smallest(lb, min(CERTIFY_TOP, len(grp)))  # (B, K)
-            lo, up, *cert_wit = _top_certificates(w, grp, top, cyl_wit)
+            iters = CERTIFY_ITERS_WITNESS if cyl_wit else CERTIFY_ITERS
+            lo, up, *cert_wit = top_certificates(w, grp, top, iters, cyl_wit)
             if jnp.ndim(off):
                 o = jnp.take(off[0], top)
                 lo, up = lo - o, up - o
@@ -497,16 +252,6 @@ def _select(robot: Robot, q, base_pose, offset=None, stop=None, witness=False, c
     return out
 
 
-def _group_lower_bound(w, grp, flat) -> Array:
-    """``(B, G)`` safe lower bound of every shape pair of the group in every configuration."""
-    A, B = w.segments(grp.kind_a, grp.ia), w.segments(grp.kind_b, grp.ib)
-    lb = _segment_lower_bound(A, B)
-    if grp.kind_a == grp.kind_b == "cylinder":
-        # A tighter (still safe) bound: fewer pairs need an exact evaluation.
-        lb = jnp.maximum(lb, _cylinder_sat_lower_bound(A, B))
-    return flat(lb)
-
-
 def _smallest(x: Array, k: int) -> Array:
     """``(B, k)`` int32 indices of the ``k`` smallest entries of each row of ``x (B, G)``."""
     out = []
@@ -515,27 +260,6 @@ def _smallest(x: Array, k: int) -> Array:
         out.append(i)
         x = x.at[jnp.arange(x.shape[0]), i].set(jnp.inf)
     return jnp.stack(out, -1)
-
-
-def _top_certificates(w, grp, top, witness=False):
-    """``cylinder.certificate`` ``(lower, upper[, witness])``, each ``(B, K)``, of the cylinder
-    pairs ``top (B, K)`` (indices into the group) of each configuration."""
-    fields = w.gather_fields("cylinder")
-    ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
-    cfg = jnp.broadcast_to(jnp.arange(top.shape[0])[:, None], top.shape)
-    sa = _gather_shapes("cylinder", fields, w, cfg, ia[top])
-    sb = _gather_shapes("cylinder", fields, w, cfg, ib[top])
-    u = v3.unpack
-    return _cyl.certificate(
-        u(sa.p0),
-        u(sa.p1),
-        sa.radius,
-        u(sb.p0),
-        u(sb.p1),
-        sb.radius,
-        CERTIFY_ITERS_WITNESS if witness else CERTIFY_ITERS,
-        witness,
-    )
 
 
 def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=None):
@@ -551,17 +275,14 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
        work over the whole ``(B, G)`` bounds.
     2. then, while any remain, the items still wanted: unevaluated pairs whose bound is below their
        configuration's best exact value, compacted in two levels with ``jnp.nonzero(size=...)``
-       (the configurations with a wanted pair, then the wanted items among them; compacting the
-       whole ``(B, G)`` mask at once cost 15 ns per item on this CPU). A configuration's remaining
-       candidates share a pass instead of taking one pass each.
+       (the configurations with a wanted pair, then the wanted items among them: cheaper than
+       compacting the whole ``(B, G)`` mask). A configuration's remaining candidates share a pass
+       instead of taking one pass each.
 
-    On the paper arm (float32, 65,536 uniform configurations, counted by a NumPy replay of the
-    loop) the first round holds ~35 % of the configurations and the second ~3 %: at 4,096 items
-    per pass, 6 slices and one masked pass, where masked passes alone took 9 (RESULTS.md's
-    session table: 10.9 -> 9.25 us per configuration with the capacity sweep). The result is
-    exact: the loop stops when every unevaluated pair's bound is >= the best. ``off`` ``(1, G)``
+    On the paper arm the first round holds about a third of the configurations and the second a
+    few per cent, so a batch takes a handful of passes. The result is exact: the loop stops when every unevaluated pair's bound is >= the best. ``off`` ``(1, G)``
     is subtracted from the exact values (``lb`` is already offset) and ``stop`` ends a
-    configuration's evaluations once its best is below it (see :func:`_select`)."""
+    configuration's evaluations once its best is below it (see :func:`bound_first_minimum`)."""
     B, G = lb.shape
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cap = _capacity(B)
@@ -598,18 +319,18 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
         cfg = jnp.where(valid, rows[jnp.minimum(item // G, cap - 1)], B)  # B: dropped below
         return cfg, (item % G).astype(jnp.int32), valid
 
-    with_wit = len(state) == 4  # (best, bidx, bgrp, witness): see _select
+    with_wit = len(state) == 4  # (best, bidx, bgrp, witness): see bound_first_minimum
 
     def body(carry):
         k, pending, best, bidx, bgrp, *wit = carry
         cfg, pair, valid = lax.cond(k < first_passes, first_items, later_items, k, pending, best)
         c = jnp.minimum(cfg, B - 1)
-        sa = _gather_shapes(grp.kind_a, fa, w, c, ia[pair])
-        sb = _gather_shapes(grp.kind_b, fb, w, c, ib[pair])
+        sa = w.gather_shapes(grp.kind_a, fa, c, ia[pair])
+        sb = w.gather_shapes(grp.kind_b, fb, c, ib[pair])
         if with_wit:
             # On the batch itself, not vmapped over single pairs: the kernel's leading-axis
             # stages (cylinder._rim_rim) run along the contiguous batch that way.
-            d, found = _cyl.cylinder_cylinder_search(
+            d, found = cylinder_kernels.cylinder_cylinder_search(
                 sa.p0, sa.p1, sa.radius, sb.p0, sb.p1, sb.radius
             )
         else:
@@ -645,25 +366,13 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
     return tuple(state)
 
 
-def _gather_shapes(kind: str, fields: dict, w, cfg: Array, sidx: Array):
-    """The shapes ``sidx (C,)`` of ``kind`` in the configurations ``cfg (C,)`` as one batched shape
-    (``fields``: ``(B, N, ...)`` world coordinates of all shapes of the kind)."""
-    out = []
-    for f in _FIELDS[kind]:
-        if f in _STATIC_FIELDS:
-            out.append(jnp.asarray(w.static[kind][f], w.dtype)[sidx])
-        else:
-            out.append(fields[f][cfg, sidx])
-    return _CLASSES[kind].tree_unflatten(None, tuple(out))
-
-
 def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
     """Exact distance of the shape pair ``idx`` of group ``grp_id`` per configuration
-    (differentiable; one kernel call per kind group). With ``wit`` (from :func:`_select`) the
+    (differentiable; one kernel call per kind group). With ``wit`` (from :func:`bound_first_minimum`) the
     cylinder-cylinder group is evaluated at the candidate found there: a closed form, no search."""
-    w = _World(robot, q, base_pose)
+    w = World(robot, q, base_pose)
     out = jnp.full(w.batch, jnp.nan, w.dtype)
-    for gi, grp in enumerate(robot._groups):
+    for gi, grp in enumerate(robot.groups):
         ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
         sel = jnp.minimum(idx, len(grp) - 1)[..., None]
         a = w.shapes(grp.kind_a, ia[sel], dynamic=True)
@@ -674,7 +383,7 @@ def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
             fields = (a.p0, a.p1, a.radius, b.p0, b.p1, b.radius)
             args = [x.reshape((n, *x.shape[len(w.batch) + 1 :])) for x in fields]
             wflat = jax.tree_util.tree_map(lambda x, n=n: x.reshape(n), wit)
-            d = jax.vmap(_cyl.cylinder_cylinder_at)(*args, wflat).reshape(w.batch)
+            d = jax.vmap(cylinder_kernels.cylinder_cylinder_at)(*args, wflat).reshape(w.batch)
         else:
             d = signed_distance(a, b)[..., 0]
         out = jnp.where(grp_id == gi, d, out)
@@ -682,22 +391,20 @@ def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
 
 
 def _batched_select(robot: Robot, witness: bool = False, stop=None):
-    """:func:`_select` ``(q, T_base[, offset])`` as a ``custom_vmap`` function: under ``jax.vmap``
-    it runs once on the whole batch (the mapped axis becomes a leading batch axis) instead of
-    being batched primitive by primitive. Batched that way its bound-first ``while`` loop ran in
-    lockstep, every pass evaluating the kernel for every configuration (one item each), until the
-    configuration needing most passes was done; ``vmap(value_and_grad(min_distance))`` is how
-    users differentiate per configuration, and ``vmap`` of a function calling
-    :func:`below_threshold` ran 5.5x slower than the batched call (4,096 configurations, 69 vs
-    12.5 us each). An ``offset`` (thresholds) that is itself mapped (one per configuration) is
-    batched primitive by primitive: correct, in lockstep.
+    """:func:`bound_first_minimum` ``(q, T_base[, offset])`` as a ``custom_vmap`` function: under
+    ``jax.vmap`` it runs once on the whole batch (the mapped axis becomes a leading batch axis)
+    instead of being batched primitive by primitive, which would run its bound-first ``while``
+    loop in lockstep, every pass evaluating the kernel for every configuration until the one
+    needing most passes was done (``vmap(value_and_grad(min_distance))`` is how users
+    differentiate per configuration). An ``offset`` (thresholds) that is itself mapped (one per
+    configuration) is batched primitive by primitive: correct, in lockstep.
 
     Built afresh per call (a cache keyed by the robot would keep every robot alive), and never
     differentiated: callers pass ``stop_gradient`` inputs (custom_vmap has no reverse mode, and
     its forward mode re-entered the rule endlessly under second-order derivatives)."""
 
     def run(q, T_base, *offset):
-        return _select(robot, q, T_base, *offset, stop=stop, witness=witness)
+        return bound_first_minimum(robot, q, T_base, *offset, stop=stop, witness=witness)
 
     @jax.custom_batching.custom_vmap
     def sel(q, T_base, *offset):
@@ -740,7 +447,7 @@ def _min_fast_jvp(robot, primals, tangents):
 
 
 def _prepare_select(robot: Robot, q, base_pose):
-    """``(q, T_base)`` for :func:`_select`: the base pose as ``(..., 4, 4)``, identity if None."""
+    """``(q, T_base)`` for :func:`bound_first_minimum`: the base pose as ``(..., 4, 4)``, identity if None."""
     q, T_base, _ = prepare(robot.kinematics, q, base_pose)
     if T_base is None:
         T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*q.shape[:-1], 4, 4))
@@ -748,9 +455,9 @@ def _prepare_select(robot: Robot, q, base_pose):
 
 
 def _min_distance(robot: Robot, q, base_pose) -> Array:
-    if not robot._groups:
+    if not robot.groups:
         q = jnp.asarray(q)
-        return jnp.full(q.shape[:-1], jnp.inf, _float_dtype(q))
+        return jnp.full(q.shape[:-1], jnp.inf, float_dtype(q))
     return _min_fast(robot, *_prepare_select(robot, q, base_pose))
 
 
@@ -824,7 +531,7 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
 
 
 def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:
-    if not robot._groups:
+    if not robot.groups:
         q = jnp.asarray(q)
         return jnp.zeros(q.shape[:-1], bool) | ~jnp.all(jnp.isfinite(q), axis=-1)
     q, T_base = _prepare_select(robot, q, base_pose)

@@ -22,7 +22,7 @@ Distances: ``method="exact"`` evaluates the robot's exact kernels. ``method="bou
 for robots with flat-capped cylinders, whose exact kernel is far slower than the closed-form ones)
 evaluates closed forms instead: a LOWER bound on every pair distance, the larger of the distance of
 the cylinders' capsules (which contain them) and the separating-axis bound of
-:func:`jaxcollide.check.pair_lower_bounds` (exact where end faces meet, where the capsule bound is off
+:func:`jaxcollide.bounds.pair_lower_bounds` (exact where end faces meet, where the capsule bound is off
 by up to a radius), and an UPPER bound from the capsule or sphere inscribed in each cylinder. Every
 decision stays on the safe side: ``Default`` and ``Always`` count only samples whose upper bound
 collides (certain collisions), ``Never`` needs the lower bound beyond the clearance in every sample
@@ -64,12 +64,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollide.geometry.shapes import Capsule, Sphere
+from jaxcollide.bounds import BOUND_METHODS, bound_robots, pair_lower_bounds
 from jaxcollide.robot import Robot
+from jaxcollide.sampling import sample_bounds, sample_q, sampler_args
 from jaxcollide.sharding import map_chunks
 
 REASONS = ("Adjacent", "Default", "Always", "Never", "Checked")
-METHODS = ("auto", "exact", "bounds")
+METHODS = BOUND_METHODS
 DEFAULT_PERIOD = 0.1  # s; the control period the default clearance is computed for
 DEFAULT_MARGIN = 0.05  # m; added to the monitor's largest threshold for the default clearance
 
@@ -91,102 +92,6 @@ def all_pairs_robot(robot: Robot) -> Robot:
         full = Robot(robot.kinematics, robot.bodies, exclude=(), name=robot.name)
         _FULL[robot] = full
     return full
-
-
-def sample_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    """``(lo, hi)`` sampling box: the joint limits, with [-π, π] for unlimited joints."""
-    lo = np.asarray(robot.q_lower, np.float64).copy()
-    hi = np.asarray(robot.q_upper, np.float64).copy()
-    lo[~np.isfinite(lo)] = -math.pi
-    hi[~np.isfinite(hi)] = math.pi
-    return lo, hi
-
-
-def _sample_q(key, lo, span, idx):
-    """``(..., dof)`` uniform samples ``lo + span * U`` from ``fold_in(key, idx)``."""
-    idx = jnp.asarray(idx, jnp.int32)
-
-    def one(i):
-        return lo + span * jax.random.uniform(jax.random.fold_in(key, i), lo.shape, lo.dtype)
-
-    flat = jax.vmap(one)(idx.reshape(-1))
-    return flat.reshape((*idx.shape, lo.shape[0]))
-
-
-def sampler_args(robot: Robot, seed: int, dtype: Any = None):
-    """``(key, lo, span)`` device arrays for :func:`_sample_q` (see :func:`sampler`)."""
-    dtype = dtype or jnp.result_type(float)
-    lo, hi = sample_bounds(robot)
-    return jax.random.key(int(seed)), jnp.asarray(lo, dtype), jnp.asarray(hi - lo, dtype)
-
-
-def sampler(robot: Robot, seed: int, dtype: Any = None):
-    """``q(index)`` for int32 ``index`` ``(...,)``: uniform in :func:`sample_bounds`, ``(..., dof)``.
-
-    The same index and seed always give the same configuration (any chunking, any device count);
-    :func:`collision_matrix` and :func:`jaxcollide.maps.workspace_map` draw their samples this way.
-    """
-    key, lo, span = sampler_args(robot, seed, dtype)
-    return lambda idx: _sample_q(key, lo, span, idx)
-
-
-_INNER: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def inner_bound_robot(robot: Robot) -> Robot:
-    """The robot with every Cylinder replaced by a shape it contains: the Capsule of the same radius
-    on the axis shortened by the radius at both ends, or (for a cylinder no longer than its diameter)
-    the inscribed Sphere at its centre. Shrinking shapes can only increase signed distances, so this
-    twin's pair distances are UPPER bounds of the robot's (same pairs, same order). Cached."""
-    twin = _INNER.get(robot)
-    if twin is not None:
-        return twin
-    from jaxcollide.robot import Body
-
-    def shrink(s):
-        if s.kind != "cylinder":
-            return s
-        p0, p1, r = np.asarray(s.p0), np.asarray(s.p1), float(s.radius)
-        L = float(np.linalg.norm(p1 - p0))
-        a = (p1 - p0) / L
-        if L > 2 * r * (1 + 1e-9):
-            return Capsule(p0 + r * a, p1 - r * a, r)
-        return Sphere(0.5 * (p0 + p1), 0.5 * L)
-
-    bodies = [Body(b.name, b.frame, [shrink(s) for s in b.shapes]) for b in robot.bodies]
-    model = [pair for pair, why in robot.excluded.items() if why != "adjacent"]
-    twin = Robot(robot.kinematics, bodies, exclude=model, name=f"{robot.name} (inner bound)")
-    if twin.pair_names != list(robot.pair_names):
-        raise ValueError("inner_bound_robot: pair lists differ (internal error)")
-    _INNER[robot] = twin
-    return twin
-
-
-def _has_kind(robot: Robot, kind: str) -> bool:
-    return any(s.kind == kind for b in robot.bodies for s in b.shapes)
-
-
-def has_cylinders(robot: Robot) -> bool:
-    """True if any body has a flat-capped Cylinder (whose exact kernel is the expensive one)."""
-    return _has_kind(robot, "cylinder")
-
-
-def bound_robots(robot: Robot, method: str) -> tuple[Robot, Robot]:
-    """``(lower, upper)`` robots whose pair distances bound ``robot``'s from below and above.
-
-    ``method="exact"``: both are ``robot``. ``"bounds"``: outer capsules (each cylinder's capsule,
-    :func:`jaxcollide.monitor.capsule_bound_robot`) and inner shapes (:func:`inner_bound_robot`);
-    closed-form kernels only. ``"auto"``: ``"bounds"`` if the robot has cylinders, else exact.
-    """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if method == "auto":
-        method = "bounds" if has_cylinders(robot) else "exact"
-    if method == "exact" or not has_cylinders(robot):
-        return robot, robot
-    from jaxcollide.monitor import capsule_bound_robot
-
-    return capsule_bound_robot(robot), inner_bound_robot(robot)
 
 
 def default_configuration(robot: Robot) -> np.ndarray:
@@ -403,14 +308,12 @@ def _pair_table(robot: Robot, full: Robot) -> tuple[list[tuple[str, str]], np.nd
 
 
 def _stats_chunk(idx, valid, lower, upper, tight, key, lo, span, clearance):
-    q = _sample_q(key, lo, span, idx)
+    q = sample_q(key, lo, span, idx)
     if tight is None:
         d = _distances(lower, q)  # (chunk, P) exact, or a lower bound
     else:  # the robot itself: its closed-form bounds (separating axes) are tighter
-        from jaxcollide.check import pair_lower_bounds
-
         d = pair_lower_bounds(tight, q)
-        if _has_kind(tight, "box"):
+        if any(s.kind == "box" for b in tight.bodies for s in b.shapes):
             # Its box bounds are bounding spheres: the lower robot's exact box kernels are tighter.
             # Without boxes they already hold the outer capsules' distances (less a few ulps).
             d = jnp.maximum(d, _distances(lower, q))
@@ -439,7 +342,7 @@ _STATS_RED = {
     "min_d": "min",
     "min_idx": "argmin:min_d",
 }
-_sample_q_jit = jax.jit(_sample_q)
+_sample_q_jit = jax.jit(sample_q)
 
 
 def _sample_stats(
@@ -678,107 +581,3 @@ def collision_matrix(
         method=used,
         seconds=times,
     )
-
-
-# ----------------------------------------------------------------------------------------------
-# Command line
-
-
-def add_cli(subparsers) -> None:
-    """Add ``jaxcollide acm --robot NAME|FILE [--samples N] [--srdf OUT.srdf] ...``."""
-    from jaxcollide.cli import int_at_least
-
-    p = subparsers.add_parser(
-        "acm",
-        help="classify every body pair (Adjacent/Default/Always/Never/Checked); write an SRDF",
-        description="Allowed-collision matrix by sampling (and an adversarial gradient search for "
-        "pairs that look like they never come within the clearance). Prints one line per pair; "
-        "--srdf writes the disabled pairs as <disable_collisions> elements.",
-    )
-    p.add_argument(
-        "--robot", default="paper", help='preset name ("paper") or a model file (.toml, .urdf)'
-    )
-    p.add_argument("--package-dir", action="append", default=[], dest="package_dirs",
-                   help="directory package:// URIs resolve against (URDF only; repeatable)")  # fmt: skip
-    p.add_argument(
-        "--samples",
-        type=int_at_least(1),
-        default=1_000_000,
-        help="sampled configurations (default 1e6)",
-    )
-    p.add_argument("--seed", type=int_at_least(0), default=0, help="sampling seed (default 0)")
-    p.add_argument(
-        "--srdf", dest="srdf_out", default=None, help="write the disabled pairs to this SRDF file"
-    )
-    p.add_argument("--clearance", type=_cli_float(0.0), default=None,
-                   help="'Never' = never closer than this (m); default: the monitor's largest "
-                   "threshold at --period plus 0.05 m")  # fmt: skip
-    p.add_argument("--period", type=_cli_float(1e-12), default=DEFAULT_PERIOD,
-                   help=f"control period (s) for the default clearance (default {DEFAULT_PERIOD})")  # fmt: skip
-    p.add_argument("--always", type=_cli_float(1e-12), default=0.95,
-                   help="'Always' = colliding in at least this fraction of samples (default 0.95)")  # fmt: skip
-    p.add_argument("--no-adversarial", action="store_true", help="skip the gradient search")
-    p.add_argument("--method", choices=METHODS, default="auto",
-                   help="exact kernels, or closed-form capsule bounds (conservative decisions); "
-                   "auto = bounds when the robot has cylinders (default)")  # fmt: skip
-    p.add_argument(
-        "--chunk", type=int_at_least(1), default=65536, help="configurations per compiled call"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_run_acm)
-
-
-def _cli_float(minimum: float):
-    import argparse
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"cannot parse {text!r} as a number") from None
-        if not (math.isfinite(v) and v >= minimum):
-            raise argparse.ArgumentTypeError(
-                f"must be a finite number >= {minimum:g}, got {text!r}"
-            )
-        return v
-
-    return parse
-
-
-def _run_acm(args) -> int:
-    from jaxcollide.cli import UsageError, load_robot_from_args
-
-    robot = load_robot_from_args(args)
-    if args.always > 1.0:
-        raise UsageError(f"--always: must be in (0, 1], got {args.always}")
-    if args.samples > 2**31 - 1:
-        raise UsageError(f"--samples: at most {2**31 - 1} per run, got {args.samples}")
-    try:
-        m = collision_matrix(
-            robot,
-            n_samples=args.samples,
-            seed=args.seed,
-            clearance=args.clearance,
-            always_fraction=args.always,
-            control_period=args.period,
-            adversarial=not args.no_adversarial,
-            method=args.method,
-            chunk=args.chunk,
-            progress=not args.quiet,
-        )
-    except ValueError as err:
-        raise UsageError(str(err).splitlines()[0]) from None
-    print(m.summary())
-    secs = m.seconds.get("sampling", float("nan"))
-    print(f"sampling: {m.n_samples / secs:,.0f} configurations/s ({secs:.2f} s, compile included)")
-    if args.srdf_out:
-        try:
-            m.write_srdf(args.srdf_out)
-        except OSError as err:
-            raise UsageError(
-                f"--srdf {args.srdf_out}: cannot write ({err.strerror or err})"
-            ) from None
-        print(
-            f"wrote {args.srdf_out}: {len(m.disabled())} disabled pairs, {len(m.checked())} checked"
-        )
-    return 0

@@ -530,7 +530,8 @@ def pose_to_matrix(pose: Array) -> Array:
     return jnp.concatenate([top, bottom], axis=-2)
 
 
-def _float_dtype(*xs):
+def float_dtype(*xs):
+    """The result dtype of ``xs``, or the default float dtype if that is not a float."""
     dt = jnp.result_type(*xs)
     return dt if jnp.issubdtype(dt, jnp.floating) else jnp.result_type(float)
 
@@ -582,8 +583,8 @@ def _snap(x: float) -> float:
     return 0.0 if abs(x) < _SNAP else float(x)
 
 
-def _compose(T1, T2):
-    """``T1 @ T2`` for transforms given as ``(R, t)`` nested lists of entries."""
+def compose_entries(T1, T2):
+    """``T1 @ T2`` for transforms given as ``(R, t)`` nested lists of entries (see above)."""
     R1, t1 = T1
     R2, t2 = T2
     R = [[_lin([(R1[i][j], R2[j][k]) for j in range(3)]) for k in range(3)] for i in range(3)]
@@ -591,7 +592,8 @@ def _compose(T1, T2):
     return R, t
 
 
-def _const_T(T: np.ndarray):
+def constant_entries(T: np.ndarray):
+    """A static 4x4 transform as ``(R, t)`` entries (Python floats; tiny values snapped to 0)."""
     return [[_snap(T[i, j]) for j in range(3)] for i in range(3)], [
         _snap(T[i, 3]) for i in range(3)
     ]
@@ -602,7 +604,7 @@ def fk_entries(kin: Kinematics, q: Array, T_world_base: Array | None) -> list:
     arrays). ``q`` and ``T_world_base`` must already share their batch shape. Internal fast path
     of :func:`fk`; the check driver moves shapes with it directly."""
     if T_world_base is None:
-        base = _const_T(np.eye(4))
+        base = constant_entries(np.eye(4))
     else:
         base = (
             [[T_world_base[..., i, j] for j in range(3)] for i in range(3)],
@@ -612,7 +614,7 @@ def fk_entries(kin: Kinematics, q: Array, T_world_base: Array | None) -> list:
     for k, j in enumerate(kin.joints):
         O = j.origin
         if not j.movable:
-            local = _const_T(O)
+            local = constant_entries(O)
         else:
             x = q[..., int(kin.joint_q_index[k])]
             if j.offset != 0.0:
@@ -636,11 +638,12 @@ def fk_entries(kin: Kinematics, q: Array, T_world_base: Array | None) -> list:
                 ]  # fmt: skip
                 t = [_snap(Ot[a]) for a in range(3)]
             local = (R, t)
-        Ts.append(_compose(Ts[int(kin.frame_parent[k + 1])], local))
+        Ts.append(compose_entries(Ts[int(kin.frame_parent[k + 1])], local))
     return Ts
 
 
-def _materialise(e, batch, dtype) -> Array:
+def materialise_entry(e, batch, dtype) -> Array:
+    """An entry as an array of shape ``batch`` and ``dtype`` (a float is broadcast)."""
     if _is_c(e):
         return jnp.full(batch, e, dtype)
     return e.astype(dtype)
@@ -651,7 +654,7 @@ def stack_entries(T, batch, dtype) -> Array:
     R, t = T
     rows = [[*R[i], t[i]] for i in range(3)] + [[0.0, 0.0, 0.0, 1.0]]
     return jnp.stack(
-        [jnp.stack([_materialise(e, batch, dtype) for e in row], -1) for row in rows], -2
+        [jnp.stack([materialise_entry(e, batch, dtype) for e in row], -1) for row in rows], -2
     )
 
 
@@ -664,7 +667,7 @@ def apply_entries(T, p: np.ndarray) -> list:
 def prepare(kin: Kinematics, q: Any, T_world_base: Any = None) -> tuple[Array, Array | None, tuple]:
     """Shape-check ``q``, convert the base pose, and broadcast both to their common batch shape."""
     q = jnp.asarray(q)
-    q = q.astype(_float_dtype(q))
+    q = q.astype(float_dtype(q))
     if q.ndim < 1 or q.shape[-1] != kin.dof:
         raise ValueError(f"q: expected shape (..., {kin.dof}), got {q.shape}")
     T_base = base_pose_matrix(T_world_base, dtype=q.dtype)

@@ -14,7 +14,8 @@ Both run through :func:`jaxcollide.sharding.map_chunks`: configurations are buil
 their index (grid cell or ``fold_in(key, index)``), chunked (memory bounded), optionally sharded over
 a device mesh, with a tqdm progress bar (configurations per second). Results are NamedTuples with
 ``save(path)`` writing ``.npz`` (grid axes and the robot name included) and :func:`load_map` reading
-it back; :func:`plot_joint_slice` and :func:`plot_workspace` write PNG pictures.
+it back; :func:`jaxcollide.plot.plot_joint_slice` and :func:`jaxcollide.plot.plot_workspace` draw
+them, and ``jaxcollide map`` (:mod:`jaxcollide.cli.map`) runs both from the command line.
 
 Units: metres, radians (degrees only on picture axes). Signed distance > 0 is clearance.
 """
@@ -184,15 +185,13 @@ def _res2(res: Any) -> tuple[int, int]:
 
 def _method_robot(robot, method: str):
     """``(used, robot to evaluate)`` for ``method`` in ``("exact", "lower", "auto")``."""
-    from jaxcollide.collision_matrix import has_cylinders
+    from jaxcollide.bounds import capsule_bound_robot, has_cylinders
 
     if method not in ("exact", "lower", "auto"):
         raise ValueError(f"method must be 'exact', 'lower' or 'auto', got {method!r}")
     if method == "auto":
         method = "lower" if has_cylinders(robot) else "exact"
     if method == "lower" and has_cylinders(robot):
-        from jaxcollide.monitor import capsule_bound_robot
-
         return "lower", capsule_bound_robot(robot)
     return "exact", robot
 
@@ -223,12 +222,12 @@ def _slice_chunk(idx, valid, robot, qf, a0, a1, thr, joints):
 
 
 def _workspace_chunk(idx, valid, robot, key, lo_q, span_q, pt, lo_b, inv, static):
-    from jaxcollide.collision_matrix import _sample_q
+    from jaxcollide.sampling import sample_q
 
     frame, r3 = static.value
     nvox = r3[0] * r3[1] * r3[2]
     dims = jnp.asarray(r3, jnp.int32)[None, :]
-    qq = _sample_q(key, lo_q, span_q, idx)
+    qq = sample_q(key, lo_q, span_q, idx)
     T = robot.fk(qq)[:, frame]
     p = jnp.einsum("nij,j->ni", T[:, :3, :3], pt) + T[:, :3, 3]
     dmin = jnp.min(_pair_d(robot, qq), axis=-1)
@@ -397,7 +396,7 @@ def workspace_map(
       res: voxels per axis, one integer or three.
       bounds: ``((x0, x1), (y0, y1), (z0, z1))`` world box; default the cube of half-width
         :func:`reach_bound` around the base origin (nothing falls outside).
-      seed: sampling seed (same samples as :func:`jaxcollide.collision_matrix.sampler`).
+      seed: sampling seed (same samples as :func:`jaxcollide.sampling.sampler`).
       method: ``"exact"``, ``"lower"`` or ``"auto"``, as in :func:`joint_slice`.
       chunk, mesh, progress: see :func:`jaxcollide.sharding.map_chunks`.
       out_dir: also stream every sample's ``position (n, 3)`` and ``min_distance (n,)`` to ``.npy``.
@@ -405,7 +404,7 @@ def workspace_map(
     Returns:
       :class:`WorkspaceMap`.
     """
-    from jaxcollide.collision_matrix import sampler_args
+    from jaxcollide.sampling import sampler_args
 
     if body is None:
         body = robot.body_names[-1]
@@ -458,339 +457,3 @@ def workspace_map(
         robot_name=robot.name,
         method=used,
     )
-
-
-# ----------------------------------------------------------------------------------------------
-# Pictures
-
-
-def _deg_or_m(robot_joint_is_prismatic: bool) -> tuple[float, str]:
-    return (1.0, "m") if robot_joint_is_prismatic else (180.0 / np.pi, "deg")
-
-
-def plot_joint_slice(
-    m: JointSlice,
-    path: str | os.PathLike,
-    *,
-    threshold: float | None = None,
-    prismatic: Sequence[bool] = (False, False),
-    title: str | None = None,
-) -> None:
-    """Write a PNG: clearance heat map (left) and the closest pair per cell (right).
-
-    Both panels draw the contact contour (distance 0) and a threshold contour: where the monitor's
-    per-pair thresholds say abort (``abort_margin = 0``) if the map has them, else the scalar
-    ``threshold`` (metres) if given. The first joint runs along x.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.patches import Patch
-
-    s0, u0 = _deg_or_m(prismatic[0])
-    s1, u1 = _deg_or_m(prismatic[1])
-    x = np.asarray(m.axis0) * s0
-    y = np.asarray(m.axis1) * s1
-    d = np.asarray(m.min_distance, np.float64).T  # rows = second joint (y), columns = first (x)
-    cp = np.asarray(m.closest_pair).T
-    extent = (x[0], x[-1], y[0], y[-1])
-
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.4), constrained_layout=True)
-    ax = axes[0]
-    finite = d[np.isfinite(d)]
-    # Collisions are painted over in red, so the colour scale covers the clearances only.
-    vmax = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
-    vmin = 0.0
-    im = ax.imshow(
-        d, origin="lower", extent=extent, aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax,
-        interpolation="nearest",
-    )  # fmt: skip
-    fig.colorbar(im, ax=ax, label="minimum signed distance (m)")
-    coll = np.ma.masked_where(~m.in_collision.T, np.ones_like(d))
-    ax.imshow(coll, origin="lower", extent=extent, aspect="auto", cmap=ListedColormap(["#d62728"]),
-              alpha=0.85, interpolation="nearest")  # fmt: skip
-    handles = [Patch(color="#d62728", label="in collision (d < 0)")]
-    am = np.asarray(m.abort_margin, np.float64).T
-    if np.isfinite(am).any():
-        thr_field, thr_label = am, "monitor threshold (d_p = D_p)"
-    elif threshold is not None:
-        thr_field, thr_label = d - float(threshold), f"threshold {threshold:.3g} m"
-    else:
-        thr_field, thr_label = None, ""
-    show_thr = thr_field is not None and np.nanmin(thr_field) < 0 < np.nanmax(thr_field)
-    if show_thr:
-        ax.contour(x, y, thr_field, levels=[0.0], colors="white", linestyles="--", linewidths=1.2)
-        handles.append(matplotlib.lines.Line2D([], [], color="white", ls="--", label=thr_label))
-    leg = ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.7)
-    leg.get_frame().set_facecolor("#555555")
-    for t in leg.get_texts():
-        t.set_color("white")
-    ax.set_xlabel(f"{m.joint_names[0]} (joint {int(m.joints[0]) + 1}) [{u0}]")
-    ax.set_ylabel(f"{m.joint_names[1]} (joint {int(m.joints[1]) + 1}) [{u1}]")
-    ax.set_title("clearance")
-
-    ax = axes[1]
-    present = np.unique(cp)
-    # Order the legend by area, largest first; at most 12 named, the rest grouped as "other".
-    areas = np.array([(cp == p).sum() for p in present])
-    order = present[np.argsort(-areas)]
-    named = order[:12]
-    lut = np.full(int(cp.max()) + 1, len(named), np.int64)
-    lut[named] = np.arange(len(named))
-    img = lut[cp]
-    base_colors = list(plt.get_cmap("tab20").colors)
-    colors = [base_colors[i % 20] for i in range(len(named))] + [(0.6, 0.6, 0.6)]
-    cmap = ListedColormap(colors)
-    norm = BoundaryNorm(np.arange(len(colors) + 1) - 0.5, len(colors))
-    ax.imshow(img, origin="lower", extent=extent, aspect="auto", cmap=cmap, norm=norm,
-              interpolation="nearest")  # fmt: skip
-    if finite.size and finite.min() < 0 < finite.max():
-        ax.contour(x, y, d, levels=[0.0], colors="black", linewidths=1.2)
-    if show_thr:
-        ax.contour(x, y, thr_field, levels=[0.0], colors="black", linestyles="--", linewidths=1.0)
-    pn = np.asarray(m.pair_names)
-    patches = [Patch(color=colors[k], label=f"{pn[p][0]}–{pn[p][1]}") for k, p in enumerate(named)]
-    if len(order) > len(named):
-        patches.append(Patch(color=colors[-1], label="other pairs"))
-    patches.append(matplotlib.lines.Line2D([], [], color="black", label="contact (d = 0)"))
-    if show_thr:
-        patches.append(matplotlib.lines.Line2D([], [], color="black", ls="--", label=thr_label))
-    ax.legend(handles=patches, loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8,
-              title="closest pair")  # fmt: skip
-    ax.set_xlabel(axes[0].get_xlabel())
-    ax.set_ylabel(axes[0].get_ylabel())
-    ax.set_title("closest pair")
-    others = [i for i in range(len(m.q)) if i not in (int(m.joints[0]), int(m.joints[1]))]
-    fixed = ", ".join(f"q{i + 1}={np.degrees(m.q[i]):.0f}°" for i in others)
-    note = "; capsule lower bound of the distances" if m.method == "lower" else ""
-    fig.suptitle(title or f"{m.robot_name}: joint-space slice ({fixed}){note}", fontsize=11)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def plot_workspace(
-    m: WorkspaceMap, path: str | os.PathLike, *, at: Sequence[float] | None = None
-) -> None:
-    """Write a PNG: three orthogonal slices (XY, XZ, YZ) through the voxel containing ``at``
-    (default: the voxel with the most samples), of the collision fraction (top row) and the best
-    clearance (bottom row). Empty voxels are white."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    edges = [np.asarray(m.edges_x), np.asarray(m.edges_y), np.asarray(m.edges_z)]
-    if at is None:
-        c = np.unravel_index(int(np.argmax(m.count)), m.count.shape)
-    else:
-        c = tuple(
-            int(np.clip(np.searchsorted(e, v) - 1, 0, len(e) - 2))
-            for e, v in zip(edges, at, strict=True)
-        )
-    centers = [0.5 * (e[:-1] + e[1:]) for e in edges]
-    frac = m.collision_fraction
-    best = np.asarray(m.best_clearance, np.float64)
-    names = "xyz"
-    views = [(0, 1, 2), (0, 2, 1), (1, 2, 0)]  # (horizontal axis, vertical axis, sliced axis)
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8.6), constrained_layout=True)
-    finite = best[np.isfinite(best)]
-    bmin, bmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    for col, (h, v, s) in enumerate(views):
-        sl = [slice(None)] * 3
-        sl[s] = c[s]
-        ext = (edges[h][0], edges[h][-1], edges[v][0], edges[v][-1])
-        for row, (data, cmap, lab, lim) in enumerate(
-            [
-                (frac, "magma_r", "fraction in self-collision", (0.0, 1.0)),
-                (best, "viridis", "best clearance seen (m)", (bmin, bmax)),
-            ]
-        ):
-            img = data[tuple(sl)]
-            img = img.T if h < v else img  # rows = vertical axis
-            ax = axes[row, col]
-            cm = plt.get_cmap(cmap).with_extremes(bad="white")
-            im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=ext, cmap=cm,
-                           vmin=lim[0], vmax=lim[1], interpolation="nearest")  # fmt: skip
-            ax.set_xlabel(f"{names[h]} (m)")
-            ax.set_ylabel(f"{names[v]} (m)")
-            ax.set_aspect("equal")
-            ax.set_title(f"{names[s]} = {centers[s][c[s]]:.2f} m", fontsize=10)
-            if col == 2:
-                fig.colorbar(im, ax=ax, label=lab, shrink=0.9)
-    fig.suptitle(
-        f"{m.robot_name}: workspace of {m.body} (point {np.round(m.point, 3).tolist()} in its frame), "
-        f"{m.n_samples:,} samples" + ("; capsule lower bound" if m.method == "lower" else ""),
-        fontsize=11,
-    )
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-# ----------------------------------------------------------------------------------------------
-# Command line
-
-_PICTURE_EXT = (".png", ".pdf", ".svg")
-
-
-def add_cli(subparsers) -> None:
-    """Add ``jaxcollide map joints ...`` and ``jaxcollide map workspace ...``."""
-    from jaxcollide.cli import _positive, add_robot_options, int_at_least
-
-    p = subparsers.add_parser(
-        "map",
-        help="self-collision maps: a joint-space slice or a workspace voxel map",
-        description="Self-collision maps. Joint numbers are 1-based (joint 1 = the first joint). "
-        "An --out ending in .npz saves the arrays instead of a picture.",
-    )
-    sub = p.add_subparsers(dest="map_kind", metavar="KIND", parser_class=type(p))
-    sub.required = True
-
-    j = sub.add_parser(
-        "joints",
-        help="sweep two joints on a grid, the others fixed",
-        description="Sweep two joints (1-based numbers) over their limits on a RES x RES grid, the "
-        "other joints at --at-deg (default all zero). Picture: clearance heat map with the contact "
-        "and monitor-threshold contours, and the closest pair per cell. .npz: min_distance "
-        "[i, j] (metres; i = first joint's i-th value, j = second joint's j-th value), "
-        "closest_pair, in_collision, abort_margin, axis0, axis1 (radians), q (radians), joints "
-        "(0-based), pair_names, robot_name.",
-    )
-    add_robot_options(j)
-    j.add_argument("--joints", required=True, help="two 1-based joint numbers, e.g. 3,4")
-    j.add_argument(
-        "--res", type=int_at_least(2), default=256, help="grid points per joint (default 256)"
-    )
-    j.add_argument("--at-deg", dest="at_deg", default=None,
-                   help="all joint values in degrees (the swept two are ignored); default all zero; "
-                   "write --at-deg=-10,20,... when the list starts with a minus sign")  # fmt: skip
-    j.add_argument("--period", type=_positive, default=0.1,
-                   help="control period (s) for the monitor-threshold contour (default 0.1)")  # fmt: skip
-    j.add_argument("--method", choices=("auto", "exact", "lower"), default="auto",
-                   help="exact distances, or capsule lower bounds (closed form, conservative); "
-                   "auto = lower when the robot has cylinders (default)")  # fmt: skip
-    j.add_argument("--out", required=True, help="output .png (picture) or .npz (arrays)")
-    j.add_argument(
-        "--chunk", type=int_at_least(1), default=65536, help="configurations per compiled call"
-    )
-    j.add_argument("--quiet", action="store_true", help="no progress bar")
-    j.set_defaults(func=_run_joints)
-
-    w = sub.add_parser(
-        "workspace",
-        help="bin a body's positions over random configurations into voxels",
-        description="Sample configurations uniformly within the joint limits, bin the world position "
-        "of a point of --body (default the last body, its frame origin) into RES^3 voxels; per voxel "
-        "the fraction in self-collision and the best clearance. .npz: count, collisions, "
-        "best_clearance, edges_x/y/z (metres), n_samples, seed, body, point, robot_name.",
-    )
-    add_robot_options(w)
-    w.add_argument(
-        "--samples", type=int_at_least(1), default=1_000_000, help="configurations (default 1e6)"
-    )
-    w.add_argument("--body", default=None, help="body name (default: the last body)")
-    w.add_argument(
-        "--point", default="0,0,0", help="the point in the body's frame, metres (default 0,0,0)"
-    )
-    w.add_argument("--res", type=int_at_least(1), default=48, help="voxels per axis (default 48)")
-    w.add_argument("--seed", type=int_at_least(0), default=0, help="sampling seed (default 0)")
-    w.add_argument("--method", choices=("auto", "exact", "lower"), default="auto",
-                   help="exact distances, or capsule lower bounds; auto = lower with cylinders")  # fmt: skip
-    w.add_argument("--out", required=True, help="output .png (picture) or .npz (arrays)")
-    w.add_argument(
-        "--chunk", type=int_at_least(1), default=65536, help="configurations per compiled call"
-    )
-    w.add_argument("--quiet", action="store_true", help="no progress bar")
-    w.set_defaults(func=_run_workspace)
-
-
-def _out_kind(out: str) -> str:
-    from jaxcollide.cli import UsageError
-
-    low = out.lower()
-    if low.endswith(".npz"):
-        return "npz"
-    if low.endswith(_PICTURE_EXT):
-        return "picture"
-    raise UsageError(f"--out {out}: expected a file ending in .npz or {', '.join(_PICTURE_EXT)}")
-
-
-def _check_writable(out: str) -> None:
-    from jaxcollide.cli import UsageError
-
-    parent = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(parent):
-        raise UsageError(f"--out {out}: directory {parent} does not exist")
-
-
-def _run_joints(args) -> int:
-    from jaxcollide.cli import UsageError, load_robot_from_args, parse_floats
-
-    kind = _out_kind(args.out)
-    _check_writable(args.out)
-    robot = load_robot_from_args(args)
-    nums = parse_floats(args.joints, "--joints", count=2)
-    if any(v != int(v) for v in nums):
-        raise UsageError(f"--joints: expected two integers, got {args.joints!r}")
-    j0, j1 = (int(v) for v in nums)
-    for v in (j0, j1):
-        if not 1 <= v <= robot.dof:
-            raise UsageError(f"--joints: joint {v} out of range 1 .. {robot.dof} (1-based)")
-    if j0 == j1:
-        raise UsageError(f"--joints: the two joints must differ, got {j0} twice")
-    q = np.zeros(robot.dof)
-    if args.at_deg is not None:
-        deg = parse_floats(args.at_deg, "--at-deg")
-        if len(deg) != robot.dof:
-            raise UsageError(f"--at-deg: the robot has {robot.dof} joints, got {len(deg)} values")
-        q = np.radians(deg)
-    from jaxcollide.monitor import pair_thresholds
-
-    try:
-        thr = pair_thresholds(robot, args.period)
-    except ValueError:
-        thr = None  # no velocity limits: no threshold contour
-    m = joint_slice(robot, (j0 - 1, j1 - 1), res=args.res, q=q, thresholds=thr, chunk=args.chunk,
-                    method=args.method, progress=not args.quiet)  # fmt: skip
-    if kind == "npz":
-        m.save(args.out)
-    else:
-        prismatic = [
-            robot.kinematics.joint(robot.joint_names[j]).type == "prismatic" for j in m.joints
-        ]
-        plot_joint_slice(m, args.out, prismatic=prismatic)
-    n_coll = int(np.count_nonzero(m.in_collision))
-    print(
-        f"{robot.name}: joints {j0},{j1} ({m.joint_names[0]}, {m.joint_names[1]}) on "
-        f"{args.res}x{args.res}; min distance {float(np.min(m.min_distance)):.4f} m; "
-        f"{n_coll} of {m.min_distance.size} cells in collision; wrote {args.out}"
-    )
-    return 0
-
-
-def _run_workspace(args) -> int:
-    from jaxcollide.cli import UsageError, load_robot_from_args, parse_floats
-
-    kind = _out_kind(args.out)
-    _check_writable(args.out)
-    robot = load_robot_from_args(args)
-    body = args.body if args.body is not None else robot.body_names[-1]
-    if body not in robot.body_names:
-        raise UsageError(f"--body: unknown body {body!r} (bodies: {', '.join(robot.body_names)})")
-    point = parse_floats(args.point, "--point", count=3)
-    if args.samples > 2**31 - 1:
-        raise UsageError(f"--samples: at most {2**31 - 1} per run, got {args.samples}")
-    m = workspace_map(robot, args.samples, body=body, point=point, res=args.res, seed=args.seed,
-                      chunk=args.chunk, method=args.method, progress=not args.quiet)  # fmt: skip
-    if kind == "npz":
-        m.save(args.out)
-    else:
-        plot_workspace(m, args.out)
-    occupied = int(np.count_nonzero(m.count))
-    frac = float(m.collisions.sum()) / m.n_samples
-    print(
-        f"{robot.name}: {m.n_samples:,} samples of {body}; {occupied} voxels reached; "
-        f"{frac:.1%} of samples in self-collision; wrote {args.out}"
-    )
-    return 0

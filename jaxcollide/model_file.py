@@ -67,6 +67,7 @@ every shape in its body's frame; loading the saved file gives the same robot.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -86,7 +87,7 @@ from jaxcollide.kinematics import (
     rpy_matrix,
     transform,
 )
-from jaxcollide.robot import _FIELDS, WORLD, Body, Robot, make_shape
+from jaxcollide.robot import SHAPE_FIELDS, WORLD, Body, Robot, make_shape
 
 FORMAT_VERSION = 1
 _TOP_KEYS = {"format", "name", "angle_unit", "dh", "base", "joints", "bodies", "collision"}
@@ -106,6 +107,19 @@ def presets() -> list[str]:
     """Names of the model files shipped in ``jaxcollide/robots/``."""
     root = resources.files("jaxcollide") / "robots"
     return sorted(p.name[: -len(".toml")] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+@functools.lru_cache(maxsize=8)
+def load_preset(name: str) -> Robot:
+    """The shipped preset ``name``, loaded once per process and shared.
+
+    Presets are read-only package data, so one Robot can serve every caller in the process; jitted
+    functions are cached per Robot object, so sharing it also shares their compilations.
+    """
+    if name not in presets():
+        raise ValueError(f"unknown preset {name!r} (presets: {', '.join(presets())})")
+    res = resources.files("jaxcollide") / "robots" / f"{name}.toml"
+    return loads_robot(res.read_text(), source=f"preset {name!r}")
 
 
 def load_robot(path_or_name: str | os.PathLike, *, srdf=None, package_dirs=()) -> Robot:
@@ -472,7 +486,7 @@ def dumps_robot(robot: Robot) -> str:
         out += ["", "[[bodies]]", f"name = {_fmt(body.name)}", f"frame = {_fmt(body.frame)}"]
         for s in body.shapes:
             out += ["[[bodies.shapes]]", f"type = {_fmt(s.kind)}"]
-            for f in _FIELDS[s.kind]:
+            for f in SHAPE_FIELDS[s.kind]:
                 v = np.asarray(getattr(s, f))
                 out.append(f"{f} = {_fmt(v if v.ndim else float(v))}")
     model = sorted(k for k, why in robot.excluded.items() if why == "model")

@@ -83,7 +83,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollide._xla import forward_options
-from jaxcollide.geometry.shapes import Capsule
+from jaxcollide.bounds import capsule_bound_robot
+from jaxcollide.check import bound_first_minimum, pair_distances
 from jaxcollide.kinematics import Kinematics
 
 Array = jax.Array
@@ -425,39 +426,6 @@ def _validate_base_np(base: np.ndarray, where: str) -> str:
     )
 
 
-# Capsule twins of robots (cylinders replaced by the capsules with the same axis and radius), one per
-# robot object so that jit caches keyed on the (identity-hashed) robot are reused.
-_TWINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def capsule_bound_robot(robot):
-    """The robot with every Cylinder replaced by the Capsule of the same axis and radius, or None
-    if it has no cylinders.
-
-    A capsule contains its cylinder, and a signed distance can only shrink when the shapes grow, so
-    the twin's pair distances are lower bounds of the robot's (same pairs, same order): a cheap
-    closed-form first pass. Cached per robot object.
-    """
-    if robot in _TWINS:
-        return _TWINS[robot]
-    from jaxcollide.robot import Body, Robot
-
-    if not any(s.kind == "cylinder" for b in robot.bodies for s in b.shapes):
-        _TWINS[robot] = None
-        return None
-
-    def grow(s):
-        return Capsule(s.p0, s.p1, s.radius) if s.kind == "cylinder" else s
-
-    bodies = [Body(b.name, b.frame, [grow(s) for s in b.shapes]) for b in robot.bodies]
-    model = [pair for pair, why in robot.excluded.items() if why != "adjacent"]
-    twin = Robot(robot.kinematics, bodies, exclude=model, name=f"{robot.name} (capsule bound)")
-    if twin.pair_names != list(robot.pair_names):  # same bodies and exclusions: cannot differ
-        raise ValueError("capsule_bound_robot: pair lists differ (internal error)")
-    _TWINS[robot] = twin
-    return twin
-
-
 def _pack_decision(q, base, d, thr):
     """In-graph decision for one configuration: abort, the deciding pair and its distance, the
     closest pair and its distance. NaN distances count as the smallest (so a NaN pair is the one
@@ -481,8 +449,6 @@ def _bound_step_fn(twin, q, base, thr):
     """One configuration on the capsule twin → ``[abort, pair, distance, closest, min_distance,
     need_exact]``: ``need_exact`` where some pair's lower bound is within its threshold (or NaN);
     otherwise every exact distance is >= its bound >= its threshold: no abort, certainly."""
-    from jaxcollide.check import pair_distances
-
     bound = pair_distances(twin, q, base)
     return _packed(q, base, bound, thr, jnp.any(jnp.logical_not(bound >= thr)))
 
@@ -491,24 +457,18 @@ def _exact_step_fn(robot, q, base, thr):
     """One configuration, exact distances → ``[abort, pair, distance, closest, min_distance, 1]``.
 
     The same decision as exact distances of every pair would give (:func:`_pack_decision`), from
-    the bound-first minimum of :func:`jaxcollide.check._select` twice: of ``distance - threshold``
-    (the deciding pair) and of the distance (the closest pair). Exact kernels run only for pairs
-    whose lower bound is below the best exact value so far, one or a few instead of all 37 on the
-    paper arm (measured by hand: a median of 560 vs 360 us per step with the prefilter off,
-    benchmarks/RESULTS.md's session table)."""
-    from jaxcollide.check import _select, pair_distances
-
-    if not robot._groups:
+    :func:`jaxcollide.check.bound_first_minimum` twice: of ``distance - threshold`` (the deciding
+    pair) and of the distance (the closest pair). Exact kernels run only for pairs whose lower
+    bound is below the best exact value so far: one or a few instead of every pair."""
+    if not robot.groups:
         return _packed(q, base, pair_distances(robot, q, base), thr, jnp.bool_(True))
 
     def body_pair(grp, idx):
-        return jnp.asarray(robot._owner)[jnp.asarray(robot._group_start)[grp] + idx]
+        return jnp.asarray(robot.shape_pair_owner)[jnp.asarray(robot.group_start)[grp] + idx]
 
-    # No certificates (check._select): the exact step runs where some bound is within its threshold,
-    # and there they rarely settle a pair; measured by hand (benchmarks/monitor_latency.py), Fig 13
-    # 426 us without vs 538 us with, 256 random p99 544 vs 627 us (with prefilter=False, where
-    # far pairs also come here, they paid: Fig 10 342 vs 275 us).
-    sel = partial(_select, robot, q[None], base[None], certify=False)
+    # No certificates: the exact step runs where some bound is within its threshold, and there
+    # they rarely settle a pair, so they only add latency (benchmarks/monitor_latency.py).
+    sel = partial(bound_first_minimum, robot, q[None], base[None], certify=False)
     margin, g1, i1 = (x[0] for x in sel(offset=thr))
     dmin, g2, i2 = (x[0] for x in sel())
     crit, closest = body_pair(g1, i1), body_pair(g2, i2)
@@ -547,7 +507,6 @@ def _step_jit(fn, robot):
 
 def _batch_fn(robot, qs, bases, thr):
     """Exact decisions for ``qs (N, dof)`` with one base pose per row (``(N, 7)`` or ``(N, 4, 4)``)."""
-    from jaxcollide.check import pair_distances
 
     def one(q, b):
         d = pair_distances(robot, q, b)
@@ -650,7 +609,7 @@ class Monitor:
                 raise ValueError("threshold: values must be finite and >= 0 metres")
         self.thresholds = base + margin
         self._thr_list = self.thresholds.tolist()
-        self.pair_names: list[tuple[str, str]] = list(robot.pair_names)
+        self.pair_names: tuple[tuple[str, str], ...] = robot.pair_names
         self.dtype = jnp.dtype(dtype if dtype is not None else jnp.result_type(float))
         self._np_dtype = np.dtype(self.dtype)
         self.dof = robot.dof

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import jax
@@ -32,13 +33,22 @@ WORLD = "world"
 """Name of the inertial frame world obstacles attach to (ignores the base pose)."""
 
 SHAPE_KINDS = ("sphere", "capsule", "cylinder", "box")
-_FIELDS = {
+"""The shape kinds, in the order kind pairs are written (the lower kind first)."""
+SHAPE_FIELDS = {
     "sphere": ("center", "radius"),
     "capsule": ("p0", "p1", "radius"),
     "cylinder": ("p0", "p1", "radius"),
     "box": ("center", "rotation", "half_extents"),
 }
-_CLASSES = {"sphere": Sphere, "capsule": Capsule, "cylinder": Cylinder, "box": Box}
+"""The fields of each shape kind, in the order of its pytree children."""
+SHAPE_CLASSES = {"sphere": Sphere, "capsule": Capsule, "cylinder": Cylinder, "box": Box}
+"""The shape class of each kind."""
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only (a Robot's static arrays are part of its identity)."""
+    a.setflags(write=False)
+    return a
 
 
 def make_shape(kind: str, **fields: Any):
@@ -48,9 +58,9 @@ def make_shape(kind: str, **fields: Any):
     store ``jax`` arrays in the default dtype; here the validated values are kept in float64 so that a
     float64 computation sees the model's exact numbers.
     """
-    if kind not in _CLASSES:
+    if kind not in SHAPE_CLASSES:
         raise ValueError(f"unknown shape type {kind!r} (expected one of {SHAPE_KINDS})")
-    cls = _CLASSES[kind]
+    cls = SHAPE_CLASSES[kind]
     try:
         arrays = {k: np.asarray(v, dtype=np.float64) for k, v in fields.items()}
     except (TypeError, ValueError) as err:
@@ -58,14 +68,14 @@ def make_shape(kind: str, **fields: Any):
     cls(**arrays)  # validation only
     if kind == "box" and "rotation" not in arrays:
         arrays["rotation"] = np.eye(3)
-    return cls.tree_unflatten(None, tuple(arrays[f] for f in _FIELDS[kind]))
+    return cls.tree_unflatten(None, tuple(arrays[f] for f in SHAPE_FIELDS[kind]))
 
 
 def _as_local_shape(shape: Any):
     kind = getattr(shape, "kind", None)
-    if kind not in _FIELDS:
+    if kind not in SHAPE_FIELDS:
         raise ValueError(f"expected a Cylinder, Capsule, Sphere or Box, got {type(shape).__name__}")
-    return make_shape(kind, **{f: np.asarray(getattr(shape, f)) for f in _FIELDS[kind]})
+    return make_shape(kind, **{f: np.asarray(getattr(shape, f)) for f in SHAPE_FIELDS[kind]})
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,13 +116,22 @@ class Body:
         object.__setattr__(self, "shapes", tuple(local))
 
 
-class _KindGroup:
-    """Static index data for the shape pairs of one (kind_a, kind_b) group."""
+@dataclass(frozen=True, eq=False)
+class KindGroup:
+    """The checked shape pairs of one kind pair (``kind_a`` no later than ``kind_b`` in
+    :data:`SHAPE_KINDS`), as static index arrays.
 
-    def __init__(self, kind_a: str, kind_b: str, ia: np.ndarray, ib: np.ndarray, pair: np.ndarray):
-        self.kind_a, self.kind_b = kind_a, kind_b
-        self.ia, self.ib = ia, ib  # indices into the per-kind stacked shapes
-        self.pair = pair  # body-pair index of each shape pair
+    Attributes:
+      kind_a, kind_b: the shape kinds.
+      ia, ib: ``(G,)`` indices of the two shapes into :attr:`Robot.shape_stacks` of their kind.
+      pair: ``(G,)`` index into :attr:`Robot.pairs` of the body pair each shape pair belongs to.
+    """
+
+    kind_a: str
+    kind_b: str
+    ia: np.ndarray
+    ib: np.ndarray
+    pair: np.ndarray
 
     def __len__(self) -> int:
         return len(self.ia)
@@ -127,13 +146,30 @@ class Robot:
       exclude: extra body-name pairs never to check (unknown names raise ValueError).
       name: a label.
 
+    A Robot is immutable: its attributes cannot be reassigned and its NumPy arrays are read-only
+    (jit caches are keyed on the object, so a changed robot would run stale programs).
+
     Attributes (all static NumPy/Python):
       dof, joint_names, q_lower, q_upper, velocity_limits: from the kinematics (``q`` order).
       frame_names: ``("world",) + kinematics.frame_names``; :meth:`fk` returns poses in this order.
-      bodies, body_names: the bodies in the order given.
-      pairs: ``(P, 2)`` body indices of the checked pairs (``a < b``); pair_names: ``[(a, b), ...]``.
+      bodies, body_names: the bodies in the order given; body_frame: ``(n_bodies,)`` index of each
+        body's frame into ``frame_names``.
+      pairs: ``(P, 2)`` body indices of the checked pairs (``a < b``); pair_names: ``((a, b), ...)``.
       excluded: ``{(name_a, name_b): reason}`` for every pair not checked ("adjacent" or "model").
       n_shape_pairs: number of shape pairs evaluated per configuration.
+
+    What the checks evaluate (built once here; :mod:`jaxcollide.check` and
+    :mod:`jaxcollide.world` read it):
+      shape_stacks: ``{kind: {field: array}}``: every shape of each kind stacked, in local (frame)
+        coordinates, float64, with ``"frame"`` (its frame index) and ``"body"`` (its body index).
+      groups: tuple of :class:`KindGroup`, one per kind pair present (sorted by the kinds' names):
+        the checked shape pairs. Concatenating the groups' shape-pair values, in this order, gives
+        the ``S = n_shape_pairs`` values that ``pair_gather`` indexes.
+      pair_gather: ``(P, K)`` indices into those ``S`` values plus one padding slot ``S`` (which
+        holds +inf): a body pair's distance is the minimum over its row.
+      shape_pair_owner: ``(S,)`` the body pair of each shape pair; group_start: ``(n_groups,)``
+        where each group starts in the ``S`` values (so shape pair ``i`` of group ``g`` belongs to
+        body pair ``shape_pair_owner[group_start[g] + i]``).
 
     Example:
       >>> from jaxcollide.kinematics import from_dh
@@ -142,7 +178,7 @@ class Robot:
       ...           Body("link1", "O1", Capsule([-1, 0, 0], [0, 0, 0], 0.05)),
       ...           Body("link2", "O2", Capsule([-1, 0, 0], [0, 0, 0], 0.05))]
       >>> Robot(kin, bodies).pair_names
-      [('base', 'link2')]
+      (('base', 'link2'),)
     """
 
     def __init__(
@@ -174,7 +210,9 @@ class Robot:
                 raise ValueError(f"body {b.name!r}: unknown frame {b.frame!r}")
         self.body_names: tuple[str, ...] = tuple(names)
         self._body_index = {n: i for i, n in enumerate(names)}
-        self.body_frame = np.array([self.frame_names.index(b.frame) for b in self.bodies], np.int64)
+        self.body_frame = _frozen(
+            np.array([self.frame_names.index(b.frame) for b in self.bodies], np.int64)
+        )
 
         # Rigid group of every robot frame (world = -1), and the parent group of each group.
         group = np.concatenate([[-1], kinematics.rigid_group()])
@@ -209,9 +247,19 @@ class Robot:
             for j in range(i + 1, n)
             if (names[i], names[j]) not in self.excluded
         ]
-        self.pairs = np.array(pairs, np.int64).reshape(-1, 2)
-        self.pair_names: list[tuple[str, str]] = [(names[i], names[j]) for i, j in pairs]
+        self.pairs = _frozen(np.array(pairs, np.int64).reshape(-1, 2))
+        self.pair_names: tuple[tuple[str, str], ...] = tuple((names[i], names[j]) for i, j in pairs)
+        self.excluded = MappingProxyType(self.excluded)
         self._build_groups()
+        self._sealed = True
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if getattr(self, "_sealed", False):
+            raise AttributeError(f"Robot is immutable: cannot set {name!r} (build a new Robot)")
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"Robot is immutable: cannot delete {name!r}")
 
     # --- static pair data -----------------------------------------------------------------
 
@@ -226,11 +274,15 @@ class Robot:
                 where[b].append((s.kind, len(st["frame"])))
                 st["frame"].append(self.body_frame[b])
                 st["body"].append(b)
-                for f in _FIELDS[s.kind]:
+                for f in SHAPE_FIELDS[s.kind]:
                     st.setdefault(f, []).append(getattr(s, f))
-        self._shapes = {
-            k: {f: np.asarray(v) for f, v in st.items()} for k, st in stacks.items() if st["frame"]
-        }
+        self.shape_stacks = MappingProxyType(
+            {
+                k: MappingProxyType({f: _frozen(np.asarray(v)) for f, v in st.items()})
+                for k, st in stacks.items()
+                if st["frame"]
+            }
+        )
         # Shape pairs per body pair, grouped by the unordered kind pair (kinds in SHAPE_KINDS order).
         groups: dict[tuple[str, str], list[tuple[int, int, int]]] = {}
         for p, (i, j) in enumerate(self.pairs):
@@ -241,17 +293,19 @@ class Robot:
                     else:
                         ka_, ia_, kb_, ib_ = ka, ia, kb, ib
                     groups.setdefault((ka_, kb_), []).append((ia_, ib_, p))
-        self._groups: list[_KindGroup] = []
-        for (ka, kb), rows in sorted(groups.items()):
-            r = np.array(rows, np.int64).reshape(-1, 3)
-            self._groups.append(_KindGroup(ka, kb, r[:, 0], r[:, 1], r[:, 2]))
+        built = []
+        for ka, kb in sorted(groups):
+            r = np.array(groups[(ka, kb)], np.int64).reshape(-1, 3)
+            built.append(KindGroup(ka, kb, *(_frozen(r[:, c].copy()) for c in range(3))))
+        self.groups: tuple[KindGroup, ...] = tuple(built)
         # (P, K) indices into the concatenation of all groups' distances (+1 slot holding +inf),
         # so that the min over a body pair's shape pairs is one static gather and a min.
-        owner = np.concatenate([g.pair for g in self._groups]) if self._groups else np.zeros(0)
+        owner = np.concatenate([g.pair for g in self.groups]) if self.groups else np.zeros(0)
         self.n_shape_pairs = len(owner)
-        # The body pair of shape pair ``idx`` of group ``g`` is ``_owner[_group_start[g] + idx]``.
-        self._owner = owner.astype(np.int32)
-        self._group_start = np.cumsum([0] + [len(g) for g in self._groups])[:-1].astype(np.int32)
+        self.shape_pair_owner = _frozen(owner.astype(np.int32))
+        self.group_start = _frozen(
+            np.cumsum([0] + [len(g) for g in self.groups])[:-1].astype(np.int32)
+        )
         P = len(self.pairs)
         counts = np.bincount(owner.astype(np.int64), minlength=P) if P else np.zeros(0, np.int64)
         K = int(counts.max()) if P else 1
@@ -260,7 +314,7 @@ class Robot:
         for s, p in enumerate(owner.astype(np.int64)):
             gather[p, fill[p]] = s
             fill[p] += 1
-        self._pair_gather = gather
+        self.pair_gather = _frozen(gather)
 
     # --- lookups --------------------------------------------------------------------------
 

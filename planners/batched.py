@@ -22,9 +22,9 @@ from planners import costs, verify
 from planners.trajopt import (
     Planner,
     PlanResult,
-    _validate_joint_vector,
     get_planner,
     time_parameterise,
+    validate_joint_vector,
 )
 
 
@@ -123,8 +123,8 @@ def rrt_plan(
     from planners import rrt
 
     pl = planner if planner is not None else get_planner(robot, margin=margin)
-    start = _validate_joint_vector(robot, "start", start)
-    goal = _validate_joint_vector(robot, "goal", goal)
+    start = validate_joint_vector(robot, "start", start)
+    goal = validate_joint_vector(robot, "goal", goal)
     checker = _EDGE_CHECKERS.get(id(pl))
     if checker is None:
         checker = _EDGE_CHECKERS[id(pl)] = _EdgeChecker(pl)

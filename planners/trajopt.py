@@ -270,7 +270,10 @@ def initial_guesses(
     return jax.vmap(lambda v: via_point_path(start, goal, v, n_waypoints))(vias)
 
 
-def _validate_joint_vector(robot, name: str, q) -> np.ndarray:
+def validate_joint_vector(robot, name: str, q) -> np.ndarray:
+    """``q`` as a ``(dof,)`` float64 array within the joint limits (a round-off of 1e-6 past a
+    limit is clipped); ValueError naming ``name`` for a wrong shape, a non-finite value or a joint
+    outside its limits."""
     try:
         v = np.asarray(q, dtype=np.float64)
     except (TypeError, ValueError):
@@ -476,8 +479,8 @@ class Planner:
         if starts.shape != goals.shape:
             raise ValueError(f"starts/goals: shapes differ, {starts.shape} vs {goals.shape}")
         for b in range(starts.shape[0]):
-            starts[b] = _validate_joint_vector(self.robot, f"start[{b}]", starts[b])
-            goals[b] = _validate_joint_vector(self.robot, f"goal[{b}]", goals[b])
+            starts[b] = validate_joint_vector(self.robot, f"start[{b}]", starts[b])
+            goals[b] = validate_joint_vector(self.robot, f"goal[{b}]", goals[b])
         keys = jax.random.split(key, starts.shape[0])
         t0 = time.perf_counter()
         out = self._solve(jnp.asarray(starts, self._dtype), jnp.asarray(goals, self._dtype), keys)

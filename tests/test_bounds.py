@@ -1,4 +1,5 @@
-"""The separating-axis lower bound that speeds up ``min_distance`` (check._cylinder_sat_lower_bound).
+"""The closed-form lower bounds of jaxcollide.bounds (the separating-axis bound that speeds up
+``min_distance``, the enclosing-capsule bound).
 
 It must never exceed the true signed distance (else ``min_distance`` could skip the closest pair):
 checked in float64 against the independent support-function oracle (tests/reference/support.py) on
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 from jaxcollide import Cylinder
-from jaxcollide.check import _cylinder_sat_lower_bound, _segment_lower_bound
+from jaxcollide.bounds import cylinder_sat_lower_bound, segment_lower_bound
 from tests.reference.support import reference_signed_distance
 
 
@@ -37,8 +38,8 @@ def _pairs(n, seed):
 
 def test_sat_bound_never_above_the_oracle(x64):
     (p0a, p1a, ra), (p0b, p1b, rb) = _pairs(40, seed=5)
-    bound = np.asarray(_cylinder_sat_lower_bound(_soa(p0a, p1a, ra), _soa(p0b, p1b, rb)))
-    capsule = np.asarray(_segment_lower_bound(_soa(p0a, p1a, ra), _soa(p0b, p1b, rb)))
+    bound = np.asarray(cylinder_sat_lower_bound(_soa(p0a, p1a, ra), _soa(p0b, p1b, rb)))
+    capsule = np.asarray(segment_lower_bound(_soa(p0a, p1a, ra), _soa(p0b, p1b, rb)))
     truth = np.array(
         [
             reference_signed_distance(
@@ -87,7 +88,7 @@ def test_sat_bound_near_parallel_in_both_dtypes(x64):
         A = [[jnp.asarray(x[:, c], dtype) for c in range(3)] for x in (p0a, p1a)]
         B = [[jnp.asarray(x[:, c], dtype) for c in range(3)] for x in (p0b, p1b)]
         bound = np.asarray(
-            _cylinder_sat_lower_bound((*A, jnp.asarray(ra, dtype)), (*B, jnp.asarray(rb, dtype))),
+            cylinder_sat_lower_bound((*A, jnp.asarray(ra, dtype)), (*B, jnp.asarray(rb, dtype))),
             np.float64,
         )
         # The inputs rounded to float32 move the truth by ~1e-7 m; the bound's slack is larger.
@@ -99,7 +100,7 @@ def test_sat_bound_near_parallel_in_both_dtypes(x64):
             sat64 = bound
     # Useful where the capsule bound is not: end to end (an end face closest) the capsule bound is
     # off by centimetres and the separating-axis bound is the distance itself (seen: 6 of 30).
-    capsule = np.asarray(_segment_lower_bound(_soa(p0a, p1a, ra), _soa(p0b, p1b, rb)))
+    capsule = np.asarray(segment_lower_bound(_soa(p0a, p1a, ra), _soa(p0b, p1b, rb)))
     exact_where_capsule_is_not = (np.abs(sat64 - truth) < 1e-6) & (capsule < truth - 1e-2)
     assert np.sum(exact_where_capsule_is_not) >= 3
 
@@ -116,7 +117,7 @@ def test_sat_bound_near_parallel_in_both_dtypes(x64):
 def test_sat_bound_exact_cases(x64, a, b, want):
     A = _soa([a[0]], [a[1]], [a[2]])
     B = _soa([b[0]], [b[1]], [b[2]])
-    got = float(_cylinder_sat_lower_bound(A, B)[0])
+    got = float(cylinder_sat_lower_bound(A, B)[0])
     assert got == pytest.approx(want, abs=1e-9)
 
 
@@ -125,6 +126,6 @@ def test_sat_bound_t_shape_stays_below(x64):
     # truth is 0.2; every candidate direction gives at most that.
     A = _soa([[0, 0, -1]], [[0, 0, 1]], [0.3])
     B = _soa([[0.5, 0, 0]], [[1.5, 0, 0]], [0.2])
-    got = float(_cylinder_sat_lower_bound(A, B)[0])
+    got = float(cylinder_sat_lower_bound(A, B)[0])
     assert got <= 0.2 + 1e-12
     assert got == pytest.approx(0.2, abs=1e-9)  # n = b (B's end-face normal) is exact here

@@ -20,7 +20,7 @@ from jaxpr_walk import equations
 from reference.support import RefShape, reference_signed_distance
 
 import jaxcollide as jc
-from jaxcollide import check
+from jaxcollide import bounds, check
 from jaxcollide.kinematics import from_dh
 from jaxcollide.robot import WORLD, Body, Robot
 
@@ -150,7 +150,7 @@ def test_fast_min_compaction_many_passes(paper, monkeypatch):
     assert check._capacity(300) == 64
     qr = np.random.default_rng(5).uniform(-math.pi, math.pi, size=(300, 7)).astype(np.float32)
     full = jc.self_collision(paper, qr)
-    best, grp, idx = jax.jit(lambda q: check._select(paper, q, None))(jnp.asarray(qr))
+    best, grp, idx = jax.jit(lambda q: check.bound_first_minimum(paper, q, None))(jnp.asarray(qr))
     _assert_fast_min(best, full.min_distance)
     assert np.any(full.in_collision) and not np.all(full.in_collision)
     at = check._exact_at(paper, jnp.asarray(qr), None, grp, idx)
@@ -384,7 +384,7 @@ def test_pair_lower_bounds_below_exact(paper, snake, snake_qs):
     """The closed-form bounds the collision matrix samples with: never above the exact distance,
     exact for sphere/capsule robots, and tight (separating axes) where cylinder end faces meet."""
     qr = np.random.default_rng(9).uniform(-math.pi, math.pi, size=(256, 7)).astype(np.float32)
-    lb = np.asarray(jax.jit(lambda q: check.pair_lower_bounds(paper, q))(qr))
+    lb = np.asarray(jax.jit(lambda q: bounds.pair_lower_bounds(paper, q))(qr))
     ex = np.asarray(jc.self_collision(paper, qr).distances)
     assert lb.shape == ex.shape
     assert np.all(lb <= ex + 1e-5)
@@ -393,10 +393,10 @@ def test_pair_lower_bounds_below_exact(paper, snake, snake_qs):
 
     full = all_pairs_robot(paper)
     k = [tuple(p) for p in full.pair_names].index(("L0", "L2"))
-    lbf = np.asarray(jax.jit(lambda q: check.pair_lower_bounds(full, q))(qr[:8]))[:, k]
+    lbf = np.asarray(jax.jit(lambda q: bounds.pair_lower_bounds(full, q))(qr[:8]))[:, k]
     exf = np.asarray(jc.self_collision(full, qr[:8]).distances)[:, k]
     np.testing.assert_allclose(lbf, exf, atol=5e-5)  # the bound subtracts a float32 round-off slack
-    snake_lb = np.asarray(jax.jit(lambda q: check.pair_lower_bounds(snake, q))(snake_qs))
+    snake_lb = np.asarray(jax.jit(lambda q: bounds.pair_lower_bounds(snake, q))(snake_qs))
     np.testing.assert_allclose(snake_lb, jc.self_collision(snake, snake_qs).distances, atol=1e-6)
 
 

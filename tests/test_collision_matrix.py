@@ -26,12 +26,12 @@ from jaxcollide.collision_matrix import (
     collision_matrix,
     default_clearance,
     read_srdf_disabled,
-    sampler,
     write_srdf,
 )
 from jaxcollide.geometry import Capsule, Sphere
 from jaxcollide.kinematics import Joint, Kinematics, transform
 from jaxcollide.robot import Body, Robot
+from jaxcollide.sampling import sampler
 
 S = np.array([0.0, 0.0, 0.4])  # shoulder (frame F2's origin, fixed for every q)
 Q1_T, Q2_T = 2.2, -0.6  # direction of the target
@@ -270,8 +270,9 @@ def test_paper_bounds_sandwich_the_exact_distance(paper):
     """Outer capsules <= exact (reference oracle) <= inner shapes, on the real cylinders."""
     from reference.support import reference_signed_distance
 
+    from jaxcollide.bounds import bound_robots
     from jaxcollide.check import pair_distances
-    from jaxcollide.collision_matrix import all_pairs_robot, bound_robots
+    from jaxcollide.collision_matrix import all_pairs_robot
 
     full = all_pairs_robot(paper)
     lower, upper = bound_robots(full, "bounds")

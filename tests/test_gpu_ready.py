@@ -18,6 +18,7 @@ from jaxpr_walk import equations
 
 import jaxcollide as jc
 from jaxcollide import check, monitor
+from jaxcollide.bounds import capsule_bound_robot
 
 CALLBACKS = ("callback", "debug_print", "outside_call", "host", "infeed", "outfeed")
 
@@ -90,7 +91,7 @@ def test_monitor_step_has_no_host_round_trip(paper):
     q = jnp.zeros((paper.dof,), jnp.float32)
     base = jnp.asarray([0, 0, 0, 1.0, 0, 0, 0], jnp.float32)
     thr = jnp.asarray(monitor.pair_thresholds(paper, 0.1), jnp.float32)
-    twin = monitor.capsule_bound_robot(paper)
+    twin = capsule_bound_robot(paper)
     for fn, robot in ((monitor._exact_step_fn, paper), (monitor._bound_step_fn, twin)):
         jp = jax.make_jaxpr(lambda q, b, fn=fn, robot=robot: fn(robot, q, b, thr))(q, base)
         assert not host_primitives(jp), fn.__name__

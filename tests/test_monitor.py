@@ -243,9 +243,9 @@ def test_radii_hand_computed():
         exclude=(),
     )
     # base and l are adjacent (one joint apart): nothing to check; add a second link.
-    assert robot.pair_names == []
+    assert robot.pair_names == ()
     robot = _two_link_arm(velocity_j=0.5)
-    assert robot.pair_names == [("b", "m")]
+    assert robot.pair_names == (("b", "m"),)
     rho = motion_radii(robot)
     # about j: m's origin is 1 from the axis, then at most 0.5 + 0.1 further; about k: 0.5 + 0.1.
     np.testing.assert_allclose(rho, [[1.6, 0.6]], atol=1e-12)

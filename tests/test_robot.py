@@ -20,9 +20,9 @@ def test_paper_pairs(paper):
     assert paper.body_names == tuple(names)
     consecutive = {(names[i], names[i + 1]) for i in range(8)}
     excluded = consecutive | {("L0", "L2"), ("L1", "L3"), ("L2", "L4")}
-    expected = [
+    expected = tuple(
         (a, b) for i, a in enumerate(names) for b in names[i + 1 :] if (a, b) not in excluded
-    ]
+    )
     assert paper.pair_names == expected
     assert len(paper.pairs) == 25 and paper.n_shape_pairs == 37
     assert set(paper.excluded) == excluded
@@ -74,7 +74,7 @@ def test_adjacency_through_fixed_joints_and_world():
     assert r.joints_between("post", "tool") == ["q1", "q2"]
     assert len(r.pairs) == 6 and r.n_shape_pairs == 6
     # shape pairs are grouped by unordered kind pair (sphere < capsule < cylinder < box)
-    groups = {(g.kind_a, g.kind_b): len(g) for g in r._groups}
+    groups = {(g.kind_a, g.kind_b): len(g) for g in r.groups}
     assert groups == {
         ("sphere", "cylinder"): 2,  # base-link2, base-post
         ("sphere", "box"): 1,
@@ -141,4 +141,4 @@ def test_builder_docstring_example():
         Body("link1", "O1", Capsule([-1, 0, 0], [0, 0, 0], 0.05)),
         Body("link2", "O2", Capsule([-1, 0, 0], [0, 0, 0], 0.05)),
     ]
-    assert Robot(kin, bodies).pair_names == [("base", "link2")]
+    assert Robot(kin, bodies).pair_names == (("base", "link2"),)

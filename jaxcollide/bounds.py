@@ -1,0 +1,251 @@
+"""Cheap, safe bounds on signed distances: what lets the checks skip most exact kernels.
+
+Every function here bounds a distance from below (or, for :func:`inner_bound_robot`, from above)
+in closed form; :mod:`jaxcollide.check`, :mod:`jaxcollide.monitor`,
+:mod:`jaxcollide.collision_matrix`, :mod:`jaxcollide.maps` and the planners build on them.
+
+* **Capsule twins.** A capsule on a cylinder's axis with its radius contains the cylinder, and a
+  signed distance can only shrink when shapes grow, so the twin's distances are lower bounds
+  (:func:`capsule_bound_robot`); the capsule of the shortened axis, or the inscribed sphere, lies
+  inside it, so that twin's are upper bounds (:func:`inner_bound_robot`). Both are robots with the
+  same pairs in the same order, evaluated by the closed-form kernels.
+* **Enclosing capsules, per shape pair** (:func:`segment_lower_bound`), and for two cylinders the
+  **separating-axis** bound of the end-face, cross and side-by-side directions
+  (:func:`cylinder_sat_lower_bound`), on structure-of-arrays coordinates.
+* **Certificates** (:func:`top_certificates`): for the cylinder pairs of smallest bound, a lower
+  and an upper bound from a few rounds of alternating projection
+  (:func:`jaxcollide.geometry.cylinder.certificate`); where they agree within a tolerance the
+  pair's distance is known without the exact search.
+
+Each lower bound subtracts a slack of a few ulps of its coordinates' scale, so that round-off
+cannot lift it above the exact value.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from jaxcollide.geometry import _vec3 as v3  # TODO(lead): public vec3 once renamed
+from jaxcollide.geometry import cylinder as cylinder_kernels
+from jaxcollide.geometry.primitives import _segment_params_v3 as segment_params_v3  # TODO(lead)
+from jaxcollide.geometry.shapes import Capsule, Sphere
+from jaxcollide.robot import Body, KindGroup, Robot
+from jaxcollide.world import World, body_pair_values
+
+Array = jax.Array
+
+CLOSED_FORM_KINDS = frozenset({"sphere", "capsule"})
+"""Kinds whose pair kernels are closed forms about as cheap as a bound: evaluated exactly."""
+
+
+# ----------------------------------------------------------------------------------------------
+# Twins: robots whose pair distances bound the robot's
+
+
+def has_cylinders(robot: Robot) -> bool:
+    """True if any body has a flat-capped Cylinder (whose exact kernel is the expensive one)."""
+    return any(s.kind == "cylinder" for b in robot.bodies for s in b.shapes)
+
+
+def _twin(robot: Robot, replace, label: str) -> Robot:
+    bodies = [Body(b.name, b.frame, [replace(s) for s in b.shapes]) for b in robot.bodies]
+    model = [pair for pair, why in robot.excluded.items() if why != "adjacent"]
+    twin = Robot(robot.kinematics, bodies, exclude=model, name=f"{robot.name} ({label})")
+    if twin.pair_names != robot.pair_names:  # same bodies and exclusions: cannot differ
+        raise ValueError(f"{label} twin: pair lists differ (internal error)")
+    return twin
+
+
+# One twin per robot object, so that jit caches keyed on the (identity-hashed) twin are reused.
+_OUTER: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_INNER: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def capsule_bound_robot(robot: Robot) -> Robot | None:
+    """The robot with every Cylinder replaced by the Capsule of the same axis and radius, or None
+    if it has no cylinders.
+
+    A capsule contains its cylinder, so the twin's pair distances are lower bounds of the robot's
+    (same pairs, same order): a cheap closed-form first pass. Cached per robot object.
+    """
+    if robot not in _OUTER:
+
+        def grow(s):
+            return Capsule(s.p0, s.p1, s.radius) if s.kind == "cylinder" else s
+
+        _OUTER[robot] = _twin(robot, grow, "capsule bound") if has_cylinders(robot) else None
+    return _OUTER[robot]
+
+
+def inner_bound_robot(robot: Robot) -> Robot:
+    """The robot with every Cylinder replaced by a shape it contains: the Capsule of the same
+    radius on the axis shortened by the radius at both ends, or (for a cylinder no longer than its
+    diameter) the inscribed Sphere at its centre. Shrinking shapes can only increase signed
+    distances, so this twin's pair distances are UPPER bounds of the robot's (same pairs, same
+    order). Cached per robot object."""
+    if robot not in _INNER:
+
+        def shrink(s):
+            if s.kind != "cylinder":
+                return s
+            p0, p1, r = np.asarray(s.p0), np.asarray(s.p1), float(s.radius)
+            L = float(np.linalg.norm(p1 - p0))
+            a = (p1 - p0) / L
+            if L > 2 * r * (1 + 1e-9):
+                return Capsule(p0 + r * a, p1 - r * a, r)
+            return Sphere(0.5 * (p0 + p1), 0.5 * L)
+
+        _INNER[robot] = _twin(robot, shrink, "inner bound")
+    return _INNER[robot]
+
+
+BOUND_METHODS = ("auto", "exact", "bounds")
+
+
+def bound_robots(robot: Robot, method: str) -> tuple[Robot, Robot]:
+    """``(lower, upper)`` robots whose pair distances bound ``robot``'s from below and above.
+
+    ``method="exact"``: both are ``robot``. ``"bounds"``: :func:`capsule_bound_robot` and
+    :func:`inner_bound_robot` (closed-form kernels only). ``"auto"``: ``"bounds"`` if the robot
+    has cylinders, else exact.
+    """
+    if method not in BOUND_METHODS:
+        raise ValueError(f"method must be one of {BOUND_METHODS}, got {method!r}")
+    if method == "auto":
+        method = "bounds" if has_cylinders(robot) else "exact"
+    if method == "exact" or not has_cylinders(robot):
+        return robot, robot
+    return capsule_bound_robot(robot), inner_bound_robot(robot)
+
+
+# ----------------------------------------------------------------------------------------------
+# Closed-form lower bounds per shape pair (structure of arrays)
+
+
+def segment_lower_bound(A, B) -> Array:
+    """Distance between the enclosing capsules (SoA, ``(*batch, G)``): a lower bound of the shapes'
+    signed distance, since each shape lies inside its capsule. The clamped closed form of
+    ``primitives.segment_segment_params`` on coordinate arrays, so it runs as fused elementwise
+    loops. Never differentiated."""
+    (p0, p1, ra), (q0, q1, rb) = A, B
+    s, t, d1, d2 = segment_params_v3(p0, p1, q0, q1)
+    r = v3.sub(p0, q0)
+    gap = v3.sub(v3.axpy(r, s, d1), v3.scale(t, d2))
+    dist = jnp.sqrt(v3.dot(gap, gap)) - ra - rb
+    # Float round-off could put the closed form a hair above the true capsule distance; subtract a
+    # slack of a few ulps of the coordinates' scale so the bound stays a bound.
+    scale = jnp.sqrt(v3.dot(d1, d1)) + jnp.sqrt(v3.dot(d2, d2)) + jnp.sqrt(v3.dot(r, r)) + ra + rb
+    return dist - 64 * jnp.finfo(dist.dtype).eps * scale
+
+
+def cylinder_sat_lower_bound(A, B) -> Array:
+    """Separating-axis lower bound of two cylinders' signed distance (SoA, ``(*batch, G)``).
+
+    With ``h(n)`` the support function of ``A - B`` (see :mod:`jaxcollide.geometry.cylinder`),
+    ``-h(n) <= sd`` for ANY unit ``n``, separated or penetrating. Four candidates, each in closed
+    form, the sign of each chosen so that ``d.n <= 0``: the end-face normals ``a`` and ``b``, the
+    cross direction ``a x b`` (side against side) and the part of the centre offset ``d`` across
+    ``a`` (side by side, for (near-)parallel axes). Where the closest features are end faces (the
+    capsule bound's worst case, off by up to a radius) one of them is usually exact. Never
+    differentiated (only :func:`_select` uses it).
+
+    Written so that XLA's CPU backend emits few loops (one with the legacy emitters): the terms
+    that vanish in exact arithmetic are simplified (at ``n = a``, ``|a x n| = 0`` and ``|b x n| =
+    |a x b|``), except the axial terms ``al |a.n|``, ``be |b.n|`` of the two side directions, which
+    are kept so that a rounded ``n`` still gives a bound; their radial terms ``|a x n|``, ``|b x n|``
+    are taken as 1, which can only lower the bound (the general form, every term evaluated, compiled
+    to 9 loops and ran three times slower)."""
+    (p0, p1, ra), (q0, q1, rb) = A, B
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    ua = [p1[c] - p0[c] for c in range(3)]
+    ub = [q1[c] - q0[c] for c in range(3)]
+    la, lb = jnp.sqrt(dot(ua, ua)), jnp.sqrt(dot(ub, ub))
+    inv_a, inv_b = 1.0 / la, 1.0 / lb
+    a = [ua[c] * inv_a for c in range(3)]
+    b = [ub[c] * inv_b for c in range(3)]
+    al, be = 0.5 * la, 0.5 * lb
+    d = [0.5 * (p0[c] + p1[c] - q0[c] - q1[c]) for c in range(3)]
+    w = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    ww = dot(w, w)
+    wl = jnp.sqrt(ww)
+    ab = jnp.abs(dot(a, b))
+    da = dot(d, a)
+    # End faces: n = a and n = b.
+    end_a = jnp.abs(da) - al - be * ab - rb * wl
+    end_b = jnp.abs(dot(d, b)) - al * ab - be - ra * wl
+    # Side against side: n = (a x b) / |a x b|.
+    ok = ww > 1e-12
+    inv_w = 1.0 / jnp.where(ok, wl, 1.0)
+    side = jnp.abs(dot(d, w)) - al * jnp.abs(dot(a, w)) - be * jnp.abs(dot(b, w))
+    side = jnp.where(ok, side * inv_w - ra - rb, -jnp.inf)
+    # Side by side: n = the part of d across a (coaxial: undefined, not used).
+    dp = [d[c] - da * a[c] for c in range(3)]
+    dd = dot(dp, dp)
+    okp = dd > 1e-18
+    inv_p = lax.rsqrt(jnp.where(okp, dd, 1.0))
+    par = dd - al * jnp.abs(dot(a, dp)) - be * jnp.abs(dot(b, dp))
+    par = jnp.where(okp, par * inv_p - ra - rb, -jnp.inf)
+    best = jnp.maximum(jnp.maximum(end_a, end_b), jnp.maximum(side, par))
+    # Same round-off slack as the capsule bound, so that the bound stays a bound in float32.
+    scale = la + lb + jnp.sqrt(dot(d, d)) + ra + rb
+    return best - 64 * jnp.finfo(best.dtype).eps * scale
+
+
+def group_lower_bound(w: World, grp: KindGroup) -> Array:
+    """``(B, G)`` safe lower bound of every shape pair of the group in every configuration (the
+    batch flattened)."""
+    A, B = w.segments(grp.kind_a, grp.ia), w.segments(grp.kind_b, grp.ib)
+    lb = segment_lower_bound(A, B)
+    if grp.kind_a == grp.kind_b == "cylinder":
+        # A tighter (still safe) bound: fewer pairs need an exact evaluation.
+        lb = jnp.maximum(lb, cylinder_sat_lower_bound(A, B))
+    return w.flat(lb)
+
+
+def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
+    """``(..., P)`` a safe lower bound of every checked body pair's signed distance, in closed form
+    (no validation; traceable).
+
+    Pairs of spheres and capsules get their exact distance; a pair with a cylinder (or a box) the
+    larger of its enclosing capsules' distance and, for two cylinders, the separating-axis bound of
+    the end-face and cross directions (exact when an end face is the closest feature, where the
+    capsule bound is off by up to a radius). Each is <= the exact distance, so the result is.
+    """
+    w = World(robot, q, base_pose)
+    parts = []
+    for grp in robot.groups:
+        if grp.kind_a in CLOSED_FORM_KINDS and grp.kind_b in CLOSED_FORM_KINDS:
+            parts.append(w.flat(w.group_distances(grp)))
+        else:
+            parts.append(group_lower_bound(w, grp))
+    parts.append(jnp.full((w.size, 1), jnp.inf, w.dtype))  # the padding slot of the gather
+    d = jnp.concatenate(parts, axis=-1)
+    return jnp.min(body_pair_values(d, robot), axis=-1).reshape((*w.batch, -1))
+
+
+# ----------------------------------------------------------------------------------------------
+# Certificates: two-sided bounds of single cylinder pairs
+
+
+def top_certificates(w: World, grp: KindGroup, top: Array, iters: int, witness: bool = False):
+    """``cylinder.certificate`` ``(lower, upper[, witness])``, each ``(B, K)``, of the cylinder
+    pairs ``top (B, K)`` (indices into the group) of each configuration, after ``iters`` rounds
+    of alternating projection."""
+    fields = w.gather_fields("cylinder")
+    ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
+    cfg = jnp.broadcast_to(jnp.arange(top.shape[0])[:, None], top.shape)
+    sa = w.gather_shapes("cylinder", fields, cfg, ia[top])
+    sb = w.gather_shapes("cylinder", fields, cfg, ib[top])
+    u = v3.unpack
+    return cylinder_kernels.certificate(
+        u(sa.p0), u(sa.p1), sa.radius, u(sb.p0), u(sb.p1), sb.radius, iters, witness
+    )
