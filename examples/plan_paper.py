@@ -1,13 +1,16 @@
 """Plan a verified trajectory for the paper arm, then steer the same motion with the avoidance filter.
 
-    .venv/bin/python examples/plan_paper.py [--out out/plan]
+    .venv/bin/python examples/plan_paper.py [--out out/plan] [--no-plot]
 
 1. The straight joint-space line between two clear configurations passes through the arm; the
    trajectory optimiser repairs it and the exact dense verification certifies the result
-   (writes ``traj.npz`` and ``traj.png``: joint angles and clearance over time).
+   (writes ``traj.npz`` and, unless ``--no-plot``, ``traj.png``: joint angles and clearance over
+   time).
 2. A proportional joint-velocity command along the same line is aborted by the monitor (eq. 3
    thresholds); with the control-barrier filter the arm slides past and reaches the goal without
    the monitor ever aborting.
+
+Every claim printed is also asserted (tests/test_examples.py runs this script).
 """
 
 from __future__ import annotations
@@ -22,8 +25,8 @@ import numpy as np
 import jaxcollide  # noqa: F401  (XLA flags before JAX starts)
 from jaxcollide.model_file import load_robot
 from jaxcollide.monitor import Monitor, pair_thresholds
+from jaxcollide.plot import plot_trajectory
 from planners import avoid
-from planners.cli import plot_trajectory
 from planners.costs import capsule_pair_lower_bound
 from planners.trajopt import get_planner
 
@@ -34,6 +37,7 @@ GOAL = np.radians([-17.0, -101.0, -26.0, -27.0, -58.0, -37.0, -37.0])
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/plan")
+    ap.add_argument("--no-plot", action="store_true", help="write traj.npz only, no picture")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -45,14 +49,20 @@ def main(argv=None) -> int:
     print(
         f"straight line: certified clearance {float(line.clearance):.3f} m (verified: {bool(line.ok)})"
     )
+    assert not line.ok and line.clearance < 0  # the straight line passes through the arm
     res = planner.plan(START, GOAL)
     a, b = res.worst_pair
     print(
         f"planned: success={res.success}, certified clearance {res.clearance:.3f} m ({a}-{b}), "
         f"{res.q.shape[0]} waypoints over {res.t[-1]:.1f} s, {res.iterations} iterations"
     )
+    assert res.success and res.clearance >= planner.margin  # certified along the whole path
+    assert np.allclose(res.q[[0, -1]], [START, GOAL], atol=1e-6)  # from the start to the goal
     np.savez(out / "traj.npz", q=res.q, t=res.t)
-    plot_trajectory(robot, planner, res, str(out / "traj.png"))
+    written = [out / "traj.npz"]
+    if not args.no_plot:
+        plot_trajectory(robot, planner, res, str(out / "traj.png"))
+        written.append(out / "traj.png")
 
     # 2. Real-time avoidance: the same motion as a velocity command, filtered.
     T = 0.1
@@ -65,6 +75,7 @@ def main(argv=None) -> int:
     run = jax.jit(lambda f: avoid.simulate(f, lower, s, g, v, T, 600, gain=0.5), static_argnums=0)
     raw = np.asarray(run(None)[0])
     first = next((k for k in range(len(raw)) if mon.step(raw[k]).abort), None)
+    assert first is not None  # the monitor stops the unfiltered motion
     print(f"unfiltered command: the monitor aborts at step {first} (t = {first * T:.1f} s)")
     qs = np.asarray(run(step)[0])
     aborted = [k for k in range(len(qs)) if mon.step(qs[k]).abort]
@@ -73,7 +84,9 @@ def main(argv=None) -> int:
         f"filtered command: {len(qs) - 1} steps, monitor aborts: {len(aborted)}, "
         f"final joint error {err:.2g} deg"
     )
-    print(f"wrote {out / 'traj.npz'} and {out / 'traj.png'}")
+    assert not aborted and err < 1e-2  # the filtered motion reaches the goal, never aborted
+    assert all(p.exists() for p in written)
+    print("wrote " + " and ".join(str(p) for p in written))
     return 0
 
 
