@@ -66,11 +66,11 @@ def _cell(t, n: int) -> str:
 def tier_mix(x) -> dict:
     """The fraction of penetrating pairs and of each tier (settled, kinks, whole) in the draw."""
     sd, _ = jax.jit(cyl.cylinder_cylinder)(*x)
-    p0a, p1a, ra, p0b, p1b, rb = cyl._prep("vvsvvs", *x)
-    ca, a, al = cyl._axis(p0a, p1a)
-    cb, b, be = cyl._axis(p0b, p1b)
+    p0a, p1a, ra, p0b, p1b, rb = cyl.kernels.prep("vvsvvs", *x)
+    ca, a, al = cyl.support.centre_axis(p0a, p1a)
+    cb, b, be = cyl.support.centre_axis(p0b, p1b)
     geo = (tuple(u - v for u, v in zip(ca, cb, strict=True)), a, al, ra, b, be, rb)
-    settled, rim = (np.asarray(x) for x in cyl._tiers(*geo)[1:])
+    settled, rim = (np.asarray(x) for x in cyl.tiers.classify(*geo)[1:])
     tiers = [settled.mean(), (~settled & ~rim).mean(), (~settled & rim).mean()]
     return {"pen": float(np.mean(np.asarray(sd) < 0)), "tiers": [float(t) for t in tiers]}
 
@@ -150,7 +150,7 @@ def main() -> None:
                 *([] if final else [C.PARTIAL_NOTE]),
                 f"{C.cpu_model()}, {info['cores']} cores, {C.load_note()}, {info['date']}. "
                 "float32, `jax.jit(kernel)` on the kernels of "
-                "`jaxcollide/geometry/cylinder.py` called on the whole batch (as "
+                "`jaxcollide/geometry/cylinder/` called on the whole batch (as "
                 "`signed_distance` calls them: batches of at least "
                 f"{cyl.TIER_MIN} pairs run the tiered search), warm (compiled beforehand), "
                 "`block_until_ready`, time per pair = batch time / batch size: the median of 5 "
@@ -164,9 +164,9 @@ def main() -> None:
                 C.table(headers, rows),
                 "XLA's static flop count takes each loop body once: the tiers' loops over "
                 "chunks and the solvers' iterations (8 ellipse problems x "
-                f"{cyl._ELLIPSE_ITERS_F32}, 4 angle polishes x 5, "
-                f"{4 * (cyl._RIM_KEEP_H + cyl._RIM_KEEP_G)} rim-circle solves x "
-                f"{cyl._RIM_ITERS_F32} in float32, half of them in the tiers' whole search, two "
+                f"{cyl.ellipse.ELLIPSE_ITERS_F32}, 4 angle polishes x 5, "
+                f"{4 * (cyl.rim.RIM_KEEP_H + cyl.rim.RIM_KEEP_G)} rim-circle solves x "
+                f"{cyl.rim.RIM_ITERS_F32} in float32, half of them in the tiers' whole search, two "
                 "sign patterns at a time) each "
                 "count once, so it is a floor of the work, not the work. The capsule kernel is "
                 "the same solver with a zero radius; the sphere kernel is closed form. The "
@@ -207,7 +207,7 @@ def main() -> None:
             f"Of the {C.fmt_n(nmax)} cylinder pairs, {100 * m['pen']:.1f} % penetrate; the tiers "
             f"settle {100 * m['tiers'][0]:.1f} % by the certificate, run the kink candidates only "
             f"on {100 * m['tiers'][1]:.1f} % and the whole search on {100 * m['tiers'][2]:.1f} % "
-            "(`cylinder._search_tiered`)."
+            "(`cylinder.tiers.search_tiered`)."
         )
 
     data = {}

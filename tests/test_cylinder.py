@@ -470,7 +470,7 @@ def test_separated_newton_stall_regressions(dtype, x64):
 # mm in float32, the last two by 0.15 and 0.89 mm in float64 (the sphere-sampled seeds of the
 # rim-rim Newton lay in other basins, or its 6 float32 iterations stopped short). Each minimum is
 # rim against rim; the kernel now also solves rim against rim as a 1-D problem along A's rim
-# circle (cylinder._rim_rim). Found by comparing the float32 and float64 kernels over the whole
+# circle (cylinder.rim.rim_rim). Found by comparing the float32 and float64 kernels over the whole
 # draw, each miss confirmed by the oracle.
 _RIM_RIM_SLOPE = [
     [[-1.044432520866394, -0.5783984065055847, 1.469736933708191],
@@ -520,7 +520,7 @@ def test_rim_rim_regressions(dtype, x64):
 # joint angles) that the kernel once reported up to 8e-5 m too close in float64 (3.6e-4 m in
 # float32): booms end to end and a joint housing's rim over a boom's end face, with perpendicular
 # axes. The rim-rim Newton stopped short; the kernel now also tries the direction of an alternating
-# projection between the two (cylinder._projection), which reaches these minima. Found by
+# projection between the two (cylinder.projection), which reaches these minima. Found by
 # cylinder.certificate, whose lower bound is valid for any direction and sat above the kernel's.
 # Rows: p0a, p1a, ra, p0b, p1b, rb.
 _SEPARATED_REGRESSIONS = [
@@ -615,7 +615,7 @@ def test_certificate_brackets_the_distance(x64):
     assert np.all(lo <= want + 5e-8) and np.all(want <= up + 5e-8)
     sep = want > 1e-3
     assert sep.sum() > 20 and (~sep).sum() > 20  # both kinds drawn
-    # A penetrating pair's upper bound is minus a depth bound (cylinder._depth_lower) where one
+    # A penetrating pair's upper bound is minus a depth bound (cylinder.certificate) where one
     # exists: tight for side against side, so such pairs settle too, at the oracle's value.
     pen = want < -1e-3
     assert np.any(up[pen] < 0.0)
@@ -666,14 +666,14 @@ def test_certificate_witness_reproduces_its_lower_bound(x64):
     soa = [tuple(x[:, c] for c in range(3)) if x.ndim == 2 else x for x in one]
     lo1, up1, wit1 = cyl.certificate(*soa, 16, witness=True)
     assert float(up1[0] - lo1[0]) <= 1e-5  # settled
-    assert int(wit1[0][0]) == 2  # the cross direction (cylinder._CROSS), not a refined copy
+    assert int(wit1[0][0]) == 2  # candidates.CROSS, not a refined copy
     g = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder_at)(p, *one[1:], wit1)[0])(one[0])
     g_true = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder)(p, *one[1:])[0][0])(one[0])
     np.testing.assert_allclose(np.asarray(g), np.asarray(g_true), atol=1e-5)
 
 
 # A pair of benchmarks/geometry.py's 1e6 draw (index 322,777): the alternating projection's
-# direction lies within ~1e-6 rad of B's axis, where cylinder._snap's test on it flips. With XLA's
+# direction lies within ~1e-6 rad of B's axis, where kinks.snap's test on it flips. With XLA's
 # CPU fusion emitters on (jaxcollide._xla.forward_options, what the library compiles its
 # forward-only programs with), each component of the snapped candidate was computed in its own
 # fusion and took its own side of that test: the candidate came out as (0, 0, -0.66), its value at

@@ -1,5 +1,6 @@
-"""The kink circles' 2-D subproblem (``cylinder._ellipse_normal``): the outward normal of an ellipse
-at the boundary point closest to a point q, inside or outside, against a brute-force reference.
+"""The kink circles' 2-D subproblem (``cylinder.ellipse.ellipse_normal``): the outward normal of an
+ellipse at the boundary point closest to a point q, inside or outside, against a brute-force
+reference.
 
 The normal m is right when it minimises g(m) = h_E(m) - q.m over unit m (h_E the ellipse's support
 function): that minimum is minus q's signed distance to the ellipse, and the kink circles' candidate
@@ -86,13 +87,13 @@ def _problems(n=4000, seed=0):
 
 def _solve(cols, dtype, iters):
     args = [jnp.asarray(c, dtype) for c in cols]
-    m0, m1 = jax.jit(cyl._ellipse_normal, static_argnums=4)(*args, iters)
+    m0, m1 = jax.jit(cyl.ellipse.ellipse_normal, static_argnums=4)(*args, iters)
     return np.asarray(m0, np.float64), np.asarray(m1, np.float64)
 
 
 def test_ellipse_normal_float64_matches_brute_force(x64):
     cols = _problems()
-    m0, m1 = _solve(cols, jnp.float64, cyl._ELLIPSE_ITERS_F64)
+    m0, m1 = _solve(cols, jnp.float64, cyl.ellipse.ELLIPSE_ITERS_F64)
     assert np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))
     err = _g(*cols, m0, m1) - _reference(*cols)
     # Never below the minimum (the reference is a minimum over directions too), and at it.
@@ -102,7 +103,7 @@ def test_ellipse_normal_float64_matches_brute_force(x64):
 
 def test_ellipse_normal_float32_within_its_tolerance():
     cols = _problems(seed=1)
-    m0, m1 = _solve(cols, jnp.float32, cyl._ELLIPSE_ITERS_F32)
+    m0, m1 = _solve(cols, jnp.float32, cyl.ellipse.ELLIPSE_ITERS_F32)
     assert np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))
     err = _g(*cols, m0, m1) - _reference(*cols)
     # float32 rounding of the inputs and of the normal: well inside the kernel's 1e-4 m.
@@ -124,5 +125,5 @@ def test_ellipse_normal_nan_in_nan_out():
         np.array([1.0, 1.0]),
         np.array([0.5, 0.5]),
     ]
-    m0, m1 = _solve(cols, jnp.float32, cyl._ELLIPSE_ITERS_F32)
+    m0, m1 = _solve(cols, jnp.float32, cyl.ellipse.ELLIPSE_ITERS_F32)
     assert np.all(np.isnan(m0) | np.isnan(m1))

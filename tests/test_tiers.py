@@ -1,4 +1,5 @@
-"""The tiered search of large cylinder batches (``cylinder._search_tiered``) against the plain search.
+"""The tiered search of large cylinder batches (``cylinder.tiers.search_tiered``) against the plain
+search.
 
 A batch of at least ``cylinder.TIER_MIN`` pairs settles most separated pairs by a certificate
 (float32), runs only the kink candidates where no rim-rim minimum is possible, and gathers the rest
@@ -35,24 +36,25 @@ def _draw(m: int, seed: int = 0):
 
 
 def _geometry(args):
-    """The kernel's six arguments → the centre offset, axes, half lengths and radii of ``_solve``."""
-    p0a, p1a, ra, p0b, p1b, rb = cyl._prep("vvsvvs", *args)
-    ca, a, al = cyl._axis(p0a, p1a)
-    cb, b, be = cyl._axis(p0b, p1b)
+    """The kernel's six arguments → the centre offset, axes, half lengths and radii that
+    ``cylinder.solve.solve`` takes."""
+    p0a, p1a, ra, p0b, p1b, rb = cyl.kernels.prep("vvsvvs", *args)
+    ca, a, al = cyl.support.centre_axis(p0a, p1a)
+    cb, b, be = cyl.support.centre_axis(p0b, p1b)
     return v3.sub(ca, cb), a, al, ra, b, be, rb
 
 
 def _tiers(args):
-    """The tier of each pair (0 settled, 1 kinks only, 2 whole search): ``cylinder._tiers``, the
-    tests ``_search_tiered`` makes."""
-    _, settled, rim = cyl._tiers(*_geometry(args))
+    """The tier of each pair (0 settled, 1 kinks only, 2 whole search): ``cylinder.tiers.classify``,
+    the tests ``search_tiered`` makes."""
+    _, settled, rim = cyl.tiers.classify(*_geometry(args))
     return np.asarray(jnp.where(settled, 0, jnp.where(rim, 2, 1)))
 
 
 def _possible_patterns(args):
     """How many of the four sign patterns may hold each pair's rim-rim minimum
-    (``cylinder._tier_patterns``)."""
-    _, _, oks = cyl._tier_patterns(*_geometry(args))
+    (``cylinder.tiers.classify_patterns``)."""
+    _, _, oks = cyl.tiers.classify_patterns(*_geometry(args))
     return np.sum([np.asarray(ok) for ok in oks], axis=0)
 
 
@@ -161,7 +163,7 @@ def test_signed_distance_runs_the_tiers_and_vmaps():
 
 
 # Pairs whose rim-rim minimum lies in their third or fourth possible sign pattern, so that only the
-# second pass of ``cylinder._run_pattern_pairs`` finds it: pairs of the 1e6 draw of
+# second pass of ``cylinder.tiers._run_pattern_pairs`` finds it: pairs of the 1e6 draw of
 # ``benchmarks/geometry.py`` with three or four possible patterns, both cylinders' end points
 # swapped (which maps pattern (sa, sb) to (-sa, -sb)). Without the second pass these came out up to
 # 6.4 mm too deep (float64; 127 of 19,678 such pairs off by more than 1e-7 m, session 11).
@@ -229,12 +231,12 @@ def test_tiered_search_runs_the_later_sign_patterns(x64):
 
 
 def test_first_tier_in_chunks_is_exact(monkeypatch):
-    """Large batches run the first tier over chunks (``cylinder._map_in_chunks``, the last one padded):
-    with chunks of 1,000 pairs the 4,096-pair draw (no chunking at the default size) gives the very
-    same distances and normals."""
+    """Large batches run the first tier over chunks (``cylinder.batching.map_in_chunks``, the last
+    one padded): with chunks of 1,000 pairs the 4,096-pair draw (no chunking at the default size)
+    gives the very same distances and normals."""
     args = [jnp.asarray(x, np.float32) for x in _draw(M, seed=4)]
     whole = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)
-    monkeypatch.setattr(cyl, "TIER_FIRST_CHUNK", 1000)
+    monkeypatch.setattr(cyl.tiers, "TIER_FIRST_CHUNK", 1000)
     chunked = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)
     for w, c in zip(whole, chunked, strict=True):
         np.testing.assert_array_equal(np.asarray(w), np.asarray(c))
@@ -243,14 +245,15 @@ def test_first_tier_in_chunks_is_exact(monkeypatch):
     # (13, prime)
     for n in (10, 13):
         x = jnp.arange(float(n))
-        out = cyl._map_in_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
+        out = cyl.batching.map_in_chunks(lambda u, v: (u * v, u > 4), (x, 2 * x), 3)
         np.testing.assert_array_equal(out[0], 2 * x * x)
         np.testing.assert_array_equal(out[1], x > 4)
 
 
 def test_argmin_helpers_match_jax():
-    """``cylinder._argmin`` / ``_first_true`` (two single-output reductions) give jnp.argmin's and
-    jnp.argmax's indices exactly: ties (the first), NaN (the first NaN), infinities, all-False."""
+    """``cylinder.candidates.argmin`` / ``first_true`` (two single-output reductions) give
+    jnp.argmin's and jnp.argmax's indices exactly: ties (the first), NaN (the first NaN),
+    infinities, all-False."""
     rng = np.random.default_rng(5)
     x = rng.integers(0, 4, (500, 7)).astype(np.float32)  # many ties
     x[rng.random(x.shape) < 0.05] = np.nan
@@ -260,12 +263,12 @@ def test_argmin_helpers_match_jax():
     for axis in (0, 1, -1):
         want = np.asarray(jnp.argmin(x, axis=axis))
         np.testing.assert_array_equal(
-            np.asarray(jax.jit(cyl._argmin, static_argnums=1)(x, axis)), want
+            np.asarray(jax.jit(cyl.candidates.argmin, static_argnums=1)(x, axis)), want
         )
-    kept = np.asarray(jax.jit(lambda v: cyl._argmin(v, 1, keepdims=True))(x))
+    kept = np.asarray(jax.jit(lambda v: cyl.candidates.argmin(v, 1, keepdims=True))(x))
     np.testing.assert_array_equal(kept[:, 0], np.asarray(jnp.argmin(x, axis=1)))
     mask = rng.random((500, 7)) < 0.2
     mask[:5] = False
     np.testing.assert_array_equal(
-        np.asarray(cyl._first_true(jnp.asarray(mask), -1)), mask.argmax(-1)
+        np.asarray(cyl.candidates.first_true(jnp.asarray(mask), -1)), mask.argmax(-1)
     )

@@ -1,0 +1,77 @@
+"""Running a per-pair function over a flat batch: in chunks, on the pairs of a mask, on columns."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from jaxcollide import _compact
+
+
+def map_in_chunks(f, args, chunk: int):
+    """``f(*args)`` for an elementwise ``f`` of flat ``(M,)`` arrays (pytrees of them), computed
+    about ``chunk`` pairs at a time in a loop (:func:`jax.lax.map`) when ``M > chunk``, so that
+    the intermediate arrays of each chunk stay in cache. Where no slightly smaller chunk divides
+    M, the last chunk is padded with copies of the last pair; the results are those of
+    ``f(*args)`` exactly (elementwise). Traced, inside one
+    program: not :func:`jaxcollide.sharding.map_chunks`, which drives compiled chunk steps from
+    the host."""
+    m = jax.tree.leaves(args)[0].shape[0]
+    if m <= chunk:
+        return f(*args)
+    count = -(-m // chunk)
+    # Equal chunks where a few more of them divide M (1e6: 32 of 31,250 instead of 31 of 32,768
+    # and a padded last one), so that neither the inputs are padded nor the results sliced
+    # (copies of every array): geometry.py's 1e6 draw 580 -> 551 ns per pair (session 14).
+    count = next((k for k in range(count, min(2 * count, count + 8) + 1) if m % k == 0), count)
+    chunk = -(-m // count)
+    pad = count * chunk - m
+    if pad:
+        args = jax.tree.map(lambda x: jnp.pad(x, (0, pad), mode="edge"), args)
+    out = lax.map(lambda g: f(*g), jax.tree.map(lambda x: x.reshape(count, chunk), args))
+    return jax.tree.map(lambda x: x.reshape(count * chunk)[:m] if pad else x.reshape(m), out)
+
+
+def run_tier(mask, search, geometry, found, chunk: int, with_found: bool = False):
+    """Overwrite ``found`` (``(h, n, i, coef)`` of flat ``(M,)`` arrays) with ``search`` on the
+    pairs where ``mask`` holds, gathered ``chunk`` at a time into a loop that runs as many times as
+    there are chunks of such pairs (no host round trip; a batch with none runs none). With
+    ``with_found``, ``search`` also gets the chunk's ``found`` first."""
+    m = mask.shape[0]
+    count = jnp.sum(mask, dtype=jnp.int32)
+    idx = _compact.nonzero(mask, m + chunk, m)
+
+    def body(c, found):
+        ids = lax.dynamic_slice(idx, (c * chunk,), (chunk,))
+        take = jnp.minimum(ids, m - 1)
+        g = jax.tree.map(lambda x: x[take], geometry)
+        search_c = on_columns(search)  # see there
+        res = (
+            search_c(*g) if not with_found else search_c(jax.tree.map(lambda x: x[take], found), *g)
+        )
+        return jax.tree.map(lambda o, r: o.at[ids].set(r, mode="drop"), found, res)
+
+    return lax.fori_loop(0, (count + chunk - 1) // chunk, body, found)
+
+
+def on_columns(f):
+    """``f`` run on its arguments (pytrees of arrays) with a trailing axis of length 1, which its
+    results then drop: the same numbers. XLA's buffer assignment may let an elementwise kernel
+    write its result over an input that dies there, and with the legacy CPU emitters the vector
+    form of the kernel's loop is guarded by a test that its output overlaps no input, so such a
+    kernel runs its scalar loop (seen in the disassembly of a profiled kernel: one vector loop,
+    one scalar fallback); a result of another shape is never written over an input. Measured on
+    the 2-core CPU (float32, session 15): :func:`rebuild` alone on 1e6 materialised pairs
+    33.8 vs 8.4 ms (7.6 / 7.1 ms with the fusion emitters on); on geometry.py's 1e6 draw,
+    ``jax.jit(signed_distance)`` 427 -> 401 ns per pair with the rebuild on columns (the
+    profile's kernels outside the loops 161 -> 53 ms of thread time), then 402 -> 384 with the
+    later tiers' searches on columns too (interleaved, the same values). The first tier on
+    columns, and the rim circles' seed selection rewritten not to mask its ranks in place,
+    gained nothing (410 vs 418, 405 vs 415 ns)."""
+
+    def g(*args, **kwargs):
+        args, kwargs = jax.tree.map(lambda x: x[..., None], (args, kwargs))
+        return jax.tree.map(lambda x: x[..., 0], f(*args, **kwargs))
+
+    return g
