@@ -31,9 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxcollide.geometry import _vec3 as v3  # TODO(lead): public vec3 once renamed
 from jaxcollide.geometry import cylinder as cylinder_kernels
-from jaxcollide.geometry.primitives import _segment_params_v3 as segment_params_v3  # TODO(lead)
+from jaxcollide.geometry import vec3 as v3
+from jaxcollide.geometry.primitives import segment_params_v3
 from jaxcollide.geometry.shapes import Capsule, Sphere
 from jaxcollide.robot import Body, KindGroup, Robot
 from jaxcollide.world import World, body_pair_values

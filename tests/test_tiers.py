@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import jaxcollide as jc
-from jaxcollide.geometry import _vec3 as v3
 from jaxcollide.geometry import cylinder as cyl
+from jaxcollide.geometry import vec3 as v3
 from tests.reference.support import RefShape, reference_signed_distance
 
 M = 2 * cyl.TIER_MIN

@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry import vec3 as v3
 
 Array = jax.Array
 
@@ -65,11 +65,11 @@ def segment_segment_params(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[
     *Real-Time Collision Detection* 5.1.9, plus two alternating exact re-projections, which can only
     lower the distance and settle near-parallel round-off). Gradient-safe when the lines are parallel.
     """
-    s, t, _, _ = _segment_params_v3(*(v3.unpack(x) for x in (p0, p1, q0, q1)))
+    s, t, _, _ = segment_params_v3(*(v3.unpack(x) for x in (p0, p1, q0, q1)))
     return s, t
 
 
-def _segment_params_v3(p0, p1, q0, q1):
+def segment_params_v3(p0, p1, q0, q1):
     """:func:`segment_segment_params` on tuple 3-vectors (elementwise over any batch shape)."""
     d1, d2, r = v3.sub(p1, p0), v3.sub(q1, q0), v3.sub(p0, q0)
     a, e, b, c, f = v3.dot(d1, d1), v3.dot(d2, d2), v3.dot(d1, d2), v3.dot(d1, r), v3.dot(d2, r)
@@ -117,10 +117,10 @@ def capsule_capsule(
 
     Exact when penetrating too: two segments that cross can be separated by an arbitrarily small
     translation, so the depth of the capsules is ``ra + rb - |x - y|``. Written on coordinate
-    tuples (see :mod:`jaxcollide.geometry._vec3`): elementwise over the batch.
+    tuples (see :mod:`jaxcollide.geometry.vec3`): elementwise over the batch.
     """
     p0a, p1a, p0b, p1b = (v3.unpack(x) for x in (p0a, p1a, p0b, p1b))
-    s, t, u, w = _segment_params_v3(p0a, p1a, p0b, p1b)
+    s, t, u, w = segment_params_v3(p0a, p1a, p0b, p1b)
     x = v3.axpy(p0a, s, u)
     d = v3.sub(v3.axpy(p0b, t, w), x)
     # Crossing axes: the normal of their common plane (then any perpendicular if also parallel).

@@ -6,7 +6,7 @@ import functools
 
 import jax.numpy as jnp
 
-from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.cylinder.candidates import (
     CIRCLE_A,
     CIRCLE_B,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.cylinder.kinks import on_circle, snap
-from jaxcollide.geometry.primitives import _segment_params_v3
+from jaxcollide.geometry.primitives import segment_params_v3
 
 # Alternating-projection rounds of the extra separated-case candidate (see _projection).
 PROJECTION_ITERS = 8
@@ -32,7 +32,7 @@ def axes_closest(d, a, al, b, be):
     the capsule solution, where :func:`_projection` starts and :func:`_depth_lower` looks."""
     p0a, p1a = v3.axpy(d, -al, a), v3.axpy(d, al, a)
     p0b, p1b = v3.scale(-be, b), v3.scale(be, b)
-    s, t, d1, d2 = _segment_params_v3(p0a, p1a, p0b, p1b)
+    s, t, d1, d2 = segment_params_v3(p0a, p1a, p0b, p1b)
     return v3.axpy(p0a, s, d1), v3.axpy(p0b, t, d2)
 
 

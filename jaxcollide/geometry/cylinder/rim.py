@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.cylinder.batching import run_tier
 from jaxcollide.geometry.cylinder.candidates import REFINED, argmin, tie_tolerance
 from jaxcollide.geometry.cylinder.support import support

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.cylinder.candidates import (
     CENTRE,
     CIRCLE_A,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jaxcollide.geometry import _vec3 as v3
+from jaxcollide.geometry import vec3 as v3
 
 
 def _lateral(a, ra, b, rb, n):
