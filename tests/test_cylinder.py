@@ -395,8 +395,8 @@ def _oracle_and_kernel(rows, dtype):
 # (benchmarks/accuracy_cylinder.py, seed 500 + its index). One sign pattern of the rim-rim support
 # function held two local minima 50 degrees apart within 1 mm of each other, and its Newton,
 # seeded from the pattern's best sample, found the other one. A second Newton seed per pattern (its
-# best sample at least 45 degrees from the first) fixed them until session 13; the rim circles
-# (with no sphere Newton since session 14) cover them now.
+# best sample at least 45 degrees from the first) fixed them once; the rim circles (cylinder.rim)
+# cover them now.
 _DISC_REGRESSIONS = [
     [[1.5351669181249137, -0.849271509939039, -0.036641309810485675],
      [1.550780360892312, -0.8282367765093465, -0.04487505873718371], 0.4211826504301872,
@@ -426,10 +426,10 @@ def test_penetration_regressions(dtype, rows, x64):
 
 # Pairs of geometry.py's benchmark draw (1e6 random arm-scale pairs, seed 0; index at the end of
 # each row) that came out too low by 0.80, 0.40 and 0.55 mm in float32 once the second Newton seeds
-# were dropped (session 13): two separated pairs with near-perpendicular axes, where the sphere
-# Newton from the pattern's best sample stalls short of the rim-rim minimum (its trust region
-# alternating accepted and rejected steps), and a deep disc penetration. Since session 14 neither
-# search has the sphere Newton: the rim circles find these minima, on separated pairs too.
+# were dropped: two separated pairs with near-perpendicular axes, where a Newton on the sphere of
+# directions from the pattern's best sample stalls short of the rim-rim minimum (its trust region
+# alternating accepted and rejected steps), and a deep disc penetration. The rim circles
+# (cylinder.rim) find these minima, on separated pairs too.
 _SEPARATED_STALL = [
     [[0.3382733464241028, -0.26707547903060913, 0.30091607570648193],
      [-0.3382733464241028, 0.26707547903060913, -0.30091607570648193], 0.40247029066085815,

@@ -166,7 +166,7 @@ def test_signed_distance_runs_the_tiers_and_vmaps():
 # second pass of ``cylinder.tiers._run_pattern_pairs`` finds it: pairs of the 1e6 draw of
 # ``benchmarks/geometry.py`` with three or four possible patterns, both cylinders' end points
 # swapped (which maps pattern (sa, sb) to (-sa, -sb)). Without the second pass these came out up to
-# 6.4 mm too deep (float64; 127 of 19,678 such pairs off by more than 1e-7 m, session 11).
+# 6.4 mm too deep (float64; 127 of 19,678 such pairs off by more than 1e-7 m).
 _SECOND_PASS = [
     (
         [0.18100480735301971, 0.05259513854980469, -0.03714078664779663],

@@ -2,13 +2,10 @@
 
 Called on concrete arrays (outside ``jit``, ``vmap`` and ``grad``), each of the three runs one
 compiled program per batch shape and dtype, with :func:`jaxcollide._xla.forward_options` (XLA's
-CPU fusion emitters on: it is never differentiated). Before session 15 such a call ran the
-kernel operation by operation: 0.41 s per call of one cylinder pair on the 2-core CPU after a
-first call of 4.7 s, against a first call of 2.9 s (the compile) and microseconds per call
-after it; and ``signed_distance`` of 1e6 cylinder pairs ran 10-24 % faster with those options
-than inside a user's ``jax.jit`` in session 15's runs of benchmarks/geometry.py (whose section
-has both). Traced calls are traced
-as before, with the process-wide settings of :mod:`jaxcollide._xla`.
+CPU fusion emitters on: it is never differentiated): microseconds per call after the first
+compile, where running the kernel operation by operation takes a large fraction of a second;
+large cylinder batches also run faster than inside a user's ``jax.jit`` (RESULTS.md, Geometry: all
+pairs). Traced calls are traced, with the process-wide settings of :mod:`jaxcollide._xla`.
 
 ``signed_distance(a, b)``, ``closest_points(a, b)`` and ``intersects(a, b, margin)`` dispatch on the
 class attribute ``kind`` of each shape (never on ``isinstance``: a Capsule is a subclass of Cylinder)
@@ -32,6 +29,7 @@ import jax.numpy as jnp
 
 from jaxcollide._xla import concrete, forward_jit
 from jaxcollide.geometry import box as _box
+from jaxcollide.geometry import cylinder as _cyl
 from jaxcollide.geometry import primitives as _prim
 
 Array = jax.Array
@@ -70,26 +68,18 @@ def _kernels() -> dict[tuple[str, str], tuple[Kernel, bool]]:
         ("capsule", "box"): (_box.capsule_box, True),
         ("box", "box"): (_box.box_box, True),
         ("cylinder", "box"): (_box.cylinder_box, False),
+        ("sphere", "cylinder"): (_with_witness(_cyl.sphere_cylinder), False),
+        ("capsule", "cylinder"): (_with_witness(_cyl.capsule_cylinder), False),
+        ("cylinder", "cylinder"): (_with_witness(_cyl.cylinder_cylinder), False),
     }
-    try:
-        from jaxcollide.geometry import cylinder as _cyl
-    except ImportError:  # pragma: no cover - the cylinder kernels live in their own module
-        return table
-    for pair, name in (
-        (("sphere", "cylinder"), "sphere_cylinder"),
-        (("capsule", "cylinder"), "capsule_cylinder"),
-        (("cylinder", "cylinder"), "cylinder_cylinder"),
-    ):
-        if hasattr(_cyl, name):
-            table[pair] = (_with_witness(getattr(_cyl, name)), False)
     return table
 
 
 _TABLE = _kernels()
 # Kernels called on the whole flat batch instead of vmapped over single pairs: the cylinder
-# kernels' search is tiered over a batch (cylinder._search_tiered: most pairs of a large batch are
-# settled by a certificate or need only the kink candidates, and the others are gathered into the
-# whole search), which a vmapped single pair cannot do.
+# kernels' search is tiered over a batch (jaxcollide.geometry.cylinder.tiers: most pairs of a large
+# batch are settled by a certificate or need only the kink candidates, and the others are gathered
+# into the whole search), which a vmapped single pair cannot do.
 _BATCHED = {("capsule", "cylinder"), ("cylinder", "cylinder")}
 
 

@@ -70,7 +70,8 @@ def segment_segment_params(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[
 
 
 def segment_params_v3(p0, p1, q0, q1):
-    """:func:`segment_segment_params` on tuple 3-vectors (elementwise over any batch shape)."""
+    """:func:`segment_segment_params` on tuple 3-vectors (elementwise over any batch shape), for
+    the structure-of-arrays kernels: ``(s, t, p1 - p0, q1 - q0)``."""
     d1, d2, r = v3.sub(p1, p0), v3.sub(q1, q0), v3.sub(p0, q0)
     a, e, b, c, f = v3.dot(d1, d1), v3.dot(d2, d2), v3.dot(d1, d2), v3.dot(d1, r), v3.dot(d2, r)
     denom = a * e - b * b

@@ -1,9 +1,11 @@
-"""3-vectors as tuples of three arrays (structure of arrays) for the elementwise kernels.
+"""Structure-of-arrays 3-vectors: the helpers the elementwise kernels are written with.
 
 A ``V3`` is ``(x, y, z)``, each an array of the batch shape (or a Python float for a constant
 direction). Every helper is elementwise, so a kernel written with them runs as fused, vectorised
-loops over the batch on XLA's CPU backend, with or without ``vmap``; see the layout note in
-:mod:`jaxcollide.geometry.cylinder` for the measured difference.
+loops over the batch on XLA's CPU backend, with or without ``vmap``, where the same kernel on
+``(..., 3)`` arrays spends its time in tiny reductions (the layout note of
+:mod:`jaxcollide.geometry.cylinder`). :func:`unpack` and :func:`pack` convert at a kernel's
+boundary.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from jax import lax
 
 V3 = tuple[Any, Any, Any]
 
-# Squared lengths below this (m^2) count as zero when normalising (as in primitives._TINY2).
+# Squared lengths below this (m^2) count as zero when normalising (as in primitives).
 _TINY2 = 1e-30
 
 
@@ -25,16 +27,13 @@ def unpack(x: Any) -> V3:
     """``(..., 3)`` array → tuple of three ``(...)`` arrays.
 
     Differentiated through dot products: the tangent of component c is ``t @ e_c`` (exact: one
-    product by 1, two by 0), so that the gradient assembles the ``(..., 3)`` cotangent by the
-    dots' transposes. With the slices' own transposes (pads; a split's is a concatenate), XLA's
-    CPU backend fused the three components' whole backward expressions into the loop that writes
-    the ``(..., 3)`` cotangent, recomputing them for every element. Measured on the 2-core CPU
-    (jax 0.10, float32, session 11): ``vmap(grad)`` of ``cylinder_cylinder_at`` on 10,000 pairs
-    ran 11.9 ms with slices vs 0.9 ms with dots under the legacy emitters, 166 vs 1.1 ms with
-    the fusion emitters on, and ``vmap(grad(signed_distance))`` with the emitters on 1,761 vs
-    59 ms. The value itself is sliced: as a dot each component is a call of its own, which cost
-    the monitor's step ~20 us (47 -> 69 us median, Fig. 10). A non-finite tangent component
-    makes the other two NaN (``inf * 0``)."""
+    product by 1, two by 0), so that the gradient assembles the ``(..., 3)`` cotangent by the dots'
+    transposes. With the slices' own transposes (pads; a split's is a concatenate), XLA's CPU
+    backend fuses the three components' whole backward expressions into the loop that writes the
+    ``(..., 3)`` cotangent, recomputing them for every element: ``vmap(grad)`` of the cylinder
+    kernels runs an order of magnitude slower or worse. The value itself is sliced: as a dot each
+    component is a call of its own, which makes the monitor's step almost half as slow again. A
+    non-finite tangent component makes the other two NaN (``inf * 0``)."""
     x = jnp.asarray(x)
     if jnp.issubdtype(x.dtype, jnp.floating):
         return _unpack_float(x)

@@ -1,4 +1,9 @@
-"""Running a per-pair function over a flat batch: in chunks, on the pairs of a mask, on columns."""
+"""Running a per-pair function over a flat batch: in chunks, on the pairs of a mask, on columns.
+
+The tiers (:mod:`.tiers`) and the rim circles (:mod:`.rim`) pay for an expensive search only on the
+pairs that need it by gathering those pairs into chunks inside one program (no host round trip);
+the cheap first tier runs over the whole batch in chunks that stay in cache.
+"""
 
 from __future__ import annotations
 
@@ -23,7 +28,7 @@ def map_in_chunks(f, args, chunk: int):
     count = -(-m // chunk)
     # Equal chunks where a few more of them divide M (1e6: 32 of 31,250 instead of 31 of 32,768
     # and a padded last one), so that neither the inputs are padded nor the results sliced
-    # (copies of every array): geometry.py's 1e6 draw 580 -> 551 ns per pair (session 14).
+    # (copies of every array).
     count = next((k for k in range(count, min(2 * count, count + 8) + 1) if m % k == 0), count)
     chunk = -(-m // count)
     pad = count * chunk - m
@@ -57,18 +62,12 @@ def run_tier(mask, search, geometry, found, chunk: int, with_found: bool = False
 
 def on_columns(f):
     """``f`` run on its arguments (pytrees of arrays) with a trailing axis of length 1, which its
-    results then drop: the same numbers. XLA's buffer assignment may let an elementwise kernel
-    write its result over an input that dies there, and with the legacy CPU emitters the vector
-    form of the kernel's loop is guarded by a test that its output overlaps no input, so such a
-    kernel runs its scalar loop (seen in the disassembly of a profiled kernel: one vector loop,
-    one scalar fallback); a result of another shape is never written over an input. Measured on
-    the 2-core CPU (float32, session 15): :func:`rebuild` alone on 1e6 materialised pairs
-    33.8 vs 8.4 ms (7.6 / 7.1 ms with the fusion emitters on); on geometry.py's 1e6 draw,
-    ``jax.jit(signed_distance)`` 427 -> 401 ns per pair with the rebuild on columns (the
-    profile's kernels outside the loops 161 -> 53 ms of thread time), then 402 -> 384 with the
-    later tiers' searches on columns too (interleaved, the same values). The first tier on
-    columns, and the rim circles' seed selection rewritten not to mask its ranks in place,
-    gained nothing (410 vs 418, 405 vs 415 ns)."""
+    results then drop: the same numbers, faster on XLA's CPU backend. Its buffer assignment may
+    let an elementwise kernel write its result over an input that dies there, and with the legacy
+    CPU emitters the vector form of the kernel's loop is guarded by a test that its output
+    overlaps no input, so such a kernel runs its scalar loop; a result of another shape is never
+    written over an input. :func:`.solve.rebuild` runs about 4x faster this way, and the later
+    tiers' searches a few per cent."""
 
     def g(*args, **kwargs):
         args, kwargs = jax.tree.map(lambda x: x[..., None], (args, kwargs))

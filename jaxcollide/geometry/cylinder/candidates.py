@@ -1,4 +1,13 @@
-"""The candidate kinds and how the best candidate is picked (tie rule, reductions along a trailing axis)."""
+"""The candidate directions' kinds, and how the best of them is picked.
+
+A search scores its candidates by h at each (:func:`.support.support_unit`) and keeps the first
+within a few ulps of the minimum, so that a structural candidate wins a tie with a refined copy of
+the same direction (only the structural one carries the whole gradient at a kink minimum). The
+winner is reported as its kind, its direction and, for a kink-circle candidate, its coefficients in
+the circle's frame (:func:`.solve.rebuild` turns them back into a differentiable direction). The
+helpers below compare candidates along a trailing axis with single-output reductions: the forms
+that XLA's CPU backend runs fastest.
+"""
 
 from __future__ import annotations
 
@@ -8,19 +17,11 @@ from jax import lax
 from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.cylinder.support import support_unit
 
-# Candidate kinds, in the order of search's list (the structural ones first: they win ties).
+# Candidate kinds, in the order of the search's list (the structural ones first: they win ties).
 POLE_A, POLE_B, CROSS = 0, 1, 2
-
-
 CIRCLE_A = range(3, 7)  # on a.n = 0
-
-
 CIRCLE_B = range(7, 11)  # on b.n = 0
-
-
 REFINED = range(11, 16)  # the projection's and the rim circles' directions: held constant
-
-
 CENTRE = 16
 
 
@@ -32,8 +33,8 @@ def tie_tolerance(dtype, d, al, ra, be, rb):
 def first_at_minimum(h_all, d, al, ra, be, rb):
     """Index along the trailing axis of the first candidate within a few ulps of the minimum of
     ``h_all``: copies of one direction reached by different formulas differ in the last bits, and
-    the structural candidates (first in the lists of :func:`search` and :func:`certificate`) must
-    win such ties, since only they carry the whole gradient at a kink minimum (see :func:`solve`).
+    the structural candidates (first in the lists of the search and the certificate) must win such
+    ties, since only they carry the whole gradient at a kink minimum (see :mod:`.solve`).
     The value reported is the chosen candidate's own, so the clearance can only come out lower, by
     at most the tolerance: the safe side."""
     tol = tie_tolerance(h_all.dtype, d, al, ra, be, rb)
@@ -60,9 +61,8 @@ def stack(vs, batch, dtype):
     """List of K 3-vectors (arrays of the batch shape or Python floats) → a 3-vector of
     ``(*batch, K)`` arrays. Candidates are compared by a reduction over this trailing axis: a
     chain of pairwise ``where`` selections instead makes XLA's CPU fusion recompute the whole chain
-    for every consumer (measured: 20x the flops), and the same reduction over a leading ``(K,
-    *batch)`` axis ran 1.4-2.2x slower for the whole kernel (float32, 4096-65536 pairs: strided
-    instead of contiguous rows)."""
+    for every consumer (many times the flops), and the same reduction over a leading ``(K, *batch)``
+    axis runs up to twice as slow for the whole kernel (strided instead of contiguous rows)."""
     return tuple(
         jnp.stack([jnp.broadcast_to(jnp.asarray(v[c], dtype), batch) for v in vs], -1)
         for c in range(3)
@@ -75,14 +75,11 @@ def pick(x, i):
 
 
 def pick_chain(x, i):
-    """:func:`pick` as a chain of selections, for the certificates: there it made the tiers'
-    certificate 0.22 -> 0.14 us per pair (65,536 random pairs, float32, session 10; a gather ran
-    6-15x slower than the chain in a micro-benchmark of 6-45 entries). The index must come from a
-    reduction (``argmax`` here): with the index itself computed by a chain of selections (an
-    elementwise value, which XLA may compute once per consumer, each copy rounding its own way),
-    and these picks in :func:`best` and the seeds, one pair of the 1e6 draw of
-    ``benchmarks/geometry.py`` came out 0.13 m too high in the default compile (session 10;
-    before :func:`support_unit`)."""
+    """:func:`pick` as a chain of selections, for the certificates' few candidates, where it runs
+    faster than the gather (a gather of 6-45 entries runs several times slower than the chain). The
+    index must come from a reduction (:func:`first_at_minimum` here): an index computed by a chain
+    of selections is an elementwise value that XLA may compute once per consumer, each copy rounding
+    its own way, and then the picks of one candidate's components can disagree."""
     out = x[..., -1]
     for k in range(x.shape[-1] - 2, -1, -1):
         out = jnp.where(i == k, x[..., k], out)
@@ -98,9 +95,7 @@ def argmin(x, axis: int, keepdims: bool = False):
     """``jnp.argmin(x, axis)``, the same index (the first minimum; the first NaN where there is
     one), as two single-output reductions (a ``min``, then the ``min`` of the indices where ``x``
     is at it) instead of XLA's variadic value-and-index reduction, which its CPU backend runs
-    1.2-1.7x slower: 855 vs 688 us for (8192, 45), 2060 vs 1192 us with a producer of two square
-    roots fused in; the kernel on the 1e6 draw of ``benchmarks/geometry.py`` 940 vs 780 ns per
-    pair (session 12)."""
+    1.2-1.7x slower (more with a producer fused in)."""
     axis = axis % x.ndim
     # One buffer for both reductions: XLA could otherwise fuse a copy of x's producer into each,
     # and two copies may round differently (then no entry equals the minimum).

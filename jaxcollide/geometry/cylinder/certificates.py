@@ -1,4 +1,12 @@
-"""Two-sided bounds of a cylinder pair's signed distance, cheap enough to settle separated pairs."""
+"""Two-sided bounds of a cylinder pair's signed distance, cheap enough to settle a pair without the
+search.
+
+The lower bound is -h at the best of a few closed-form and projected candidates, the upper bound the
+distance between the points that alternating projection reaches (or minus a lower bound of a
+penetration's depth). Most separated pairs get bounds that agree within a tolerance: the robot
+checks' bound-first loop (:mod:`jaxcollide.check`) and the first tier of :mod:`.tiers` settle them
+at the lower bound, the safe side.
+"""
 
 from __future__ import annotations
 
@@ -30,11 +38,11 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
     ``lower <= sd <= upper``:
 
     * ``upper``: the distance between a point of A and a point of B after ``iters`` rounds of
-      alternating projection (:func:`_projection`), or, if lower, minus a lower bound of a
+      alternating projection (:mod:`.projection`), or, if lower, minus a lower bound of a
       penetration's depth (:func:`_depth_lower`).
     * ``lower``: ``-h(n)`` (a separating-axis bound, valid for ANY unit ``n``) at the best of the
       end-face poles, the cross direction, the projection's direction and that direction snapped
-      onto each kink circle (side against rim): the candidates :func:`search` adds from the
+      onto each kink circle (side against rim): the candidates the search adds from the
       projection, so that a settled pair gets what the kernel would report at least.
 
     Where ``upper - lower`` is within a tolerance the pair is settled: its distance is within the
@@ -43,8 +51,8 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
     inside both lengths.
 
     With ``witness`` a third result: the candidate that gives ``lower``, in
-    :func:`cylinder_cylinder_search`'s form ``(kind, n, (cu, cv))``, so that
-    :func:`cylinder_cylinder_at` differentiates ``lower`` in closed form (the robot checks'
+    :func:`.kernels.cylinder_cylinder_search`'s form ``(kind, n, (cu, cv))``, so that
+    :func:`.kernels.cylinder_cylinder_at` differentiates ``lower`` in closed form (the robot checks'
     gradient of a pair settled this way: the envelope-theorem derivative at that direction)."""
     ca, a, al = centre_axis(p0a, p1a)
     cb, b, be = centre_axis(p0b, p1b)
@@ -52,7 +60,7 @@ def certificate(p0a, p1a, ra, p0b, p1b, rb, iters: int, witness: bool = False):
 
 
 def certify(d, a, al, ra, b, be, rb, iters: int, witness: bool):
-    """:func:`certificate` on the centre offset and axes (``solve``'s arguments)."""
+    """:func:`certificate` on the centre offset and axes (:func:`.solve.solve`'s arguments)."""
     dtype = jnp.result_type(d[0])
     upper, n_proj, snaps, (coef_a, coef_b) = projection_candidates(d, a, al, ra, b, be, rb, iters)
     # Penetrating: minus a lower bound of the depth is an upper bound too (side against side).

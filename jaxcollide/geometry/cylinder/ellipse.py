@@ -1,4 +1,12 @@
-"""The 2-D ellipse problems of the kink circles: the normal at the closest boundary point, and a polish in the angle."""
+"""The 2-D problem of a kink circle: where on an ellipse a point is closest, as the outward normal.
+
+On a kink circle h is a linear term plus the support function of an ellipse (the other cylinder's
+end disc seen along the circle's axis, :mod:`.kinks`), so its minimum over the circle is minus the
+signed distance from a point q to that ellipse, attained at the ellipse's outward normal at the
+boundary point closest to q. :func:`ellipse_normal` finds that normal for q inside or outside;
+:func:`ellipse_polish` refines a seed to the nearby local minimum (for q inside, the one on the
+other side of the major axis). tests/test_ellipse.py checks both against a brute-force minimiser.
+"""
 
 from __future__ import annotations
 
@@ -7,12 +15,10 @@ from jax import lax
 
 from jaxcollide.geometry.primitives import safe_div
 
-# Newton iterations of the kink circles' ellipse problems (see ellipse_normal). float32: 8 (10
-# until session 14; on session 12's adversarial problems 8 left a value error of 2.2e-6 m, the
-# 1e6 draw of geometry.py moved by at most 2.4e-7 m and ran 1.7-6.6 % faster, both screens clean).
+# Newton iterations of ellipse_normal, the fewest that meet each dtype's tolerance on the
+# adversarial problems of tests/test_ellipse.py (float32: a value error of a few 1e-6 m, well inside
+# the kernel's 1e-4 m; float64: 1e-10 relative), whose slowest lie near the evolute's cusp.
 ELLIPSE_ITERS_F32 = 8
-
-
 ELLIPSE_ITERS_F64 = 16
 
 
@@ -23,15 +29,15 @@ def ellipse_normal(q0, q1, e0, e1, iters):
 
     F is convex and decreasing for s > 0, so Newton's method started left of the root climbs to it
     monotonically (each tangent stays below F, so no step overshoots): no bracket, no safeguard, one
-    loop-carried array. (XLA's CPU backend compiled the earlier safeguarded Newton in log s, whose
-    loop carried the bracket too, into six kernels per iteration, each another pass over the
-    stacked problems: 4.5x the time per pair on this machine.) The start is the larger of two lower
+    loop-carried array (a safeguarded Newton, whose loop carries a bracket too, compiles on XLA's
+    CPU backend into several kernels per iteration, each another pass over the stacked problems).
+    The start is the larger of two lower
     bounds of the root that follow from its upper bound S = |(e0 y0, e1 y1)| (F(S) <= 0):
     c0/(s+k)^2 = 1 - c1/s^2 >= 1 - c1/S^2 gives s >= S - k, and c1/s^2 = 1 - c0/(s+k)^2 >=
     1 - c0/(S+k)^2 gives s >= (S+k) sqrt(c1/(c1 + k(2S+k))) (both written without cancellation;
     c0 = (e0 y0)^2, c1 = (e1 y1)^2, k = e0^2 - e1^2).
     Slowest are points near the evolute's cusp on the major axis, where the root is a near-triple
-    one (benchmarks/RESULTS.md's session table measures the iterations)."""
+    one."""
     tiny = 1e-15
     y0 = jnp.maximum(jnp.abs(q0), tiny)
     y1 = jnp.maximum(jnp.abs(q1), tiny)
@@ -64,7 +70,7 @@ def ellipse_polish(q0, q1, e0, e1, m0, m1, iters=5):
     from the unit direction (m0, m1): finds the local minimum near the seed (for a point inside the
     ellipse, the second local minimum on the other side of the major axis). The angle is never
     formed: a step dp turns (cos p, sin p) by atan(dp) (one rsqrt, no trigonometric functions, which
-    cost 10-30x a multiply-add on this CPU); near the minimum atan(dp) = dp to third order."""
+    cost tens of multiply-adds each); near the minimum atan(dp) = dp to third order."""
     k = e1 * e1 - e0 * e0
 
     def body(_, cs):

@@ -1,4 +1,10 @@
-"""The public cylinder kernels: cylinder-cylinder, capsule-cylinder, sphere-cylinder, and the search/at pair."""
+"""The public kernels, re-exported by the package (signatures and conventions: its docstring).
+
+Each takes ``(..., 3)`` end points or centres and ``(...)`` radii, converts them to the
+structure-of-arrays form, and returns ``(..., )`` distances with ``(..., 3)`` normals.
+:func:`cylinder_cylinder_search` and :func:`cylinder_cylinder_at` split :func:`cylinder_cylinder`
+in two, for a caller that searches once and differentiates later (the robot checks).
+"""
 
 from __future__ import annotations
 
@@ -53,9 +59,10 @@ def cylinder_cylinder(
 def cylinder_cylinder_search(p0a, p1a, ra, p0b, p1b, rb):
     """:func:`cylinder_cylinder`'s value with the winning candidate of its search, not
     differentiated: ``(sd, (kind, n, (cu, cv)))``, each field shaped like ``sd`` (``n`` a tuple of
-    three). :func:`cylinder_cylinder_at` turns the candidate back into the distance as a closed-form,
-    differentiable function of the shapes, so that a caller who searched once (the robot checks'
-    bound-first loop) differentiates without a second search (half the gradient program)."""
+    three). :func:`cylinder_cylinder_at` turns the candidate back into the distance as a
+    closed-form, differentiable function of the shapes, so that a caller who searched once (the
+    robot checks' bound-first loop) differentiates without a second search (half the gradient
+    program)."""
     p0a, p1a, ra, p0b, p1b, rb = prep("vvsvvs", p0a, p1a, ra, p0b, p1b, rb)
     ca, a, al = centre_axis(p0a, p1a)
     cb, b, be = centre_axis(p0b, p1b)

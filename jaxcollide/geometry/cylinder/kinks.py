@@ -1,4 +1,13 @@
-"""Candidate directions on the kink circles a.n = 0 and b.n = 0 (a side against the other's rim or side)."""
+"""Candidates on the kink circles: the side of one cylinder against the rim or side of the other.
+
+On the circle a.n = 0 (n perpendicular to A's axis, so that A's side faces B) h is, on each smooth
+branch sign(b.n), a linear term plus the support function of the ellipse that B's end disc projects
+to in the circle's plane: its minimum over the circle is where that ellipse is closest to a point
+(:mod:`.ellipse`). The circle b.n = 0 is the same problem with the roles swapped. Side against side
+for parallel axes lies on both circles. A candidate is kept as its coefficients ``(cu, cv)`` in the
+circle's frame ``(u, v)`` (:func:`on_circle`), so that it stays on the circle when the axis turns
+(the gradient of a minimum on a kink: :mod:`.solve`).
+"""
 
 from __future__ import annotations
 
@@ -56,8 +65,8 @@ def circle_candidates(d, a, al, ra, b, be, rb, batch, dtype):
     and, for penetration (q inside the ellipse), where the minimum on this branch's side of the major
     axis may be the second local minimum, one seeded from the reflected point and polished. All
     eight ellipse problems are solved in one stacked loop, the four polishes in another (one
-    ``while`` per stage keeps the program small; many sibling loops also drew a miscompiled
-    gradient from XLA's CPU backend, measured on jax 0.10)."""
+    loop per stage keeps the program small; many sibling loops also drew a miscompiled gradient
+    from XLA's CPU backend)."""
     circles = [_circle_problems(d, a, b, be, rb), _circle_problems(v3.neg(d), b, a, al, ra)]
     iters = ELLIPSE_ITERS_F64 if dtype == jnp.float64 else ELLIPSE_ITERS_F32
 
@@ -86,6 +95,8 @@ def circle_candidates(d, a, al, ra, b, be, rb, batch, dtype):
 
 
 def on_circle(u, v, cu, cv, flip: bool):
+    """The direction ``cu u + cv v`` of the kink circle spanned by ``(u, v)``, negated with
+    ``flip`` (the circle b.n = 0 is solved for B - A)."""
     n = v3.add(v3.scale(cu, u), v3.scale(cv, v))
     return v3.neg(n) if flip else n
 

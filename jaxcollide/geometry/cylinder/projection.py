@@ -1,4 +1,13 @@
-"""Alternating projection between two cylinders: an upper bound and the separated case's candidate."""
+"""Alternating projection between two cylinders: an upper bound and the separated case's candidate.
+
+From the closest points of the two axes (the capsule solution), rounds of projecting onto A, then
+onto B, give a point of each: their distance bounds the signed distance from above, and for
+separated cylinders their direction converges to the minimiser of h. That direction, and it snapped
+onto each kink circle, are candidates of the search (:mod:`.search`) and of the certificate
+(:mod:`.certificates`): on robot pairs with perpendicular axes the local solvers can stop short of
+a separated minimum that they reach (test_separated_robot_pair_regressions in
+tests/test_cylinder.py).
+"""
 
 from __future__ import annotations
 
@@ -9,10 +18,8 @@ from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.cylinder.kinks import on_circle, snap
 from jaxcollide.geometry.primitives import segment_params_v3
 
-# Alternating-projection rounds of the extra separated-case candidate (see _projection).
+# Alternating-projection rounds of the search's candidate, per dtype (float64, float32).
 PROJECTION_ITERS = 8
-
-
 PROJECTION_ITERS_F32 = 4
 
 
@@ -29,7 +36,7 @@ def _project(x, c, u, hl, r):
 
 def axes_closest(d, a, al, b, be):
     """The closest points of the two axis segments (A's centred at ``d``, B's at the origin):
-    the capsule solution, where :func:`_projection` starts and :func:`_depth_lower` looks."""
+    the capsule solution, where the projection starts and the certificate's depth bound looks."""
     p0a, p1a = v3.axpy(d, -al, a), v3.axpy(d, al, a)
     p0b, p1b = v3.scale(-be, b), v3.scale(be, b)
     s, t, d1, d2 = segment_params_v3(p0a, p1a, p0b, p1b)
@@ -60,7 +67,7 @@ def _projection(d, a, al, ra, b, be, rb, iters: int):
 def projection_candidates(d, a, al, ra, b, be, rb, iters: int):
     """:func:`_projection`'s ``(upper, n)``, with ``n`` snapped onto the kink circles a.n = 0 and
     b.n = 0: ``(upper, n, (snap_a, snap_b), (coef_a, coef_b))``, the coefficients in
-    :func:`on_circle`'s form (what :func:`search` and :func:`certificate` both add)."""
+    :func:`.kinks.on_circle`'s form (what the search and the certificate both add)."""
     upper, n = _projection(d, a, al, ra, b, be, rb, iters)
     ua, va = v3.perp_basis(a)
     ub, vb = v3.perp_basis(b)

@@ -1,4 +1,27 @@
-"""Rim against rim: candidate directions from the distance between the two rim circles, per sign pattern."""
+"""Rim against rim: a smooth critical point of h, as a critical point of the rims' distance.
+
+In a sign pattern sigma = (sign(a.n), sign(b.n)) a smooth critical point of h has its support
+points on one rim circle each: X on A's (centre q_sigma = d + sigma_a al a + sigma_b be b, radius
+ra, normal a; B's centre at the origin) and Y on B's (centre 0, radius rb, normal b). Its direction
+is that of a critical point p = X - Y of the distance between the two circles, with Y the point of
+B's rim nearest to X: a 1-D problem in X's angle theta. Along it n(theta) = s p / |p| (s =
+sign(p.(p - q_sigma)), the side on which X and -Y are support points of the rims) and H(theta) =
+h(n(theta)) >= min h, equal to |p| where p lies on the boundary of A - B.
+
+Each pattern samples RIM_SAMPLES angles, keeps its RIM_KEEP_H best samples by H, then its
+RIM_KEEP_G best by |p|, none adjacent to one taken before, and refines them by Newton steps on
+|p|^2, each at most half a sample spacing (from a sample in a basin the Newton stays in it). H
+ranks the samples because |p| also has local minima inside A - B, and the one that matters can sit
+on a slope of |p| between samples (test_rim_rim_regressions in tests/test_cylinder.py); |p| ranks
+them too because where the pair is separated or barely penetrating, p is short near the minimum and
+n(theta) turns fast with theta, so that H is large at the samples next to it. With both kinds of
+seed, 12 samples find what more do; the accuracy screens show no miss (RESULTS.md, Geometry:
+cylinder accuracy).
+
+The rim circles run only on the pairs where a rim-rim minimum is possible at all
+(:func:`rim_possible`: a lower bound of each pattern's circles' distance against a bound of
+|min h|); elsewhere the minimum lies on a kink.
+"""
 
 from __future__ import annotations
 
@@ -18,46 +41,12 @@ from jaxcollide.geometry.primitives import safe_div
 
 # The sign patterns (sign(a.n), sign(b.n)) of the rim-rim problems.
 _PATTERNS_NP = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
-
-
-# Rim against rim as the distance between two circles. A rim-rim critical point of h in the sign
-# pattern sigma is the direction of a critical point p = X - Y of the distance between A's rim
-# circle X (centre q_sigma = d + sigma_a al a + sigma_b be b, radius ra, normal a) and B's rim
-# circle Y (centre 0, radius rb, normal b), with Y the point of B's rim nearest to X: a 1-D
-# problem in X's angle theta. Along it, n(theta) = s p / |p| (s = sign(p.(p - q_sigma)), the side
-# on which X and -Y are support points of the rims) and H(theta) = h(n(theta)) >= min h, equal to
-# |p| where p lies on the boundary of A - B. H, not |p|, ranks the samples: |p| also has local
-# minima inside A - B, and the one that matters can sit on a slope of |p| between samples (seen:
-# 0.56 mm too deep, a pair of the 1e6 benchmark draw, tests/test_cylinder.py's
-# test_rim_rim_regressions). But where the pair is separated or barely penetrating, p is short near
-# the minimum and n(theta) turns fast with theta, so H is large at the samples next to it (seen: 1.4
-# and 0.4 m at the two samples about a minimum of -2.2 mm, where samples 3 rad away had 0.09 m):
-# there |p| ranks them. Each pattern keeps its RIM_KEEP_H best samples by H, then its RIM_KEEP_G
-# best by |p|, none adjacent to one taken before, and refines them by Newton steps on |p|^2, each at
-# most half a sample spacing (from a sample in a basin the Newton stays in it; a step test on H as
-# well cost 40 % more for no miss fewer on the 1e6 draw). With the |p| seeds these solves find
-# every rim-rim minimum that the sphere-sampled Newton of sessions 1-13 found: on the 139,042 pairs
-# of that draw's whole tier (float32 against the float64 search), two H seeds and two |p| seeds
-# missed none by more than 4.3e-5 m, while three H seeds alone missed 224 (by up to 4.1 cm), and
-# more samples did not help (24 and 32 samples, three seeds: 326 and 324 misses; session 14).
-# 12 samples instead of 16 gave the same results there and on the screens (float64 within
-# 7e-16 m of the 16-sample search), with the rim circles ~20 % cheaper: 587 vs 618 ns per pair
-# on that draw (benchmarks/RESULTS.md, session 14).
+# Sampled angles per sign pattern, seeds kept by H and by |p|, Newton steps (float64, float32).
 RIM_SAMPLES = 12
-
-
 RIM_KEEP_H = 2
-
-
 RIM_KEEP_G = 2
-
-
 RIM_ITERS = 10
-
-
 RIM_ITERS_F32 = 6
-
-
 _RIM_ANGLES = [
     (math.cos(2 * math.pi * k / RIM_SAMPLES), math.sin(2 * math.pi * k / RIM_SAMPLES))
     for k in range(RIM_SAMPLES)
@@ -77,9 +66,8 @@ def _rim_point(cq, e1, e2, ra, b, rb, c, s):
 
 def _rim_gap2(cq, e1, e2, ra, b, rb, c, s):
     """``|p|^2`` of :func:`_rim_point`, to rank the samples, written apart from it (``rho^2`` as
-    ``|x|^2 - z^2``): with ``|p|^2`` taken from its ``p``, XLA's CPU backend stored ``p`` for
-    both rankings, and the seeds' selection cost 2.2x (8,192 whole-tier pairs of the 1e6 draw of
-    ``benchmarks/geometry.py``, two patterns, float32, session 14)."""
+    ``|x|^2 - z^2``): with ``|p|^2`` taken from its ``p``, XLA's CPU backend stores ``p`` for
+    both rankings, and the seeds' selection costs about twice as much."""
     x = v3.add(cq, v3.add(v3.scale(ra * c, e1), v3.scale(ra * s, e2)))
     z = v3.dot(x, b)
     rho = jnp.sqrt(jnp.maximum(v3.dot(x, x) - z * z, 0.0))
@@ -87,19 +75,19 @@ def _rim_gap2(cq, e1, e2, ra, b, rb, c, s):
 
 
 def _rim_dir(p, cq):
-    """n = s p / |p| with s = sign(p.(p - cq)) (see above)."""
+    """n = s p / |p| with s = sign(p.(p - cq)) (see the module docstring)."""
     s = jnp.where(v3.dot(p, v3.sub(p, cq)) >= 0, 1.0, -1.0)
     return v3.scale(s * lax.rsqrt(jnp.maximum(v3.dot(p, p), 1e-30)), p)
 
 
 def rim_rim(d, a, al, ra, b, be, rb, signs=None):
-    """Candidate directions for rim against rim (see above): 4 sign patterns (or the P patterns
-    ``signs``, a list of per-pair ``(sa, sb)`` arrays: see :func:`pattern_signs`) x R refined
-    angles (``R = RIM_KEEP_H + RIM_KEEP_G``), as a 3-vector of ``(P * R, *batch)`` arrays (held
-    constant: refined).
+    """Candidate directions for rim against rim (see the module docstring): 4 sign patterns (or the
+    P patterns ``signs``, a list of per-pair ``(sa, sb)`` arrays: see :func:`pattern_signs`) x R
+    refined angles (``R = RIM_KEEP_H + RIM_KEEP_G``), as a 3-vector of ``(P * R, *batch)`` arrays
+    (held constant: refined).
+
     The pattern and sample axes lead, so that every operation runs along the contiguous batch
-    (with them trailing, after the batch, the same solver ran 5.9 instead of 3.3 us per pair,
-    16,384 random pairs, float32)."""
+    (with them trailing, after the batch, the same solver runs almost twice as slow)."""
     dtype = jnp.result_type(d[0])
     batch = jnp.shape(d[0])
     nb = len(batch)
@@ -158,7 +146,7 @@ def rim_rim(d, a, al, ra, b, be, rb, signs=None):
     n = _rim_dir(p, cq)
     # At a critical point p is perpendicular to both rims' tangents, so n is also +-(tX x tY),
     # on the side of its sign pattern: where the rims touch, p vanishes and only that form gives
-    # the direction (seen: exactly touching pairs 1.2e-5 m too deep in float64 with n from p).
+    # the direction (with n from p, exactly touching pairs come out ~1e-5 m too deep in float64).
     tx = v3.add(v3.scale(-rak * s, e1k), v3.scale(rak * c, e2k))
     nc = v3.cross(tx, v3.cross(bk, v3.axpy(x, -z, bk)))
     an, bn = v3.dot(ak, nc), v3.dot(bk, nc)
@@ -172,14 +160,9 @@ def rim_rim(d, a, al, ra, b, be, rb, signs=None):
 
 # A batch of at least this many pairs gathers the pairs that need rim_rim into chunks of a
 # 32nd of the batch (at least 16 pairs); a smaller one (a vmapped single pair, the monitor's few
-# pairs) runs it on every pair. The robot checks' passes hold a few such pairs each: chunks of a
-# quarter cost their min_distance ~0.1 us per configuration more (session rows).
+# pairs) runs it on every pair. Small chunks: the robot checks' passes hold a few such pairs each.
 _RIM_GATHER_MIN = 256
-
-
 _RIM_CHUNK_MIN = 16
-
-
 _RIM_CHUNK_DIV = 32
 
 
@@ -189,8 +172,15 @@ def rim_merge(found, d, a, al, ra, b, be, rb, signs=None):
     h, n, i, coef = found
     rim = rim_rim(d, a, al, ra, b, be, rb, signs)
     lead = lambda x: x[None]  # noqa: E731
-    hr = support(rim, *(tuple(map(lead, u)) for u in (d, a)), lead(al), lead(ra),
-            tuple(map(lead, b)), lead(be), lead(rb))  # fmt: skip
+    hr = support(
+        rim,
+        *(tuple(map(lead, u)) for u in (d, a)),
+        lead(al),
+        lead(ra),
+        tuple(map(lead, b)),
+        lead(be),
+        lead(rb),
+    )
     j = argmin(hr, 0)
     hj = jnp.take_along_axis(hr, j[None], axis=0)[0]
     nj = tuple(jnp.take_along_axis(x, j[None], axis=0)[0] for x in rim)
@@ -208,7 +198,7 @@ def with_rim_rim(found, upper, d, a, al, ra, b, be, rb):
     """Add :func:`rim_rim`'s candidates to ``found`` (the kinks' result) on the pairs where a
     rim-rim minimum is possible (:func:`rim_possible`, with the bound ``max(h, upper) >= |min
     h|``: ``h`` of ``found`` bounds a penetration's depth, ``upper``, an upper bound of the
-    signed distance from :func:`_kinks`, a clearance). On a batch of at least
+    signed distance from the projection, a clearance). On a batch of at least
     :data:`_RIM_GATHER_MIN` pairs those are gathered into chunks (a robot check's pairs are mostly
     separated, most of them with the minimum on a kink)."""
     h = found[0]
@@ -220,8 +210,9 @@ def with_rim_rim(found, upper, d, a, al, ra, b, be, rb):
         return jax.tree.map(lambda x, y: jnp.where(need, x, y), merged, found)
     flat = jax.tree.map(lambda x: x.reshape(m), ((d, a, al, ra, b, be, rb), found, need))
     geometry, found, need = flat
-    out = run_tier(need, rim_merge, geometry, found, max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV),
-                    with_found=True)  # fmt: skip
+    out = run_tier(
+        need, rim_merge, geometry, found, max(_RIM_CHUNK_MIN, m // _RIM_CHUNK_DIV), with_found=True
+    )
     return jax.tree.map(lambda x: x.reshape(batch), out)
 
 
@@ -250,7 +241,7 @@ def rim_possible(d, a, al, ra, b, be, rb, bound, signs=None):
     circles come within |h(n*)| <= bound of each other. Their distance is at least |q_sigma| - ra -
     rb, |a.q_sigma| - rb |a x b| (the distance of Y from X's plane) and |b.q_sigma| - ra |a x b|.
     Where every pattern's circles lie farther apart, the minimum lies on a kink and
-    :func:`search_kinks` finds it. A relative slack of 1e-3 keeps rounding on the side of the
+    :func:`.search.search_kinks` finds it. A relative slack of 1e-3 keeps rounding on the side of the
     whole search."""
     return functools.reduce(jnp.logical_or, rim_patterns(d, a, al, ra, b, be, rb, bound, signs))
 

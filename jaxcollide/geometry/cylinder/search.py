@@ -1,4 +1,10 @@
-"""The search for the minimiser of h: the kink candidates, then the rim circles where they may win."""
+"""The search of one pair for the minimiser of h: every case's candidates, the best of them kept.
+
+The kink candidates (the poles, the cross direction, the kink circles, the projection's direction
+and its snaps, the centre direction) run on every pair; the rim circles (:mod:`.rim`) only where a
+rim-rim minimum is possible. Nothing here is differentiated: every input is held constant, and
+:mod:`.solve` rebuilds the winner. The tiers (:mod:`.tiers`) call the pieces on their own pairs.
+"""
 
 from __future__ import annotations
 
@@ -40,9 +46,9 @@ def _kinks(d, a, al, ra, b, be, rb, projection: bool = True):
     pole_a, pole_b, cross, centre = structural_candidates(d, a, b, dtype)
     # Kink circles: the side of A against B, and the side of B against A.
     circ, coef = circle_candidates(d, a, al, ra, b, be, rb, batch, dtype)
-    # The direction of an alternating projection between the two (see _projection), and that
-    # direction snapped onto each kink circle: the separated minimum where the local solvers
-    # stop short of it (seen on robot pairs with perpendicular axes, up to 8e-5 m in float64).
+    # The direction of an alternating projection between the two, and that direction snapped onto
+    # each kink circle: the separated minimum where the local solvers stop short of it (robot
+    # pairs with perpendicular axes: see the projection module).
     if not projection:
         return [pole_a, pole_b, cross, *circ], coef, None, centre, None
     iters = PROJECTION_ITERS if dtype == jnp.float64 else PROJECTION_ITERS_F32
@@ -63,8 +69,7 @@ def _kinks_best(d, a, al, ra, b, be, rb, projection: bool = True):
         kinds = (*kinds, CIRCLE_A.start, CIRCLE_B.start, REFINED.start)
         coef_of = (*coef_of, 8, 9, 0)
         cands = [*cands, n_proj]
-    found = best([*cands, centre], coef, (*kinds, CENTRE), (*coef_of, 0), d, a, al, ra, b, be,
-                  rb)  # fmt: skip
+    found = best([*cands, centre], coef, (*kinds, CENTRE), (*coef_of, 0), d, a, al, ra, b, be, rb)
     return found, upper
 
 
@@ -72,7 +77,7 @@ def search(d, a, al, ra, b, be, rb):
     """The global minimiser of h (not differentiated: every input is held constant). Returns
     ``(h_min, n_min, i, (cu, cv))``: ``i`` the kind of the winning candidate (see the constants
     above) and, for a kink-circle candidate, its coefficients in the circle's frame. The kink
-    candidates (:func:`search_kinks`), and the rim circles (:func:`rim_rim`, all four sign
+    candidates (:func:`search_kinks`), and the rim circles (:func:`.rim.rim_rim`, all four sign
     patterns) on the pairs where a rim-rim minimum is possible."""
     found, upper = _kinks_best(d, a, al, ra, b, be, rb)
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)
@@ -83,15 +88,15 @@ def search(d, a, al, ra, b, be, rb):
 def search_kinks(d, a, al, ra, b, be, rb):
     """:func:`search` restricted to the kinks: the poles, the cross direction, the kink circles
     and the projection's candidates, without the rim circles. Exact where no sign pattern can
-    hold the rim-rim minimum (:func:`rim_possible`); same results' form."""
+    hold the rim-rim minimum (:func:`.rim.rim_possible`); same results' form."""
     return _kinks_best(d, a, al, ra, b, be, rb)[0]
 
 
 def search_kinks_after(found, d, a, al, ra, b, be, rb):
-    """:func:`search_kinks` for the tiers' later tiers, whose pairs already hold the first
-    tier's certificate ``found`` (the best of the poles, the cross direction and the projection's
-    candidates after :data:`TIER_ITERS` rounds, at least as many as :func:`_kinks` runs): the kink
-    circles, the poles, the cross and the centre direction, then ``found`` where it is lower by
+    """:func:`search_kinks` for the tiers' later tiers, whose pairs already hold the first tier's
+    certificate ``found`` (the best of the poles, the cross direction and the projection's
+    candidates after :data:`.tiers.TIER_ITERS` rounds, at least as many as :func:`_kinks` runs): the
+    kink circles, the poles, the cross and the centre direction, then ``found`` where it is lower by
     more than the tie tolerance (the structural candidates win ties). The projection is not run
     again."""
     res = _kinks_best(d, a, al, ra, b, be, rb, projection=False)[0]
@@ -101,9 +106,9 @@ def search_kinks_after(found, d, a, al, ra, b, be, rb):
 
 def search_rim(found, d, a, al, ra, b, be, rb, pats):
     """The tiers' whole search: :func:`search_kinks_after` (``found``: the first tier's
-    certificate), then the rim circles (:func:`rim_rim`) on the sign patterns ``pats`` (a tuple
-    of P int arrays of the batch shape, indices into :data:`_PATTERNS_NP`: those that
-    :func:`rim_patterns` leaves possible; a pattern it rules out cannot hold the global minimum
+    certificate), then the rim circles (:func:`.rim.rim_rim`) on the sign patterns ``pats`` (a tuple
+    of P int arrays of the batch shape, indices into the rim module's four patterns: those that
+    :func:`.rim.rim_patterns` leaves possible; a pattern it rules out cannot hold the global minimum
     as a rim-rim point) on every pair."""
     found = search_kinks_after(found, d, a, al, ra, b, be, rb)
     d, a, b = v3.stop_gradient(d), v3.stop_gradient(a), v3.stop_gradient(b)

@@ -1,4 +1,14 @@
-"""min h as a differentiable function: the search picks a candidate, the rebuild differentiates it."""
+"""The minimum of h as a differentiable function of the two cylinders.
+
+The search (loops, samples, Newton steps) is never differentiated: :func:`solve` has a custom JVP,
+the derivative of :func:`rebuild` at the winning candidate, a small closed-form graph. By the
+envelope theorem the derivative of a smooth minimum does not see the minimiser move, so a refined
+direction (the projection's, the rim circles') is held constant; a minimum on a kink moves with the
+kink, so its structural candidate is rebuilt from the geometry (the poles and the cross direction
+exactly; a kink-circle candidate keeps its angle in the circle's frame, which turns with the axis).
+``jax.grad`` is then exact where the distance is smooth, and finite everywhere (parallel and
+coaxial axes, exact contact, a point on an axis).
+"""
 
 from __future__ import annotations
 
@@ -25,18 +35,13 @@ from jaxcollide.geometry.cylinder.tiers import search_tiered
 def rebuild(i, n_const, coef, d, a, al, ra, b, be, rb):
     """The winning candidate as a differentiable function of the geometry, and h there.
 
-    By the envelope theorem the derivative of a smooth minimum does not see the minimiser move, so a
-    refined direction (the projection's, the rim circles') is held constant. A minimum on a kink (a pole, a kink
-    circle, their intersections) moves with the kink: its structural candidate follows it (the
-    poles and the cross direction exactly; a circle candidate keeps its angle in the circle's
-    frame, which turns with the axis).
-
-    The constant direction and the circle coefficients are normalised here and h is evaluated at
-    the direction built, so that ``-h`` is a valid lower bound of the distance whatever the search
-    handed over: XLA's CPU backend may compute each component of a candidate in its own fusion,
-    and copies that round differently can take different branches of a ``where`` near its
-    threshold (see :func:`support_unit`; seen with the fusion emitters on: one pair of the 1e6 draw of
-    ``benchmarks/geometry.py`` came out with ``|n| = 0.66`` and a distance 3 mm too high)."""
+    A refined direction (``n_const``: the projection's, the rim circles') is held constant; a
+    structural or kink-circle candidate (kind ``i``, circle coefficients ``coef``) is built from the
+    geometry (see the module docstring). The constant direction and the circle coefficients are
+    normalised here and h is evaluated at the direction built, so that ``-h`` is a valid lower bound
+    of the distance whatever the search handed over: XLA's CPU backend may compute each component of
+    a candidate in its own fusion, and copies that round differently can take different branches of
+    a ``where`` near its threshold (see :func:`.support.support_unit`)."""
     dtype = jnp.result_type(d[0])
     pole_a, pole_b, cross, centre = structural_candidates(d, a, b, dtype)
     ua, va = v3.perp_basis(a)
@@ -58,12 +63,11 @@ def solve(d, a, al, ra, b, be, rb):
     c_B; 3-vectors as tuples). Returns (h_min, n_min). ``ra = 0`` gives a segment, ``al = ra = 0`` a
     point.
 
-    Differentiated by a custom JVP: the search (:func:`search`, loops and all) is never
-    differentiated; the derivative is that of :func:`rebuild` at the winning candidate, a small
-    closed-form graph. This keeps gradients cheap to compile and to run, and it sidesteps a wrong
-    gradient that XLA's CPU backend (jax 0.10, optimisation level >= 1) produced when the whole
-    structure-of-arrays search was differentiated (tests/test_cylinder.py's finite-difference
-    checks caught it)."""
+    Differentiated by a custom JVP (see the module docstring): the search
+    (:func:`.tiers.search_tiered`, loops and all) is never differentiated, which keeps gradients
+    cheap to compile and to run, and avoids a wrong gradient that XLA's CPU backend produces at
+    optimisation level >= 1 when the whole structure-of-arrays search is differentiated
+    (tests/test_cylinder.py's finite-difference checks)."""
     _, n, i, coef = search_tiered(d, a, al, ra, b, be, rb)
     return _rebuild_columns(i, n, coef, d, a, al, ra, b, be, rb)
 
@@ -76,4 +80,5 @@ def _solve_jvp(primals, tangents):
     return jax.jvp(lambda *p: _rebuild_columns(i, n_const, coef, *p), primals, tangents)
 
 
+# The rebuild on columns: the same numbers, faster (see batching.on_columns).
 _rebuild_columns = on_columns(rebuild)

@@ -1,4 +1,14 @@
-"""The closed-form candidate directions: the end-face poles, the cross direction and the centre direction."""
+"""The candidates in closed form: the paper's end-face cases and side against side.
+
+* The poles n = -+a, -+b (the sign that faces the other cylinder): an end face against anything,
+  which is end face against end face for coaxial axes, against a side in the T shape, and against
+  a rim.
+* The cross direction n = +-(a x b)/|a x b|: side against side for skew or crossing axes.
+* The centre direction -d/|d|: a valid bound for any pair, and the fallback of a degenerate one.
+
+They are differentiable functions of the geometry, so a minimum on one of them moves with it
+(:mod:`.solve`).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,14 @@
-"""The tiered search of large batches: certificates first, kinks only where no rim-rim minimum is possible."""
+"""The tiered search of large batches: most pairs are settled without the whole search.
+
+On a batch of at least :data:`TIER_MIN` pairs (the kernels called on a batch, and
+``signed_distance``) every pair first gets a certificate (:mod:`.certificates`); in float32 the
+pairs it settles (most separated ones) keep its lower bound, the others where no rim-rim minimum is
+possible (:func:`.rim.rim_possible`) run only the kink candidates, and the rest the whole search,
+with the rim circles on the sign patterns that may hold the minimum only, two at a time. Each tier
+is gathered into chunks (:mod:`.batching`). A vmapped single pair, or a small batch, runs the whole
+search on every pair. The results are the plain search's, within the certificate tolerance in
+float32 and to rounding in float64 (tests/test_tiers.py).
+"""
 
 from __future__ import annotations
 
@@ -17,40 +27,28 @@ from jaxcollide.geometry.cylinder.rim import rim_patterns
 from jaxcollide.geometry.cylinder.search import search, search_kinks_after, search_rim
 
 # Batches of at least this many pairs run the tiered search (:func:`search_tiered`); smaller ones
-# (a vmapped single pair, the monitor's few pairs) the plain :func:`search` on every pair.
+# (a vmapped single pair, the monitor's few pairs) the plain search on every pair.
 TIER_MIN = 2048
-
-
 # A pair whose certificate bounds agree within this many metres is settled at its lower bound
 # (float32 only, as the robot checks' ``check.CERTIFY_TOLERANCE``; float64 pairs all go on).
 TIER_TOLERANCE = {"float32": 1e-5}
-
-
-# Alternating-projection rounds of the tier certificates. The settled pair's candidate is also its
-# gradient's witness, whose direction converges more slowly than its value: with 8 rounds instead
-# of 16 the float32 gradients of settled pairs (tests/test_tiers.py's gradient test, relative error
-# against float64) came out 9.6e-7 / 3.1e-5 / 3.2e-3 at the 50th / 90th / 99th percentile against
-# 7.4e-7 / 1.1e-5 / 1.4e-3, 71.8 % of geometry.py's 1e6 draw settled instead of 74.0 %, and the
-# kernel ran 5-7 % faster on that draw (benchmarks/RESULTS.md, session 14). Values are unaffected:
-# a pair settles only where its bounds agree within TIER_TOLERANCE.
+# Alternating-projection rounds of the tier certificates. A settled pair's candidate is also its
+# gradient's witness, whose direction converges more slowly than its value: 8 rounds settle most
+# separated pairs with float32 gradients about as good as the plain search's (tests/test_tiers.py).
+# Values do not depend on it: a pair settles only where its bounds agree within TIER_TOLERANCE.
 TIER_ITERS = 8
-
-
 # Pairs per call of a later tier's search (at most; a smaller batch uses an eighth of itself).
 TIER_CHUNK = 8192
-
-
 # The first tier (certificates and rim-rim tests, on every pair) runs over chunks of this many
-# pairs (:func:`map_in_chunks`): on the whole 1e6 draw of ``benchmarks/geometry.py`` its ~30 arrays
-# per pair went through DRAM between XLA's kernels, 359 ns per pair against 236 ns in chunks of
-# 32,768 and 233 in chunks of 65,536, 314 in chunks of 4,096 (interleaved, AMD EPYC, session 12).
+# pairs (:func:`.batching.map_in_chunks`), so that its ~30 arrays per pair stay in cache between
+# XLA's kernels instead of going through memory (a third less time on a batch of 1e6 pairs).
 TIER_FIRST_CHUNK = 32768
 
 
 def classify(d, a, al, ra, b, be, rb):
     """The tier tests of :func:`search_tiered`: ``((lower, upper, witness), settled, rim)``. A
     pair is settled (float32 only) when its certificate's bounds agree within
-    :data:`TIER_TOLERANCE`; ``rim``: a rim-rim minimum is possible (:func:`rim_possible`)."""
+    :data:`TIER_TOLERANCE`; ``rim``: a rim-rim minimum is possible (:func:`.rim.rim_possible`)."""
     bounds, settled, oks = classify_patterns(d, a, al, ra, b, be, rb)
     return bounds, settled, functools.reduce(jnp.logical_or, oks)
 
@@ -74,19 +72,15 @@ def search_tiered(d, a, al, ra, b, be, rb):
 
     1. every pair gets a certificate (:func:`certify`, :data:`TIER_ITERS` rounds); in float32 a
        pair whose bounds agree within :data:`TIER_TOLERANCE` (separated pairs; penetrating ones
-       where :func:`_depth_lower` meets the lower bound: side against side) is settled at its lower
-       bound, with the certificate's candidate as its witness (within the tolerance below the exact
-       distance: the safe side);
-    2. the other pairs where no sign pattern can hold a rim-rim minimum (:func:`rim_possible`,
+       where the certificate's depth bound meets the lower bound: side against side) is settled at
+       its lower bound, with the certificate's candidate as its witness (within the tolerance below
+       the exact distance: the safe side);
+    2. the other pairs where no sign pattern can hold a rim-rim minimum (:func:`.rim.rim_possible`,
        with the bound ``max(-lower, upper) >= |min h|``) run the kink candidates
        (:func:`search_kinks_after`: the certificate stands in for their projection);
     3. the rest run the whole search (:func:`search_rim`), its rim circles on the sign
        patterns that :func:`rim_patterns` leaves possible only, two at a time
        (:func:`_run_pattern_pairs`; a pair with three or four possible patterns runs twice).
-       Measured on the 2-core CPU (AMD EPYC, float32, 65,536 pairs of this tier from the 1e6
-       draw of ``benchmarks/geometry.py``, interleaved with the four-pattern search, session
-       11, when the search still had the sphere Newton): 6.9 vs 8.9 us per pair; float64,
-       65,536 pairs of the draw: 9.3 vs 11.8 us per pair, the same values to 4e-16 m.
 
     Later tiers gather their pairs into chunks, so that a batch pays the expensive search only for
     the pairs that need it. Smaller batches, and any batch under ``vmap`` of a single pair, run the
@@ -112,10 +106,12 @@ def search_tiered(d, a, al, ra, b, be, rb):
     ]
     first = (nth[0], jnp.where(count >= 2, nth[1], nth[0]))
     second = (nth[2], jnp.where(count >= 4, nth[3], nth[2]))
-    found = run_tier(~settled & (count == 0), search_kinks_after, flat, found, chunk,
-                      with_found=True)  # fmt: skip
-    found = _run_pattern_pairs(~settled & (count >= 1), ~settled & (count >= 3), first, second,
-                               flat, found, chunk)  # fmt: skip
+    found = run_tier(
+        ~settled & (count == 0), search_kinks_after, flat, found, chunk, with_found=True
+    )
+    found = _run_pattern_pairs(
+        ~settled & (count >= 1), ~settled & (count >= 3), first, second, flat, found, chunk
+    )
     return jax.tree.map(lambda x: x.reshape(batch), found)
 
 
@@ -125,8 +121,8 @@ def _run_pattern_pairs(mask1, mask2, pats1, pats2, geometry, found, chunk: int):
     ``mask2`` with ``pats2`` (kept where it is lower than the first by more than the tie
     tolerance). One loop over the chunks of both, the second's starting on a chunk of its own
     (no pair twice in a chunk), so that the search is compiled once. Most pairs of the whole
-    tier leave one or two patterns possible (62 % and 30 % of the tier in the 1e6 draw of
-    ``benchmarks/geometry.py``): the rim circles then run on two patterns instead of four."""
+    tier leave one or two patterns possible (nine in ten on random arm-scale pairs): the rim
+    circles then run on two patterns instead of four."""
     m = mask1.shape[0]
     n1 = (jnp.sum(mask1, dtype=jnp.int32) + chunk - 1) // chunk
     n2 = (jnp.sum(mask2, dtype=jnp.int32) + chunk - 1) // chunk
