@@ -119,13 +119,13 @@ def _paper_pairs(count: int) -> list[np.ndarray]:
     """``count`` cylinder pairs of the paper arm, each a checked shape pair in a uniform random
     configuration (seed 1): robot geometry has what random pairs rarely do, perpendicular and
     parallel axes and end faces meeting (the kernel once missed separated minima there)."""
-    from jaxcollide import check
+    from jaxcollide.world import World
 
     robot = jaxcollide.load_robot("paper")
-    grp = robot._groups[0]
+    grp = robot.groups[0]
     rng = np.random.default_rng(1)
     q = jnp.asarray(rng.uniform(-np.pi, np.pi, (count, robot.dof)))
-    w = check._World(robot, q, None)
+    w = World(robot, q, None)
     a = w.shapes("cylinder", grp.ia, dynamic=False)
     b = w.shapes("cylinder", grp.ib, dynamic=False)
     j = rng.integers(0, len(grp), count)
