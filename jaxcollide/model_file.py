@@ -130,7 +130,9 @@ def load_robot(path_or_name: str | os.PathLike, *, srdf=None, package_dirs=()) -
       srdf, package_dirs: passed to ``jaxcollide.urdf.from_urdf`` for URDF paths (ignored otherwise).
 
     Returns:
-      a :class:`jaxcollide.robot.Robot`. Each call builds a new Robot (jitted functions are cached per
+      a :class:`jaxcollide.robot.Robot`. A preset is loaded once per process and the same
+      (immutable) object returned every time (:func:`load_preset`), so every caller shares its
+      compiled programs; a file builds a new Robot on each call (jitted functions are cached per
       Robot object: load once, reuse it).
 
     Example:
@@ -150,8 +152,7 @@ def load_robot(path_or_name: str | os.PathLike, *, srdf=None, package_dirs=()) -
             raise ValueError(
                 f"unknown robot {s!r}: not a file and not a preset ({', '.join(names)})"
             )
-        res = resources.files("jaxcollide") / "robots" / f"{s}.toml"
-        return loads_robot(res.read_text(), source=f"preset {s!r}")
+        return load_preset(s)
     try:
         text = p.read_text()
     except OSError as err:

@@ -82,9 +82,19 @@ def oracle_pair(q, a, b):
     return min(reference_signed_distance(x, y) for x in bodies[a] for y in bodies[b])
 
 
+# One random batch of the paper arm for every test below that needs one (uniform within the
+# limits' central turn; some configurations in collision), so that each compiled program serves all.
+N_PAPER = 256
+
+
 @pytest.fixture(scope="module")
-def paper():
-    return jc.load_robot("paper")
+def paper_q():
+    return np.random.default_rng(3).uniform(-math.pi, math.pi, (N_PAPER, 7)).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def paper_report(paper, paper_q):
+    return jc.self_collision(paper, paper_q)
 
 
 @pytest.fixture(scope="module")
@@ -140,38 +150,50 @@ def test_fast_min_equals_report_on_paper(paper, figures):
     _assert_fast_min(jc.min_distance(paper, qr), full.min_distance)
 
 
-def test_fast_min_compaction_many_passes(paper, monkeypatch):
-    """The bound-first loop with a block far smaller than the work: 300 configurations need ~450
-    exact pair evaluations, 64 per pass; every configuration still gets its exact minimum and the
-    argmin pair's distance (the gradient path) is that minimum."""
-    from jaxcollide import check
+# The closed-form bounds, jitted once (the robot is a static pytree: one program per robot and shape).
+_lower_bounds = jax.jit(bounds.pair_lower_bounds)
 
+
+def test_fast_min_compaction_many_passes(paper, paper_q, paper_report, monkeypatch):
+    """The bound-first loop with a block far smaller than the work: 256 configurations need
+    hundreds of exact pair evaluations, 64 per pass; every configuration still gets its exact
+    minimum and the argmin pair's distance (the gradient path) is that minimum."""
     monkeypatch.setattr(check, "CAPACITY_FRACTION", 0.01)
-    assert check._capacity(300) == 64
-    qr = np.random.default_rng(5).uniform(-math.pi, math.pi, size=(300, 7)).astype(np.float32)
-    full = jc.self_collision(paper, qr)
+    assert check._capacity(N_PAPER) == 64
+    qr, full = paper_q, paper_report
     best, grp, idx = jax.jit(lambda q: check.bound_first_minimum(paper, q, None))(jnp.asarray(qr))
     _assert_fast_min(best, full.min_distance)
     assert np.any(full.in_collision) and not np.all(full.in_collision)
-    at = check._exact_at(paper, jnp.asarray(qr), None, grp, idx)
+    # More than one pass of 64 items was needed: the minimum's pairs are not all among the first.
+    lb = np.asarray(_lower_bounds(paper, qr))
+    assert np.sum(lb < np.asarray(full.min_distance)[:, None]) > 2 * 64
+    at = jax.jit(lambda q, g, i: check._exact_at(paper, q, None, g, i))(jnp.asarray(qr), grp, idx)
     _assert_fast_min(best, at)  # the argmin pair's exact distance is the minimum
 
 
+@pytest.fixture(scope="module")
+def below_small_blocks(paper):
+    """``check._below_threshold`` jitted, to be traced under a monkeypatched block size
+    (thresholds an argument: one program serves every scale)."""
+    return jax.jit(lambda q, t: check._below_threshold(paper, q, None, t))
+
+
 @pytest.mark.parametrize("scale", [1.0, 2.5])
-def test_below_threshold_matches_dense_distances(paper, monkeypatch, scale):
+def test_below_threshold_matches_dense_distances(
+    paper, paper_q, paper_report, below_small_blocks, monkeypatch, scale
+):
     """The bound-first abort test against comparing every exact pair distance with its threshold:
     the monitor's eq. 3 thresholds (scale 1: a third of the configurations abort) and 2.5 times
     them (half do), with a block far smaller than the work. Configurations within 1e-5 m of a
     threshold are left out of the comparison (float32 round-off of two differently batched kernel
     calls)."""
-    from jaxcollide import check
     from jaxcollide.monitor import pair_thresholds
 
     monkeypatch.setattr(check, "CAPACITY_FRACTION", 0.01)
-    qr = np.random.default_rng(11).uniform(-math.pi, math.pi, size=(300, 7)).astype(np.float32)
+    qr = paper_q
     thr = np.asarray(pair_thresholds(paper, 0.1), np.float32) * scale
-    got = np.asarray(jax.jit(lambda q: check._below_threshold(paper, q, None, thr))(qr))
-    margin = np.asarray(jc.self_collision(paper, qr).distances) - thr[None, :]
+    got = np.asarray(below_small_blocks(qr, thr))
+    margin = np.asarray(paper_report.distances) - thr[None, :]
     want = margin.min(axis=-1) < 0
     clear = np.abs(margin).min(axis=-1) > 1e-5
     assert clear.mean() > 0.9 and want.any() and not want.all()
@@ -183,7 +205,6 @@ def test_below_threshold_public_api(paper):
     q = np.concatenate([q, np.full((1, 7), np.nan)]).astype(np.float32)
     # Fig 10's closest pair is 0.159 m apart, Fig 13's 0.042 m: a 0.1 m threshold splits them.
     np.testing.assert_array_equal(jc.below_threshold(paper, q, 0.1), [False, True, True])
-    assert not bool(jc.below_threshold(paper, q[0], 0.0))
     with pytest.raises(ValueError, match="thresholds"):
         jc.below_threshold(paper, q, np.zeros(3))
     with pytest.raises(ValueError, match="thresholds"):
@@ -287,15 +308,26 @@ def test_gradients_snake(x64, snake):
     np.testing.assert_allclose(g[2:], fd[2:], rtol=1e-4, atol=1e-6)  # smooth at the random ones
 
 
-def test_gradients_paper_finite_and_match_fd(x64, paper):
-    q = jnp.asarray(
-        np.stack([np.radians(FIGURES[13][0]), np.zeros(7)])  # Fig 13, and the all-zero pose
-    )
-    f = lambda q: jc.min_distance(paper, q).sum()  # noqa: E731
-    g = jax.grad(f)(q)
+def _grad_sum_min_distance(robot, q):
+    """``jax.grad`` of the summed ``min_distance``: one compiled derivative per robot, shape and
+    dtype, shared by the tests that take it."""
+    return jax.grad(lambda x: jc.min_distance(robot, x).sum())(q)
+
+
+def test_gradients_paper_finite_and_match_fd(x64, paper, paper_q):
+    """The gradient at Fig 13 and at the all-zero pose (in a batch shaped like the other paper-arm
+    tests', so the compiled derivative is theirs): finite, and at Fig 13 equal to central
+    differences of the exact float64 distances (the 14 perturbed configurations in one batch)."""
+    q = np.asarray(paper_q, np.float64).copy()
+    q[0], q[1] = np.radians(FIGURES[13][0]), 0.0  # Fig 13, and the all-zero pose
+    g = np.asarray(_grad_sum_min_distance(paper, jnp.asarray(q)))
     assert np.all(np.isfinite(g))
     h = 1e-6
-    fd = np.array([(f(q.at[0, i].add(h)) - f(q.at[0, i].add(-h))) / (2 * h) for i in range(7)])
+    steps = np.concatenate([np.eye(7) * h, -np.eye(7) * h])
+    qf = np.repeat(q[:1], N_PAPER, axis=0)
+    qf[:14] += steps
+    d = np.asarray(jc.self_collision(paper, jnp.asarray(qf)).min_distance)
+    fd = (d[:7] - d[7:14]) / (2 * h)
     np.testing.assert_allclose(g[0], fd, rtol=1e-4, atol=1e-6)
 
 
@@ -338,10 +370,14 @@ def test_forward_program_matches_the_traced_one(snake, snake_qs):
     traced = np.asarray(jax.jit(lambda q: jc.min_distance(snake, q))(snake_qs))
     np.testing.assert_allclose(fast, traced, atol=1e-6)
     thr = np.full(len(snake.pairs), float(np.median(fast)))
+    batched = np.asarray(jc.below_threshold(snake, snake_qs, thr))
     np.testing.assert_array_equal(
-        np.asarray(jc.below_threshold(snake, snake_qs, thr)),
-        np.asarray(jax.jit(lambda q: jc.below_threshold(snake, q, thr))(snake_qs)),
+        batched, np.asarray(jax.jit(lambda q: jc.below_threshold(snake, q, thr))(snake_qs))
     )
+    # One configuration without a batch axis: the same decision as in the batch.
+    k = int(np.argmin(batched))  # a configuration that does not abort
+    assert not batched[k] and not bool(jc.below_threshold(snake, snake_qs[k], thr))
+    assert bool(jc.below_threshold(snake, snake_qs[int(np.argmax(batched))], thr))
     g = jax.grad(lambda q: jc.min_distance(snake, q).sum())(snake_qs)
     assert np.all(np.isfinite(np.asarray(g)))
 
@@ -380,12 +416,12 @@ if __name__ == "__main__":
     print(figure_table())
 
 
-def test_pair_lower_bounds_below_exact(paper, snake, snake_qs):
+def test_pair_lower_bounds_below_exact(paper, paper_q, paper_report, snake, snake_qs):
     """The closed-form bounds the collision matrix samples with: never above the exact distance,
     exact for sphere/capsule robots, and tight (separating axes) where cylinder end faces meet."""
-    qr = np.random.default_rng(9).uniform(-math.pi, math.pi, size=(256, 7)).astype(np.float32)
-    lb = np.asarray(jax.jit(lambda q: bounds.pair_lower_bounds(paper, q))(qr))
-    ex = np.asarray(jc.self_collision(paper, qr).distances)
+    qr = paper_q
+    lb = np.asarray(_lower_bounds(paper, qr))
+    ex = np.asarray(paper_report.distances)
     assert lb.shape == ex.shape
     assert np.all(lb <= ex + 1e-5)
     # L0-L2 (excluded by the preset, so from the all-pairs robot): end face on end face, q-independent.
@@ -393,14 +429,14 @@ def test_pair_lower_bounds_below_exact(paper, snake, snake_qs):
 
     full = all_pairs_robot(paper)
     k = [tuple(p) for p in full.pair_names].index(("L0", "L2"))
-    lbf = np.asarray(jax.jit(lambda q: bounds.pair_lower_bounds(full, q))(qr[:8]))[:, k]
+    lbf = np.asarray(_lower_bounds(full, qr[:8]))[:, k]
     exf = np.asarray(jc.self_collision(full, qr[:8]).distances)[:, k]
     np.testing.assert_allclose(lbf, exf, atol=5e-5)  # the bound subtracts a float32 round-off slack
-    snake_lb = np.asarray(jax.jit(lambda q: bounds.pair_lower_bounds(snake, q))(snake_qs))
+    snake_lb = np.asarray(_lower_bounds(snake, snake_qs))
     np.testing.assert_allclose(snake_lb, jc.self_collision(snake, snake_qs).distances, atol=1e-6)
 
 
-def test_float32_certificates_against_float64(x64, paper):
+def test_float32_certificates_against_float64(x64, paper, paper_q):
     """float32 min_distance settles most pairs by certificate (check.CERTIFY_TOLERANCE): its values
     against the float64 exact ones (no certificates in float64) on random configurations: within
     the float32 floor (1e-4 m) and never above the truth by more than it; the gradient (the exact
@@ -410,16 +446,15 @@ def test_float32_certificates_against_float64(x64, paper):
     assert (
         check.certify_tolerance(np.float32) == 1e-5 and check.certify_tolerance(np.float64) is None
     )
-    q = np.random.default_rng(3).uniform(-math.pi, math.pi, (300, 7))
-    q32 = jnp.asarray(q, jnp.float32)
+    q32 = jnp.asarray(paper_q, jnp.float32)
     q64 = jnp.asarray(q32, jnp.float64)
     d = np.sort(np.asarray(jc.self_collision(paper, q64).distances), -1)
     m32 = np.asarray(jc.min_distance(paper, q32), np.float64)
     assert np.all(np.abs(m32 - d[:, 0]) <= 1e-4) and np.all(m32 <= d[:, 0] + 1e-4)
-    g32 = jax.grad(lambda x: jc.min_distance(paper, x).sum())(q32)
-    g64 = jax.grad(lambda x: jc.min_distance(paper, x).sum())(q64)
+    g32 = _grad_sum_min_distance(paper, q32)
+    g64 = _grad_sum_min_distance(paper, q64)
     ok = (d[:, 0] > 1e-3) & (d[:, 1] > d[:, 0] + 1e-3)  # separated, one closest pair
-    assert ok.sum() > 150
+    assert ok.sum() > 0.5 * N_PAPER
     err = np.linalg.norm(np.asarray(g32, np.float64) - g64, axis=-1)
     rel = (err / np.maximum(np.linalg.norm(g64, axis=-1), 1e-2))[ok]
     assert np.percentile(rel, 90) < 1e-3 and rel.max() < 5e-2, np.percentile(rel, [90, 100])

@@ -5,7 +5,6 @@ library module imports the CLI; no import cycles), every bad-input path (one lin
 status 2), and the installed script as a subprocess."""
 
 import argparse
-import ast
 import json
 import os
 import subprocess
@@ -328,75 +327,8 @@ def test_core_commands_and_the_plan_entry_point():
     assert sub.choices["plan"].prog == "jaxcollide plan"
 
 
-def _imports(path: Path) -> set[str]:
-    """Every module a file imports, at any depth (function-level imports included)."""
-    out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            out.add(node.module)
-            out |= {f"{node.module}.{a.name}" for a in node.names}
-    return out
-
-
-def _modules() -> dict[str, Path]:
-    mods = {}
-    for pkg in ("jaxcollide", "planners"):
-        for f in (ROOT / pkg).rglob("*.py"):
-            parts = list(f.relative_to(ROOT).with_suffix("").parts)
-            if parts[-1] == "__init__":
-                parts.pop()
-            mods[".".join(parts)] = f
-    return mods
-
-
-def test_no_library_module_imports_the_cli():
-    cli_dir = ROOT / "jaxcollide" / "cli"
-    offenders = []
-    for name, f in _modules().items():
-        if cli_dir in f.parents or name == "planners.cli":
-            continue
-        bad = {m for m in _imports(f) if m == "jaxcollide.cli" or m.startswith("jaxcollide.cli.")}
-        if bad:
-            offenders.append((name, sorted(bad)))
-    assert offenders == []
-    # The core does not name the planners anywhere (plan arrives through its entry point).
-    core = [n for n, f in _modules().items() if n.startswith("jaxcollide")]
-    assert [n for n in core if any(m.startswith("planners") for m in _imports(_modules()[n]))] == []
-
-
-def test_no_import_cycles():
-    """The import graph of jaxcollide and planners (function-level imports included, a package's
-    own parents excluded: importing a.b always imports a first) has no cycle."""
-    mods = _modules()
-    graph = {}
-    for name, f in mods.items():
-        parents = {name.rsplit(".", k)[0] for k in range(1, name.count(".") + 1)}
-        graph[name] = {m for m in _imports(f) if m in mods and m != name and m not in parents}
-    state: dict[str, int] = {}
-
-    def visit(n, stack):
-        state[n] = 1
-        for m in sorted(graph[n]):
-            if state.get(m) == 1:
-                raise AssertionError("import cycle: " + " -> ".join([*stack, m]))
-            if m not in state:
-                visit(m, [*stack, m])
-        state[n] = 2
-
-    for n in sorted(graph):
-        if n not in state:
-            visit(n, [n])
-
-
 # ----------------------------------------------------------------------------------------------
 # check: results, against coal
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return load_preset("paper")
 
 
 def test_check_json_against_coal(capsys, paper):

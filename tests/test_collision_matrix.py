@@ -236,13 +236,6 @@ def test_bad_input(tmp_path, arm):
 
 
 @pytest.fixture(scope="module")
-def paper():
-    from jaxcollide.model_file import load_robot
-
-    return load_robot("paper")
-
-
-@pytest.fixture(scope="module")
 def paper_acm(paper):
     return collision_matrix(paper, n_samples=4096, seed=1, n_seeds=8, steps=60, chunk=4096)
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from jaxpr_walk import equations
 
 import jaxcollide as jc
@@ -42,11 +41,6 @@ def test_walker_finds_a_callback_in_a_loop():
     jp = jax.make_jaxpr(lambda x: jax.debug.print("{}", x) or x)(1.0)
     assert host_primitives(jp)
     assert not host_primitives(jax.make_jaxpr(jnp.sin)(jnp.ones(3)))
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return jc.load_robot("paper")
 
 
 def _q(robot, n):

@@ -7,7 +7,6 @@ import coal
 import numpy as np
 import pytest
 
-from jaxcollide.cli import load_preset
 from jaxcollide.demo import FIGURES, demo_trajectory
 from jaxcollide.geometry import Box, Capsule, Cylinder, Sphere
 from jaxcollide.kinematics import Joint, Kinematics, transform
@@ -146,12 +145,6 @@ def sample_motion(robot, n, rng, corners=0.75):
     k = int(corners * n)  # most samples at the corners of the velocity box: the worst case
     qdot[:k] = np.sign(qdot[:k])
     return q0, qdot * v
-
-
-@pytest.fixture(scope="module")
-def paper():
-    # the process-wide preset object: compiled functions are shared with the CLI and demo tests
-    return load_preset("paper")
 
 
 def synthetic_robot() -> Robot:

@@ -9,13 +9,7 @@ import pytest
 from jaxcollide import cli, plot
 from jaxcollide.demo import TRAJ_STEPS, demo_trajectory
 from jaxcollide.geometry import Box, Capsule, Cylinder, Sphere
-from jaxcollide.model_file import load_preset
 from jaxcollide.monitor import Monitor
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return load_preset("paper")  # the CLI's Robot object: shares compiled functions with the demo
 
 
 def test_cylinder_mesh_lies_on_the_cylinder():

@@ -5,14 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcollide import Box, Capsule, Cylinder, Sphere, load_robot
+from jaxcollide import Box, Capsule, Cylinder, Sphere
 from jaxcollide.kinematics import Joint, Kinematics, from_dh
 from jaxcollide.robot import WORLD, Body, Robot
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return load_robot("paper")
 
 
 def test_paper_pairs(paper):
