@@ -23,7 +23,7 @@ The kernel is called as ``jax.vmap`` of single pairs: the plain search, which th
 small batches run. ``--tiered`` calls it on the whole batch instead, so that batches of at least
 ``cylinder.TIER_MIN`` pairs (``--screen 5000``) run the tiered search of ``signed_distance``.
 ``--forward`` compiles it as ``signed_distance`` compiles itself for concrete arrays
-(``jaxcollide._xla.forward_options()``: XLA's CPU fusion emitters on) instead of as a traced call.
+(``jaxcollide.xla.forward_options()``: XLA's CPU fusion emitters on) instead of as a traced call.
 """
 
 from __future__ import annotations
@@ -45,8 +45,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
-from jaxcollide._xla import forward_options  # noqa: E402
 from jaxcollide.geometry.cylinder import cylinder_cylinder  # noqa: E402
+from jaxcollide.xla import forward_options  # noqa: E402
 from tests.reference.support import RefShape, reference_signed_distance  # noqa: E402
 
 
@@ -207,7 +207,7 @@ def main(argv=None):
     ap.add_argument(
         "--forward",
         action="store_true",
-        help="compile with jaxcollide._xla.forward_options() (XLA's CPU fusion emitters on), as "
+        help="compile with jaxcollide.xla.forward_options() (XLA's CPU fusion emitters on), as "
         "signed_distance compiles itself for concrete arrays; implies --no-write",
     )
     args = ap.parse_args(argv)

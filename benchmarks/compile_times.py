@@ -1,6 +1,6 @@
 """Compile times of the public jitted functions, with and without ``--xla_cpu_use_fusion_emitters=false``.
 
-The evidence for the choice made in ``jaxcollide/_xla.py``. Two variants, each case in its own fresh
+The evidence for the choice made in ``jaxcollide/xla.py``. Two variants, each case in its own fresh
 subprocess (XLA reads ``XLA_FLAGS`` once, when its backend starts; a fresh process also means no
 in-memory compilation cache, and the persistent cache is off):
 
@@ -231,7 +231,7 @@ def markdown(results: dict, sizes: dict, limit: float, command: str) -> str:
             "",
             f"Variants: off = {VARIANTS['off']}; on = {VARIANTS['on']}. Bold: the setting the "
             "library compiles that function with (a concrete call of `min_distance` compiles with "
-            "`jaxcollide._xla.forward_options()`, the emitters on for that one program; the "
+            "`jaxcollide.xla.forward_options()`, the emitters on for that one program; the "
             "Monitor builds its executables that way in both variants); those cells run first, "
             "so a spent time budget cuts the other variant's. Target: every public jitted "
             "function compiles in ≤ 10 s.",

@@ -31,8 +31,8 @@ import jax
 import numpy as np
 
 import jaxcollide as jc
-from jaxcollide._xla import forward_jit
 from jaxcollide.geometry import distance as D
+from jaxcollide.xla import forward_jit
 
 TITLE = "Geometry: all pairs"
 KINDS = ("sphere", "capsule", "cylinder", "box")
@@ -232,7 +232,7 @@ def main() -> None:
             *([] if final else [C.PARTIAL_NOTE]),
             f"{C.cpu_model()}, {info['cores']} cores, {C.load_note()}, {info['date']}. float32, "
             "`jaxcollide.signed_distance(a, b)` called on concrete arrays (the library runs one "
-            "program per batch shape, compiled with `jaxcollide._xla.forward_options()`: XLA's "
+            "program per batch shape, compiled with `jaxcollide.xla.forward_options()`: XLA's "
             "CPU fusion emitters on; the compile column is that program's trace, lower and "
             "compile, done beforehand), warm, "
             "`block_until_ready`, time per pair = batch time / batch size: the median of 5 runs, "
@@ -242,7 +242,7 @@ def main() -> None:
             "overhead; best of 3).",
             C.table(headers, rows),
             "The traced row is the same function inside a user's `jax.jit` (the process-wide "
-            "settings of `jaxcollide._xla`: XLA's legacy CPU emitters), as a planner's or a "
+            "settings of `jaxcollide.xla`: XLA's legacy CPU emitters), as a planner's or a "
             "user's own jitted program runs it. "
             "XLA flops/pair is XLA's static estimate (loops counted once per body, so the iterative "
             "kernels — cylinder pairs — are undercounted). " + peak_txt,

@@ -27,8 +27,8 @@ import jax
 import numpy as np
 from geometry import random_shapes, time_coal
 
-from jaxcollide._xla import forward_options
 from jaxcollide.geometry import cylinder as cyl
+from jaxcollide.xla import forward_options
 
 TITLE = "Geometry: cylinder kernels"
 
@@ -171,7 +171,7 @@ def main() -> None:
                 "count once, so it is a floor of the work, not the work. The capsule kernel is "
                 "the same solver with a zero radius; the sphere kernel is closed form. The "
                 "forward-options row is the cylinder kernel compiled with "
-                "`jaxcollide._xla.forward_options()` (XLA's CPU fusion emitters on for that one "
+                "`jaxcollide.xla.forward_options()` (XLA's CPU fusion emitters on for that one "
                 "program), as the library compiles its forward-only programs; the every-pair row "
                 "is `jax.jit(jax.vmap(kernel))`, where each pair is a batch of one and runs the "
                 "whole search (what the robot checks call on their few pairs). Their other "

@@ -84,7 +84,7 @@ def bandwidth_numpy(n_bytes: int, reps: int) -> float:
     # Both arrays on page boundaries: where the destination sat 16-64 bytes (mod 4 KiB) past the
     # source, glibc's memcpy of 512 MiB ran at 7-9 instead of 26-29 GB/s (the same offset, or 1
     # KiB: fast). NumPy aligns its data to 16 bytes only: large arrays from mmap all sit 16 bytes
-    # past a page boundary, those from the heap that jaxcollide._xla.retain_freed_memory leaves
+    # past a page boundary, those from the heap that jaxcollide.xla.retain_freed_memory leaves
     # in use anywhere (session 15, benchmarks/RESULTS.md's session table).
     src = _page_aligned(n_bytes // 4)
     src[:] = 1.0

@@ -9,7 +9,7 @@ same random configurations (uniform within the joint limits, fixed seed) for eve
   (``check.min_distance``) and the value and gradient of the minimum distance
   (``vmap(value_and_grad(min_distance))``).
   Compile time is separate (``lower().compile()``; the min-distance and abort rows with
-  ``jaxcollide._xla.forward_options()``, as the library compiles them for concrete inputs); run
+  ``jaxcollide.xla.forward_options()``, as the library compiles them for concrete inputs); run
   time is the median of warm runs; memory is
   XLA's buffer estimate of the executable (arguments + outputs + temporaries) and this process's
   peak RSS. A batch above 1e4 runs as calls of the 1e4 executable on device-resident slices
@@ -60,7 +60,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollide._xla import forward_options
+from jaxcollide.xla import forward_options
 
 TITLE = "Peers side by side"
 SEED = 7
@@ -509,7 +509,7 @@ def jaxcollide_rows(
                     continue
             if m not in exe:
                 # The forward-only operations compile as the library compiles them for concrete
-                # inputs (jaxcollide._xla.forward_options: XLA's CPU fusion emitters on).
+                # inputs (jaxcollide.xla.forward_options: XLA's CPU fusion emitters on).
                 opts = {"compiler_options": forward_options()} if name in FORWARD_OPS else {}
                 exe[m], row["compile_s"] = C.compile_fn(fn, q_dev[:m], **opts)
                 EXECUTABLES[(name, m)] = exe[m]
@@ -719,9 +719,9 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
             rows,
         ),
         "",
-        "The min-distance and abort rows are compiled with `jaxcollide._xla.forward_options()` "
+        "The min-distance and abort rows are compiled with `jaxcollide.xla.forward_options()` "
         "(XLA's CPU fusion emitters on), as the library compiles them for concrete inputs; the "
-        "pair-distance and gradient rows with the default settings (`jaxcollide/_xla.py`).",
+        "pair-distance and gradient rows with the default settings (`jaxcollide/xla.py`).",
         "",
     ]
     if mon:

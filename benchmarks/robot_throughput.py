@@ -43,7 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 import jaxcollide as jc  # first: sets the XLA CPU flag before JAX computes anything
-from jaxcollide._xla import forward_options
+from jaxcollide.xla import forward_options
 
 TITLE = "Robot: batched checking"
 DEFAULT_BUDGET = 46.0  # seconds from process start: ~70 % of run_all.LIMITS[this script]
@@ -237,7 +237,7 @@ def markdown(args, rows, notes, budget, final: bool) -> str:
         f"Paper arm (25 body pairs, 37 cylinder pairs), float32, q uniform in [-π, π]^7 (seed 0; "
         f"every batch is a prefix of the same configurations), {C.cpu_model()}, "
         f"{jax.devices()[0].device_kind}, jax {jax.__version__}; {C.load_note()}. Compile time "
-        "separate (`lower().compile()`; `min_distance` with `jaxcollide._xla.forward_options()`, "
+        "separate (`lower().compile()`; `min_distance` with `jaxcollide.xla.forward_options()`, "
         "as the library compiles it for concrete inputs); run time = median of "
         f"{args.repeats} warm calls with "
         "`block_until_ready`, or one warm call where a single call takes over 1 s "

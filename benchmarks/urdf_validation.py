@@ -200,8 +200,8 @@ def our_any_collision(robot, Q: np.ndarray, chunk: int = 20000) -> tuple[np.ndar
     import jax
     import jax.numpy as jnp
 
-    from jaxcollide._xla import forward_options
     from jaxcollide.check import _below_threshold
+    from jaxcollide.xla import forward_options
 
     n = len(Q)
     chunk, Qf = _padded(Q, chunk, np.float32)

@@ -4,7 +4,7 @@ Conventions, stated once: lengths in metres, angles in radians; a signed distanc
 clearance and negative for penetration depth; a rotation matrix maps local to world coordinates.
 """
 
-from jaxcollide._xla import configure_xla_flags, enable_compilation_cache, retain_freed_memory
+from jaxcollide.xla import configure_xla_flags, enable_compilation_cache, retain_freed_memory
 
 configure_xla_flags()
 

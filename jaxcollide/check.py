@@ -28,13 +28,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxcollide._xla import concrete, forward_jit
 from jaxcollide.bounds import CLOSED_FORM_KINDS, group_lower_bound, top_certificates
 from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.kinematics import base_pose_matrix, float_dtype, prepare
 from jaxcollide.robot import Robot
 from jaxcollide.world import World, body_pair_values, i32
+from jaxcollide.xla import concrete, forward_jit
 
 Array = jax.Array
 

@@ -82,10 +82,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollide._xla import forward_options
 from jaxcollide.bounds import capsule_bound_robot
 from jaxcollide.check import bound_first_minimum, pair_distances
 from jaxcollide.kinematics import Kinematics
+from jaxcollide.xla import forward_options
 
 Array = jax.Array
 
@@ -480,8 +480,8 @@ def _exact_step_fn(robot, q, base, thr):
 
 
 # Two executables rather than one with a lax.cond: on XLA's CPU runtime an untaken branch holding
-# the exact cylinder kernels still cost ~150 us per call (measured: 200 us for the cond program
-# with the branch not taken, 46 us for the bound alone), so the host picks the second call.
+# the exact cylinder kernels still costs several times the bound's own step, so the host picks
+# the second call.
 _STEP_JITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -490,10 +490,8 @@ def _step_jit(fn, robot):
     monitors of one robot share its compiled executables.
 
     The robot is closed over rather than passed: a ``jax.jit`` call with array arguments only
-    takes JAX's C++ dispatch path, measured by hand on the 2-core CPU (Fig 10, prefilter
-    executable, NumPy q): 49 us per call against 55 us for the ahead-of-time ``Compiled`` object
-    with the robot pytree as its first argument (RESULTS.md's session table). Traced when first
-    called, while the robot is alive."""
+    takes JAX's C++ dispatch path, faster than an ahead-of-time ``Compiled`` object with the robot
+    pytree as its first argument. Traced when first called, while the robot is alive."""
     per = _STEP_JITS.setdefault(robot, {})
     if fn not in per:
         ref = weakref.ref(robot)  # a strong reference in the value would keep the key alive
@@ -619,8 +617,7 @@ class Monitor:
         self._exe: dict[str, Any] = {}
         # No base pose = the identity pose: one compiled form serves both (the quaternion to
         # matrix conversion costs far less than a second executable would).
-        # On the device once: a NumPy argument costs a host-to-device copy per call (measured by
-        # hand: 49 vs 45 us per Fig 10 step).
+        # On the device once: a NumPy argument costs a host-to-device copy per call.
         self._identity_np = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], self._np_dtype)
         self._identity = jnp.asarray(self._identity_np)
         if precompile:

@@ -399,7 +399,7 @@ def test_cache_switch(monkeypatch, capsys):
 
 
 def test_default_cache_dir(monkeypatch, tmp_path):
-    from jaxcollide._xla import default_cache_dir
+    from jaxcollide.xla import default_cache_dir
 
     monkeypatch.setenv("JAXCOLLIDE_CACHE_DIR", str(tmp_path / "c"))
     assert default_cache_dir() == tmp_path / "c"

@@ -674,7 +674,7 @@ def test_certificate_witness_reproduces_its_lower_bound(x64):
 
 # A pair of benchmarks/geometry.py's 1e6 draw (index 322,777): the alternating projection's
 # direction lies within ~1e-6 rad of B's axis, where kinks.snap's test on it flips. With XLA's
-# CPU fusion emitters on (jaxcollide._xla.forward_options, what the library compiles its
+# CPU fusion emitters on (jaxcollide.xla.forward_options, what the library compiles its
 # forward-only programs with), each component of the snapped candidate was computed in its own
 # fusion and took its own side of that test: the candidate came out as (0, 0, -0.66), its value at
 # that shorter vector won, and the kernel reported -0.1252 m against the true -0.1282 (3 mm too
@@ -690,7 +690,7 @@ _BRANCH_MIXED = [
 
 
 def test_branch_mixed_candidate():
-    from jaxcollide._xla import forward_options
+    from jaxcollide.xla import forward_options
 
     p = [np.asarray(x, np.float64) for x in _BRANCH_MIXED]
     want = reference_signed_distance(_ref("cylinder", p[:3]), _ref("cylinder", p[3:]))
@@ -719,7 +719,7 @@ def test_reported_value_is_the_normals():
     on, XLA's optimisation level 0), every normal is a unit vector and every distance is minus the
     support function at it (so a valid lower bound of the truth, whatever XLA made of the search):
     tests/test_cylinder.py's branch-mixed pair showed that neither held by construction."""
-    from jaxcollide._xla import forward_options
+    from jaxcollide.xla import forward_options
 
     rng = np.random.default_rng(5)
     m = 8192

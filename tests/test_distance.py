@@ -326,8 +326,8 @@ def test_concrete_calls_run_one_compiled_forward_program():
     """On concrete arrays the three functions run a cached program compiled with the forward
     options (one per batch shape and dtype), with the traced call's results: the same distance
     within float32 rounding, NaN in NaN out, and the same witnesses."""
-    from jaxcollide._xla import forward_jit
     from jaxcollide.geometry import distance as D
+    from jaxcollide.xla import forward_jit
 
     rng = np.random.default_rng(11)
     A, B = _batch("cylinder", rng, 9, 0.0), _batch("cylinder", rng, 9, 0.6)

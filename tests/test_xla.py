@@ -1,4 +1,4 @@
-"""The process-wide settings of jaxcollide._xla that are not XLA flags."""
+"""The process-wide settings of jaxcollide.xla that are not XLA flags."""
 
 import os
 import subprocess
@@ -7,7 +7,7 @@ import textwrap
 
 import pytest
 
-from jaxcollide import _xla
+from jaxcollide import xla
 
 # A fresh process per setting: glibc's allocator settings stay for the life of a process.
 _PROBE = textwrap.dedent(
@@ -54,7 +54,7 @@ def test_retained_memory_spares_the_page_faults_of_each_call():
 def test_import_leaves_the_allocator_alone():
     """Importing jaxcollide applies no allocator setting: the opt-in is explicit."""
     probe = (
-        "import jaxcollide, jaxcollide._xla as x, unittest.mock as m\n"
+        "import jaxcollide, jaxcollide.xla as x, unittest.mock as m\n"
         "with m.patch.object(x, 'retain_freed_memory') as r:\n"
         "    import importlib; importlib.reload(jaxcollide)\n"
         "print(r.call_count)"
@@ -69,9 +69,9 @@ def test_ynnpack_runs_matrix_products_only():
     import jax
     import jax.numpy as jnp
 
-    if not _xla._jaxlib_version().startswith(_xla._YNN_FLAG_SERIES):
+    if not xla._jaxlib_version().startswith(xla._YNN_FLAG_SERIES):
         pytest.skip("the YNNPACK flag is set for jaxlib 0.10 only")
-    assert _xla.YNN_FLAG in os.environ["XLA_FLAGS"]
+    assert xla.YNN_FLAG in os.environ["XLA_FLAGS"]
     reduce_hlo = jax.jit(lambda x: jnp.min(x, axis=-1)).lower(jnp.ones((4096, 12))).compile()
     assert "kind=kCustom" not in reduce_hlo.as_text()
     dot_hlo = jax.jit(lambda x: x @ x).lower(jnp.ones((256, 256))).compile()

@@ -32,9 +32,9 @@ import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 
-from jaxcollide._xla import enable_compilation_cache
 from jaxcollide.cli.args import DEFAULT_PERIOD, CommandParser, UsageError
 from jaxcollide.model_file import load_preset  # noqa: F401  (the shared preset, also from here)
+from jaxcollide.xla import enable_compilation_cache
 
 __all__ = ["COMMANDS", "DEFAULT_PERIOD", "ENTRY_POINT_GROUP", "UsageError", "build_parser", "main"]
 

@@ -1,11 +1,11 @@
 """The public distance API over every pair of Cylinder, Capsule, Sphere and Box.
 
 Called on concrete arrays (outside ``jit``, ``vmap`` and ``grad``), each of the three runs one
-compiled program per batch shape and dtype, with :func:`jaxcollide._xla.forward_options` (XLA's
+compiled program per batch shape and dtype, with :func:`jaxcollide.xla.forward_options` (XLA's
 CPU fusion emitters on: it is never differentiated): microseconds per call after the first
 compile, where running the kernel operation by operation takes a large fraction of a second;
 large cylinder batches also run faster than inside a user's ``jax.jit`` (RESULTS.md, Geometry: all
-pairs). Traced calls are traced, with the process-wide settings of :mod:`jaxcollide._xla`.
+pairs). Traced calls are traced, with the process-wide settings of :mod:`jaxcollide.xla`.
 
 ``signed_distance(a, b)``, ``closest_points(a, b)`` and ``intersects(a, b, margin)`` dispatch on the
 class attribute ``kind`` of each shape (never on ``isinstance``: a Capsule is a subclass of Cylinder)
@@ -27,10 +27,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxcollide._xla import concrete, forward_jit
 from jaxcollide.geometry import box as _box
 from jaxcollide.geometry import cylinder as _cyl
 from jaxcollide.geometry import primitives as _prim
+from jaxcollide.xla import concrete, forward_jit
 
 Array = jax.Array
 

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from jaxcollide import _compact
+from jaxcollide import compact
 
 
 def map_in_chunks(f, args, chunk: int):
@@ -45,7 +45,7 @@ def run_tier(mask, search, geometry, found, chunk: int, with_found: bool = False
     ``with_found``, ``search`` also gets the chunk's ``found`` first."""
     m = mask.shape[0]
     count = jnp.sum(mask, dtype=jnp.int32)
-    idx = _compact.nonzero(mask, m + chunk, m)
+    idx = compact.nonzero(mask, m + chunk, m)
 
     def body(c, found):
         ids = lax.dynamic_slice(idx, (c * chunk,), (chunk,))

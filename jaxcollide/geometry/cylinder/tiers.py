@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from jaxcollide import _compact
+from jaxcollide import compact
 from jaxcollide.geometry.cylinder.batching import map_in_chunks, on_columns, run_tier
 from jaxcollide.geometry.cylinder.candidates import tie_tolerance
 from jaxcollide.geometry.cylinder.certificates import certify
@@ -126,8 +126,8 @@ def _run_pattern_pairs(mask1, mask2, pats1, pats2, geometry, found, chunk: int):
     m = mask1.shape[0]
     n1 = (jnp.sum(mask1, dtype=jnp.int32) + chunk - 1) // chunk
     n2 = (jnp.sum(mask2, dtype=jnp.int32) + chunk - 1) // chunk
-    idx1 = _compact.nonzero(mask1, m + chunk, m)
-    idx2 = _compact.nonzero(mask2, m + chunk, m)
+    idx1 = compact.nonzero(mask1, m + chunk, m)
+    idx2 = compact.nonzero(mask2, m + chunk, m)
 
     def body(c, found):
         later = c >= n1

@@ -2,10 +2,8 @@
 
 ``jnp.nonzero(mask, size=s, fill_value=f)`` runs a cumulative sum, a scatter-add of ones and a
 second cumulative sum; :func:`nonzero` is one cumulative sum and one scatter of the indices to
-their ranks, with the indices known unique. Measured on the 2-core CPU (a 1e6-entry mask, 14 %
-True, size 1e6 + 8192, float32 build, median of 9): 20.0 ms with ``jnp.nonzero``, 5.1 + 4.1 ms
-here (benchmarks/RESULTS.md's session table, session 14). The tiers of the cylinder kernel
-compact three such masks per 1e6-pair batch."""
+their ranks, with the indices known unique: about half the time of ``jnp.nonzero`` on a large mask.
+The tiers of the cylinder kernel compact three such masks per batch."""
 
 from __future__ import annotations
 
