@@ -82,14 +82,18 @@ def oracle_pair(q, a, b):
     return min(reference_signed_distance(x, y) for x in bodies[a] for y in bodies[b])
 
 
-# One random batch of the paper arm for every test below that needs one (uniform within the
-# limits' central turn; some configurations in collision), so that each compiled program serves all.
+# One batch of the paper arm for every test below that needs one, so that each compiled program
+# serves them all: the paper's four figures first, then random configurations (uniform in the
+# limits' central turn; some in collision).
 N_PAPER = 256
+N_FIG = len(FIGURES)
 
 
 @pytest.fixture(scope="module")
 def paper_q():
-    return np.random.default_rng(3).uniform(-math.pi, math.pi, (N_PAPER, 7)).astype(np.float32)
+    figs = np.radians(np.array([v[0] for v in FIGURES.values()], np.float64))
+    rand = np.random.default_rng(3).uniform(-math.pi, math.pi, (N_PAPER - N_FIG, 7))
+    return np.concatenate([figs, rand]).astype(np.float32)
 
 
 @pytest.fixture(scope="module")
@@ -97,15 +101,9 @@ def paper_report(paper, paper_q):
     return jc.self_collision(paper, paper_q)
 
 
-@pytest.fixture(scope="module")
-def figures(paper):
-    qs = np.radians(np.array([v[0] for v in FIGURES.values()], np.float64)).astype(np.float32)
-    return qs, jc.self_collision(paper, qs)
-
-
-def test_paper_figures_against_oracle(paper, figures):
-    qs, rep = figures
-    assert rep.distances.shape == (4, 25) and rep.distances.dtype == jnp.float32
+def test_paper_figures_against_oracle(paper, paper_q, paper_report):
+    qs, rep = paper_q, paper_report
+    assert rep.distances.shape == (N_PAPER, 25) and rep.distances.dtype == jnp.float32
     names = rep.closest_names()
     for k, (fig, (_, paper_pair)) in enumerate(FIGURES.items()):
         q64 = qs[k].astype(np.float64)
@@ -124,7 +122,8 @@ def test_paper_figures_against_oracle(paper, figures):
     # the values the docs quote (Fig 10 ≈ 0.159 m, Fig 13 ≈ 0.042 m), checked by the oracle above
     assert abs(float(rep.min_distance[0]) - 0.1585) < 5e-4
     assert abs(float(rep.min_distance[3]) - 0.0423) < 5e-4
-    assert not np.any(np.asarray(rep.in_collision))
+    assert not np.any(np.asarray(rep.in_collision)[:N_FIG])
+    assert np.any(np.asarray(rep.in_collision)[N_FIG:])  # some random ones collide
     np.testing.assert_array_equal(rep.closest_pair, np.argmin(rep.distances, axis=-1))
 
 
@@ -140,14 +139,10 @@ def _assert_fast_min(fast, full):
     assert np.all(diff >= -(certify_tolerance(np.float32) + 2e-6)), diff.min()
 
 
-def test_fast_min_equals_report_on_paper(paper, figures):
-    qs, rep = figures
-    _assert_fast_min(jc.min_distance(paper, qs), rep.min_distance)
-    # random configurations, some in collision: the lower-bound driven minimum is the exact one
-    rng = np.random.default_rng(0)
-    qr = rng.uniform(-math.pi, math.pi, size=(4, 7)).astype(np.float32)
-    full = jc.self_collision(paper, qr)
-    _assert_fast_min(jc.min_distance(paper, qr), full.min_distance)
+def test_fast_min_equals_report_on_paper(paper, paper_q, paper_report):
+    # The figures and random configurations, some in collision: the lower-bound driven minimum is
+    # the exact one.
+    _assert_fast_min(jc.min_distance(paper, paper_q), paper_report.min_distance)
 
 
 # The closed-form bounds, jitted once (the robot is a static pytree: one program per robot and shape).
@@ -171,28 +166,19 @@ def test_fast_min_compaction_many_passes(paper, paper_q, paper_report, monkeypat
     _assert_fast_min(best, at)  # the argmin pair's exact distance is the minimum
 
 
-@pytest.fixture(scope="module")
-def below_small_blocks(paper):
-    """``check._below_threshold`` jitted, to be traced under a monkeypatched block size
-    (thresholds an argument: one program serves every scale)."""
-    return jax.jit(lambda q, t: check._below_threshold(paper, q, None, t))
-
-
 @pytest.mark.parametrize("scale", [1.0, 2.5])
-def test_below_threshold_matches_dense_distances(
-    paper, paper_q, paper_report, below_small_blocks, monkeypatch, scale
-):
+def test_below_threshold_matches_dense_distances(paper, paper_q, paper_report, scale):
     """The bound-first abort test against comparing every exact pair distance with its threshold:
     the monitor's eq. 3 thresholds (scale 1: a third of the configurations abort) and 2.5 times
-    them (half do), with a block far smaller than the work. Configurations within 1e-5 m of a
-    threshold are left out of the comparison (float32 round-off of two differently batched kernel
-    calls)."""
+    them (half do), with a block far smaller than the work (64 items per pass for 256
+    configurations). Configurations within 1e-5 m of a threshold are left out of the comparison
+    (float32 round-off of two differently batched kernel calls)."""
     from jaxcollide.monitor import pair_thresholds
 
-    monkeypatch.setattr(check, "CAPACITY_FRACTION", 0.01)
+    assert check._capacity(N_PAPER) == 64
     qr = paper_q
     thr = np.asarray(pair_thresholds(paper, 0.1), np.float32) * scale
-    got = np.asarray(below_small_blocks(qr, thr))
+    got = np.asarray(jc.below_threshold(paper, qr, thr))
     margin = np.asarray(paper_report.distances) - thr[None, :]
     want = margin.min(axis=-1) < 0
     clear = np.abs(margin).min(axis=-1) > 1e-5
@@ -200,11 +186,13 @@ def test_below_threshold_matches_dense_distances(
     np.testing.assert_array_equal(got[clear], want[clear])
 
 
-def test_below_threshold_public_api(paper):
-    q = np.radians([[89.0, -74, 180, 180, 34, -73, 153], [-97, -11, -137, 91, 9, 6, 20]])
-    q = np.concatenate([q, np.full((1, 7), np.nan)]).astype(np.float32)
+def test_below_threshold_public_api(paper, paper_q):
+    q = paper_q.copy()  # the shared batch's shape: its compiled program
+    q[0] = np.radians([89.0, -74, 180, 180, 34, -73, 153])  # Fig 10
+    q[1] = np.radians([-97.0, -11, -137, 91, 9, 6, 20])  # Fig 13
+    q[2] = np.nan
     # Fig 10's closest pair is 0.159 m apart, Fig 13's 0.042 m: a 0.1 m threshold splits them.
-    np.testing.assert_array_equal(jc.below_threshold(paper, q, 0.1), [False, True, True])
+    np.testing.assert_array_equal(jc.below_threshold(paper, q, 0.1)[:3], [False, True, True])
     with pytest.raises(ValueError, match="thresholds"):
         jc.below_threshold(paper, q, np.zeros(3))
     with pytest.raises(ValueError, match="thresholds"):
@@ -566,15 +554,17 @@ def test_second_derivatives(x64, cyl_arm):
     documented, and at the first, where the closest feature's direction does not turn, they
     agree."""
     md = lambda q: jc.min_distance(cyl_arm, q)  # noqa: E731
-    g = jax.grad(md)
+    # Each transformation jitted once: one program per transformation, whatever the point.
+    g = jax.jit(jax.grad(md))
+    hess = jax.jit(jax.hessian(md))
+    grad_of_grad = jax.jit(jax.grad(lambda q: jax.grad(md)(q).sum()))
     h = 1e-5
     err = []
     for q0 in (jnp.asarray([0.3, 1.1, -0.7]), jnp.asarray([-1.2, 0.4, 2.1])):
-        H = np.asarray(jax.hessian(md)(q0))
+        H = np.asarray(hess(q0))
         assert np.all(np.isfinite(H)) and np.abs(H).max() > 1e-3
         fd = np.stack([(g(q0.at[i].add(h)) - g(q0.at[i].add(-h))) / (2 * h) for i in range(3)], -1)
         err.append(np.abs(H - fd).max())
-        gg = jax.grad(lambda q: g(q).sum())(q0)
-        np.testing.assert_allclose(gg, H.sum(0), atol=1e-9)
+        np.testing.assert_allclose(grad_of_grad(q0), H.sum(0), atol=1e-9)
     assert err[0] < 1e-6 and 1e-2 < err[1] < 1.0, err
-    assert jax.vmap(jax.hessian(md))(jnp.stack([q0, q0 + 0.1])).shape == (2, 3, 3)
+    assert jax.jit(jax.vmap(jax.hessian(md)))(jnp.stack([q0, q0 + 0.1])).shape == (2, 3, 3)

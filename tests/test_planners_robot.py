@@ -9,9 +9,9 @@ options) is compiled once for the whole module.
 import numpy as np
 import pytest
 
-import jaxcollide  # noqa: F401  (XLA flags first)
+import jaxcollide as jc
 from jaxcollide import cli
-from jaxcollide.check import min_distance_chunked, pair_distances
+from jaxcollide.check import min_distance_chunked
 from planners import costs, rrt_plan
 from planners.trajopt import get_planner
 
@@ -25,8 +25,8 @@ START, GOAL = np.radians(START_DEG), np.radians(GOAL_DEG)
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return cli.load_preset("paper")  # the CLI's Robot object: shares compiled functions with it
+def robot(paper):
+    return paper  # the preset object: shares compiled functions with the CLI and the other tests
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +39,22 @@ def planned(planner):
     return planner.plan(START, GOAL)
 
 
-# Exact distances in compiled chunks of 256 configurations (37 cylinder pairs each).
+# Exact distances in compiled chunks of 256 configurations (37 cylinder pairs each): the batch
+# size of the other paper-arm tests, so the programs are theirs.
 CHUNK = 256
+
+
+def exact_distances(robot, qs):
+    """``(N, P)`` exact per-pair distances (``self_collision``), in chunks of :data:`CHUNK` rows
+    (the last one padded with copies of its first row)."""
+    qs = np.asarray(qs)
+    out = []
+    for k in range(0, len(qs), CHUNK):
+        part = qs[k : k + CHUNK]
+        pad = np.repeat(part[:1], CHUNK - len(part), axis=0)
+        d = jc.self_collision(robot, np.concatenate([part, pad])).distances
+        out.append(np.asarray(d)[: len(part)])
+    return np.concatenate(out)
 
 
 def dense_exact_min(robot, q, factor=16):
@@ -51,7 +65,7 @@ def dense_exact_min(robot, q, factor=16):
 
 def test_the_straight_line_collides_and_the_certificate_says_so(robot, planner):
     line = np.linspace(START, GOAL, 16)
-    ends = np.asarray(pair_distances(robot, np.stack([START, GOAL])))
+    ends = exact_distances(robot, np.stack([START, GOAL]).astype(np.float32))
     assert ends.min() > 0.15  # both ends clear
     assert dense_exact_min(robot, line) < 0.0  # the line passes through a body
     v = planner.verify(line)
@@ -62,7 +76,7 @@ def test_the_straight_line_collides_and_the_certificate_says_so(robot, planner):
 def test_verification_catches_tunnelling_between_two_clear_samples(robot, planner):
     # Two waypoints only: a check of the samples alone sees two clear configurations.
     two = np.stack([START, GOAL])
-    assert np.asarray(pair_distances(robot, two)).min() > 0.15
+    assert exact_distances(robot, np.asarray(two, np.float32)).min() > 0.15
     v = planner.verify(two)
     assert not bool(v.ok)
     assert float(v.clearance) < 0.0
@@ -202,9 +216,7 @@ def test_avoidance_filter_completes_a_motion_the_monitor_aborts(robot):
     # With it: the goal is reached, no step aborts, every pair stays above d_safe (exact check).
     assert np.degrees(np.abs(qs[-1] - GOAL)).max() < 0.1
     assert not any(mon.step(q).abort for q in qs)
-    exact = np.concatenate(
-        [np.asarray(pair_distances(robot, qs[k : k + CHUNK])) for k in range(0, len(qs), CHUNK)]
-    )
+    exact = exact_distances(robot, qs)
     # 1e-4 m: float32 round-off and the O(T^2) term of the discrete step (module docstring).
     assert np.all(ds >= d_safe[None, :] - 1e-4)
     assert np.all(exact >= d_safe[None, :] - 1e-4)
@@ -223,7 +235,7 @@ def test_capsule_bound_is_below_the_exact_distance(robot):
     prev = jax.config.jax_enable_x64
     jax.config.update("jax_enable_x64", True)
     try:
-        exact = np.asarray(pair_distances(robot, q.astype(np.float64)))
+        exact = exact_distances(robot, q.astype(np.float64))
     finally:
         jax.config.update("jax_enable_x64", prev)
     assert bound.dtype == np.float32 and exact.dtype == np.float64

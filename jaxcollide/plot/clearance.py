@@ -87,7 +87,7 @@ def plot_trajectory(robot, planner, res, path: str, samples: int = 200) -> None:
         if t[-1] > 0
         else (np.repeat(q[:1], samples, axis=0))
     )
-    dmin = np.asarray(min_distance_chunked(robot, np.asarray(qs, np.float32), chunk=1024))
+    dmin = np.asarray(min_distance_chunked(robot, np.asarray(qs, np.float32), chunk=256))
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for j in range(q.shape[1]):
         ax1.plot(ts, np.degrees(qs[:, j]), label=robot.joint_names[j])
