@@ -25,7 +25,7 @@ z along the joint axis) and ``O_i`` (a fixed child of it).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +41,24 @@ _ORTHO_TOL = 1e-4
 # Base-pose quaternions must have unit norm to this tolerance (they are normalised after the check).
 _QUAT_TOL = 1e-4
 
+# What a model may hold. Far beyond any real manipulator, so that a typo or a unit mistake (a
+# value in millimetres, 1e300) is an error at load time instead of a robot whose distances are
+# meaningless: float32 resolves a millimetre only within about 1e4 m, and sin/cos of angles past
+# 1e4 rad keep few correct digits.
+MAX_LENGTH = 1e4
+"""Largest length or coordinate of a robot (metres): link offsets, shape sizes and positions in
+robot frames, prismatic limits."""
+MAX_WORLD_COORDINATE = 1e9
+"""Largest coordinate of a world obstacle (metres; the world frame may be far from the robot)."""
+MAX_ANGLE = 1e4
+"""Largest angle (radians): joint offsets, position limits, rotations."""
+MAX_VELOCITY = 1e4
+"""Largest finite velocity limit (radians or metres per second)."""
+MAX_SHAPE_PAIRS = 100_000
+"""Most shape pairs a loaded robot may check per configuration. A real manipulator checks a few
+hundred to a few thousand; above this the first computation would take minutes and gigabytes
+(every pair is evaluated for every configuration of a batch)."""
+
 
 def _float(name: str, value: Any) -> float:
     try:
@@ -49,6 +67,30 @@ def _float(name: str, value: Any) -> float:
         raise ValueError(f"{name}: expected a number, got {value!r}") from err
     if math.isnan(v):
         raise ValueError(f"{name}: is NaN")
+    return v
+
+
+def check_number(
+    name: str, value: Any, limit: float, *, positive: bool = False, infinite: bool = False
+) -> float:
+    """``value`` as a float after checking it: a number (not a bool), not NaN, ``|value| <=
+    limit`` (``±inf`` allowed only when ``infinite``), and ``> 0`` when ``positive``. ValueError
+    naming ``name`` and the value otherwise."""
+    if isinstance(value, bool):
+        raise ValueError(f"{name}: expected a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+    if math.isnan(v):
+        raise ValueError(f"{name}: is NaN (expected a number)")
+    if positive and not v > 0:
+        raise ValueError(f"{name}: must be > 0, got {v!r}")
+    if math.isinf(v):
+        if not infinite:
+            raise ValueError(f"{name}: must be finite, got {v!r}")
+    elif abs(v) > limit:
+        raise ValueError(f"{name}: {v!r} is beyond the largest allowed magnitude {limit:g}")
     return v
 
 
@@ -148,6 +190,11 @@ class Joint:
             raise ValueError(f"{where}: parent and child are the same frame {self.parent!r}")
         set_ = object.__setattr__
         set_(self, "origin", check_rigid(f"{where}: origin", self.origin))
+        if np.max(np.abs(self.origin[:3, 3])) > MAX_LENGTH:
+            raise ValueError(
+                f"{where}: origin translation {self.origin[:3, 3].tolist()} is beyond "
+                f"{MAX_LENGTH:g} m"
+            )
         axis = np.asarray(self.axis, dtype=np.float64)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)):
             raise ValueError(f"{where}: axis must be 3 finite numbers, got {self.axis!r}")
@@ -155,18 +202,22 @@ class Joint:
         if self.type != "fixed" and n < 1e-9:
             raise ValueError(f"{where}: axis has zero length")
         set_(self, "axis", axis / n if n > 0 else np.array([0.0, 0.0, 1.0]))
-        set_(self, "offset", _float(f"{where}: offset", self.offset))
-        lower = _float(f"{where}: lower", self.lower)
-        upper = _float(f"{where}: upper", self.upper)
+        span = MAX_LENGTH if self.type == "prismatic" else MAX_ANGLE
+        set_(self, "offset", check_number(f"{where}: offset", self.offset, span))
+        lower = check_number(f"{where}: lower", self.lower, span, infinite=True)
+        upper = check_number(f"{where}: upper", self.upper, span, infinite=True)
         if self.type == "continuous" and (math.isfinite(lower) or math.isfinite(upper)):
             raise ValueError(f"{where}: a continuous joint has no position limits")
         if lower > upper:
             raise ValueError(f"{where}: lower limit {lower} > upper limit {upper}")
+        if lower == upper and math.isinf(lower):
+            raise ValueError(f"{where}: both limits are {lower} (no position is allowed)")
         set_(self, "lower", lower)
         set_(self, "upper", upper)
         velocity = _float(f"{where}: velocity", self.velocity)
         if velocity <= 0:
             raise ValueError(f"{where}: velocity limit must be > 0, got {velocity}")
+        check_number(f"{where}: velocity", velocity, MAX_VELOCITY, infinite=True)
         set_(self, "velocity", velocity)
 
     @property
@@ -319,6 +370,49 @@ class Kinematics:
             else:
                 T[f] = T[self.frame_parent[f]] @ j.origin
         return np.linalg.inv(T[a]) @ T[b]
+
+
+def count_shape_pairs(
+    kin: Kinematics,
+    body_frames: Sequence[str],
+    shape_counts: Sequence[int],
+    exclude: Iterable[tuple[int, int]] = (),
+) -> int:
+    """How many shape pairs a :class:`jaxcollide.robot.Robot` with these bodies checks, counted
+    without listing them (a loader refuses a robot above :data:`MAX_SHAPE_PAIRS` before building
+    it).
+
+    The Robot's pair rule: body ``i`` and body ``j`` are not checked when their frames are in the
+    same rigid group (``"world"`` is one group), when one group hangs from the other by one movable
+    joint, or when ``(i, j)`` is in ``exclude`` (body indices); every other body pair checks
+    ``shape_counts[i] * shape_counts[j]`` shape pairs.
+    """
+    rg = kin.rigid_group()
+    parent_group = {
+        int(rg[k]): int(rg[kin.frame_parent[k]]) for k in range(1, len(rg)) if rg[k] == k
+    }
+    group = np.array([-1 if f == "world" else rg[kin.frame_index(f)] for f in body_frames])
+    s = np.asarray(shape_counts, np.int64)
+    total = (int(s.sum()) ** 2 - int((s * s).sum())) // 2
+    per_group: dict[int, list[int]] = {}
+    for g, n in zip(group.tolist(), s.tolist(), strict=True):
+        acc = per_group.setdefault(g, [0, 0])
+        acc[0] += n
+        acc[1] += n * n
+    for g, (sg, qg) in per_group.items():
+        total -= (sg * sg - qg) // 2
+        pg = parent_group.get(g)
+        if pg in per_group:
+            total -= sg * per_group[pg][0]
+
+    def adjacent(i, j):
+        gi, gj = int(group[i]), int(group[j])
+        return gi == gj or parent_group.get(gi) == gj or parent_group.get(gj) == gi
+
+    for i, j in {(min(p), max(p)) for p in exclude if p[0] != p[1]}:
+        if not adjacent(i, j):
+            total -= int(s[i] * s[j])
+    return total
 
 
 # ----------------------------------------------------------------------------------------------

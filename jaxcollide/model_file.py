@@ -5,12 +5,13 @@ reconstructed 7-DOF arm of the paper); a path ending ``.urdf`` is imported by
 ``jaxcollide.urdf.from_urdf``; any other path is read as a TOML model file. Errors are ValueErrors
 that name the file, the entry and the problem.
 
-Format (version 1), units metres and radians unless ``angle_unit = "deg"``::
+Format (version 1), units metres, and radians or degrees as ``angle_unit`` says::
 
     format = 1                 # required
     name = "my_arm"            # optional label
-    angle_unit = "rad"         # "rad" (default) or "deg": applies to every angle in the file
-                               # (alpha, offset, rpy, revolute limits and velocity limits)
+    angle_unit = "rad"         # "rad" or "deg", required when the file holds an angle (alpha,
+                               # rpy, a revolute or continuous joint's offset, limits, velocity);
+                               # it applies to every angle in the file
 
     # Kinematics: EITHER a DH table ...
     [dh]
@@ -40,8 +41,8 @@ Format (version 1), units metres and radians unless ``angle_unit = "deg"``::
     rpy = [0.0, 0.0, 0.0]      # optional origin roll-pitch-yaw (URDF convention; angle)
     axis = [0.0, 0.0, 1.0]     # optional joint axis in the joint frame (default z)
     offset = 0.0               # optional, added to q before the motion
-    lower = -3.0               # optional limits and velocity as above
-    upper = 3.0
+    lower = -3.0               # optional limits and velocity as above (a revolute joint needs
+    upper = 3.0                # both limits; a fixed joint has no offset, limits or velocity)
     velocity = 1.0
 
     # Bodies: shapes in the coordinates of a frame ("world" = fixed obstacle, ignores the base pose).
@@ -60,7 +61,16 @@ Format (version 1), units metres and radians unless ``angle_unit = "deg"``::
     exclude = [["link1", "link3"]]   # optional extra body pairs never checked
                                      # (adjacent bodies are excluded automatically)
 
-Unknown keys are errors (a typo must not silently drop a limit). :func:`save_robot` writes the same
+Unknown keys are errors (a typo must not silently drop a limit), and so is every value no robot
+has: NaN or infinite numbers (leave a limit out for "no limit", a velocity out for "unknown"), radii
+and half extents <= 0, velocity limits <= 0, an empty ``joints`` or ``bodies`` array, and magnitudes
+beyond the bounds of :mod:`jaxcollide.kinematics` (``MAX_LENGTH`` = 1e4 m for lengths and positions
+on the robot, ``MAX_WORLD_COORDINATE`` = 1e9 m for world obstacles' positions, ``MAX_ANGLE`` = 1e4
+rad, ``MAX_VELOCITY`` = 1e4 per second). A model that would check more than ``MAX_SHAPE_PAIRS`` =
+100,000 shape pairs is refused, with the count. Every error is a ValueError that names the file,
+the entry and the value.
+
+:func:`save_robot` writes the same
 format back in radians (DH form when the robot was built from a DH table, else the joint tree), with
 every shape in its body's frame; loading the saved file gives the same robot.
 """
@@ -80,8 +90,14 @@ import numpy as np
 
 from jaxcollide.kinematics import (
     JOINT_TYPES,
+    MAX_ANGLE,
+    MAX_LENGTH,
+    MAX_SHAPE_PAIRS,
+    MAX_VELOCITY,
+    MAX_WORLD_COORDINATE,
     Joint,
     Kinematics,
+    count_shape_pairs,
     from_dh,
     matrix_rpy,
     rpy_matrix,
@@ -127,13 +143,16 @@ def load_robot(path_or_name: str | os.PathLike, *, srdf=None, package_dirs=()) -
 
     Args:
       path_or_name: preset name, or path to a ``.toml`` model file or a ``.urdf``.
-      srdf, package_dirs: passed to ``jaxcollide.urdf.from_urdf`` for URDF paths (ignored otherwise).
+      srdf: optional SRDF file whose ``<disable_collisions>`` pairs are not checked, for every
+        kind of robot (see :func:`apply_srdf`; for a URDF, ``jaxcollide.urdf.from_urdf``'s rules).
+      package_dirs: directories ``package://`` URIs resolve against (a URDF only; ValueError for
+        another robot, so that it is never silently ignored).
 
     Returns:
       a :class:`jaxcollide.robot.Robot`. A preset is loaded once per process and the same
       (immutable) object returned every time (:func:`load_preset`), so every caller shares its
-      compiled programs; a file builds a new Robot on each call (jitted functions are cached per
-      Robot object: load once, reuse it).
+      compiled programs; a file, or a preset with an SRDF, builds a new Robot on each call (jitted
+      functions are cached per Robot object: load once, reuse it).
 
     Example:
       >>> robot = load_robot("paper")
@@ -145,6 +164,8 @@ def load_robot(path_or_name: str | os.PathLike, *, srdf=None, package_dirs=()) -
         from jaxcollide.urdf import from_urdf  # lazy: the URDF extras are optional
 
         return from_urdf(s, srdf=srdf, package_dirs=package_dirs)
+    if isinstance(package_dirs, (str, os.PathLike)) or tuple(package_dirs):
+        raise ValueError(f"package_dirs: applies to a URDF robot only, not {s!r}")
     p = Path(s)
     if not p.suffix and not p.exists():
         names = presets()
@@ -152,22 +173,69 @@ def load_robot(path_or_name: str | os.PathLike, *, srdf=None, package_dirs=()) -
             raise ValueError(
                 f"unknown robot {s!r}: not a file and not a preset ({', '.join(names)})"
             )
-        return load_preset(s)
-    try:
-        text = p.read_text()
-    except OSError as err:
-        raise ValueError(f"{s}: cannot read model file ({err.strerror or err})") from None
-    return loads_robot(text, source=s)
+        robot = load_preset(s)
+    else:
+        try:
+            text = p.read_text()
+        except (OSError, UnicodeDecodeError) as err:
+            why = getattr(err, "strerror", None) or err
+            raise ValueError(f"{s}: cannot read model file ({why})") from None
+        robot = loads_robot(text, source=s)
+    return robot if srdf is None else apply_srdf(robot, srdf)
+
+
+def apply_srdf(robot: Robot, srdf: str | os.PathLike) -> Robot:
+    """``robot`` with the ``<disable_collisions>`` pairs of the SRDF file ``srdf`` not checked,
+    beside the model's own exclusions.
+
+    An entry naming a frame of the robot that carries no body has nothing to disable and is
+    skipped (an SRDF written for the URDF a model was fitted from names every link); an entry
+    naming neither a body nor a frame is an error naming the SRDF and the name. A missing or
+    malformed SRDF is a ValueError naming the file.
+    """
+    from jaxcollide.urdf import read_srdf
+
+    model = [pair for pair, why in robot.excluded.items() if why == "model"]
+    bodies, frames = set(robot.body_names), set(robot.frame_names)
+    pairs = []
+    for a, b, _reason in read_srdf(srdf):
+        for n in (a, b):
+            if n not in bodies and n not in frames:
+                raise ValueError(f"{srdf}: disable_collisions names unknown link {n!r}")
+        if a in bodies and b in bodies and a != b:
+            pairs.append((a, b))
+    return Robot(robot.kinematics, robot.bodies, exclude=[*model, *pairs], name=robot.name)
+
+
+def _show(v: Any) -> str:
+    """``repr(v)``, cut to a length that fits in a one-line message."""
+    r = repr(v)
+    return r if len(r) <= 60 else r[:57] + "..."
 
 
 class _Ctx:
-    """Error context: the file and the entry being read."""
+    """Error context: the file being read, and its angle unit (None until the file names one)."""
 
     def __init__(self, source: str):
         self.source = source
+        self.unit: str | None = None
 
     def fail(self, where: str, msg: str):
         raise ValueError(f"{self.source}: {where}: {msg}")
+
+    def angle(self, where: str, key: str, v: float) -> float:
+        """An angle of the file in radians; the file must say which unit it writes angles in."""
+        if self.unit is None:
+            self.fail(
+                where,
+                f'{key!r} is an angle but the file has no angle_unit: add angle_unit = "rad" '
+                'or "deg" at the top level',
+            )
+        return math.radians(v) if self.unit == "deg" else float(v)
+
+
+def _is_num(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
 
 
 def _get(ctx, table: dict, key: str, where: str, kind, required=True, default=None):
@@ -178,33 +246,74 @@ def _get(ctx, table: dict, key: str, where: str, kind, required=True, default=No
     v = table[key]
     ok = {
         "str": isinstance(v, str),
-        "num": isinstance(v, int | float) and not isinstance(v, bool),
+        "num": _is_num(v),
         "table": isinstance(v, dict),
         "list": isinstance(v, list),
     }[kind]
     if not ok:
         want = {"str": "a string", "num": "a number", "table": "a table", "list": "an array"}[kind]
-        ctx.fail(where, f"{key!r} must be {want}, got {type(v).__name__} {v!r}")
+        ctx.fail(where, f"{key!r} must be {want}, got {type(v).__name__} {_show(v)}")
     return v
 
 
-def _vec(ctx, table, key, where, n, required=True, default=None):
+def _num(ctx, table, key, where, limit, required=True, default=None, positive=False, hint=""):
+    """A finite number within ``±limit`` (and > 0 when ``positive``), or ``default``."""
+    v = _get(ctx, table, key, where, "num", required, None)
+    if v is None:
+        return default
+    try:
+        x = float(v)
+    except OverflowError:
+        x = math.inf if v > 0 else -math.inf
+    if not math.isfinite(x):
+        ctx.fail(where, f"{key!r} = {_show(v)} is not a finite number{hint}")
+    if positive and not x > 0:
+        ctx.fail(where, f"{key!r} must be > 0, got {_show(v)}")
+    if abs(x) > limit:
+        ctx.fail(where, f"{key!r} = {_show(v)} is beyond the largest allowed magnitude {limit:g}")
+    return x
+
+
+def _vec(ctx, table, key, where, n, limit, required=True, default=None):
+    """A ``(3,)`` or ``(3, 3)`` array of finite numbers within ``±limit``, or ``default``."""
     v = _get(ctx, table, key, where, "list", required, None)
     if v is None:
         return default
-    arr = np.asarray(v, dtype=object)
-    if arr.shape != n or not all(
-        isinstance(x, int | float) and not isinstance(x, bool) for x in arr.ravel()
-    ):
+    rows = v if len(n) == 2 else [v]
+    width = n[-1]
+    ok = len(rows) == n[0] if len(n) == 2 else True
+    ok = ok and all(
+        isinstance(r, list) and len(r) == width and all(_is_num(x) for x in r) for r in rows
+    )
+    if not ok:
         shape = "x".join(map(str, n))
-        ctx.fail(where, f"{key!r} must be an array of {shape} numbers, got {v!r}")
-    return np.asarray(v, dtype=np.float64)
+        ctx.fail(where, f"{key!r} must be an array of {shape} numbers, got {_show(v)}")
+    try:
+        arr = np.asarray(v, dtype=np.float64)
+    except OverflowError:
+        arr = np.full(n, np.inf)
+    if not np.all(np.isfinite(arr)):
+        ctx.fail(where, f"{key!r} must hold finite numbers, got {_show(v)}")
+    if np.max(np.abs(arr)) > limit:
+        ctx.fail(where, f"{key!r} = {_show(v)} is beyond the largest allowed magnitude {limit:g}")
+    return arr
+
+
+def _angles(ctx, table, key, where) -> np.ndarray:
+    """A 3-vector of angles (rpy), in radians; zeros when the key is absent."""
+    v = _vec(ctx, table, key, where, (3,), math.inf, False, None)
+    if v is None:
+        return np.zeros(3)
+    out = np.array([ctx.angle(where, key, x) for x in v])
+    if np.max(np.abs(out)) > MAX_ANGLE:
+        ctx.fail(where, f"{key!r} = {_show(table[key])} is beyond {MAX_ANGLE:g} rad")
+    return out
 
 
 def _unknown(ctx, table: dict, allowed: set, where: str):
     extra = sorted(set(table) - allowed)
     if extra:
-        ctx.fail(where, f"unknown key(s) {extra} (allowed: {sorted(allowed)})")
+        ctx.fail(where, f"unknown key(s) {_show(extra)} (allowed: {sorted(allowed)})")
 
 
 def loads_robot(text: str, source: str = "<string>") -> Robot:
@@ -214,23 +323,29 @@ def loads_robot(text: str, source: str = "<string>") -> Robot:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{source}: not valid TOML ({err})") from None
+    except RecursionError:
+        raise ValueError(f"{source}: not valid TOML (arrays or tables nested too deeply)") from None
+    except TypeError as err:
+        raise ValueError(f"{source}: expected the text of a TOML file ({err})") from None
     _unknown(ctx, doc, _TOP_KEYS, "top level")
     version = _get(ctx, doc, "format", "top level", "num")
     if version != FORMAT_VERSION:
         ctx.fail(
-            "top level", f"unsupported format {version!r} (this reader knows {FORMAT_VERSION})"
+            "top level", f"unsupported format {_show(version)} (this reader knows {FORMAT_VERSION})"
         )
     name = _get(ctx, doc, "name", "top level", "str", required=False, default=Path(source).stem)
-    unit = _get(ctx, doc, "angle_unit", "top level", "str", required=False, default="rad")
-    if unit not in ("rad", "deg"):
-        ctx.fail("top level", f"angle_unit must be 'rad' or 'deg', got {unit!r}")
-    ang = math.radians if unit == "deg" else float
+    unit = _get(ctx, doc, "angle_unit", "top level", "str", required=False, default=None)
+    if unit is not None and unit not in ("rad", "deg"):
+        ctx.fail("top level", f"angle_unit must be 'rad' or 'deg', got {_show(unit)}")
+    ctx.unit = unit
 
     if ("dh" in doc) == ("joints" in doc):
         ctx.fail("top level", "give exactly one of [dh] (a DH table) or [[joints]] (a joint tree)")
-    kin = _read_dh(ctx, doc, ang) if "dh" in doc else _read_tree(ctx, doc, ang)
+    kin = _read_dh(ctx, doc) if "dh" in doc else _read_tree(ctx, doc)
 
     bodies_raw = _get(ctx, doc, "bodies", "top level", "list")
+    if not bodies_raw:
+        ctx.fail("top level", "'bodies' is empty: a robot needs at least one [[bodies]] entry")
     bodies = []
     for b, braw in enumerate(bodies_raw):
         where = f"bodies[{b}]"
@@ -238,15 +353,15 @@ def loads_robot(text: str, source: str = "<string>") -> Robot:
             ctx.fail(where, "must be a table")
         _unknown(ctx, braw, {"name", "frame", "shapes"}, where)
         bname = _get(ctx, braw, "name", where, "str")
-        where = f"bodies[{b}] ({bname!r})"
+        where = f"bodies[{b}] ({_show(bname)})"
         frame = _get(ctx, braw, "frame", where, "str")
         if frame != WORLD and frame not in kin.frame_names:
-            ctx.fail(where, f"unknown frame {frame!r}")
+            ctx.fail(where, f"unknown frame {_show(frame)}")
         shapes_raw = _get(ctx, braw, "shapes", where, "list")
         if not shapes_raw:
             ctx.fail(where, "needs at least one shape")
         shapes = [
-            _read_shape(ctx, kin, sraw, frame, f"{where}.shapes[{k}]", ang)
+            _read_shape(ctx, kin, sraw, frame, f"{where}.shapes[{k}]")
             for k, sraw in enumerate(shapes_raw)
         ]
         try:
@@ -257,29 +372,54 @@ def loads_robot(text: str, source: str = "<string>") -> Robot:
     exclude = []
     coll = _get(ctx, doc, "collision", "top level", "table", required=False, default={})
     _unknown(ctx, coll, {"exclude"}, "[collision]")
-    body_names = {b.name for b in bodies}
+    body_names = {b.name: i for i, b in enumerate(bodies)}
     for k, pair in enumerate(_get(ctx, coll, "exclude", "[collision]", "list", False, [])):
         where = f"[collision] exclude[{k}]"
         if not (
             isinstance(pair, list) and len(pair) == 2 and all(isinstance(x, str) for x in pair)
         ):
-            ctx.fail(where, f"expected a pair of body names, got {pair!r}")
+            ctx.fail(where, f"expected a pair of body names, got {_show(pair)}")
         for x in pair:
             if x not in body_names:
-                ctx.fail(where, f"unknown body {x!r}")
+                ctx.fail(where, f"unknown body {_show(x)}")
         exclude.append(tuple(pair))
+    n_pairs = count_shape_pairs(
+        kin,
+        [b.frame for b in bodies],
+        [len(b.shapes) for b in bodies],
+        [(body_names[a], body_names[b]) for a, b in exclude],
+    )
+    if n_pairs > MAX_SHAPE_PAIRS:
+        ctx.fail(
+            "[[bodies]]",
+            f"{len(bodies)} bodies give {n_pairs:,} checked shape pairs, more than the limit "
+            f"of {MAX_SHAPE_PAIRS:,} (jaxcollide.kinematics.MAX_SHAPE_PAIRS); exclude pairs in "
+            "[collision] or merge bodies",
+        )
     try:
         return Robot(kin, bodies, exclude=exclude, name=name)
     except ValueError as err:
         raise ValueError(f"{source}: {err}") from None
 
 
-def _limit(ctx, table, key, where, conv, default):
-    v = _get(ctx, table, key, where, "num", required=False)
-    return default if v is None else conv(v)
+def _limits(ctx, table, where, prismatic: bool):
+    """``(lower, upper, velocity)`` of a joint in radians (metres when prismatic); ``∓inf`` and
+    ``inf`` for the ones the table leaves out."""
+    out = []
+    for key, default in (("lower", -math.inf), ("upper", math.inf), ("velocity", math.inf)):
+        limit = MAX_VELOCITY if key == "velocity" else (MAX_LENGTH if prismatic else MAX_ANGLE)
+        if not prismatic:
+            limit = math.degrees(limit) if ctx.unit == "deg" else limit
+        hint = f" (leave {key!r} out for {'no limit' if key != 'velocity' else 'an unknown one'})"
+        v = _num(ctx, table, key, where, limit, False, None, key == "velocity", hint)
+        if v is None:
+            out.append(default)
+        else:
+            out.append(v if prismatic else ctx.angle(where, key, v))
+    return tuple(out)
 
 
-def _read_dh(ctx, doc, ang) -> Kinematics:
+def _read_dh(ctx, doc) -> Kinematics:
     dh = _get(ctx, doc, "dh", "top level", "table")
     if "base" in doc:
         ctx.fail(
@@ -288,7 +428,7 @@ def _read_dh(ctx, doc, ang) -> Kinematics:
     _unknown(ctx, dh, _DH_KEYS, "[dh]")
     conv = _get(ctx, dh, "convention", "[dh]", "str")
     if conv not in ("standard", "modified"):
-        ctx.fail("[dh]", f"convention must be 'standard' or 'modified', got {conv!r}")
+        ctx.fail("[dh]", f"convention must be 'standard' or 'modified', got {_show(conv)}")
     rows_raw = _get(ctx, dh, "rows", "[dh]", "list")
     if not rows_raw:
         ctx.fail("[dh]", "needs at least one [[dh.rows]] entry")
@@ -297,6 +437,7 @@ def _read_dh(ctx, doc, ang) -> Kinematics:
         len(frames) != len(rows_raw) + 1 or not all(isinstance(f, str) for f in frames)
     ):
         ctx.fail("[dh]", f"'frames' must be {len(rows_raw) + 1} frame names (rows + 1)")
+    span = math.degrees(MAX_ANGLE) if ctx.unit == "deg" else MAX_ANGLE
     rows, names, lower, upper, vel, prism = [], [], [], [], [], []
     for i, r in enumerate(rows_raw):
         where = f"dh.rows[{i}]"
@@ -304,31 +445,37 @@ def _read_dh(ctx, doc, ang) -> Kinematics:
             ctx.fail(where, "must be a table")
         _unknown(ctx, r, _ROW_KEYS, where)
         names.append(_get(ctx, r, "joint", where, "str", False, f"q{i + 1}"))
-        where = f"dh.rows[{i}] ({names[-1]!r})"
+        where = f"dh.rows[{i}] ({_show(names[-1])})"
         jtype = _get(ctx, r, "type", where, "str", False, "revolute")
         if jtype not in ("revolute", "continuous", "prismatic"):
             ctx.fail(
-                where, f"unknown joint type {jtype!r} (DH rows: revolute, continuous, prismatic)"
+                where,
+                f"unknown joint type {_show(jtype)} (DH rows: revolute, continuous, prismatic)",
             )
         is_p = jtype == "prismatic"
-        lin = float if is_p else ang
         rows.append(
             dict(
-                d=float(_get(ctx, r, "d", where, "num")),
-                a=float(_get(ctx, r, "a", where, "num")),
-                alpha=ang(_get(ctx, r, "alpha", where, "num")),
-                offset=ang(_get(ctx, r, "offset", where, "num", False, 0.0)),
+                d=_num(ctx, r, "d", where, MAX_LENGTH),
+                a=_num(ctx, r, "a", where, MAX_LENGTH),
+                alpha=ctx.angle(where, "alpha", _num(ctx, r, "alpha", where, span)),
+                offset=ctx.angle(where, "offset", _num(ctx, r, "offset", where, span))
+                if "offset" in r
+                else 0.0,
             )
         )
-        lo = _limit(ctx, r, "lower", where, lin, -math.inf)
-        hi = _limit(ctx, r, "upper", where, lin, math.inf)
+        lo, hi, v = _limits(ctx, r, where, is_p)
         if jtype == "continuous" and (math.isfinite(lo) or math.isfinite(hi)):
             ctx.fail(where, "a continuous joint has no position limits")
         if jtype == "revolute" and not (math.isfinite(lo) and math.isfinite(hi)):
-            ctx.fail(where, "a revolute joint needs 'lower' and 'upper' (use type = 'continuous')")
+            missing = [k for k in ("lower", "upper") if k not in r]
+            ctx.fail(
+                where,
+                f"a revolute joint needs 'lower' and 'upper', missing {missing} (use type = "
+                "'continuous' for a joint without limits)",
+            )
         lower.append(lo)
         upper.append(hi)
-        vel.append(_limit(ctx, r, "velocity", where, lin, math.inf))
+        vel.append(v)
         prism.append(is_p)
     try:
         return from_dh(
@@ -339,38 +486,53 @@ def _read_dh(ctx, doc, ang) -> Kinematics:
         ctx.fail("[dh]", str(err))
 
 
-def _read_tree(ctx, doc, ang) -> Kinematics:
+def _read_tree(ctx, doc) -> Kinematics:
     base = _get(ctx, doc, "base", "top level", "str")
+    joints_raw = _get(ctx, doc, "joints", "top level", "list")
+    if not joints_raw:
+        ctx.fail("top level", "'joints' is empty: a joint tree needs at least one [[joints]] entry")
+    span = math.degrees(MAX_ANGLE) if ctx.unit == "deg" else MAX_ANGLE
     joints = []
-    for k, jr in enumerate(_get(ctx, doc, "joints", "top level", "list")):
+    for k, jr in enumerate(joints_raw):
         where = f"joints[{k}]"
         if not isinstance(jr, dict):
             ctx.fail(where, "must be a table")
         _unknown(ctx, jr, _JOINT_KEYS, where)
         name = _get(ctx, jr, "name", where, "str")
-        where = f"joints[{k}] ({name!r})"
+        where = f"joints[{k}] ({_show(name)})"
         jtype = _get(ctx, jr, "type", where, "str")
         if jtype not in JOINT_TYPES:
-            ctx.fail(where, f"unknown joint type {jtype!r} (expected one of {list(JOINT_TYPES)})")
-        lin = float if jtype == "prismatic" else ang
-        xyz = _vec(ctx, jr, "xyz", where, (3,), False, np.zeros(3))
-        rpy = _vec(ctx, jr, "rpy", where, (3,), False, np.zeros(3))
-        rpy = np.array([ang(v) for v in rpy])
-        lo = _limit(ctx, jr, "lower", where, lin, -math.inf)
-        hi = _limit(ctx, jr, "upper", where, lin, math.inf)
+            ctx.fail(
+                where, f"unknown joint type {_show(jtype)} (expected one of {list(JOINT_TYPES)})"
+            )
+        is_p = jtype == "prismatic"
+        xyz = _vec(ctx, jr, "xyz", where, (3,), MAX_LENGTH, False, np.zeros(3))
+        rpy = _angles(ctx, jr, "rpy", where)
+        axis = _vec(ctx, jr, "axis", where, (3,), MAX_LENGTH, False, np.array([0.0, 0.0, 1.0]))
+        offset = 0.0
+        if "offset" in jr:
+            v = _num(ctx, jr, "offset", where, MAX_LENGTH if is_p else span)
+            offset = v if is_p else ctx.angle(where, "offset", v)
+        if jtype == "fixed":
+            for key in ("offset", "lower", "upper", "velocity"):
+                if key in jr:  # it would be dropped without a word
+                    ctx.fail(where, f"a fixed joint has no {key!r}")
+            lo, hi, vel = -math.inf, math.inf, math.inf
+        else:
+            lo, hi, vel = _limits(ctx, jr, where, is_p)
         if jtype == "revolute" and not (math.isfinite(lo) and math.isfinite(hi)):
-            ctx.fail(where, "a revolute joint needs 'lower' and 'upper' (use type = 'continuous')")
+            missing = [k for k in ("lower", "upper") if k not in jr]
+            ctx.fail(
+                where,
+                f"a revolute joint needs 'lower' and 'upper', missing {missing} (use type = "
+                "'continuous' for a joint without limits)",
+            )
+        parent = _get(ctx, jr, "parent", where, "str")
+        child = _get(ctx, jr, "child", where, "str")
         try:
             joints.append(
-                Joint(
-                    name, jtype, _get(ctx, jr, "parent", where, "str"),
-                    _get(ctx, jr, "child", where, "str"), transform(xyz, rpy),
-                    axis=_vec(ctx, jr, "axis", where, (3,), False, np.array([0.0, 0.0, 1.0])),
-                    offset=(0.0 if jtype == "fixed" else lin(_get(ctx, jr, "offset", where, "num",
-                                                                   False, 0.0))),
-                    lower=lo, upper=hi,
-                    velocity=_limit(ctx, jr, "velocity", where, lin, math.inf),
-                )
+                Joint(name, jtype, parent, child, transform(xyz, rpy), axis=axis, offset=offset,
+                      lower=lo, upper=hi, velocity=vel)
             )  # fmt: skip
         except ValueError as err:
             ctx.fail(where, str(err))
@@ -380,43 +542,49 @@ def _read_tree(ctx, doc, ang) -> Kinematics:
         ctx.fail("[[joints]]", str(err))
 
 
-def _read_shape(ctx, kin: Kinematics, s, body_frame: str, where: str, ang):
+def _read_shape(ctx, kin: Kinematics, s, body_frame: str, where: str):
     if not isinstance(s, dict):
         ctx.fail(where, "must be a table")
     kind = _get(ctx, s, "type", where, "str")
     if kind not in _SHAPE_KEYS:
-        ctx.fail(where, f"unknown shape type {kind!r} (expected one of {sorted(_SHAPE_KEYS)})")
+        ctx.fail(where, f"unknown shape type {_show(kind)} (expected one of {sorted(_SHAPE_KEYS)})")
     _unknown(ctx, s, _SHAPE_KEYS[kind], where)
     frame = _get(ctx, s, "frame", where, "str", False, body_frame)
     T = np.eye(4)
     if frame != body_frame:
         if WORLD in (frame, body_frame):
-            ctx.fail(where, f"frame {frame!r} is not rigidly attached to the body's frame")
+            ctx.fail(where, f"frame {_show(frame)} is not rigidly attached to the body's frame")
         if frame not in kin.frame_names:
-            ctx.fail(where, f"unknown frame {frame!r}")
+            ctx.fail(where, f"unknown frame {_show(frame)}")
         try:
             T = kin.fixed_transform(body_frame, frame)  # T_body_shapeframe
         except ValueError as err:
             ctx.fail(where, str(err))
+    # Positions of a world obstacle may lie far from the origin; a robot's shapes may not.
+    reach = MAX_WORLD_COORDINATE if body_frame == WORLD else MAX_LENGTH
     R, t = T[:3, :3], T[:3, 3]
     fields: dict[str, Any] = {}
     if kind in ("cylinder", "capsule"):
-        fields["p0"] = R @ _vec(ctx, s, "p0", where, (3,)) + t
-        fields["p1"] = R @ _vec(ctx, s, "p1", where, (3,)) + t
-        fields["radius"] = float(_get(ctx, s, "radius", where, "num"))
+        fields["p0"] = R @ _vec(ctx, s, "p0", where, (3,), reach) + t
+        fields["p1"] = R @ _vec(ctx, s, "p1", where, (3,), reach) + t
+        fields["radius"] = _num(ctx, s, "radius", where, MAX_LENGTH, positive=True)
+        if np.array_equal(fields["p0"], fields["p1"]):
+            ctx.fail(where, f"'p0' and 'p1' are the same point {_show(s['p0'])} (use a sphere)")
     elif kind == "sphere":
-        fields["center"] = R @ _vec(ctx, s, "center", where, (3,)) + t
-        fields["radius"] = float(_get(ctx, s, "radius", where, "num"))
+        fields["center"] = R @ _vec(ctx, s, "center", where, (3,), reach) + t
+        fields["radius"] = _num(ctx, s, "radius", where, MAX_LENGTH, positive=True)
     else:
         if "rotation" in s and "rpy" in s:
             ctx.fail(where, "give 'rotation' or 'rpy', not both")
-        rot = _vec(ctx, s, "rotation", where, (3, 3), False, None)
+        rot = _vec(ctx, s, "rotation", where, (3, 3), 2.0, False, None)
         if rot is None:
-            rpy = _vec(ctx, s, "rpy", where, (3,), False, np.zeros(3))
-            rot = rpy_matrix([ang(v) for v in rpy])
-        fields["center"] = R @ _vec(ctx, s, "center", where, (3,)) + t
+            rot = rpy_matrix(_angles(ctx, s, "rpy", where))
+        fields["center"] = R @ _vec(ctx, s, "center", where, (3,), reach) + t
         fields["rotation"] = R @ rot
-        fields["half_extents"] = _vec(ctx, s, "half_extents", where, (3,))
+        he = _vec(ctx, s, "half_extents", where, (3,), MAX_LENGTH)
+        if not np.all(he > 0):
+            ctx.fail(where, f"'half_extents' must all be > 0, got {_show(s['half_extents'])}")
+        fields["half_extents"] = he
     try:
         return make_shape(kind, **fields)
     except ValueError as err:

@@ -119,8 +119,12 @@ def read_srdf(path: str | os.PathLike) -> list[tuple[str, str, str]]:
         root = ET.parse(os.fspath(path)).getroot()
     except FileNotFoundError:
         raise ValueError(f"{path}: SRDF file not found") from None
-    except (ET.ParseError, OSError) as err:
-        raise ValueError(f"{path}: malformed SRDF ({err})") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not an SRDF file") from None
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read SRDF ({err.strerror or err})") from None
+    except (ET.ParseError, RecursionError, UnicodeError) as err:
+        raise ValueError(f"{path}: malformed SRDF ({type(err).__name__}: {err})") from None
     out = []
     for k, el in enumerate(root.iter("disable_collisions")):
         a, b = el.get("link1"), el.get("link2")

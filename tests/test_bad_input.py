@@ -1,0 +1,275 @@
+"""Bad input never gives a silent answer: model files, URDFs, SRDFs, the planner and the command line
+refuse what no robot has, with one message that names the file, the entry and the value (a
+ValueError from the library, one line on stderr and exit status 2 from the command line)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxcollide import cli
+from jaxcollide.kinematics import MAX_SHAPE_PAIRS, count_shape_pairs
+from jaxcollide.model_file import load_robot, loads_robot, save_robot
+
+# A two-joint arm whose programs compile in well under a second: a sphere on the base, a capsule
+# on the last link (one checked pair).
+TINY = """\
+format = 1
+name = "tiny"
+angle_unit = "rad"
+base = "base"
+
+[[joints]]
+name = "j1"
+type = "revolute"
+parent = "base"
+child = "l1"
+xyz = [0.0, 0.0, 0.1]
+rpy = [0.0, 0.0, 0.0]
+lower = -3.0
+upper = 3.0
+velocity = 1.0
+
+[[joints]]
+name = "j2"
+type = "revolute"
+parent = "l1"
+child = "l2"
+xyz = [1.0, 0.0, 0.0]
+lower = -2.5
+upper = 2.5
+velocity = 2.0
+
+[[bodies]]
+name = "b0"
+frame = "base"
+[[bodies.shapes]]
+type = "sphere"
+center = [0.0, 0.0, 0.0]
+radius = 0.1
+
+[[bodies]]
+name = "b2"
+frame = "l2"
+[[bodies.shapes]]
+type = "capsule"
+p0 = [0.0, 0.0, 0.0]
+p1 = [1.0, 0.0, 0.0]
+radius = 0.05
+[[bodies.shapes]]
+type = "box"
+center = [0.5, 0.0, 0.0]
+half_extents = [0.1, 0.1, 0.1]
+"""
+
+
+def edit(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+def run_main(capsys, *argv):
+    rc = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def usage_error(capsys, *argv) -> str:
+    """The one stderr line of a command that must refuse its input with exit status 2."""
+    rc, out, err = run_main(capsys, *argv)
+    assert rc == 2, (rc, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert out == ""
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def tiny_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("tiny") / "tiny.toml"
+    path.write_text(TINY)
+    return path
+
+
+# ----------------------------------------------------------------------------------------------
+# TOML model files
+
+# (old, new, what the message says besides the file and the entry)
+BAD_TOML = [
+    # NaN, inf and absurd numbers, reported as what they are
+    ("lower = -3.0", "lower = nan", ["joints[0] ('j1')", "'lower' = nan", "not a finite number"]),
+    ("upper = 3.0", "upper = inf", ["joints[0] ('j1')", "'upper' = inf"]),
+    ("lower = -3.0", "lower = -1e300", ["joints[0] ('j1')", "'lower' = -1e+300", "beyond"]),
+    ("radius = 0.1", "radius = nan", ["bodies[0] ('b0').shapes[0]", "'radius' = nan"]),
+    ("radius = 0.1", "radius = inf", ["bodies[0] ('b0').shapes[0]", "'radius' = inf"]),
+    ("radius = 0.1", "radius = 1e300", ["bodies[0] ('b0').shapes[0]", "'radius' = 1e+300"]),
+    ("radius = 0.05", "radius = 0.0", ["bodies[1] ('b2').shapes[0]", "'radius' must be > 0"]),
+    ("p1 = [1.0, 0.0, 0.0]", "p1 = [nan, 0.0, 0.0]", ["bodies[1] ('b2').shapes[0]", "'p1'"]),
+    ("p1 = [1.0, 0.0, 0.0]", "p1 = [1e30, 0.0, 0.0]", ["shapes[0]", "'p1'", "1e+30", "beyond"]),
+    ("p1 = [1.0, 0.0, 0.0]", "p1 = [0.0, 0.0, 0.0]", ["shapes[0]", "same point"]),
+    ("center = [0.0, 0.0, 0.0]", "center = [0.0, -inf, 0.0]", ["bodies[0] ('b0')", "'center'"]),
+    ("half_extents = [0.1, 0.1, 0.1]", "half_extents = [0.1, nan, 0.1]", ["'half_extents'"]),
+    ("half_extents = [0.1, 0.1, 0.1]", "half_extents = [0.1, 1e9, 0.1]", ["'half_extents'"]),
+    ("half_extents = [0.1, 0.1, 0.1]", "half_extents = [0.1, -0.1, 0.1]", ["> 0"]),
+    ("xyz = [1.0, 0.0, 0.0]", "xyz = [1.0, nan, 0.0]", ["joints[1] ('j2')", "'xyz'"]),
+    ("xyz = [1.0, 0.0, 0.0]", "xyz = [1e12, 0.0, 0.0]", ["joints[1] ('j2')", "'xyz'", "beyond"]),
+    ("rpy = [0.0, 0.0, 0.0]", "rpy = [0.0, nan, 0.0]", ["joints[0] ('j1')", "'rpy'"]),
+    # velocity limits: zero, negative, NaN and absurd ones are errors, not "unknown"
+    ("velocity = 1.0", "velocity = 0.0", ["joints[0] ('j1')", "'velocity' must be > 0"]),
+    ("velocity = 1.0", "velocity = -1.0", ["joints[0] ('j1')", "'velocity' must be > 0"]),
+    ("velocity = 1.0", "velocity = nan", ["joints[0] ('j1')", "'velocity' = nan"]),
+    ("velocity = 1.0", "velocity = inf", ["joints[0] ('j1')", "'velocity' = inf"]),
+    ("velocity = 1.0", "velocity = 1e300", ["joints[0] ('j1')", "'velocity' = 1e+300"]),
+    # a missing limit is named as missing, a limit on a fixed joint is not dropped
+    ("lower = -3.0\n", "", ["joints[0] ('j1')", "needs 'lower' and 'upper'", "['lower']"]),
+    ('type = "revolute"\nparent = "l1"', 'type = "fixed"\nparent = "l1"', ["no 'lower'"]),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "says"), BAD_TOML, ids=[b[1][:24] for b in BAD_TOML])
+def test_bad_toml_values_name_file_entry_and_value(tmp_path, old, new, says):
+    path = tmp_path / "bad.toml"
+    path.write_text(edit(TINY, old, new))
+    with pytest.raises(ValueError) as err:
+        load_robot(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: "), msg
+    assert "\n" not in msg
+    for s in says:
+        assert s in msg, (s, msg)
+
+
+def test_angle_unit_is_required_wherever_angles_appear(tmp_path):
+    """A file with angles and no angle_unit is an error naming the file and the entry; a file
+    without a single angle needs none."""
+    no_unit = edit(TINY, 'angle_unit = "rad"\n', "")
+    with pytest.raises(ValueError, match=r"no\.toml: joints\[0\] \('j1'\): 'rpy' is an angle"):
+        loads_robot(no_unit, "no.toml")
+    # The first angle decides the message: here the limits of j1.
+    no_rpy = edit(no_unit, "rpy = [0.0, 0.0, 0.0]\n", "")
+    with pytest.raises(ValueError, match=r"joints\[0\] \('j1'\): 'lower' is an angle.*angle_unit"):
+        loads_robot(no_rpy, "no.toml")
+    dh = """format = 1
+[dh]
+convention = "standard"
+[[dh.rows]]
+d = 0.5
+a = 1.0
+alpha = 90.0
+lower = -170.0
+upper = 170.0
+[[bodies]]
+name = "b"
+frame = "O1"
+[[bodies.shapes]]
+type = "sphere"
+center = [0.0, 0.0, 0.0]
+radius = 0.1
+"""
+    with pytest.raises(ValueError, match=r"dh\.toml: dh\.rows\[0\] \('q1'\): 'alpha' is an angle"):
+        loads_robot(dh, "dh.toml")
+    deg = loads_robot(dh.replace("format = 1\n", 'format = 1\nangle_unit = "deg"\n'), "dh.toml")
+    np.testing.assert_allclose(deg.q_upper, [math.radians(170.0)])
+    # Only lengths: a prismatic joint without rpy or angular limits.
+    slide = edit(no_rpy, 'type = "revolute"', 'type = "prismatic"')
+    slide = edit(slide, 'name = "j2"\ntype = "revolute"', 'name = "j2"\ntype = "prismatic"')
+    robot = loads_robot(slide, "slide.toml")
+    assert robot.dof == 2 and robot.q_lower.tolist() == [-3.0, -2.5]
+
+
+def test_empty_arrays_and_a_deep_toml_are_errors_naming_the_file(tmp_path):
+    # (top-level keys go before the first table)
+    joints = edit(TINY, 'base = "base"\n', 'base = "base"\njoints = []\n')
+    joints = joints.split("[[joints]]")[0] + "[[bodies]]" + TINY.split("[[bodies]]", 1)[1]
+    with pytest.raises(ValueError, match=r"^e\.toml: top level: 'joints' is empty"):
+        loads_robot(joints, "e.toml")
+    bodies = edit(TINY, 'base = "base"\n', 'base = "base"\nbodies = []\n').split("[[bodies]]")[0]
+    with pytest.raises(ValueError, match=r"^e\.toml: top level: 'bodies' is empty"):
+        loads_robot(bodies, "e.toml")
+    deep = tmp_path / "deep.toml"
+    deep.write_text("format = 1\nx = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ValueError, match=r"deep\.toml: not valid TOML \(.*nested too deeply"):
+        load_robot(deep)
+
+
+def test_saved_models_load_back_without_a_unit_warning(tmp_path, tiny_file):
+    """save_robot writes angle_unit, so what it writes always loads."""
+    robot = load_robot(tiny_file)
+    out = tmp_path / "again.toml"
+    save_robot(robot, out)
+    again = load_robot(out)
+    assert again.pair_names == robot.pair_names
+    np.testing.assert_array_equal(again.q_upper, robot.q_upper)
+
+
+def _many_bodies(n: int) -> str:
+    """A chain of n revolute joints with one sphere per link (about n^2 / 2 checked pairs)."""
+    out = ['format = 1\nangle_unit = "rad"\nbase = "l0"\n']
+    for k in range(1, n + 1):
+        out.append(
+            f'[[joints]]\nname = "j{k}"\ntype = "revolute"\nparent = "l{k - 1}"\n'
+            f'child = "l{k}"\nxyz = [0.1, 0.0, 0.0]\nlower = -1.0\nupper = 1.0\n'
+        )
+    for k in range(n + 1):
+        out.append(
+            f'[[bodies]]\nname = "b{k}"\nframe = "l{k}"\n[[bodies.shapes]]\ntype = "sphere"\n'
+            "center = [0.0, 0.0, 0.0]\nradius = 0.01\n"
+        )
+    return "".join(out)
+
+
+def test_too_many_shape_pairs_are_refused_with_the_count_and_the_limit():
+    with pytest.raises(ValueError) as err:
+        loads_robot(_many_bodies(600), "big.toml")
+    msg = str(err.value)
+    n_pairs = 601 * 600 // 2 - 600  # every pair but the 600 adjacent ones
+    assert msg.startswith("big.toml: ") and f"{n_pairs:,}" in msg and f"{MAX_SHAPE_PAIRS:,}" in msg
+
+
+def test_the_pair_count_is_the_robots(paper, tiny_file):
+    from jaxcollide.robot import Robot
+
+    small = loads_robot(_many_bodies(12), "chain.toml")
+    for robot in (paper, load_robot(tiny_file), small):
+        frames = [b.frame for b in robot.bodies]
+        counts = [len(b.shapes) for b in robot.bodies]
+        idx = {n: i for i, n in enumerate(robot.body_names)}
+        model = [(idx[a], idx[b]) for (a, b), why in robot.excluded.items() if why == "model"]
+        assert count_shape_pairs(robot.kinematics, frames, counts, model) == robot.n_shape_pairs
+        # with a few more exclusions (one of them adjacent: it changes nothing)
+        extra = [*model, (0, len(robot.bodies) - 1), (0, 0)]
+        names = [(robot.body_names[i], robot.body_names[j]) for i, j in extra if i != j]
+        ref = Robot(robot.kinematics, robot.bodies, exclude=names).n_shape_pairs
+        assert count_shape_pairs(robot.kinematics, frames, counts, extra) == ref
+
+
+# ----------------------------------------------------------------------------------------------
+# SRDF with a preset or TOML robot
+
+
+def test_load_robot_applies_an_srdf_to_presets_and_model_files(tmp_path, paper, tiny_file):
+    srdf = tmp_path / "p.srdf"
+    srdf.write_text(
+        '<robot name="paper"><disable_collisions link1="L1" link2="L8" reason="Never"/>'
+        '<disable_collisions link1="O3" link2="L8" reason="Never"/></robot>'
+    )  # O3 is a frame without a body: nothing to disable
+    robot = load_robot("paper", srdf=srdf)
+    assert ("L1", "L8") in paper.pair_names and ("L1", "L8") not in robot.pair_names
+    assert len(robot.pairs) == len(paper.pairs) - 1
+    assert robot.excluded[("L0", "L2")] == "model"  # the model's own exclusion stays
+    with pytest.raises(ValueError, match=r"missing\.srdf: SRDF file not found"):
+        load_robot("paper", srdf=tmp_path / "missing.srdf")
+    with pytest.raises(ValueError, match=r"missing\.srdf: SRDF file not found"):
+        load_robot(tiny_file, srdf=tmp_path / "missing.srdf")
+    with pytest.raises(ValueError, match=r"p2\.srdf: disable_collisions names unknown link 'zz'"):
+        (tmp_path / "p2.srdf").write_text(
+            '<robot name="x"><disable_collisions link1="b0" link2="zz"/></robot>'
+        )
+        load_robot(tiny_file, srdf=tmp_path / "p2.srdf")
+    with pytest.raises(ValueError, match="is a directory"):
+        load_robot(tiny_file, srdf=tmp_path)
+    with pytest.raises(ValueError, match="package_dirs: applies to a URDF robot only"):
+        load_robot("paper", package_dirs=["share"])
