@@ -3,6 +3,7 @@ fitted meshes against coal's own mesh vertices and collision decisions, SRDF pai
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import sys
@@ -26,6 +27,20 @@ V = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(V)
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")  # pinocchio mesh-path warnings
+
+# One program per robot object, batch shape and dtype, shared by the tests of that robot.
+_pair_distances = jax.jit(pair_distances)
+
+
+@contextlib.contextmanager
+def _float64():
+    """float64 inside a module fixture (the ``x64`` fixture is per test)."""
+    prev = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", prev)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -91,14 +106,25 @@ def panda_primitives():
     return imp, model, gmodel, groups
 
 
-def test_primitive_distances_match_coal(panda_primitives, x64):
+@pytest.fixture(scope="module")
+def primitive_batch(panda_primitives):
+    """300 random configurations and our float64 distances there (one compiled program), for the
+    comparisons with coal and with the oracle."""
+    robot = panda_primitives[0].robot
+    Q = V.random_configs(robot, 300, seed=2)
+    with _float64():
+        ours = np.asarray(_pair_distances(robot, Q))
+    assert ours.dtype == np.float64 and ours.shape == (300, len(robot.pairs))
+    return Q, ours
+
+
+def test_primitive_distances_match_coal(panda_primitives, primitive_batch, x64):
     imp, model, gmodel, groups = panda_primitives
     robot = imp.robot
     kinds = {s.kind for b in robot.bodies for s in b.shapes}
     assert kinds == {"cylinder", "sphere"}
     assert not imp.fits  # no meshes in this URDF
-    Q = V.random_configs(robot, 300, seed=2)
-    ours = np.asarray(jax.jit(lambda q: pair_distances(robot, q))(Q))
+    Q, ours = primitive_batch
     ref, _ = V.coal_distances(model, gmodel, groups, V.pin_configs(model, robot, Q))
     sep = ref > 1e-3
     assert sep.mean() > 0.5
@@ -110,13 +136,12 @@ def test_primitive_distances_match_coal(panda_primitives, x64):
     assert np.all(ours[ref < -1e-4] < 1e-6)
 
 
-def test_primitive_distances_match_oracle(panda_primitives, x64):
+def test_primitive_distances_match_oracle(panda_primitives, primitive_batch, x64):
     from tests.reference.support import reference_signed_distance
 
     imp, *_ = panda_primitives
     robot = imp.robot
-    Q = V.random_configs(robot, 3, seed=3)
-    ours = np.asarray(pair_distances(robot, Q))
+    Q, ours = (x[:3] for x in primitive_batch)  # three configurations, the oracle is slow
     checked = 0
     for k in range(len(Q)):
         ws = robot.world_shapes(Q[k])
@@ -172,9 +197,22 @@ def small_urdf(tmp_path_factory):
     return d, urdf, srdf
 
 
-def test_primitive_mapping_by_hand(small_urdf):
-    d, urdf, _ = small_urdf
-    robot = from_urdf(urdf, package_dirs=[d / "pkgs"])
+@pytest.fixture(scope="module")
+def small_robots(small_urdf):
+    """The small URDF imported without and with its SRDF (each once for the module)."""
+    d, urdf, srdf = small_urdf
+    plain = from_urdf(urdf, package_dirs=[d / "pkgs"])
+    with_srdf = from_urdf(urdf, srdf=srdf, package_dirs=[d / "pkgs"])
+    return plain, with_srdf
+
+
+# Two configurations of the small arm: every test of its distances evaluates this batch, in
+# float64, so the kernels' programs are compiled once for all of them.
+SMALL_Q = np.array([[0.3, 1.2, 0.05], [-1.0, 2.5, 0.0]])
+
+
+def test_primitive_mapping_by_hand(small_robots):
+    robot, _ = small_robots
     assert robot.joint_names == ("j1", "j2", "j3")
     assert robot.body_names == ("base", "l1", "l2", "l3")
     np.testing.assert_allclose(robot.velocity_limits, [1.5, 2.0, 0.2])
@@ -209,9 +247,9 @@ def test_primitive_mapping_by_hand(small_urdf):
     assert abs(f.axis[1]) == pytest.approx(1.0, abs=1e-6)
 
 
-def test_margin_grows_every_shape(small_urdf):
+def test_margin_grows_every_shape(small_urdf, small_robots):
     d, urdf, _ = small_urdf
-    a = from_urdf(urdf, package_dirs=[d / "pkgs"])
+    a, _ = small_robots
     b = from_urdf(urdf, package_dirs=[d / "pkgs"], margin=0.01)
     for ba, bb in zip(a.bodies, b.bodies, strict=True):
         for sa, sb in zip(ba.shapes, bb.shapes, strict=True):
@@ -224,14 +262,14 @@ def test_margin_grows_every_shape(small_urdf):
                 assert np.linalg.norm(sb.p1 - sb.p0) == pytest.approx(la + 0.02, abs=1e-6)
 
 
-def test_small_urdf_distances_match_oracle(small_urdf, x64):
+def test_small_urdf_distances_match_oracle(small_robots, x64):
     from tests.reference.support import reference_signed_distance
 
-    d, urdf, _ = small_urdf
-    robot = from_urdf(urdf, package_dirs=[d / "pkgs"])
+    robot, _ = small_robots
     assert ("base", "l2") in robot.pair_names  # box vs capsule
-    Q = np.array([[0.3, 1.2, 0.05], [-1.0, 2.5, 0.0]])
+    Q = SMALL_Q
     ours = np.asarray(pair_distances(robot, Q))
+    assert ours.dtype == np.float64
     for k in range(len(Q)):
         ws = robot.world_shapes(Q[k])
         for p, (ia, ib) in enumerate(robot.pairs):
@@ -427,7 +465,9 @@ def test_package_uri_resolution(tmp_path, small_urdf):
 # Command line and model-file round trip
 
 
-def test_fit_command_writes_a_model_that_loads_back(tmp_path, small_urdf, capsys):
+def test_fit_command_writes_a_model_that_loads_back(
+    tmp_path, small_urdf, small_robots, capsys, x64
+):
     from jaxcollide.cli import main
     from jaxcollide.model_file import load_robot
 
@@ -446,14 +486,15 @@ def test_fit_command_writes_a_model_that_loads_back(tmp_path, small_urdf, capsys
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "l3/0" in printed and f"wrote {out}" in printed
-    direct = from_urdf(urdf, srdf=srdf, package_dirs=[d / "pkgs"])
+    _, direct = small_robots
     loaded = load_robot(out)
     assert loaded.pair_names == direct.pair_names
     assert ("base", "l3") not in direct.pair_names  # the SRDF's entry
     assert loaded.joint_names == direct.joint_names
-    Q = np.array([[0.3, 1.2, 0.05], [-1.0, 2.5, 0.0]])
     np.testing.assert_allclose(
-        np.asarray(pair_distances(loaded, Q)), np.asarray(pair_distances(direct, Q)), atol=1e-6
+        np.asarray(pair_distances(loaded, SMALL_Q)),
+        np.asarray(pair_distances(direct, SMALL_Q)),
+        atol=1e-6,
     )
     # Errors: one line on stderr, status 2.
     assert main(["fit", str(urdf), "--out", str(tmp_path / "x.toml")]) == 2
@@ -486,15 +527,16 @@ def test_fit_command_takes_every_robot_option(tmp_path, small_urdf, capsys):
                 np.testing.assert_allclose(getattr(sa, f), getattr(sb, f), atol=1e-9)
 
 
-def test_check_command_takes_a_urdf(small_urdf, capsys):
+def test_check_command_takes_a_urdf(small_urdf, small_robots, capsys):
     from jaxcollide.cli import main
 
     d, urdf, srdf = small_urdf
     argv = ["check", "--robot", str(urdf), "--srdf", str(srdf), "--package-dir", str(d / "pkgs"),
             "--rad", "0.3,1.2,0.05", "--json"]  # fmt: skip
-    assert main(argv) == 0
+    assert main(argv) == 0  # float32, as users run it
     out = json.loads(capsys.readouterr().out)
-    robot = from_urdf(urdf, srdf=srdf, package_dirs=[d / "pkgs"])
+    _, robot = small_robots
     assert len(out["pairs"]) == len(robot.pairs)
-    ref = np.asarray(pair_distances(robot, np.array([0.3, 1.2, 0.05])))
+    with _float64():  # the reference: SMALL_Q[0] in the batch the other tests evaluate
+        ref = np.asarray(pair_distances(robot, SMALL_Q))[0]
     assert out["min_distance"] == pytest.approx(float(ref.min()), abs=1e-5)
