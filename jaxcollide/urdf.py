@@ -6,8 +6,8 @@ error, not a silently "recovered" document) and builds:
 
 * **Kinematics**: one frame per URDF link (frame name = link name), the root link is the base. Joint
   types revolute, continuous, prismatic and fixed are supported, with origin xyz/rpy, axis, position
-  limits (continuous joints have none) and velocity limits (a missing or zero URDF velocity limit
-  becomes ``inf``, "unknown"). **Joint order** (the order of ``q``): the movable joints in the order
+  limits (continuous joints have none) and velocity limits (> 0; a missing ``velocity`` attribute
+  becomes ``inf``, "unknown"; a fixed joint's ``<limit>`` is ignored). **Joint order** (the order of ``q``): the movable joints in the order
   they appear in the URDF file. Other joint types (floating, planar, unknown) are refused with a
   ValueError naming the file and the joint. Mimic joints are refused by default
   (``mimic="error"``); ``mimic="independent"`` gives the mimic joint its own entry in ``q`` (what
@@ -31,7 +31,18 @@ error, not a silently "recovered" document) and builds:
 
 ``package://PKG/REST`` resolves to ``DIR/PKG/REST`` for each of ``package_dirs`` in turn (or
 ``DIR/REST`` if ``DIR`` is itself named ``PKG``), then to ``PKG/REST`` searched upwards from the
-URDF's own directory.
+URDF's own directory; ``REST`` may not leave the package directory (``package://p/../../x`` is
+refused). ``file://`` URIs and absolute paths are used as given, other paths are relative to the
+URDF's directory.
+
+**Refused at load**, with the file, the element and the value: malformed XML, duplicate link or
+joint names, a missing mesh file, non-finite numbers anywhere in an origin, axis, limit or
+geometry, radii, box sizes and mesh scales <= 0, a ``<cylinder>`` length <= 0 (a ``<capsule>`` of
+length 0 is a ball), a velocity limit <= 0, lengths, positions, angles and velocities beyond the
+bounds of :mod:`jaxcollide.kinematics` (``MAX_LENGTH`` = 1e4 m, ``MAX_ANGLE`` = 1e4 rad,
+``MAX_VELOCITY`` = 1e4 per second; a mesh in millimetres needs its ``scale``), a mesh whose
+vertices all lie at one point, and a robot that would check more than ``MAX_SHAPE_PAIRS`` =
+100,000 shape pairs (the message gives the count; an SRDF can disable pairs).
 
 :func:`load_urdf` returns the robot together with the per-mesh fit report (volumes against each
 mesh's convex hull). ``jaxcollide fit`` (:mod:`jaxcollide.cli.fit`) writes the imported model as a
@@ -42,6 +53,7 @@ from __future__ import annotations
 
 import math
 import os
+import posixpath
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,7 +62,15 @@ from typing import Any
 import numpy as np
 
 from jaxcollide.fitting import MeshFit, fit_mesh
-from jaxcollide.kinematics import Joint, Kinematics
+from jaxcollide.kinematics import (
+    MAX_ANGLE,
+    MAX_LENGTH,
+    MAX_SHAPE_PAIRS,
+    MAX_VELOCITY,
+    Joint,
+    Kinematics,
+    count_shape_pairs,
+)
 from jaxcollide.robot import Body, Robot, make_shape
 
 __all__ = [
@@ -92,6 +112,13 @@ def resolve_uri(uri: str, urdf_dir: str | os.PathLike, package_dirs=()) -> Path:
     if uri.startswith("package://"):
         rest = uri[len("package://") :]
         pkg, _, sub = rest.partition("/")
+        if pkg in ("", ".", "..") or not sub:
+            raise ValueError(f"mesh {uri!r}: expected package://PACKAGE/PATH")
+        # The path stays inside the package directory (symbolic links inside it are followed).
+        norm = posixpath.normpath(sub.replace(os.sep, "/"))
+        if norm == ".." or norm.startswith(("../", "/")):
+            raise ValueError(f"mesh {uri!r}: the path leaves the package directory of {pkg!r}")
+        sub = norm
         for d in [Path(p) for p in package_dirs]:
             tried.append(d / pkg / sub)
             if d.name == pkg:
@@ -157,22 +184,131 @@ def _xml_collisions(root: ET.Element) -> dict[str, list[str | None]]:
     return out
 
 
+def _element(el: ET.Element, attr: str) -> str:
+    """``<tag attr="value">`` for a message (the value cut to a readable length)."""
+    v = el.get(attr, "")
+    v = v if len(v) <= 40 else v[:37] + "..."
+    return f'<{el.tag} {attr}="{v}">'
+
+
+def _numbers(path, where, el, attr, count, limit, *, positive=False, required=False):
+    """The ``count`` numbers of attribute ``attr`` of ``el`` (``count`` may be a tuple of allowed
+    counts), each finite, within ``±limit`` and > 0 when ``positive``; None when absent."""
+    text = el.get(attr)
+    if text is None:
+        if required:
+            raise ValueError(f"{path}: {where}: <{el.tag}> needs the attribute {attr!r}")
+        return None
+    counts = count if isinstance(count, tuple) else (count,)
+    try:
+        vals = [float(t) for t in text.split()]
+    except ValueError:
+        vals = None
+    if vals is None or len(vals) not in counts:
+        n = " or ".join(map(str, counts))
+        raise ValueError(f"{path}: {where}: {_element(el, attr)}: expected {n} number(s)")
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{path}: {where}: {_element(el, attr)}: not a finite number")
+    if positive and not all(v > 0 for v in vals):
+        raise ValueError(f"{path}: {where}: {_element(el, attr)}: must be > 0")
+    if any(abs(v) > limit for v in vals):
+        raise ValueError(
+            f"{path}: {where}: {_element(el, attr)}: beyond the largest allowed magnitude {limit:g}"
+        )
+    return vals
+
+
+def _check_origin(path, where, parent):
+    o = parent.find("origin")
+    if o is not None:
+        _numbers(path, where, o, "xyz", 3, MAX_LENGTH)
+        _numbers(path, where, o, "rpy", 3, MAX_ANGLE)
+
+
+def _check_xml(path: str, root: ET.Element) -> None:
+    """Refuse, naming the file, the element and the value, what yourdfpy would accept silently:
+    duplicate names, and numbers that are not finite, not positive where a size must be, or
+    beyond the bounds of :mod:`jaxcollide.kinematics`."""
+    seen: dict[str, set[str]] = {"link": set(), "joint": set()}
+    for tag in ("link", "joint"):
+        for el in root.findall(tag):
+            name = el.get("name")
+            if not name:
+                raise ValueError(f"{path}: a <{tag}> without a name")
+            if name in seen[tag]:
+                raise ValueError(f"{path}: duplicate {tag} name {name!r}")
+            seen[tag].add(name)
+    for link in root.findall("link"):
+        for k, c in enumerate(link.findall("collision")):
+            where = f"link {link.get('name')!r}, collision {k}"
+            _check_origin(path, where, c)
+            g = c.find("geometry")
+            shape = g[0] if g is not None and len(g) else None
+            if shape is None:
+                continue  # reported by the caller
+            if shape.tag == "box":
+                _numbers(path, where, shape, "size", 3, MAX_LENGTH, positive=True, required=True)
+            elif shape.tag in ("cylinder", "capsule", "sphere"):
+                _numbers(path, where, shape, "radius", 1, MAX_LENGTH, positive=True, required=True)
+                if shape.tag != "sphere":
+                    (length,) = _numbers(path, where, shape, "length", 1, MAX_LENGTH, required=True)
+                    # A capsule of length 0 is a ball; a cylinder needs a height.
+                    if length < 0 or (length == 0 and shape.tag == "cylinder"):
+                        raise ValueError(
+                            f"{path}: {where}: {_element(shape, 'length')}: must be > 0"
+                            + (" (use a <sphere>)" if shape.tag == "cylinder" else "")
+                        )
+            elif shape.tag == "mesh":
+                if not shape.get("filename"):
+                    raise ValueError(f"{path}: {where}: <mesh> needs a filename")
+                _numbers(path, where, shape, "scale", (1, 3), math.inf, positive=True)
+    for j in root.findall("joint"):
+        where = f"joint {j.get('name')!r}"
+        _check_origin(path, where, j)
+        axis = j.find("axis")
+        if axis is not None:
+            _numbers(path, where, axis, "xyz", 3, MAX_LENGTH)
+        lim = j.find("limit")
+        if lim is not None and j.get("type") != "fixed":  # a fixed joint's limits mean nothing
+            span = MAX_LENGTH if j.get("type") == "prismatic" else MAX_ANGLE
+            _numbers(path, where, lim, "lower", 1, span)
+            _numbers(path, where, lim, "upper", 1, span)
+            if _numbers(path, where, lim, "velocity", 1, MAX_VELOCITY) is not None:
+                if not float(lim.get("velocity")) > 0:
+                    raise ValueError(
+                        f"{path}: {where}: {_element(lim, 'velocity')}: a velocity limit must be "
+                        "> 0 (leave the attribute out when the limit is unknown)"
+                    )
+
+
 def _parse(path: str):
     """Strict XML check + yourdfpy parse. <capsule> (not known to yourdfpy) is fed to it as a cylinder
     of the same radius/length and restored from the XML afterwards."""
+    try:
+        return _parse_checked(path)
+    except RecursionError:
+        raise ValueError(f"{path}: malformed URDF (elements nested too deeply)") from None
+
+
+def _parse_checked(path: str):
     import yourdfpy
 
     try:
         tree = ET.parse(path)
     except FileNotFoundError:
         raise ValueError(f"{path}: URDF file not found") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a URDF file") from None
     except ET.ParseError as err:
         raise ValueError(f"{path}: malformed URDF (XML error: {err})") from None
     except OSError as err:
-        raise ValueError(f"{path}: cannot read URDF ({err})") from None
+        raise ValueError(f"{path}: cannot read URDF ({err.strerror or err})") from None
+    except UnicodeError as err:
+        raise ValueError(f"{path}: malformed URDF ({type(err).__name__}: {err})") from None
     root = tree.getroot()
     if root.tag != "robot":
         raise ValueError(f"{path}: malformed URDF (root element is <{root.tag}>, expected <robot>)")
+    _check_xml(path, root)
     geoms = _xml_collisions(root)
     for link, gs in geoms.items():
         for k, g in enumerate(gs):
@@ -245,7 +381,7 @@ def _kinematics(path: str, robot_xml, mimic: str, fixed_joints) -> Kinematics:
             if jtype in ("revolute", "prismatic"):
                 lower = -math.inf if j.limit.lower is None else float(j.limit.lower)
                 upper = math.inf if j.limit.upper is None else float(j.limit.upper)
-            if j.limit.velocity is not None and float(j.limit.velocity) > 0:
+            if j.limit.velocity is not None:  # > 0 (checked in the XML); absent: unknown
                 velocity = float(j.limit.velocity)
         if j.name in fixed_joints:
             if jtype == "fixed":
@@ -331,7 +467,7 @@ def load_urdf(
                 if tag in ("cylinder", "capsule"):
                     r, L = float(g.cylinder.radius), float(g.cylinder.length)
                     half = 0.5 * L + (margin if tag == "cylinder" else 0.0)
-                    if half <= 0:  # a zero-length capsule is a sphere
+                    if half <= 0:  # a capsule of length 0 is a ball (a cylinder has L > 0)
                         shapes.append(make_shape("sphere", center=t, radius=r + margin))
                         continue
                     p0, p1 = t - half * R[:, 2], t + half * R[:, 2]
@@ -364,15 +500,27 @@ def load_urdf(
     # --- pairs --------------------------------------------------------------------------------
     disabled: list[tuple[str, str, str]] = []
     exclude = []
+    body_index = {b.name: i for i, b in enumerate(bodies)}
     if srdf is not None:
-        body_names = {b.name for b in bodies}
         for a, b, reason in read_srdf(srdf):
             for n in (a, b):
                 if n not in link_names:
                     raise ValueError(f"{srdf}: disable_collisions names unknown link {n!r}")
             disabled.append((a, b, reason))
-            if a in body_names and b in body_names and a != b:
+            if a in body_index and b in body_index and a != b:
                 exclude.append((a, b))
+    n_pairs = count_shape_pairs(
+        kin,
+        [b.frame for b in bodies],
+        [len(b.shapes) for b in bodies],
+        [(body_index[a], body_index[b]) for a, b in exclude],
+    )
+    if n_pairs > MAX_SHAPE_PAIRS:
+        raise ValueError(
+            f"{path}: {len(bodies)} links with collision geometry give {n_pairs:,} checked shape "
+            f"pairs, more than the limit of {MAX_SHAPE_PAIRS:,} "
+            "(jaxcollide.kinematics.MAX_SHAPE_PAIRS); disable pairs with an SRDF"
+        )
     name = Path(path).stem
     robot = Robot(kin, bodies, exclude=exclude, name=name)
     return UrdfImport(robot, fits, disabled, path)
@@ -386,10 +534,19 @@ def _mesh_vertices(mesh_path: Path, scale: Any) -> np.ndarray:
     except Exception as err:  # trimesh raises many types for unreadable files
         raise ValueError(f"cannot load mesh {mesh_path} ({type(err).__name__}: {err})") from None
     V = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), np.float64)
-    if V.ndim != 2 or len(V) == 0:
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
         raise ValueError(f"mesh {mesh_path} has no vertices")
     if scale is not None:
         V = V * np.broadcast_to(np.asarray(scale, np.float64), (3,))
+    if not np.all(np.isfinite(V)):
+        raise ValueError(f"mesh {mesh_path}: vertices are not finite")
+    if np.max(np.abs(V)) > MAX_LENGTH:
+        raise ValueError(
+            f"mesh {mesh_path} (scale {scale}): vertices reach {np.max(np.abs(V)):.3g} m, beyond "
+            f'{MAX_LENGTH:g} m (a mesh in millimetres needs scale="0.001 0.001 0.001")'
+        )
+    if not np.ptp(V, axis=0).max() > 0:
+        raise ValueError(f"mesh {mesh_path} (scale {scale}): every vertex is at one point")
     return V
 
 

@@ -273,3 +273,150 @@ def test_load_robot_applies_an_srdf_to_presets_and_model_files(tmp_path, paper, 
         load_robot(tiny_file, srdf=tmp_path)
     with pytest.raises(ValueError, match="package_dirs: applies to a URDF robot only"):
         load_robot("paper", package_dirs=["share"])
+
+
+# ----------------------------------------------------------------------------------------------
+# URDF
+
+URDF = """<robot name="arm">
+  <link name="base">
+    <collision><origin xyz="0 0 0.1" rpy="0 0 0"/><geometry><box size="0.4 0.2 0.2"/></geometry></collision>
+  </link>
+  <link name="l1">
+    <collision><origin xyz="0 0 0.25"/><geometry><cylinder radius="0.05" length="0.3"/></geometry></collision>
+  </link>
+  <link name="l2">
+    <collision><origin xyz="0 0 0.2"/><geometry><capsule radius="0.03" length="0.4"/></geometry></collision>
+    <collision><origin xyz="0 0 0.5"/><geometry><sphere radius="0.04"/></geometry></collision>
+  </link>
+  <link name="l3">
+    <collision><geometry><mesh filename="package://mypkg/meshes/block.stl" scale="0.5 0.5 0.5"/></geometry></collision>
+  </link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" velocity="1.5" effort="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0 0.6" rpy="1.5707963267948966 0 0"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" velocity="2" effort="1"/></joint>
+  <joint name="j3" type="fixed"><parent link="l2"/><child link="l3"/><origin xyz="0 0 0.8"/>
+    <limit velocity="0" effort="0"/></joint>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def urdf_dir(tmp_path_factory) -> Path:
+    import trimesh
+
+    d = tmp_path_factory.mktemp("urdf")
+    (d / "pkgs/mypkg/meshes").mkdir(parents=True)
+    trimesh.creation.box(extents=[0.2, 0.1, 0.3]).export(d / "pkgs/mypkg/meshes/block.stl")
+    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0]], faces=[[0, 1, 2]])
+    flat.export(d / "pkgs/mypkg/meshes/flat.stl")
+    (d / "arm.urdf").write_text(URDF)
+    return d
+
+
+def _load_urdf(path: Path, d: Path):
+    from jaxcollide.urdf import load_urdf
+
+    return load_urdf(path, package_dirs=[d / "pkgs"])
+
+
+def test_the_urdf_loads(urdf_dir):
+    """The base URDF of the cases below is valid (a fixed joint's limit="0" is ignored)."""
+    imp = _load_urdf(urdf_dir / "arm.urdf", urdf_dir)
+    assert imp.robot.joint_names == ("j1", "j2")
+    np.testing.assert_array_equal(imp.robot.velocity_limits, [1.5, 2.0])
+    assert [s.kind for s in imp.robot.body("l2").shapes] == ["capsule", "sphere"]
+
+
+# (old, new, what the message says besides the file)
+BAD_URDF = [
+    ('scale="0.5 0.5 0.5"', 'scale="0 0 0"', ["link 'l3', collision 0", '<mesh scale="0 0 0">', "> 0"]),
+    ('scale="0.5 0.5 0.5"', 'scale="-1 1 1"', ["link 'l3'", '<mesh scale="-1 1 1">', "> 0"]),
+    ('scale="0.5 0.5 0.5"', 'scale="nan 1 1"', ["link 'l3'", "not a finite number"]),
+    ('scale="0.5 0.5 0.5"', 'scale="1 1"', ["link 'l3'", "expected 1 or 3 number"]),
+    ('scale="0.5 0.5 0.5"', 'scale="1e6 1e6 1e6"', ["link 'l3'", "beyond 10000 m"]),
+    ('length="0.3"', 'length="0"', ["link 'l1', collision 0", '<cylinder length="0">', "> 0"]),
+    ('length="0.3"', 'length="-0.3"', ["link 'l1'", '<cylinder length="-0.3">', "> 0"]),
+    ('length="0.4"', 'length="-0.4"', ["link 'l2', collision 0", '<capsule length="-0.4">']),
+    ('<cylinder radius="0.05"', '<cylinder radius="nan"', ["link 'l1'", '<cylinder radius="nan">']),
+    ('<cylinder radius="0.05"', '<cylinder radius="1e300"', ["link 'l1'", "beyond"]),
+    ('<cylinder radius="0.05"', '<cylinder radius="-0.05"', ["link 'l1'", "> 0"]),
+    ('<sphere radius="0.04"/>', '<sphere radius="inf"/>', ["link 'l2', collision 1", "finite"]),
+    ('size="0.4 0.2 0.2"', 'size="0.4 0 0.2"', ["link 'base'", '<box size="0.4 0 0.2">', "> 0"]),
+    ('size="0.4 0.2 0.2"', 'size="0.4 1e9 0.2"', ["link 'base'", "beyond"]),
+    ('<origin xyz="0 0 0.25"/>', '<origin xyz="nan 0 0.25"/>', ["link 'l1'", "<origin xyz="]),
+    ('<origin xyz="0 0 0.25"/>', '<origin xyz="1e30 0 0"/>', ["link 'l1'", "beyond"]),
+    ('<origin xyz="0 0 0.2"/><axis', '<origin xyz="0 0 0.2" rpy="0 inf 0"/><axis', ["joint 'j1'"]),
+    ('<origin xyz="0 0 0.6"', '<origin xyz="1e12 0 0.6"', ["joint 'j2'", "beyond"]),
+    ('<axis xyz="0 0 1"/>', '<axis xyz="0 nan 1"/>', ["joint 'j1'", "<axis xyz="]),
+    ('lower="-2" upper="2" velocity="1.5"', 'lower="nan" upper="2" velocity="1.5"', ["joint 'j1'", '<limit lower="nan">']),
+    ('lower="-2" upper="2" velocity="1.5"', 'lower="-1e300" upper="2" velocity="1.5"', ["joint 'j1'", "beyond"]),
+    ('velocity="1.5"', 'velocity="0"', ["joint 'j1'", '<limit velocity="0">', "must be > 0"]),
+    ('velocity="1.5"', 'velocity="-1.5"', ["joint 'j1'", '<limit velocity="-1.5">', "must be > 0"]),
+    ('velocity="1.5"', 'velocity="nan"', ["joint 'j1'", '<limit velocity="nan">']),
+    ('velocity="1.5"', 'velocity="1e300"', ["joint 'j1'", "beyond"]),
+    ('<link name="l2">', '<link name="l1">', ["duplicate link name 'l1'"]),
+    ('<joint name="j2"', '<joint name="j1"', ["duplicate joint name 'j1'"]),
+    ("</robot>", "", ["malformed URDF"]),
+    ("block.stl", "missing.stl", ["link 'l3', collision 0", "package://mypkg/meshes/missing.stl", "not found"]),
+    ("package://mypkg/meshes/block.stl", "package://../../../../etc/passwd", ["link 'l3'", "expected package://PACKAGE/PATH"]),
+    ("package://mypkg/meshes/block.stl", "package://mypkg/../../../../../../etc/passwd", ["link 'l3'", "leaves the package directory"]),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("old", "new", "says"), BAD_URDF, ids=[b[1][:30] for b in BAD_URDF])
+def test_bad_urdf_is_refused_naming_file_element_and_value(tmp_path, urdf_dir, old, new, says):
+    path = tmp_path / "bad.urdf"
+    path.write_text(edit(URDF, old, new))
+    with pytest.raises(ValueError) as err:
+        _load_urdf(path, urdf_dir)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: "), msg
+    assert "\n" not in msg and "several roots" not in msg
+    for s in says:
+        assert s in msg, (s, msg)
+
+
+def test_urdf_values_that_stay_valid(tmp_path, urdf_dir):
+    """A capsule of length 0 is a ball, a limit without velocity is unknown (inf), a relative mesh
+    path resolves against the URDF's directory, and a package path may step inside itself."""
+    text = edit(URDF, 'length="0.4"', 'length="0"')
+    text = edit(text, 'velocity="2" ', "")
+    text = edit(text, "package://mypkg/meshes/block.stl", "pkgs/mypkg/meshes/block.stl")
+    path = urdf_dir / "valid.urdf"  # beside pkgs/, for the relative mesh path
+    path.write_text(text)
+    robot = _load_urdf(path, urdf_dir).robot
+    assert [s.kind for s in robot.body("l2").shapes] == ["sphere", "sphere"]
+    assert robot.velocity_limits.tolist() == [1.5, math.inf]
+    inside = edit(URDF, "package://mypkg/meshes/block.stl", "package://mypkg/x/../meshes/block.stl")
+    (tmp_path / "inside.urdf").write_text(inside)
+    assert _load_urdf(tmp_path / "inside.urdf", urdf_dir).robot.body_names[-1] == "l3"
+
+
+def test_a_huge_urdf_fails_fast_with_the_pair_count(tmp_path):
+    """2,000 links: refused after parsing, with the count and the limit (not 24 GB later)."""
+    import time
+
+    from jaxcollide.urdf import from_urdf
+
+    n = 2000
+    links = "".join(
+        f'<link name="l{k}"><collision><geometry><sphere radius="0.01"/></geometry></collision></link>'
+        for k in range(n)
+    )
+    joints = "".join(
+        f'<joint name="j{k}" type="revolute"><parent link="l{k - 1}"/><child link="l{k}"/>'
+        f'<origin xyz="0.1 0 0"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint>'
+        for k in range(1, n)
+    )
+    path = tmp_path / "huge.urdf"
+    path.write_text(f'<robot name="huge">{links}{joints}</robot>')
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError) as err:
+        from_urdf(path)
+    elapsed = time.perf_counter() - t0
+    n_pairs = n * (n - 1) // 2 - (n - 1)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: ") and f"{n_pairs:,}" in msg and f"{MAX_SHAPE_PAIRS:,}" in msg
+    assert elapsed < 60, elapsed
