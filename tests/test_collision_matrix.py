@@ -183,12 +183,13 @@ def test_never_pairs_and_their_minima(acm):
 
 
 def test_clearance_turns_near_pairs_into_checked(arm):
-    # hub-collar stays 0.15 m apart: Never at clearance 0.1, Checked at clearance 0.2.
-    lo = collision_matrix(arm, n_samples=2000, clearance=0.1, adversarial=False)
-    hi = collision_matrix(arm, n_samples=2000, clearance=0.2, adversarial=False)
+    # hub-collar stays 0.15 m apart: Never at clearance 0.1, Checked at clearance 0.2. N samples:
+    # the sampling program of the ``acm`` fixture (the seed and the clearance are its arguments).
+    lo = collision_matrix(arm, n_samples=N, clearance=0.1, adversarial=False)
+    hi = collision_matrix(arm, n_samples=N, clearance=0.2, adversarial=False)
     assert lo.reason_of("hub", "collar") == "Never"
     assert hi.reason_of("hub", "collar") == "Checked"
-    assert hi.within[hi.index("hub", "collar")] == 2000
+    assert hi.within[hi.index("hub", "collar")] == N
 
 
 def test_default_clearance_is_largest_threshold_plus_margin(arm):
@@ -304,7 +305,11 @@ def test_paper_never_with_small_clearance(paper):
 
     full = all_pairs_robot(paper)
     names = [tuple(p) for p in full.pair_names]
-    at_best = np.asarray(jc.self_collision(full, m.min_q[never].astype(np.float32)).distances)
+    # Padded to 8 rows: the batch shape tests/test_check.py evaluates the all-pairs robot in.
+    q_best = m.min_q[never].astype(np.float32)
+    rows = -(-len(never) // 8) * 8
+    q_best = np.concatenate([q_best, np.repeat(q_best[:1], rows - len(never), axis=0)])
+    at_best = np.asarray(jc.self_collision(full, q_best).distances)[: len(never)]
     for j, k in enumerate(never):
         assert m.adversarial_min[k] >= 0.05
         exact_there = at_best[j, names.index(m.pair_names[k])]
