@@ -174,18 +174,23 @@ def test_map_joints_at_deg_negative_end_to_end_is_exact(capsys, tmp_path, paper)
     exact distances (coal's at the cells without penetration), not the capsule lower bound."""
     from test_monitor import coal_pair_distances
 
+    # 32 x 32 cells of joints 2 and 3 in one chunk: the program of the README's joint_slice
+    # snippet (the fixed joints and the thresholds are its arguments), compiled once for both.
     out = tmp_path / "s.npz"
     rc, printed, err = run_main(capsys, "map", "joints", "--robot", "paper", "--joints", "2,3",
-                                "--res", "3", "--at-deg", FIG13, "--chunk", "16", "--quiet",
+                                "--res", "32", "--at-deg", FIG13, "--chunk", "1024", "--quiet",
                                 "--out", str(out))  # fmt: skip
     assert rc == 0, err
     assert "wrote" in printed and "lower bound" not in printed
     with np.load(out) as z:
         assert str(z["method"]) == "exact"
+        assert z["min_distance"].shape == (32, 32)
         np.testing.assert_allclose(z["q"], np.radians([float(v) for v in FIG13.split(",")]))
         checked = 0
-        for i, a in enumerate(z["axis0"]):
-            for j, b in enumerate(z["axis1"]):
+        cells = (0, 15, 31)  # 3 x 3 cells against coal: both ends of each axis and the middle
+        for i in cells:
+            for j in cells:
+                a, b = z["axis0"][i], z["axis1"][j]
                 q = np.array(z["q"], np.float64)
                 q[1], q[2] = a, b
                 ref = coal_pair_distances(paper, q)
@@ -410,7 +415,17 @@ def test_default_cache_dir(monkeypatch, tmp_path):
 
 def test_installed_script_fills_the_cache_and_reads_it_back(tmp_path):
     """``jaxcollide check`` with its own cache directory writes compiled programs there; a second
-    command line in a fresh process gives the same answer and loads them (JAX's cache-hit event)."""
+    command line in a fresh process gives the same answer and loads them (JAX's cache-hit event).
+
+    The robot is a model file of spheres and capsules (the 3R arm of test_collision_matrix): the
+    cache works the same for every robot, and its programs compile in a fraction of the time the
+    paper arm's cylinder kernels take in each fresh process."""
+    from test_collision_matrix import synthetic_arm
+
+    from jaxcollide.model_file import save_robot
+
+    model = tmp_path / "arm.toml"
+    save_robot(synthetic_arm(), model)
     cache = tmp_path / "xla"
     drop = ("JAXCOLLIDE_NO_CACHE", "JAX_COMPILATION_CACHE_DIR")  # ours, not an inherited one
     env = {k: v for k, v in os.environ.items() if k not in drop}
@@ -420,7 +435,7 @@ def test_installed_script_fills_the_cache_and_reads_it_back(tmp_path):
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
         PYTHONWARNINGS="ignore",
     )
-    args = ["check", "--robot", "paper", "--deg", FIG10, "--json"]
+    args = ["check", "--robot", str(model), "--deg", "10,-20,30", "--json"]
     first = subprocess.run(
         [str(SCRIPT), *args], capture_output=True, text=True, timeout=300, env=env
     )
