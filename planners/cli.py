@@ -3,7 +3,8 @@
     jaxcollide plan --robot paper --start-deg 0,30,120,0,0,0,0 --goal-deg 0,30,-120,0,0,0,0 \\
                     --out traj.npz [--plot traj.png] [--margin 0.05] [--seeds 4] [--rrt]
 
-Writes ``traj.npz`` with ``q`` (waypoints x joints, radians; first row the start, last the goal),
+Writes ``traj.npz`` (the name must end in ``.npz``) with ``q`` (waypoints x joints, radians; first
+row the start, last the goal; one row when the goal equals the start),
 ``t`` (seconds, within the joint velocity limits), ``clearance`` (the certified minimum clearance,
 metres) and ``success``. Exit status: 0 for a verified plan, 1 when none was found (the file is still
 written, with ``success = False``, for inspection), 2 for bad input (one line on stderr).
@@ -68,12 +69,13 @@ def run_plan(args: argparse.Namespace) -> int:
     if args.plot:
         check_output_file(args.plot, "--plot", PICTURE_SUFFIXES)
     robot = load_robot_from_args(args)
-    start = joint_vector(args, robot.dof, "start-")
-    goal = joint_vector(args, robot.dof, "goal-")
+    within = " (a plan stays within the joint limits)"
+    start = joint_vector(args, robot.dof, "start-", robot=robot, hint=within)
+    goal = joint_vector(args, robot.dof, "goal-", robot=robot, hint=within)
     start = validate_joint_vector(robot, "--start", start)
     goal = validate_joint_vector(robot, "--goal", goal)
     planner = get_planner(robot, margin=args.margin, n_seeds=args.seeds)
-    if args.rrt:
+    if args.rrt and not np.array_equal(start, goal):  # (start = goal: the planner's trivial plan)
         from planners.batched import rrt_plan
 
         res = rrt_plan(robot, start, goal, margin=args.margin, planner=planner)
@@ -93,7 +95,8 @@ def run_plan(args: argparse.Namespace) -> int:
     a, b = res.worst_pair
     status = "verified" if res.success else "NOT verified"
     print(
-        f"plan {status}: {res.q.shape[0]} waypoints, duration {res.t[-1]:.1f} s, "
+        f"plan {status}: {res.q.shape[0]} waypoint{'s' if res.q.shape[0] != 1 else ''}, "
+        f"duration {res.t[-1]:.1f} s, "
         f"path length {res.path_length:.3f} rad, certified clearance {res.clearance:.4f} m "
         f"({a}-{b}), margin {args.margin:g} m, {res.time_s:.2f} s"
     )

@@ -226,7 +226,8 @@ class PlanResult(NamedTuple):
     """A planned trajectory (host NumPy values).
 
     Attributes:
-        q: ``(N, dof)`` waypoints, first row the start, last the goal (radians / metres).
+        q: ``(N, dof)`` waypoints, first row the start, last the goal (radians / metres); one row
+            when the goal equals the start (:meth:`Planner.stay`).
         t: ``(N,)`` time stamps in seconds (velocity limits respected, see :func:`time_parameterise`).
         success: True only when the exact, dense verification certified the trajectory.
         clearance: certified lower bound of the clearance along the whole path (metres).
@@ -417,6 +418,7 @@ class Planner:
             return jax.tree.map(unflat, (q, t, iters, feasible, length))
 
         self._solve = jax.jit(solve)
+        self._exact = jax.jit(exact)
         self._check = jax.jit(check)
         # One lane per problem per round, lane by lane (lax.map bounds memory: one lane is
         # verify_samples configurations).
@@ -449,28 +451,63 @@ class Planner:
 
         Problems run ``batch`` at a time through one compiled function (the last group padded by
         repetition). Each result's ``time_s`` is its group's wall time divided by the number of
-        real problems in the group (amortised).
+        real problems in the group (amortised). A problem whose goal equals its start gets the
+        trivial trajectory (:meth:`stay`) without optimising.
         """
-        starts = np.atleast_2d(np.asarray(starts, dtype=np.float64))
-        goals = np.atleast_2d(np.asarray(goals, dtype=np.float64))
+        starts, goals = self._problems(starts, goals)
         if isinstance(key, int):
             key = jax.random.PRNGKey(key)
-        out: list[PlanResult] = []
-        for c, lo in enumerate(range(0, starts.shape[0], self.batch)):
-            s, g = starts[lo : lo + self.batch], goals[lo : lo + self.batch]
+        same = np.all(starts == goals, axis=1)
+        out: list[PlanResult | None] = [None] * starts.shape[0]
+        for b in np.flatnonzero(same):
+            out[b] = self.stay(starts[b])
+        todo = np.flatnonzero(~same)
+        for c, lo in enumerate(range(0, len(todo), self.batch)):
+            idx = todo[lo : lo + self.batch]
+            s, g = starts[idx], goals[idx]
             n = s.shape[0]
             if n < self.batch:
                 s = np.concatenate([s, np.repeat(s[-1:], self.batch - n, axis=0)])
                 g = np.concatenate([g, np.repeat(g[-1:], self.batch - n, axis=0)])
             res = self._plan_group(s, g, jax.random.fold_in(key, c))
-            out.extend(r._replace(time_s=r.time_s * self.batch / n) for r in res[:n])
+            for b, r in zip(idx, res[:n], strict=True):
+                out[b] = r._replace(time_s=r.time_s * self.batch / n)
         return out
 
-    def _plan_group(self, starts, goals, key) -> list[PlanResult]:
+    def stay(self, q) -> PlanResult:
+        """The trivial trajectory for a goal equal to the start ``q``: one waypoint, zero duration,
+        its clearance the exact clearance of ``q``; ``success`` when that is at least the margin."""
         import time
 
-        starts = np.atleast_2d(np.asarray(starts, dtype=np.float64))
-        goals = np.atleast_2d(np.asarray(goals, dtype=np.float64))
+        t0 = time.perf_counter()
+        q = validate_joint_vector(self.robot, "q", q)
+        d = np.asarray(
+            jax.device_get(self._exact(jnp.asarray(q[None], self._dtype))), np.float64
+        ).reshape(-1)
+        worst = int(np.argmin(d))
+        clearance = float(d[worst])
+        ok = bool(clearance >= self.margin)
+        msg = (
+            ""
+            if ok
+            else f"start = goal, and its clearance {clearance:.4g} m < margin {self.margin:.4g} m"
+        )
+        return PlanResult(
+            q=q[None],
+            t=np.zeros(1),
+            success=ok,
+            clearance=clearance,
+            iterations=0,
+            time_s=time.perf_counter() - t0,
+            path_length=0.0,
+            worst_pair=tuple(self.robot.pair_names[worst]),
+            message=msg,
+        )
+
+    def _problems(self, starts, goals) -> tuple[np.ndarray, np.ndarray]:
+        """``(B, dof)`` starts and goals, each checked and within the limits."""
+        starts = np.array(np.atleast_2d(np.asarray(starts, dtype=np.float64)))
+        goals = np.array(np.atleast_2d(np.asarray(goals, dtype=np.float64)))
         for name, x in (("start", starts), ("goal", goals)):
             if x.ndim != 2 or x.shape[1] != self.robot.dof:
                 raise ValueError(
@@ -481,6 +518,12 @@ class Planner:
         for b in range(starts.shape[0]):
             starts[b] = validate_joint_vector(self.robot, f"start[{b}]", starts[b])
             goals[b] = validate_joint_vector(self.robot, f"goal[{b}]", goals[b])
+        return starts, goals
+
+    def _plan_group(self, starts, goals, key) -> list[PlanResult]:
+        import time
+
+        starts, goals = self._problems(starts, goals)
         keys = jax.random.split(key, starts.shape[0])
         t0 = time.perf_counter()
         out = self._solve(jnp.asarray(starts, self._dtype), jnp.asarray(goals, self._dtype), keys)

@@ -4,6 +4,7 @@ ValueError from the library, one line on stderr and exit status 2 from the comma
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -420,3 +421,216 @@ def test_a_huge_urdf_fails_fast_with_the_pair_count(tmp_path):
     msg = str(err.value)
     assert msg.startswith(f"{path}: ") and f"{n_pairs:,}" in msg and f"{MAX_SHAPE_PAIRS:,}" in msg
     assert elapsed < 60, elapsed
+
+
+# ----------------------------------------------------------------------------------------------
+# The command line: joint limits, strict JSON, nothing to check
+
+FIG10 = "89,-74,180,180,34,-73,153"
+
+
+def test_check_refuses_a_configuration_outside_the_limits(capsys):
+    """Degrees given to --rad: refused, naming the joint, its value and its limits (today's
+    silent answer was a collision for a pose with 0.1585 m clearance)."""
+    line = usage_error(capsys, "check", "--robot", "paper", "--rad", FIG10)
+    assert line.startswith("jaxcollide check: error: --rad: joint 'q1' = 89 rad is outside")
+    assert "[-4.71239, 4.71239] rad" in line and "--allow-outside-limits" in line
+    assert "did you mean --deg" in line
+    line = usage_error(capsys, "check", "--robot", "paper", "--deg", "89,-74,180,180,34,-73,300")
+    assert "joint 'q7' = 300 deg is outside its limits [-270, 270] deg" in line
+    assert "did you mean" not in line
+
+
+def test_check_outside_the_limits_when_allowed_says_so(capsys, tiny_file):
+    rc, out, err = run_main(
+        capsys, "check", "--robot", tiny_file, "--rad", "5,-0.5", "--allow-outside-limits", "--json"
+    )
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["within_limits"] is False
+    assert res["outside_limits"] == [
+        {"joint": "j1", "value": 5.0, "lower": -3.0, "upper": 3.0, "unit": "rad"}
+    ]
+    rc, out, err = run_main(
+        capsys, "check", "--robot", tiny_file, "--deg", "200,0", "--allow-outside-limits"
+    )
+    assert rc == 0, err
+    assert (
+        "OUTSIDE THE JOINT LIMITS" in out and "j1 = 200 deg, limits [-171.887, 171.887] deg" in out
+    )
+    rc, out, err = run_main(capsys, "check", "--robot", tiny_file, "--rad", "0.5,-0.5", "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["within_limits"] is True and res["outside_limits"] == []
+
+
+def _strict_json(text: str):
+    def refuse(name):
+        raise AssertionError(f"not JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_check_json_is_strict():
+    """Non-finite numbers become null, each named with its value (JSON has no NaN)."""
+    from jaxcollide.cli.check import _json_ready
+
+    notes: dict = {}
+    out = _json_ready(
+        {"min_distance": math.nan, "pairs": [{"distance": 0.5, "threshold": math.inf}]}, "", notes
+    )
+    assert out == {"min_distance": None, "pairs": [{"distance": 0.5, "threshold": None}]}
+    assert notes == {"min_distance": "nan", "pairs[0].threshold": "inf"}
+
+
+def test_check_with_no_checked_pairs_says_there_is_nothing_to_check(capsys, tmp_path):
+    one = edit(TINY, 'frame = "l2"', 'frame = "base"')  # b2 on the base: adjacent to b0
+    path = tmp_path / "none.toml"
+    path.write_text(one)
+    rc, out, err = run_main(capsys, "check", "--robot", path, "--rad", "0,0")
+    assert rc == 0, err
+    assert "nothing to check" in out and "abort: no" in out
+    rc, out, err = run_main(capsys, "check", "--robot", path, "--rad", "0,0", "--json")
+    assert rc == 0, err
+    res = _strict_json(out)
+    assert res["pairs"] == [] and res["min_distance"] is None and res["abort"] is False
+
+
+def test_map_joints_and_plan_apply_the_same_limits(capsys, tmp_path, tiny_file):
+    out = tmp_path / "m.npz"
+    line = usage_error(capsys, "map", "joints", "--robot", "paper", "--joints", "1,2",
+                       "--at-deg", "0,0,300,0,0,0,0", "--res", "4", "--out", out)  # fmt: skip
+    assert "--at-deg: joint 'q3' = 300 deg is outside its limits [-270, 270] deg" in line
+    assert "--allow-outside-limits" in line
+    # the two swept joints' values are not held: they are not looked at
+    args = cli.build_parser().parse_args(
+        ["map", "joints", "--joints", "1,2", "--at-rad", "9,9", "--out", "m.npz"]
+    )
+    from jaxcollide.cli.args import joint_vector
+
+    assert joint_vector(args, 2, "at-", robot=load_robot(tiny_file), ignore=(0, 1)) == [9.0, 9.0]
+    line = usage_error(capsys, "plan", "--robot", "paper", "--start-deg", "0,0,300,0,0,0,0",
+                       "--goal-deg", "0,0,0,0,0,0,0", "--out", tmp_path / "t.npz")  # fmt: skip
+    assert "--start-deg: joint 'q3' = 300 deg is outside its limits [-270, 270] deg" in line
+    assert "a plan stays within the joint limits" in line
+
+
+# ----------------------------------------------------------------------------------------------
+# The command line: every bad input is one line and exit status 2
+
+
+def test_bad_files_through_the_command_line(capsys, tmp_path, urdf_dir, tiny_file):
+    deep = tmp_path / "deep.toml"
+    deep.write_text("format = 1\nx = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    assert "nested too deeply" in usage_error(capsys, "check", "--robot", deep, "--rad", "0")
+    empty = tmp_path / "empty.toml"
+    empty.write_text(
+        edit(TINY, 'base = "base"\n', 'base = "base"\njoints = []\n').split("[[joints]]")[0]
+    )
+    assert "'joints' is empty" in usage_error(capsys, "check", "--robot", empty, "--rad", "0")
+    zero_v = tmp_path / "zero_v.urdf"
+    zero_v.write_text(edit(URDF, 'velocity="1.5"', 'velocity="0"'))
+    line = usage_error(capsys, "check", "--robot", zero_v, "--rad", "0,0",
+                       "--package-dir", urdf_dir / "pkgs")  # fmt: skip
+    assert "zero_v.urdf: joint 'j1': <limit velocity=\"0\">: a velocity limit must be > 0" in line
+    dup = tmp_path / "dup.urdf"
+    dup.write_text(edit(URDF, '<link name="l2">', '<link name="l1">'))
+    line = usage_error(capsys, "fit", dup, "--out", tmp_path / "dup.toml")
+    assert "duplicate link name 'l1'" in line
+    # --srdf: missing, a directory, with a preset and with a model file
+    for robot in ("paper", tiny_file):
+        rad = "0,0,0,0,0,0,0" if robot == "paper" else "0,0"
+        line = usage_error(capsys, "check", "--robot", robot, "--rad", rad,
+                           "--srdf", tmp_path / "missing.srdf")  # fmt: skip
+        assert "missing.srdf: SRDF file not found" in line
+        line = usage_error(capsys, "check", "--robot", robot, "--rad", rad, "--srdf", tmp_path)
+        assert "is a directory" in line
+    # abbreviated options
+    assert "--de" in usage_error(capsys, "check", "--de", "-97,0,0,91,9,6,20")
+
+
+def test_unwritable_outputs_are_refused_before_any_work(capsys, tmp_path, tiny_file):
+    """Found before the computation, also for root (for whom os.access says yes)."""
+    nowhere = "/proc/jaxcollide-test.srdf"  # no one can create a file in /proc
+    line = usage_error(capsys, "acm", "--robot", tiny_file, "--samples", "16", "--out", nowhere)
+    assert "--out /proc/jaxcollide-test.srdf: cannot write" in line
+    line = usage_error(capsys, "demo", "--out", "/proc/jaxcollide-test")
+    assert "cannot write in directory /proc" in line
+    a_dir = tmp_path / "adir"
+    a_dir.mkdir()
+    line = usage_error(capsys, "plan", "--robot", tiny_file, "--start-rad", "0,0",
+                       "--goal-rad", "0,1", "--out", a_dir)  # fmt: skip
+    assert "is a directory" in line
+    line = usage_error(capsys, "plan", "--robot", tiny_file, "--start-rad", "0,0",
+                       "--goal-rad", "0,1", "--out", tmp_path / "adir2")  # fmt: skip
+    assert "expected a file ending in .npz" in line
+    line = usage_error(capsys, "map", "joints", "--robot", tiny_file, "--joints", "1,2",
+                       "--out", tmp_path / "m.npz", "--res", "100000")  # fmt: skip
+    assert "--res: must be <= 8192" in line
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_fit_says_flat_for_a_mesh_without_hull_volume(capsys, tmp_path, urdf_dir):
+    text = edit(URDF, "block.stl", "flat.stl")
+    path = urdf_dir / "flat_arm.urdf"
+    path.write_text(text)
+    rc, out, err = run_main(capsys, "fit", path, "--out", tmp_path / "flat.toml",
+                            "--package-dir", urdf_dir / "pkgs")  # fmt: skip
+    assert rc == 0, err
+    assert "flat mesh (no hull volume)" in out and "xinf" not in out
+
+
+# ----------------------------------------------------------------------------------------------
+# The planner: start = goal
+
+
+# The planner's surrogate has no boxes: the tiny arm without its box.
+TINY_PLAN = TINY.split('[[bodies.shapes]]\ntype = "box"')[0]
+
+
+@pytest.fixture(scope="module")
+def plan_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("plan") / "tiny_plan.toml"
+    path.write_text(TINY_PLAN)
+    return path
+
+
+@pytest.fixture(scope="module")
+def tiny_planner(plan_file):
+    from planners.trajopt import get_planner
+
+    return get_planner(load_robot(plan_file), margin=0.05)
+
+
+def test_plan_with_start_equal_to_goal_is_the_trivial_trajectory(tiny_planner):
+    from jaxcollide.check import pair_distances
+
+    q = np.array([0.5, -0.3])
+    res = tiny_planner.plan(q, q)
+    assert res.success and res.message == ""
+    np.testing.assert_array_equal(res.q, q[None])
+    np.testing.assert_array_equal(res.t, [0.0])
+    assert res.path_length == 0.0 and res.iterations == 0
+    exact = np.asarray(pair_distances(tiny_planner.robot, q[None].astype(np.float32)))[0]
+    assert res.clearance == pytest.approx(float(exact.min()), abs=1e-7)
+    assert res.worst_pair == tiny_planner.robot.pair_names[int(np.argmin(exact))]
+    # closer than the margin: the trivial trajectory, not verified
+    from planners.trajopt import get_planner
+
+    strict = get_planner(tiny_planner.robot, margin=1.0)  # b2 starts 1 m from the base sphere
+    q2 = np.array([0.1, 2.5])
+    both = strict.plan_many([q, q2], [q, q2])
+    assert [r.q.shape for r in both] == [(1, 2), (1, 2)]
+    assert not both[0].success and "start = goal" in both[0].message
+    assert both[0].clearance == pytest.approx(res.clearance, abs=1e-7)
+    np.testing.assert_array_equal(both[1].q, q2[None])
+
+
+def test_plan_command_with_start_equal_to_goal(capsys, tmp_path, plan_file):
+    out = tmp_path / "t.npz"
+    rc, printed, err = run_main(capsys, "plan", "--robot", plan_file, "--start-rad", "0.5,-0.3",
+                                "--goal-rad", "0.5,-0.3", "--out", out)  # fmt: skip
+    assert rc == 0, err
+    assert "1 waypoint," in printed and "duration 0.0 s" in printed and f"wrote {out}" in printed
+    with np.load(out) as z:
+        assert z["q"].shape == (1, 2) and bool(z["success"])

@@ -7,7 +7,9 @@
   :func:`positive_float`, :func:`non_negative_float`, :func:`fraction`, :func:`int_at_least`.
 * Joint vectors: :func:`add_joint_vector` offers ``--deg``/``--rad`` (``--at-deg``/``--at-rad``,
   ``--start-deg``/``--start-rad``, ...) and :func:`joint_vector` returns radians checked against
-  the robot's joint count.
+  the robot's joint count and, unless the command offers ``--allow-outside-limits``
+  (:func:`add_limits_option`) and the user passes it, against the joint limits: a configuration
+  outside them is refused with the joint, its value and its limits (:func:`outside_limits`).
 * The robot: :func:`add_robot_options` (the same options in every subcommand that loads a robot)
   and :func:`load_robot_from_args`.
 * Output paths: :func:`check_output_file` and :func:`check_output_dir`, called before any work.
@@ -22,10 +24,13 @@ import argparse
 import math
 import os
 import re
+import tempfile
 from pathlib import Path
 
 __all__ = [
+    "ALLOW_OUTSIDE_LIMITS",
     "DEFAULT_PERIOD",
+    "LIMIT_TOLERANCE",
     "MESH_FITS",
     "PICTURE_SUFFIXES",
     "CommandParser",
@@ -33,15 +38,18 @@ __all__ = [
     "UsageError",
     "add_command",
     "add_joint_vector",
+    "add_limits_option",
     "add_robot_options",
     "base_pose",
     "check_output_dir",
     "check_output_file",
+    "describe_outside",
     "fraction",
     "int_at_least",
     "joint_vector",
     "load_robot_from_args",
     "non_negative_float",
+    "outside_limits",
     "parse_floats",
     "positive_float",
     "urdf_import_from_args",
@@ -239,9 +247,62 @@ def add_joint_vector(
                    help=f"{what} (radians, comma-separated)")  # fmt: skip
 
 
-def joint_vector(args: argparse.Namespace, dof: int, prefix: str = "") -> list[float] | None:
+ALLOW_OUTSIDE_LIMITS = "--allow-outside-limits"
+
+
+def add_limits_option(p: argparse.ArgumentParser) -> None:
+    """Add ``--allow-outside-limits``: check configurations outside the joint limits too (the
+    result then says which joints are outside)."""
+    p.add_argument(ALLOW_OUTSIDE_LIMITS, action="store_true",
+                   help="accept joint values outside the robot's joint limits (refused by "
+                   "default: a value in the wrong unit is the usual cause)")  # fmt: skip
+
+
+# A value this close to a limit is on it (the round-off of a degree value converted to radians).
+LIMIT_TOLERANCE = 1e-6
+
+
+def outside_limits(robot, q, ignore=()) -> list[dict]:
+    """``[{"joint", "index", "value", "lower", "upper"}, ...]`` (radians, or metres) for each
+    joint of ``q`` outside the robot's limits by more than :data:`LIMIT_TOLERANCE`; the joint
+    indices in ``ignore`` are not looked at."""
+    out = []
+    for j, (v, lo, hi) in enumerate(zip(q, robot.q_lower, robot.q_upper, strict=True)):
+        if j not in ignore and not (lo - LIMIT_TOLERANCE <= v <= hi + LIMIT_TOLERANCE):
+            out.append({"joint": robot.joint_names[j], "index": j, "value": float(v),
+                        "lower": float(lo), "upper": float(hi)})  # fmt: skip
+    return out
+
+
+def describe_outside(robot, item: dict, unit: str) -> str:
+    """``joint 'q3' = 180 deg is outside its limits [-170, 170] deg`` in the unit of the option
+    (metres for a prismatic joint)."""
+    prismatic = robot.kinematics.joint(item["joint"]).type == "prismatic"
+    conv = math.degrees if unit == "deg" and not prismatic else float
+    shown = "m" if prismatic else unit
+    v, lo, hi = (conv(item[k]) for k in ("value", "lower", "upper"))
+    return (
+        f"joint {item['joint']!r} = {v:.6g} {shown} is outside its limits [{lo:.6g}, {hi:.6g}] "
+        f"{shown}"
+    )
+
+
+def joint_vector(
+    args: argparse.Namespace,
+    dof: int,
+    prefix: str = "",
+    *,
+    robot=None,
+    ignore=(),
+    hint: str | None = None,
+) -> list[float] | None:
     """Radians from ``--{prefix}deg`` or ``--{prefix}rad`` (None when neither was given), with
-    exactly ``dof`` values."""
+    exactly ``dof`` values.
+
+    With ``robot``, a value outside its joint limits (the joints in ``ignore`` aside) is a
+    :class:`UsageError` naming the joint, its value and its limits, unless ``args`` holds a true
+    ``allow_outside_limits`` (:func:`add_limits_option`); ``hint`` ends the message (default: how
+    to allow it, when the command offers the option)."""
     key = prefix.replace("-", "_")
     for unit in ("deg", "rad"):
         values = getattr(args, f"{key}{unit}", None)
@@ -251,7 +312,20 @@ def joint_vector(args: argparse.Namespace, dof: int, prefix: str = "") -> list[f
             raise UsageError(
                 f"--{prefix}{unit}: the robot has {dof} joints, got {len(values)} values"
             )
-        return [math.radians(v) for v in values] if unit == "deg" else list(values)
+        q = [math.radians(v) for v in values] if unit == "deg" else list(values)
+        if robot is not None and not getattr(args, "allow_outside_limits", False):
+            bad = outside_limits(robot, q, ignore)
+            if bad:
+                if hint is None:
+                    offered = hasattr(args, "allow_outside_limits")
+                    hint = f" (pass {ALLOW_OUTSIDE_LIMITS} to accept it)" if offered else ""
+                more = f" and {len(bad) - 1} more" if len(bad) > 1 else ""
+                if unit == "rad" and not outside_limits(robot, [math.radians(v) for v in q]):
+                    more += f"; in degrees they would be within: did you mean --{prefix}deg?"
+                raise UsageError(
+                    f"--{prefix}{unit}: {describe_outside(robot, bad[0], unit)}{more}{hint}"
+                )
+        return q
     return None
 
 
@@ -340,10 +414,11 @@ def load_robot_from_args(args: argparse.Namespace):
     """The robot of ``--robot`` with every robot option applied; bad input is a UsageError.
 
     A URDF goes through :func:`urdf_import_from_args`. A preset or TOML model takes ``--srdf``
-    too (its disabled pairs are not checked, beside the model's own exclusions); the URDF import
-    options are refused for it, so that none is silently ignored.
+    too, as :func:`jaxcollide.model_file.load_robot` applies it (its disabled pairs are not
+    checked, beside the model's own exclusions); the URDF import options are refused for it, so
+    that none is silently ignored.
     """
-    from jaxcollide.model_file import load_preset, load_robot, presets
+    from jaxcollide.model_file import load_robot
 
     name = os.fspath(args.robot)
     if name.lower().endswith(".urdf"):
@@ -352,16 +427,10 @@ def load_robot_from_args(args: argparse.Namespace):
         if getattr(args, dest, unset) != unset:
             raise UsageError(f"{option}: applies to a URDF robot only, not --robot {name}")
     try:
-        preset = name in presets() and not Path(name).exists()  # as load_robot reads it
-        robot = load_preset(name) if preset else load_robot(name)
-        if args.srdf is not None:
-            from jaxcollide.collision_matrix import apply_disabled, read_srdf_disabled
-
-            model = [pair for pair, why in robot.excluded.items() if why == "model"]
-            robot = apply_disabled(robot, [*model, *read_srdf_disabled(args.srdf)])
+        # The library's own rules, --srdf included (jaxcollide.model_file.apply_srdf).
+        return load_robot(name, srdf=args.srdf)
     except (ValueError, OSError, KeyError, TypeError) as err:
         raise UsageError(f"--robot {name}: {_first_line(err)}") from None
-    return robot
 
 
 def _first_line(err: BaseException) -> str:
@@ -391,6 +460,21 @@ def check_output_file(path: str, option: str, suffixes: tuple[str, ...] = ()) ->
         raise UsageError(f"{option} {path}: cannot write in directory {parent}")
     if p.exists() and not os.access(p, os.W_OK):
         raise UsageError(f"{option} {path}: cannot write the file (permission denied)")
+    # os.access says yes to root everywhere, and nothing about read-only or special file systems:
+    # open the file as the command will (and remove it again when it was not there).
+    existed = p.exists()
+    try:
+        with open(p, "ab"):
+            pass
+    except OSError as err:
+        raise UsageError(
+            f"{option} {path}: cannot write the file ({err.strerror or err})"
+        ) from None
+    if not existed:
+        try:
+            p.unlink()
+        except OSError:
+            pass
 
 
 def check_output_dir(path: str, option: str) -> None:
@@ -405,3 +489,10 @@ def check_output_dir(path: str, option: str) -> None:
         raise UsageError(f"{option} {path}: {existing} is not a directory")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise UsageError(f"{option} {path}: cannot write in directory {existing}")
+    try:  # as for files: os.access says nothing of root or read-only file systems
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as err:
+        raise UsageError(
+            f"{option} {path}: cannot write in directory {existing} ({err.strerror or err})"
+        ) from None

@@ -53,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
         kind, margin = args.mesh_fit or "cylinder", args.shape_margin or 0.0
         print(f"mesh fits ({kind}, margin {margin} m): volume / convex-hull volume")
         for key, mf in imp.fits.items():
-            print(f"  {key:40s} {len(mf.shapes)} shape(s)  {mf.volume:.3e} m^3  x{mf.ratio:.2f}")
+            # A flat mesh (a plate, no hull volume) has no ratio to print.
+            ratio = f"x{mf.ratio:.2f}" if mf.hull_volume > 0 else "flat mesh (no hull volume)"
+            print(f"  {key:40s} {len(mf.shapes)} shape(s)  {mf.volume:.3e} m^3  {ratio}")
     print(f"wrote {args.out}")
     return 0

@@ -21,11 +21,13 @@ from jaxcollide.cli.args import (
     UsageError,
     add_command,
     add_joint_vector,
+    add_limits_option,
     add_robot_options,
     check_output_file,
     int_at_least,
     joint_vector,
     load_robot_from_args,
+    outside_limits,
     parse_floats,
     positive_float,
 )
@@ -59,7 +61,8 @@ def add_cli(subparsers) -> None:
         run_joints,
         help="sweep two joints on a grid, the others fixed",
         description="Sweep two joints (1-based numbers) over their limits on a RES x RES grid, the "
-        "other joints at --at-deg / --at-rad (default all zero). Picture: clearance heat map with "
+        "other joints at --at-deg / --at-rad (default all zero; values outside the joint limits are "
+        "refused unless --allow-outside-limits is given). Picture: clearance heat map with "
         "the contact and monitor-threshold contours, and the closest pair per cell. .npz: "
         "min_distance [i, j] (metres; i = first joint's i-th value, j = second joint's j-th "
         "value), closest_pair, in_collision, abort_margin, axis0, axis1 (radians), q (radians), "
@@ -72,6 +75,7 @@ def add_cli(subparsers) -> None:
     add_joint_vector(j, "at-", required=False,
                      what="the values the other joints are held at, one per joint, the swept "
                      "two ignored; default all zero")  # fmt: skip
+    add_limits_option(j)
     j.add_argument("--period", type=positive_float, default=DEFAULT_PERIOD,
                    help="control period (s) for the monitor-threshold contour "
                    f"(default {DEFAULT_PERIOD})")  # fmt: skip
@@ -133,8 +137,14 @@ def run_joints(args: argparse.Namespace) -> int:
     check_output_file(args.out, "--out", OUT_SUFFIXES)
     robot = load_robot_from_args(args)
     j0, j1 = _joint_numbers(args.joints, robot.dof)
-    at = joint_vector(args, robot.dof, "at-")
+    at = joint_vector(args, robot.dof, "at-", robot=robot, ignore=(j0, j1))
     q = np.zeros(robot.dof) if at is None else np.asarray(at)
+    bad = [] if args.allow_outside_limits else outside_limits(robot, q, (j0, j1))
+    if at is None and bad:
+        raise UsageError(
+            f"the held joints default to 0, outside the limits of joint {bad[0]['joint']!r} "
+            f"[{bad[0]['lower']:.6g}, {bad[0]['upper']:.6g}]: give --at-deg or --at-rad"
+        )
     try:
         thr = pair_thresholds(robot, args.period)
     except ValueError:
