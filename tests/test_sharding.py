@@ -106,6 +106,8 @@ def test_npy_writer_checks_row_count(tmp_path):
         w.close()
 
 
+# One subprocess with four host devices runs both sharded computations below (one interpreter
+# start and JAX initialisation for the two tests that compare with it).
 _SHARDED_SCRIPT = textwrap.dedent(
     """
     import json, sys
@@ -114,61 +116,54 @@ _SHARDED_SCRIPT = textwrap.dedent(
     import jax
     sys.path.insert(0, {tests!r})
     import test_sharding as t
+    from test_collision_matrix import synthetic_arm
+    from jaxcollide.collision_matrix import collision_matrix
+    from jaxcollide.maps import joint_slice, workspace_map
     from jaxcollide.sharding import batch_mesh, map_chunks
     mesh = batch_mesh()
     r = map_chunks(t._fn, t.N, chunk=250, reductions=t.RED, mesh=mesh)  # 250 -> 252 on 4 devices
-    print(json.dumps({{"devices": len(jax.devices()), "x": r.per_config["x"].tolist(),
-                      "hist": r.reduced["hist"].tolist(), "lo": float(r.reduced["lo"]),
-                      "lo_idx": int(r.reduced["lo_idx"])}}))
+    chunks = {{"x": r.per_config["x"].tolist(), "hist": r.reduced["hist"].tolist(),
+              "lo": float(r.reduced["lo"]), "lo_idx": int(r.reduced["lo_idx"])}}
+    r = synthetic_arm()
+    s = joint_slice(r, (0, 2), res=(20, 18), q=[0.0, 0.3, 0.0], chunk=128, mesh=mesh)
+    w = workspace_map(r, 3000, body="tip", res=5, seed=2, chunk=512, mesh=mesh)
+    m = collision_matrix(r, n_samples=3000, seed=4, clearance=0.0, adversarial=False, chunk=512,
+                         mesh=mesh)
+    maps = {{"slice": s.min_distance.tolist(), "closest": s.closest_pair.tolist(),
+            "count": w.count.tolist(), "best": np.nan_to_num(w.best_clearance, nan=-9).tolist(),
+            "fraction": np.nan_to_num(m.fraction, nan=-9).tolist(),
+            "min_d": np.nan_to_num(m.min_distance, nan=-9).tolist(), "reason": m.reason}}
+    print(json.dumps({{"devices": len(jax.devices()), "chunks": chunks, "maps": maps}}))
     """
 )
 
 
-def test_sharded_on_four_host_devices_matches_single_device(direct):
-    x, _ = direct
-    single = map_chunks(_fn, N, chunk=256, reductions=RED)
+@pytest.fixture(scope="module")
+def four_devices():
+    """The sharded results of :data:`_SHARDED_SCRIPT`, computed on four host devices."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
     env.pop("JAXCOLLIDE_KEEP_XLA_FLAGS", None)
     script = _SHARDED_SCRIPT.format(tests=os.path.dirname(__file__))
     out = subprocess.run(
-        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300
     )
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["devices"] == 4
+    return res
+
+
+def test_sharded_on_four_host_devices_matches_single_device(direct, four_devices):
+    x, _ = direct
+    single = map_chunks(_fn, N, chunk=256, reductions=RED)
+    res = four_devices["chunks"]
     np.testing.assert_array_equal(np.asarray(res["x"], np.float32), x)
     np.testing.assert_array_equal(res["hist"], single.reduced["hist"])
     assert res["lo"] == float(single.reduced["lo"])
     assert res["lo_idx"] == int(single.reduced["lo_idx"])
 
 
-_SHARDED_MAPS = textwrap.dedent(
-    """
-    import json, sys
-    import numpy as np
-    import jaxcollide  # noqa: F401  (XLA flags first)
-    import jax
-    sys.path.insert(0, {tests!r})
-    from test_collision_matrix import synthetic_arm
-    from jaxcollide.collision_matrix import collision_matrix
-    from jaxcollide.maps import joint_slice, workspace_map
-    from jaxcollide.sharding import batch_mesh
-    mesh = batch_mesh()
-    r = synthetic_arm()
-    s = joint_slice(r, (0, 2), res=(20, 18), q=[0.0, 0.3, 0.0], chunk=128, mesh=mesh)
-    w = workspace_map(r, 3000, body="tip", res=5, seed=2, chunk=512, mesh=mesh)
-    m = collision_matrix(r, n_samples=3000, seed=4, clearance=0.0, adversarial=False, chunk=512,
-                         mesh=mesh)
-    print(json.dumps({{"devices": len(jax.devices()), "slice": s.min_distance.tolist(),
-                      "closest": s.closest_pair.tolist(), "count": w.count.tolist(),
-                      "best": np.nan_to_num(w.best_clearance, nan=-9).tolist(),
-                      "fraction": np.nan_to_num(m.fraction, nan=-9).tolist(),
-                      "min_d": np.nan_to_num(m.min_distance, nan=-9).tolist(), "reason": m.reason}}))
-    """
-)
-
-
-def test_sharded_maps_and_matrix_match_single_device():
+def test_sharded_maps_and_matrix_match_single_device(four_devices):
     from test_collision_matrix import synthetic_arm
 
     from jaxcollide.collision_matrix import collision_matrix
@@ -178,15 +173,7 @@ def test_sharded_maps_and_matrix_match_single_device():
     s = joint_slice(r, (0, 2), res=(20, 18), q=[0.0, 0.3, 0.0], chunk=128)
     w = workspace_map(r, 3000, body="tip", res=5, seed=2, chunk=512)
     m = collision_matrix(r, n_samples=3000, seed=4, clearance=0.0, adversarial=False, chunk=512)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
-    env.pop("JAXCOLLIDE_KEEP_XLA_FLAGS", None)
-    script = _SHARDED_MAPS.format(tests=os.path.dirname(__file__))
-    out = subprocess.run(
-        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300
-    )
-    assert out.returncode == 0, out.stderr
-    res = json.loads(out.stdout.strip().splitlines()[-1])
-    assert res["devices"] == 4
+    res = four_devices["maps"]
     # Same configurations (made from indices), same kernels: equal up to float32 reduction order.
     np.testing.assert_allclose(res["slice"], s.min_distance, atol=1e-6)
     np.testing.assert_array_equal(res["closest"], s.closest_pair)
