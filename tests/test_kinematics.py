@@ -238,6 +238,7 @@ def test_grad_matches_finite_differences(x64):
     q0 = jnp.asarray(np.random.default_rng(3).uniform(-2, 2, 7))
     w = jnp.asarray(np.random.default_rng(4).normal(size=(4, 4)))
 
+    @jax.jit  # one program for the 14 evaluations below, not each operation dispatched alone
     def f(q):
         return jnp.sum(fk(kin, q, jnp.array([0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0]))[-1] * w)
 
