@@ -137,32 +137,44 @@ def _scalar_support(shape, sign: float):
     """A fast pure-Python evaluator of n -> h_S(sign * n) for one 3-vector (the polishing loops call
     it thousands of times; NumPy's per-call overhead would dominate)."""
     s = to_ref(shape)
-    c = [sign * float(x) for x in s.c]
+    c0, c1, c2 = (sign * float(x) for x in s.c)
     if s.kind == "box":
-        cols = [[sign * float(x) for x in s.rotation[:, i]] for i in range(3)]
-        ext = [float(e) for e in s.half_extents]
+        cols = [tuple(sign * float(x) for x in s.rotation[:, i]) for i in range(3)]
+        (u0, u1, u2), (v0, v1, v2), (w0, w1, w2) = cols
+        e0, e1, e2 = (float(e) for e in s.half_extents)
 
         def h_box(n):
-            v = c[0] * n[0] + c[1] * n[1] + c[2] * n[2]
-            for col, e in zip(cols, ext, strict=True):
-                v += e * abs(col[0] * n[0] + col[1] * n[1] + col[2] * n[2])
+            n0, n1, n2 = n
+            v = c0 * n0 + c1 * n1 + c2 * n2
+            v += e0 * abs(u0 * n0 + u1 * n1 + u2 * n2)
+            v += e1 * abs(v0 * n0 + v1 * n1 + v2 * n2)
+            v += e2 * abs(w0 * n0 + w1 * n1 + w2 * n2)
             return v
 
         return h_box
     r = float(s.radius)
     if s.kind == "sphere":
-        return lambda n: c[0] * n[0] + c[1] * n[1] + c[2] * n[2] + r * math.hypot(*n)
-    a = [float(x) for x in s.axis]
+        return lambda n: c0 * n[0] + c1 * n[1] + c2 * n[2] + r * math.hypot(*n)
+    a0, a1, a2 = (float(x) for x in s.axis)
     hl = s.half_length
-    cyl = s.kind == "cylinder"
+    sqrt = math.sqrt
 
-    def h_axial(n):
-        an = a[0] * n[0] + a[1] * n[1] + a[2] * n[2]
-        nn = n[0] * n[0] + n[1] * n[1] + n[2] * n[2]
-        lateral = math.sqrt(max(nn - an * an, 0.0)) if cyl else math.sqrt(nn)
-        return c[0] * n[0] + c[1] * n[1] + c[2] * n[2] + hl * abs(an) + r * lateral
+    if s.kind == "cylinder":
 
-    return h_axial
+        def h_cylinder(n):
+            n0, n1, n2 = n
+            an = a0 * n0 + a1 * n1 + a2 * n2
+            lat = n0 * n0 + n1 * n1 + n2 * n2 - an * an
+            return c0 * n0 + c1 * n1 + c2 * n2 + hl * abs(an) + r * sqrt(0.0 if lat < 0.0 else lat)
+
+        return h_cylinder
+
+    def h_capsule(n):
+        n0, n1, n2 = n
+        an = a0 * n0 + a1 * n1 + a2 * n2
+        return c0 * n0 + c1 * n1 + c2 * n2 + hl * abs(an) + r * sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+
+    return h_capsule
 
 
 def fibonacci_sphere(count: int) -> np.ndarray:
@@ -231,32 +243,82 @@ def _circle_minima(A, B, a: np.ndarray, samples: int, keep: int) -> list[np.ndar
     return out
 
 
+def _nelder_mead_2d(f, simplex, xatol: float, fatol: float, maxiter: int) -> list[float]:
+    """The best vertex of a 2-D Nelder-Mead search from ``simplex`` (three points), in pure Python.
+
+    The textbook method with the standard coefficients (reflection 1, expansion 2, contraction and
+    shrink 1/2) and the rules of ``scipy.optimize.minimize(method="Nelder-Mead")``, step for step
+    (vertices sorted by value, ties in their order; stop when every vertex is within ``xatol`` of
+    the best in each coordinate and every value within ``fatol``, or after ``maxiter``
+    iterations), so it returns the same vertex. Written for two floats: on 2-vectors NumPy's
+    per-step overhead would cost several times the function evaluations.
+    """
+    sim = [[float(p[0]), float(p[1])] for p in simplex]
+    fs = [f(p) for p in sim]
+
+    def order():
+        idx = sorted(range(3), key=fs.__getitem__)
+        return [sim[i] for i in idx], [fs[i] for i in idx]
+
+    sim, fs = order()
+    sim, fs = order()
+    it = 1
+    while it < maxiter:
+        b, w = sim[0], sim[2]
+        if (
+            max(abs(sim[1][0] - b[0]), abs(sim[1][1] - b[1]), abs(w[0] - b[0]), abs(w[1] - b[1]))
+            <= xatol
+            and max(abs(fs[0] - fs[1]), abs(fs[0] - fs[2])) <= fatol
+        ):
+            break
+        xbar = [(b[0] + sim[1][0]) / 2, (b[1] + sim[1][1]) / 2]
+        xr = [2 * xbar[0] - w[0], 2 * xbar[1] - w[1]]
+        fxr = f(xr)
+        if fxr < fs[0]:
+            xe = [3 * xbar[0] - 2 * w[0], 3 * xbar[1] - 2 * w[1]]
+            fxe = f(xe)
+            sim[2], fs[2] = (xe, fxe) if fxe < fxr else (xr, fxr)
+        elif fxr < fs[1]:
+            sim[2], fs[2] = xr, fxr
+        else:
+            if fxr < fs[2]:  # outside contraction
+                xc = [1.5 * xbar[0] - 0.5 * w[0], 1.5 * xbar[1] - 0.5 * w[1]]
+                fxc = f(xc)
+                shrink = not fxc <= fxr
+                if not shrink:
+                    sim[2], fs[2] = xc, fxc
+            else:  # inside contraction
+                xcc = [0.5 * xbar[0] + 0.5 * w[0], 0.5 * xbar[1] + 0.5 * w[1]]
+                fxcc = f(xcc)
+                shrink = not fxcc < fs[2]
+                if not shrink:
+                    sim[2], fs[2] = xcc, fxcc
+            if shrink:  # towards the best vertex
+                for j in (1, 2):
+                    sim[j] = [b[0] + 0.5 * (sim[j][0] - b[0]), b[1] + 0.5 * (sim[j][1] - b[1])]
+                    fs[j] = f(sim[j])
+        it += 1
+        sim, fs = order()
+    return sim[0]
+
+
 def _polish(A, B, n0: np.ndarray, rounds: int = 3) -> np.ndarray:
     """Nelder-Mead in the tangent chart n(x, y) = normalise(n0 + x t1 + y t2), re-centred each round."""
     hA, hB = _scalar_support(A, 1.0), _scalar_support(B, -1.0)
     n = n0
     for _ in range(rounds):
         t1, t2 = _perp_basis(n)
-        n_, t1_, t2_ = (list(map(float, v)) for v in (n, t1, t2))
+        (o0, o1, o2), (p0, p1, p2), (q0, q1, q2) = (list(map(float, v)) for v in (n, t1, t2))
 
-        def h(x, n=n_, t1=t1_, t2=t2_):
-            m = [n[i] + x[0] * t1[i] + x[1] * t2[i] for i in range(3)]
-            k = 1.0 / math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
-            m = [k * m[0], k * m[1], k * m[2]]
+        def h(x, o0=o0, o1=o1, o2=o2, p0=p0, p1=p1, p2=p2, q0=q0, q1=q1, q2=q2):
+            x0, x1 = x
+            m0, m1, m2 = o0 + x0 * p0 + x1 * q0, o1 + x0 * p1 + x1 * q1, o2 + x0 * p2 + x1 * q2
+            k = 1.0 / math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            m = (k * m0, k * m1, k * m2)
             return hA(m) + hB(m)
 
-        res = minimize(
-            h,
-            np.zeros(2),
-            method="Nelder-Mead",
-            options={
-                "xatol": 1e-13,
-                "fatol": 1e-15,
-                "maxiter": 4000,
-                "initial_simplex": np.array([[0.0, 0.0], [1e-3, 0.0], [0.0, 1e-3]]),
-            },
-        )
-        m = n + res.x[0] * t1 + res.x[1] * t2
+        x = _nelder_mead_2d(h, [[0.0, 0.0], [1e-3, 0.0], [0.0, 1e-3]], 1e-13, 1e-15, 4000)
+        m = n + x[0] * t1 + x[1] * t2
         m /= np.linalg.norm(m)
         if support_difference(A, B, m) <= support_difference(A, B, n):
             n = m
