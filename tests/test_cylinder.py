@@ -7,6 +7,7 @@ separated, <= 1e-6 m penetrating; float32 |err| <= 1e-4 m; never a clearance abo
 than the tolerance.
 """
 
+import contextlib
 from functools import cache
 
 import jax
@@ -14,7 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcollide.geometry.cylinder import capsule_cylinder, cylinder_cylinder, sphere_cylinder
+from jaxcollide.geometry import cylinder as cyl
+from jaxcollide.geometry.cylinder import (
+    TIER_MIN,
+    capsule_cylinder,
+    cylinder_cylinder,
+    cylinder_cylinder_at,
+    sphere_cylinder,
+)
 from tests.reference.support import RefShape, reference_signed_distance
 
 PER_CASE = 12
@@ -114,13 +122,37 @@ def _instances(case: str):
     return pairs, np.array(want)
 
 
-# One jitted, vmapped function per kernel, always called with PER_CASE pairs (padded), so each
-# compiles once per dtype: compiling the kernel is the slow part of this file.
+# Compiling the kernel is the slow part of this file, so every test runs one of a few programs:
+# one jitted, vmapped function per kernel (and one gradient), always called with PER_CASE pairs
+# (padded), and the kernel on a whole batch of 4096 pairs (the tiered search; the same program as
+# tests/test_tiers.py's), each compiled once per dtype. float64 runs with x64 on, float32 with it
+# off, as a float32 user runs it (:func:`_precision`): a program traced in the other mode would be
+# another program.
 _VMAPPED = {k: jax.jit(jax.vmap(k)) for k in (cylinder_cylinder, capsule_cylinder, sphere_cylinder)}
 _GRADS = {
     k: jax.jit(jax.vmap(jax.grad(lambda *x, k=k: k(*x)[0], argnums=(0, 1, 2, 3, 4, 5))))
     for k in (cylinder_cylinder, capsule_cylinder)
 }
+_KERNEL = jax.jit(cylinder_cylinder)  # on a whole batch: the tiered search from TIER_MIN pairs
+TIERED_BATCH = 4096
+
+
+@contextlib.contextmanager
+def _precision(dtype):
+    """x64 on for float64, off for float32, restored after."""
+    prev = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", np.dtype(dtype) == np.float64)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", prev)
+
+
+@pytest.fixture
+def precision(dtype):
+    """A test parametrised by ``dtype`` runs in its precision (:func:`_precision`)."""
+    with _precision(dtype):
+        yield
 
 
 def _pad(rows):
@@ -246,7 +278,7 @@ DEGENERATE = {
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_gradients_finite_in_degenerate_configurations(dtype, x64):
+def test_gradients_finite_in_degenerate_configurations(dtype, precision):
     names = sorted(DEGENERATE)
     pairs = [DEGENERATE[k] for k in names]
     kernels = (cylinder_cylinder, capsule_cylinder) if dtype == np.float64 else (cylinder_cylinder,)
@@ -256,8 +288,11 @@ def test_gradients_finite_in_degenerate_configurations(dtype, x64):
             assert not bad, (kernel.__name__, bad)
 
 
+_SPHERE_GRAD = jax.jit(jax.vmap(jax.grad(lambda *x: sphere_cylinder(*x)[0], argnums=range(5))))
+
+
 def test_sphere_gradient_finite_on_the_axis_and_at_the_centre(x64):
-    grad = jax.jit(jax.vmap(jax.grad(lambda *x: sphere_cylinder(*x)[0], argnums=(0, 1, 2, 3, 4))))
+    grad = _SPHERE_GRAD
     centres = np.array([[0, 0, 0.5], [0, 0, 0.0], [0, 0, 1.3], [0.2, 0, 1.0], [0.0, 0.2, 0.5]])
     k = len(centres)
     args = (
@@ -339,7 +374,7 @@ def test_float32_large_batch_leaves_pole_seeds():
     p1b = p0b + rng.normal(size=(n, 3))
     rb = rng.uniform(0.05, 0.4, n)
     args = [np.asarray(x, np.float32) for x in (p0a, p1a, ra, p0b, p1b, rb)]
-    sd = np.asarray(jax.jit(jax.vmap(cylinder_cylinder))(*args)[0], np.float64)
+    sd = np.asarray(_VMAPPED[cylinder_cylinder](*args)[0], np.float64)
     for i in (6568, 3677, 1565, 4835, 5727, 7319):
         A = RefShape("cylinder", p0=p0a[i], p1=p1a[i], radius=ra[i])
         B = RefShape("cylinder", p0=p0b[i], p1=p1b[i], radius=rb[i])
@@ -381,12 +416,20 @@ def _rows(rows):
             for r in rows]  # fmt: skip
 
 
+@cache
+def _oracle_of_rows(key):
+    """The oracle's signed distances of recorded rows (``key``: the rows as a tuple of tuples),
+    computed once for both dtypes' tests."""
+    pairs = _rows(key)
+    return np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
+                     for A, B in pairs])  # fmt: skip
+
+
 def _oracle_and_kernel(rows, dtype):
     """The oracle's and the kernel's (in ``dtype``) signed distances of recorded rows."""
-    pairs = _rows(rows)
-    want = np.array([reference_signed_distance(_ref("cylinder", A), _ref("cylinder", B))
-                     for A, B in pairs])  # fmt: skip
-    return want, _batched(cylinder_cylinder, pairs, dtype)[0]
+    key = tuple(tuple(np.concatenate([np.ravel(v) for v in r]).tolist()) for r in rows)
+    key = tuple((r[0:3], r[3:6], r[6], r[7:10], r[10:13], r[13]) for r in key)
+    return _oracle_of_rows(key), _batched(cylinder_cylinder, _rows(rows), dtype)[0]
 
 
 # Thin discs in deep penetration (radii ~0.4 m, 2-4 cm thick, nearly perpendicular) that the kernel
@@ -417,7 +460,7 @@ _DISC_REGRESSIONS = [
     "rows", [_PENETRATION_REGRESSIONS, _DISC_REGRESSIONS], ids=["seeding", "thin_disc"]
 )
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_penetration_regressions(dtype, rows, x64):
+def test_penetration_regressions(dtype, rows, precision):
     want, sd = _oracle_and_kernel(rows, dtype)
     assert np.all(want < -0.05)  # deep penetrations, as recorded
     tol = 1e-6 if dtype == np.float64 else 1e-4
@@ -447,22 +490,20 @@ _SEPARATED_STALL = [
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_separated_newton_stall_regressions(dtype, x64):
-    from jaxcollide.geometry import cylinder as cyl
-
+def test_separated_newton_stall_regressions(dtype, precision):
     want, sd = _oracle_and_kernel(_SEPARATED_STALL, dtype)  # the plain search (vmapped pairs)
     assert np.all(want[:2] > 0.01) and want[2] < -0.2  # as recorded
     tol = np.where(want > 0, 1e-7, 1e-6) if dtype == np.float64 else 1e-4
     assert np.all(np.abs(sd - want) <= tol), sd - want
     # The tiers' whole search: the rows tiled into one batch of TIER_MIN pairs or more.
+    assert TIERED_BATCH >= TIER_MIN
     rows = np.asarray([np.concatenate([np.ravel(v) for v in r]) for r in _SEPARATED_STALL])
-    rows = np.tile(rows, (-(-cyl.TIER_MIN // len(rows)), 1))
+    rows = np.tile(rows, (-(-TIERED_BATCH // len(rows)), 1))[:TIERED_BATCH]
     cols = [rows[:, 0:3], rows[:, 3:6], rows[:, 6], rows[:, 7:10], rows[:, 10:13], rows[:, 13]]
-    tiered = jax.jit(lambda *x: cyl.cylinder_cylinder(*x)[0])(
-        *[jnp.asarray(c, dtype) for c in cols]
-    )
-    tiered = np.asarray(tiered, np.float64).reshape(-1, len(want))
-    assert np.all(np.abs(tiered - want) <= tol), np.abs(tiered - want).max(0)
+    tiered = np.asarray(_KERNEL(*[jnp.asarray(c, dtype) for c in cols])[0], np.float64)
+    row = np.arange(TIERED_BATCH) % len(want)  # the recorded row of each pair
+    err = np.abs(tiered - want[row])
+    assert np.all(err <= np.broadcast_to(tol, want.shape)[row]), err.max()
 
 
 # Penetrating pairs of geometry.py's benchmark draw (1e6 random arm-scale pairs, seed 0; index at
@@ -509,7 +550,7 @@ _RIM_RIM_SLOPE = [
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_rim_rim_regressions(dtype, x64):
+def test_rim_rim_regressions(dtype, precision):
     want, sd = _oracle_and_kernel(_RIM_RIM_SLOPE, dtype)
     assert np.all(want < -0.05)  # penetrating, as recorded
     tol = 1e-6 if dtype == np.float64 else 1e-4
@@ -556,7 +597,7 @@ _SEPARATED_REGRESSIONS = [
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_separated_robot_pair_regressions(dtype, x64):
+def test_separated_robot_pair_regressions(dtype, precision):
     want, sd = _oracle_and_kernel(_SEPARATED_REGRESSIONS, dtype)
     assert np.all(want > 0.2)  # separated, as recorded
     tol = 1e-7 if dtype == np.float64 else 1e-4
@@ -576,29 +617,30 @@ _NEAR_COAXIAL = [
 ]  # fmt: skip
 
 
-def test_float32_near_coaxial_normal_and_gradient(x64):
-    from jaxcollide.geometry import cylinder as cyl
-
+def test_float32_near_coaxial_normal_and_gradient():
     def run(dtype):
-        args = [jnp.asarray(x, dtype) for x in _NEAR_COAXIAL]
-        sd, n = cyl.cylinder_cylinder(*args)
-        g = jax.grad(lambda p0b: cyl.cylinder_cylinder(*args[:3], p0b, *args[4:])[0])(args[3])
-        return float(sd), np.asarray(n, np.float64), np.asarray(g, np.float64)
+        # The pair in a batch of PER_CASE copies: the programs of the tests above.
+        pair = _rows([_NEAR_COAXIAL]) * PER_CASE
+        with _precision(dtype):
+            sd, n = _batched(cylinder_cylinder, pair, dtype)
+            g = _batched_grad(cylinder_cylinder, pair, dtype)[3]  # d sd / d p0b
+        return float(sd[0]), n[0], g[0]
 
-    sd64, n64, g64 = run(jnp.float64)
-    sd32, n32, g32 = run(jnp.float32)
+    sd64, n64, g64 = run(np.float64)
+    sd32, n32, g32 = run(np.float32)
     assert abs(sd32 - sd64) <= 1e-6 and sd32 <= sd64 + 1e-6
     assert np.linalg.norm(n32 - n64) < 2e-4, (n32, n64)  # was 2.1e-3
     assert np.linalg.norm(g32 - g64) < 5e-3 * np.linalg.norm(g64), (g32, g64)
 
 
-def _certificate(pairs, dtype, iters):
-    from jaxcollide.geometry import cylinder as cyl
+_CERTIFICATE = jax.jit(cyl.certificate, static_argnames=("iters", "witness"))
 
+
+def _certificate(pairs, dtype, iters):
     cols = [np.array([p[k][j] for p in pairs], dtype) for k in (0, 1) for j in (0, 1, 2)]
     u = lambda x: tuple(x[:, c] for c in range(3))  # noqa: E731
-    return cyl.certificate(u(cols[0]), u(cols[1]), cols[2], u(cols[3]), u(cols[4]), cols[5],
-                           iters)  # fmt: skip
+    return _CERTIFICATE(u(cols[0]), u(cols[1]), cols[2], u(cols[3]), u(cols[4]), cols[5],
+                        iters)  # fmt: skip
 
 
 def test_certificate_brackets_the_distance(x64):
@@ -625,13 +667,15 @@ def test_certificate_brackets_the_distance(x64):
     assert np.mean(up[sep] - lo[sep] <= 1e-7) > 0.8 and np.all(up[sep] - lo[sep] <= 1e-3)
 
 
+_AT = jax.jit(jax.vmap(cylinder_cylinder_at))
+_AT_GRAD = jax.jit(jax.grad(lambda p, *rest: _AT(p, *rest)[0]))
+
+
 def test_certificate_witness_reproduces_its_lower_bound(x64):
     """certificate(witness=True)'s candidate, turned back into a distance by cylinder_cylinder_at
     on the same shapes, is its lower bound (what the robot checks differentiate for a settled
     pair), and where the minimum sits on a kink (the cross direction of two skew side-against-side
     cylinders) the candidate is the structural one, whose derivative is the distance's."""
-    from jaxcollide.geometry import cylinder as cyl
-
     rng = np.random.default_rng(12)
     pairs = [_draw(rng.choice(["skew", "t_shape", "rim_rim", "parallel"]), rng) for _ in range(40)]
     cols = [np.array([p[k][j] for p in pairs]) for k in (0, 1) for j in (0, 1, 2)]
@@ -644,10 +688,10 @@ def test_certificate_witness_reproduces_its_lower_bound(x64):
         u(cols[4]),
         jnp.asarray(cols[5]),
     )
-    lo, _, wit = cyl.certificate(*args, 16, witness=True)
-    lo_plain, _ = cyl.certificate(*args, 16)
+    lo, _, wit = _CERTIFICATE(*args, 16, witness=True)
+    lo_plain, _ = _CERTIFICATE(*args, 16)
     vec = [jnp.stack(a, -1) if isinstance(a, tuple) else a for a in args]
-    at = jax.vmap(cyl.cylinder_cylinder_at)(*vec, wit)
+    at = _AT(*vec, wit)
     np.testing.assert_allclose(np.asarray(at), np.asarray(lo), atol=1e-12)
     # the tie rule may give up a few ulps, never more
     assert np.all(np.asarray(lo) <= np.asarray(lo_plain) + 1e-15)
@@ -662,14 +706,16 @@ def test_certificate_witness_reproduces_its_lower_bound(x64):
         [0.5785309672355652, 0.7955992221832275, 3.308241844177246],
         [0.5490339994430542, 0.3569899797439575, 2.8998892307281494], 0.20000000298023224,
     ]  # fmt: skip
-    one = [jnp.asarray(np.asarray(x, np.float32))[None] for x in pair]
-    soa = [tuple(x[:, c] for c in range(3)) if x.ndim == 2 else x for x in one]
-    lo1, up1, wit1 = cyl.certificate(*soa, 16, witness=True)
-    assert float(up1[0] - lo1[0]) <= 1e-5  # settled
-    assert int(wit1[0][0]) == 2  # candidates.CROSS, not a refined copy
-    g = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder_at)(p, *one[1:], wit1)[0])(one[0])
-    g_true = jax.grad(lambda p: jax.vmap(cyl.cylinder_cylinder)(p, *one[1:])[0][0])(one[0])
-    np.testing.assert_allclose(np.asarray(g), np.asarray(g_true), atol=1e-5)
+    with _precision(np.float32):
+        one = [jnp.asarray(np.asarray(x, np.float32))[None] for x in pair]
+        soa = [tuple(x[:, c] for c in range(3)) if x.ndim == 2 else x for x in one]
+        lo1, up1, wit1 = _CERTIFICATE(*soa, 16, witness=True)
+        assert float(up1[0] - lo1[0]) <= 1e-5  # settled
+        assert int(wit1[0][0]) == cyl.candidates.CROSS  # not a refined copy
+        g = _AT_GRAD(*one, wit1)
+        # the distance's own gradient, d sd / d p0a (in the batch of PER_CASE copies above)
+        g_true = _batched_grad(cylinder_cylinder, _rows([pair]) * PER_CASE, np.float32)[0][0]
+    np.testing.assert_allclose(np.asarray(g)[0], g_true, atol=1e-5)
 
 
 # A pair of benchmarks/geometry.py's 1e6 draw (index 322,777): the alternating projection's
@@ -696,7 +742,7 @@ def test_branch_mixed_candidate():
     want = reference_signed_distance(_ref("cylinder", p[:3]), _ref("cylinder", p[3:]))
     args = [jnp.asarray(np.repeat(np.asarray(x, np.float32)[None], 2, 0)) for x in _BRANCH_MIXED]
     for opts in ({}, forward_options(), {"xla_backend_optimization_level": 0}):
-        sd, n = jax.jit(cylinder_cylinder).lower(*args).compile(opts)(*args)
+        sd, n = _KERNEL.lower(*args).compile(opts)(*args)
         assert np.allclose(np.linalg.norm(np.asarray(n), axis=-1), 1.0, atol=1e-5), (opts, n)
         assert np.all(np.abs(np.asarray(sd) - want) <= 1e-4), (opts, sd, want)
 
@@ -715,9 +761,10 @@ def _h64(p0a, p1a, ra, p0b, p1b, rb, n):
 
 
 def test_reported_value_is_the_normals():
-    """On a tiered batch (8,192 random pairs, the branch-mixed pair first) compiled three ways (the default, the fusion emitters
-    on, XLA's optimisation level 0), every normal is a unit vector and every distance is minus the
-    support function at it (so a valid lower bound of the truth, whatever XLA made of the search):
+    """On tiered batches (8,192 random pairs, the branch-mixed pair first, in two batches of
+    TIERED_BATCH) compiled three ways (the default, the fusion emitters on, XLA's optimisation
+    level 0), every normal is a unit vector and every distance is minus the support function at it
+    (so a valid lower bound of the truth, whatever XLA made of the search):
     tests/test_cylinder.py's branch-mixed pair showed that neither held by construction."""
     from jaxcollide.xla import forward_options
 
@@ -738,8 +785,12 @@ def test_reported_value_is_the_normals():
     ]
     args = [jnp.asarray(x, jnp.float32) for x in rows]
     p64 = [np.asarray(x, np.float64) for x in args]
+    halves = [[x[k : k + TIERED_BATCH] for x in args] for k in range(0, m, TIERED_BATCH)]
+    assert TIERED_BATCH >= TIER_MIN and len(halves) == 2
     for opts in ({}, forward_options(), {"xla_backend_optimization_level": 0}):
-        sd, n = jax.jit(cylinder_cylinder).lower(*args).compile(opts)(*args)
-        sd, n = np.asarray(sd, np.float64), np.asarray(n, np.float64)
+        compiled = _KERNEL.lower(*halves[0]).compile(opts)
+        out = [compiled(*half) for half in halves]
+        sd = np.concatenate([np.asarray(o[0], np.float64) for o in out])
+        n = np.concatenate([np.asarray(o[1], np.float64) for o in out])
         assert np.max(np.abs(np.linalg.norm(n, axis=-1) - 1.0)) < 1e-5, opts
         assert np.max(np.abs(sd + _h64(*p64, n))) < 2e-5, opts
