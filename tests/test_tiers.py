@@ -8,6 +8,8 @@ single pair runs), within the certificate tolerance in float32 and to rounding i
 and gradients, and each tier must be exercised by the draw.
 """
 
+import contextlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,7 +20,7 @@ from jaxcollide.geometry import cylinder as cyl
 from jaxcollide.geometry import vec3 as v3
 from tests.reference.support import RefShape, reference_signed_distance
 
-M = 2 * cyl.TIER_MIN
+M = 2 * cyl.TIER_MIN  # every batch of this file: each program compiles once per dtype
 
 
 def _draw(m: int, seed: int = 0):
@@ -44,26 +46,88 @@ def _geometry(args):
     return v3.sub(ca, cb), a, al, ra, b, be, rb
 
 
+@jax.jit
+def _classified(*args):
+    """The tier of each pair (0 settled, 1 kinks only, 2 whole search), by
+    ``cylinder.tiers.classify``, the tests ``search_tiered`` makes; and how many of the four sign
+    patterns may hold each pair's rim-rim minimum, by ``cylinder.tiers.classify_patterns``."""
+    geometry = _geometry(args)
+    _, settled, rim = cyl.tiers.classify(*geometry)
+    _, _, oks = cyl.tiers.classify_patterns(*geometry)
+    tier = jnp.where(settled, 0, jnp.where(rim, 2, 1))
+    return tier, sum(ok.astype(jnp.int32) for ok in oks)
+
+
 def _tiers(args):
-    """The tier of each pair (0 settled, 1 kinks only, 2 whole search): ``cylinder.tiers.classify``,
-    the tests ``search_tiered`` makes."""
-    _, settled, rim = cyl.tiers.classify(*_geometry(args))
-    return np.asarray(jnp.where(settled, 0, jnp.where(rim, 2, 1)))
+    """The tier of each pair (:func:`_classified`)."""
+    return np.asarray(_classified(*args)[0])
 
 
 def _possible_patterns(args):
-    """How many of the four sign patterns may hold each pair's rim-rim minimum
-    (``cylinder.tiers.classify_patterns``)."""
-    _, _, oks = cyl.tiers.classify_patterns(*_geometry(args))
-    return np.sum([np.asarray(ok) for ok in oks], axis=0)
+    """How many sign patterns may hold each pair's rim-rim minimum (:func:`_classified`)."""
+    return np.asarray(_classified(*args)[1])
 
 
-_TIERED = jax.jit(lambda *x: cyl.cylinder_cylinder(*x)[0])
-_PLAIN = jax.jit(jax.vmap(lambda *x: cyl.cylinder_cylinder(*x)[0]))
+# The programs of this file, each compiled once per dtype: the kernel on a whole batch of M pairs
+# (the tiered search) and its gradient, and the plain search of every pair (the kernel vmapped
+# over single pairs) and its gradient, run over the batch in chunks of PLAIN_CHUNK pairs. The
+# kernel and the plain search are tests/test_cylinder.py's programs too (the same functions,
+# shapes and dtypes). float64 runs with x64 on, float32 with it off (:func:`_precision`), as a
+# float32 user runs it: a program traced in the other mode would be another program.
+_TIERED = jax.jit(cyl.cylinder_cylinder)
+_TIERED_GRAD = jax.jit(jax.grad(lambda *x: jnp.sum(cyl.cylinder_cylinder(*x)[0]), argnums=range(6)))
+PLAIN_CHUNK = 12
+_PLAIN = jax.jit(jax.vmap(cyl.cylinder_cylinder))
+_PLAIN_GRAD = jax.jit(
+    jax.vmap(jax.grad(lambda *x, k=cyl.cylinder_cylinder: k(*x)[0], argnums=(0, 1, 2, 3, 4, 5)))
+)
+
+
+def _tiered(*args):
+    """The tiered search's distances."""
+    return _TIERED(*args)[0]
+
+
+def _in_chunks(program, args):
+    """``program`` over the pairs of ``args`` in chunks of PLAIN_CHUNK (the last one padded with
+    copies of the last pair), its outputs concatenated."""
+    m = len(args[2])
+    pad = -m % PLAIN_CHUNK
+    args = [np.concatenate([np.asarray(x), np.repeat(np.asarray(x)[-1:], pad, 0)]) for x in args]
+    outs = [program(*[x[k : k + PLAIN_CHUNK] for x in args]) for k in range(0, m, PLAIN_CHUNK)]
+    return jax.tree.map(lambda *o: np.concatenate([np.asarray(x) for x in o])[:m], *outs)
+
+
+def _plain(*args):
+    """The plain search's distances (every pair searched, as a vmapped single pair runs)."""
+    return _in_chunks(_PLAIN, args)[0]
+
+
+def _plain_grad(*args):
+    """The plain search's gradients with respect to the six arguments."""
+    return _in_chunks(_PLAIN_GRAD, args)
+
+
+@contextlib.contextmanager
+def _precision(dtype):
+    """x64 on for float64, off for float32, restored after."""
+    prev = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", np.dtype(dtype) == np.float64)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", prev)
+
+
+@pytest.fixture
+def precision(dtype):
+    """A test parametrised by ``dtype`` runs in its precision (:func:`_precision`)."""
+    with _precision(dtype):
+        yield
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_tiered_search_matches_the_plain_search(dtype, x64):
+def test_tiered_search_matches_the_plain_search(dtype, precision):
     args = [jnp.asarray(x, dtype) for x in _draw(M)]
     tier = _tiers(args)
     counts = np.bincount(tier, minlength=3)
@@ -76,19 +140,20 @@ def test_tiered_search_matches_the_plain_search(dtype, x64):
     patterns = np.bincount(_possible_patterns(args)[tier == 2], minlength=5)
     assert patterns[0] == 0 and patterns[1] >= 200 and patterns[2] >= 50, patterns
     assert patterns[3:].sum() >= 10, patterns  # the second pass of _run_pattern_pairs
-    tiered = np.asarray(_TIERED(*args), np.float64)
-    plain = np.asarray(_PLAIN(*args), np.float64)
+    tiered = np.asarray(_tiered(*args), np.float64)
+    plain = np.asarray(_plain(*args), np.float64)
     tol = 1e-9 if dtype == np.float64 else 2e-5
     for t in range(3):
         diff = np.abs(tiered - plain)[tier == t]
         assert diff.size == 0 or diff.max() <= tol, (t, diff.max())
 
 
-def test_tiered_search_matches_the_oracle(x64):
+def test_tiered_search_matches_the_oracle():
     """Pairs of each tier (float64 and float32) against the independent support-function oracle."""
     m = M
     base = _draw(m, seed=1)
-    tier32 = _tiers([jnp.asarray(x, np.float32) for x in base])
+    with _precision(np.float32):
+        tier32 = _tiers([jnp.asarray(x, np.float32) for x in base])
     rows = np.concatenate([np.flatnonzero(tier32 == t)[:8] for t in range(3)])
     want = np.array(
         [
@@ -100,29 +165,28 @@ def test_tiered_search_matches_the_oracle(x64):
         ]
     )
     for dtype, sep, pen in ((np.float64, 1e-7, 1e-6), (np.float32, 1e-4, 1e-4)):
-        got = np.asarray(_TIERED(*[jnp.asarray(x, dtype) for x in base]), np.float64)[rows]
+        with _precision(dtype):
+            got = np.asarray(_tiered(*[jnp.asarray(x, dtype) for x in base]), np.float64)[rows]
         tol = np.where(want > 0, sep, pen)
         assert np.all(np.abs(got - want) <= tol), (dtype, got - want)
 
 
-def test_tiered_gradient_matches_the_plain_gradient(x64):
-    args = [jnp.asarray(x) for x in _draw(M, seed=2)]
-    grad = jax.jit(jax.grad(lambda *x: jnp.sum(cyl.cylinder_cylinder(*x)[0]), argnums=range(6)))
-    plain = jax.jit(jax.vmap(jax.grad(lambda *x: cyl.cylinder_cylinder(*x)[0], argnums=range(6))))
-    g64 = [np.asarray(g) for g in grad(*args)]
-    p64 = [np.asarray(g) for g in plain(*args)]
+def test_tiered_gradient_matches_the_plain_gradient():
+    grad, plain = _TIERED_GRAD, _plain_grad
+    with _precision(np.float64):
+        args = [jnp.asarray(x) for x in _draw(M, seed=2)]
+        g64 = [np.asarray(g) for g in grad(*args)]
+        p64 = [np.asarray(g) for g in plain(*args)]
     # Where the two runs settle on different candidates of one minimum (a kink reached by a refined
     # direction), the envelope-theorem gradients differ by the directions' rounding: the issue's
     # finite-difference tolerance, rel. 1e-4.
     for g, p in zip(g64, p64, strict=True):
         np.testing.assert_allclose(g, p, rtol=1e-4, atol=1e-6)
+
     # float32: the settled pairs' gradient comes from the certificate's candidate. Against the
     # float64 gradient, per pair (the largest relative error of the six fields' norms), the tiers
     # must do no worse than the plain float32 search (which errs too, near kinks where float32
     # and float64 take different sides).
-    a32 = [x.astype(np.float32) for x in args]
-    tier = _tiers(a32)
-
     def err(gs):
         return np.max(
             [
@@ -133,7 +197,10 @@ def test_tiered_gradient_matches_the_plain_gradient(x64):
             axis=0,
         )
 
-    tiered, every = err(grad(*a32)), err(plain(*a32))
+    a32 = [np.asarray(x, np.float32) for x in args]
+    with _precision(np.float32):
+        tier = _tiers(a32)
+        tiered, every = err(grad(*a32)), err(plain(*a32))
     assert np.all(np.isfinite(tiered))
     for t in range(3):
         for q in (0.5, 0.9, 0.99):
@@ -145,7 +212,7 @@ def test_tiered_search_nan_in_nan_out():
     args = [np.asarray(x, np.float32) for x in _draw(M, seed=3)]
     args[0][5, 1] = np.nan
     args[5][9] = np.nan
-    sd = np.asarray(_TIERED(*args))
+    sd = np.asarray(_tiered(*args))
     assert np.isnan(sd[5]) and np.isnan(sd[9])
     assert np.all(np.isfinite(np.delete(sd, [5, 9])))
 
@@ -155,7 +222,7 @@ def test_signed_distance_runs_the_tiers_and_vmaps():
     p0a, p1a, ra, p0b, p1b, rb = [np.asarray(x, np.float32) for x in _draw(M, seed=4)]
     a, b = jc.Cylinder(p0a, p1a, ra), jc.Cylinder(p0b, p1b, rb)
     sd = np.asarray(jax.jit(jc.signed_distance)(a, b))
-    np.testing.assert_array_equal(sd, np.asarray(_TIERED(p0a, p1a, ra, p0b, p1b, rb)))
+    np.testing.assert_array_equal(sd, np.asarray(_tiered(p0a, p1a, ra, p0b, p1b, rb)))
     two = jax.tree.map(lambda x: np.stack([x, x[::-1]]), (a, b))
     sd2 = np.asarray(jax.jit(jax.vmap(jc.signed_distance))(*two))
     np.testing.assert_allclose(sd2[0], sd, atol=2e-5)
@@ -225,8 +292,8 @@ def test_tiered_search_runs_the_later_sign_patterns(x64):
     args = [rows[:, 0:3], rows[:, 3:6], rows[:, 6], rows[:, 7:10], rows[:, 10:13], rows[:, 13]]
     args = [jnp.asarray(x, jnp.float64) for x in args]
     assert np.all(_possible_patterns(args) >= 3) and np.all(_tiers(args) == 2)
-    tiered = np.asarray(_TIERED(*args))
-    plain = np.asarray(_PLAIN(*args))
+    tiered = np.asarray(_tiered(*args))
+    plain = np.asarray(_plain(*args))
     np.testing.assert_allclose(tiered, plain, rtol=0, atol=1e-9)
 
 
@@ -235,9 +302,9 @@ def test_first_tier_in_chunks_is_exact(monkeypatch):
     one padded): with chunks of 1,000 pairs the 4,096-pair draw (no chunking at the default size)
     gives the very same distances and normals."""
     args = [jnp.asarray(x, np.float32) for x in _draw(M, seed=4)]
-    whole = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)
+    whole = _TIERED(*args)
     monkeypatch.setattr(cyl.tiers, "TIER_FIRST_CHUNK", 1000)
-    chunked = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)
+    chunked = jax.jit(lambda *x: cyl.cylinder_cylinder(*x))(*args)  # traced anew: chunked
     for w, c in zip(whole, chunked, strict=True):
         np.testing.assert_array_equal(np.asarray(w), np.asarray(c))
     # and the chunking itself, over a function of several arrays: equal chunks where a few more
