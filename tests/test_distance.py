@@ -257,7 +257,10 @@ def test_broadcasting_over_batch_axes():
         np.testing.assert_allclose(got[i, j], one, atol=1e-6)
     r = jc.closest_points(s, c)
     assert r.p_a.shape == r.p_b.shape == r.normal.shape == (4, 3, 3)
-    assert jax.vmap(jc.signed_distance, in_axes=(0, None))(s, c).shape == (4, 3)
+    assert jax.jit(jax.vmap(jc.signed_distance, in_axes=(0, None)))(s, c).shape == (4, 3)
+
+
+_GRAD_SD = jax.jit(jax.grad(jc.signed_distance, argnums=(0, 1)))
 
 
 def test_closed_form_gradients_finite_at_degenerate_configurations():
@@ -274,7 +277,7 @@ def test_closed_form_gradients_finite_at_degenerate_configurations():
         (jc.Capsule(-ex, ex, 0.1), jc.Capsule([0, -1, 0], [0, 1, 0], 0.1)),  # crossing
         (jc.Capsule(z, ex, 0.1), jc.Capsule([0.5, 0.2, 0], [0.5, 1, 0], 0.1)),  # touching (T)
     ]
-    grad = jax.grad(jc.signed_distance, argnums=(0, 1))
+    grad = _GRAD_SD
     for a, b in cases:
         for g in (*grad(a, b), *grad(b, a)):
             assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(g)), (a, b)
@@ -322,15 +325,14 @@ def test_bad_input():
         jc.signed_distance(jc.Sphere(np.zeros((2, 3)), 0.1), jc.Sphere(np.zeros((3, 3)), 0.1))
 
 
-def test_concrete_calls_run_one_compiled_forward_program():
+def test_concrete_calls_run_one_compiled_forward_program(pair_results):
     """On concrete arrays the three functions run a cached program compiled with the forward
     options (one per batch shape and dtype), with the traced call's results: the same distance
     within float32 rounding, NaN in NaN out, and the same witnesses."""
     from jaxcollide.geometry import distance as D
     from jaxcollide.xla import forward_jit
 
-    rng = np.random.default_rng(11)
-    A, B = _batch("cylinder", rng, 9, 0.0), _batch("cylinder", rng, 9, 0.6)
+    A, B, _, _ = pair_results[("cylinder", "cylinder")]  # the traced closest_points is compiled
     compiled = forward_jit(D._signed_distance)
     before = compiled._cache_size()
     got = np.asarray(jc.signed_distance(A, B))
@@ -339,7 +341,7 @@ def test_concrete_calls_run_one_compiled_forward_program():
     assert compiled._cache_size() == before + 1
     want = np.asarray(jax.jit(jc.signed_distance)(A, B))  # traced: the process-wide settings
     np.testing.assert_allclose(got, want, atol=2e-5)
-    cp, cp_jit = jc.closest_points(A, B), jax.jit(jc.closest_points)(A, B)
+    cp, cp_jit = jc.closest_points(A, B), _cp(A, B)
     for x, y in zip(cp, cp_jit, strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=2e-4)
     hit = np.asarray(jc.intersects(A, B, margin=0.05))
