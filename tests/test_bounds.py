@@ -9,13 +9,17 @@ is exact (coaxial end faces; parallel side by side) or must stay below (a T shap
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcollide import Cylinder
-from jaxcollide.bounds import cylinder_sat_lower_bound, segment_lower_bound
+from jaxcollide import Cylinder, bounds
 from tests.reference.support import reference_signed_distance
+
+# Jitted, as the robot checks run them inside their programs: one compiled program per batch shape.
+cylinder_sat_lower_bound = jax.jit(bounds.cylinder_sat_lower_bound)
+segment_lower_bound = jax.jit(bounds.segment_lower_bound)
 
 
 def _soa(p0, p1, r):
