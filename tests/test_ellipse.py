@@ -11,6 +11,8 @@ points at the centre, on the axes, on the boundary and at the evolute's cusp, wh
 kernel solves for is a near-triple one.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -85,27 +87,37 @@ def _problems(n=4000, seed=0):
     return [np.asarray(c, np.float64) for c in cols]
 
 
+_ELLIPSE_NORMAL = jax.jit(cyl.ellipse.ellipse_normal, static_argnums=4)
+
+
 def _solve(cols, dtype, iters):
     args = [jnp.asarray(c, dtype) for c in cols]
-    m0, m1 = jax.jit(cyl.ellipse.ellipse_normal, static_argnums=4)(*args, iters)
+    m0, m1 = _ELLIPSE_NORMAL(*args, iters)
     return np.asarray(m0, np.float64), np.asarray(m1, np.float64)
 
 
+@functools.cache
+def _problems_and_reference(seed):
+    """:func:`_problems` and their reference minima (computed once per seed)."""
+    cols = _problems(seed=seed)
+    return cols, _reference(*cols)
+
+
 def test_ellipse_normal_float64_matches_brute_force(x64):
-    cols = _problems()
+    cols, ref = _problems_and_reference(0)
     m0, m1 = _solve(cols, jnp.float64, cyl.ellipse.ELLIPSE_ITERS_F64)
     assert np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))
-    err = _g(*cols, m0, m1) - _reference(*cols)
+    err = _g(*cols, m0, m1) - ref
     # Never below the minimum (the reference is a minimum over directions too), and at it.
     assert err.min() > -1e-12
     assert err.max() < 1e-10 * max(1.0, np.abs(cols[:2]).max())
 
 
 def test_ellipse_normal_float32_within_its_tolerance():
-    cols = _problems(seed=1)
+    cols, ref = _problems_and_reference(1)
     m0, m1 = _solve(cols, jnp.float32, cyl.ellipse.ELLIPSE_ITERS_F32)
     assert np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))
-    err = _g(*cols, m0, m1) - _reference(*cols)
+    err = _g(*cols, m0, m1) - ref
     # float32 rounding of the inputs and of the normal: well inside the kernel's 1e-4 m.
     assert np.abs(err).max() < 2e-5
 
@@ -113,8 +125,8 @@ def test_ellipse_normal_float32_within_its_tolerance():
 @pytest.mark.parametrize("iters", [3])
 def test_ellipse_reference_tells_an_unconverged_solver(x64, iters):
     """The comparison above can fail: stopped early, the same solver is far from the minimum."""
-    cols = _problems()
-    err = _g(*cols, *_solve(cols, jnp.float64, iters)) - _reference(*cols)
+    cols, ref = _problems_and_reference(0)
+    err = _g(*cols, *_solve(cols, jnp.float64, iters)) - ref
     assert err.max() > 1e-4
 
 
