@@ -50,6 +50,9 @@ class CollisionReport:
       closest_pair: ``(...,)`` int32 index of that pair into ``pair_names``.
       in_collision: ``(...,)`` bool, ``not (min_distance > margin)``: True on contact, penetration
         or NaN.
+      within_limits: ``(...,)`` bool, every joint value inside ``[q_lower, q_upper]`` (False for
+        NaN). The distances are computed either way; outside the limits they describe a pose the
+        robot should not be in (a wrong unit, a sensor fault).
       pair_names: static tuple of ``(body_a, body_b)`` names, one per pair.
     """
 
@@ -57,6 +60,7 @@ class CollisionReport:
     min_distance: Array
     closest_pair: Array
     in_collision: Array
+    within_limits: Array
     pair_names: tuple = ()
 
     def closest_names(self):
@@ -72,7 +76,10 @@ class CollisionReport:
 # A pytree whose arrays are children and whose pair names are static (part of the treedef).
 jax.tree_util.register_pytree_node(
     CollisionReport,
-    lambda r: ((r.distances, r.min_distance, r.closest_pair, r.in_collision), r.pair_names),
+    lambda r: (
+        (r.distances, r.min_distance, r.closest_pair, r.in_collision, r.within_limits),
+        r.pair_names,
+    ),
     lambda names, c: CollisionReport(*c, pair_names=names),
 )
 
@@ -107,8 +114,18 @@ def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
         min_distance=dmin,
         closest_pair=idx,
         in_collision=~(dmin > margin),
+        within_limits=jnp.broadcast_to(within_limits(robot, q), dmin.shape),
         pair_names=tuple(robot.pair_names),
     )
+
+
+def within_limits(robot: Robot, q: Any) -> Array:
+    """``(...,)`` bool: every joint value of ``q (..., dof)`` inside the robot's position limits
+    (False where one is NaN). Traceable."""
+    q = jnp.asarray(q)
+    lo = jnp.broadcast_to(jnp.asarray(robot.q_lower, q.dtype), q.shape)
+    hi = jnp.broadcast_to(jnp.asarray(robot.q_upper, q.dtype), q.shape)
+    return jnp.all((q >= lo) & (q <= hi), axis=-1)
 
 
 _report_jit = jax.jit(_report)
@@ -464,17 +481,23 @@ def _min_distance(robot: Robot, q, base_pose) -> Array:
 _min_distance_jit = jax.jit(_min_distance)
 
 
+def as_numbers(x: Any, name: str = "q") -> np.ndarray:
+    """``x`` as a NumPy float array (at least float32), or ValueError naming ``name``: strings,
+    None, objects and complex numbers are refused (never silently converted or truncated).
+    Booleans and integers are numbers."""
+    a = np.asarray(x)
+    if a.dtype.kind in "fiub":
+        return a if a.dtype.kind == "f" and a.dtype.itemsize >= 4 else a.astype(np.float32)
+    what = {"c": "complex numbers", "U": "strings", "S": "bytes", "O": "objects"}.get(a.dtype.kind)
+    raise ValueError(f"{name}: expected real numbers, got {what or f'dtype {a.dtype}'}")
+
+
 def _validate(robot: Robot, q: Any, base_pose: Any):
     if not isinstance(robot, Robot):
         raise ValueError(f"robot: expected a Robot, got {type(robot).__name__}")
     if not isinstance(q, jax.core.Tracer):
         if not isinstance(q, jax.Array):
-            try:
-                q = np.asarray(q, dtype=np.result_type(np.asarray(q).dtype, np.float32))
-            except (TypeError, ValueError) as err:
-                raise ValueError("q: expected an array of numbers") from err
-            if not np.issubdtype(q.dtype, np.floating):
-                raise ValueError(f"q: expected numbers, got dtype {q.dtype}")
+            q = as_numbers(q)
         if np.ndim(q) < 1 or np.shape(q)[-1] != robot.dof:
             raise ValueError(f"q: expected shape (..., {robot.dof}), got {np.shape(q)}")
     if base_pose is not None and not isinstance(base_pose, jax.core.Tracer):
@@ -557,7 +580,11 @@ def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None
     """
     q, base_pose = _validate(robot, q, base_pose)
     P = len(robot.pairs)
-    thr = np.asarray(thresholds) if not isinstance(thresholds, jax.Array) else thresholds
+    thr = (
+        as_numbers(thresholds, "thresholds")
+        if not isinstance(thresholds, jax.Array)
+        else thresholds
+    )
     if np.ndim(thr) == 0:
         thr = jnp.full((P,), thr)
     if np.shape(thr) != (P,):
@@ -587,6 +614,8 @@ def min_distance_chunked(robot: Robot, qs: Any, base_pose: Any = None, chunk: in
     chunk = int(chunk)
     if chunk < 1:
         raise ValueError(f"chunk: must be >= 1, got {chunk}")
+    if not isinstance(qs, jax.Array):
+        qs = as_numbers(qs, "qs")
     if np.ndim(qs) != 2 or np.shape(qs)[1] != robot.dof:
         raise ValueError(f"qs: expected shape (N, {robot.dof}), got {np.shape(qs)}")
     n = int(np.shape(qs)[0])

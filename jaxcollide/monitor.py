@@ -83,7 +83,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollide.bounds import capsule_bound_robot
-from jaxcollide.check import bound_first_minimum, pair_distances
+from jaxcollide.check import as_numbers, bound_first_minimum, pair_distances, within_limits
 from jaxcollide.kinematics import Kinematics
 from jaxcollide.xla import forward_options
 
@@ -347,6 +347,9 @@ class Decision(NamedTuple):
         every pair's lower bound at or above its threshold, in which case ``min_distance`` and
         ``distance`` are those lower bounds (below the truth, never above) and ``abort`` is False,
         as it would be with exact distances.
+      within_limits: every joint value inside the robot's position limits (False for NaN). The
+        decision is made either way; outside the limits ``q`` describes a pose the robot should
+        not be in (a wrong unit, a sensor fault), which the caller should treat as such.
     """
 
     abort: bool
@@ -356,6 +359,7 @@ class Decision(NamedTuple):
     distance: float
     closest_pair: tuple[str, str]
     exact: bool
+    within_limits: bool = True
 
 
 class Trace(NamedTuple):
@@ -367,6 +371,7 @@ class Trace(NamedTuple):
       pair_index: ``(N,)`` index (into ``Monitor.pair_names``) of each step's deciding pair.
       min_distance: ``(N,)`` smallest distance per step.
       threshold: ``(N,)`` the deciding pair's threshold (metres, margin included).
+      within_limits: ``(N,)`` bool, per step as in :class:`Decision`.
     """
 
     abort: np.ndarray
@@ -374,6 +379,7 @@ class Trace(NamedTuple):
     pair_index: np.ndarray
     min_distance: np.ndarray
     threshold: np.ndarray
+    within_limits: np.ndarray
 
 
 class count_compilations:
@@ -440,9 +446,11 @@ def _pack_decision(q, base, d, thr):
     return abort, crit, d[crit], closest, d[closest]
 
 
-def _packed(q, base, d, thr, flag):
-    """The decision of :func:`_pack_decision` and ``flag`` as one array (one device → host copy)."""
-    return jnp.stack([x.astype(q.dtype) for x in (*_pack_decision(q, base, d, thr), flag)])
+def _packed(robot, q, base, d, thr, flag):
+    """The decision of :func:`_pack_decision`, ``flag`` and whether ``q`` is within the joint
+    limits as one array (one device → host copy)."""
+    out = (*_pack_decision(q, base, d, thr), flag, within_limits(robot, q))
+    return jnp.stack([x.astype(q.dtype) for x in out])
 
 
 def _bound_step_fn(twin, q, base, thr):
@@ -450,7 +458,7 @@ def _bound_step_fn(twin, q, base, thr):
     need_exact]``: ``need_exact`` where some pair's lower bound is within its threshold (or NaN);
     otherwise every exact distance is >= its bound >= its threshold: no abort, certainly."""
     bound = pair_distances(twin, q, base)
-    return _packed(q, base, bound, thr, jnp.any(jnp.logical_not(bound >= thr)))
+    return _packed(twin, q, base, bound, thr, jnp.any(jnp.logical_not(bound >= thr)))
 
 
 def _exact_step_fn(robot, q, base, thr):
@@ -461,7 +469,7 @@ def _exact_step_fn(robot, q, base, thr):
     pair) and of the distance (the closest pair). Exact kernels run only for pairs whose lower
     bound is below the best exact value so far: one or a few instead of every pair."""
     if not robot.groups:
-        return _packed(q, base, pair_distances(robot, q, base), thr, jnp.bool_(True))
+        return _packed(robot, q, base, pair_distances(robot, q, base), thr, jnp.bool_(True))
 
     def body_pair(grp, idx):
         return jnp.asarray(robot.shape_pair_owner)[jnp.asarray(robot.group_start)[grp] + idx]
@@ -475,7 +483,7 @@ def _exact_step_fn(robot, q, base, thr):
     finite = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(base))
     finite = finite & jnp.isfinite(margin) & jnp.isfinite(dmin)
     abort = jnp.logical_not(finite) | (margin < 0)
-    out = (abort, crit, margin + thr[crit], closest, dmin, jnp.bool_(True))
+    out = (abort, crit, margin + thr[crit], closest, dmin, jnp.bool_(True), within_limits(robot, q))
     return jnp.stack([jnp.asarray(x).astype(q.dtype) for x in out])
 
 
@@ -663,18 +671,18 @@ class Monitor:
         Returns:
           a :class:`Decision`. NaN/inf anywhere → ``abort=True``. Wrong shapes raise ValueError.
         """
-        q = np.asarray(q, self._np_dtype)
+        q = as_numbers(q).astype(self._np_dtype, copy=False)
         if q.shape != self._qshape:
             raise ValueError(f"q: expected shape ({self.dof},), got {q.shape}")
         if base_pose is None:
             out = self._call(self._compiled("pose7"), q, self._identity)
         else:
-            b = np.asarray(base_pose, self._np_dtype)
+            b = as_numbers(base_pose, "base_pose").astype(self._np_dtype, copy=False)
             form = _validate_base_np(b, "base_pose")
             if b.ndim != (1 if form == "pose7" else 2):
                 raise ValueError(f"base_pose: expected one pose, got shape {b.shape}")
             out = self._call(self._compiled(form), q, b)
-        abort, crit, dcrit, closest, dmin, exact = out.tolist()
+        abort, crit, dcrit, closest, dmin, exact, within = out.tolist()
         crit = int(crit)
         return Decision(
             abort=bool(abort),
@@ -684,6 +692,7 @@ class Monitor:
             distance=dcrit,
             closest_pair=self.pair_names[int(closest)],
             exact=bool(exact),
+            within_limits=bool(within),
         )
 
     # --- batched trajectory check -----------------------------------------------------
@@ -701,7 +710,7 @@ class Monitor:
           the last row) and runs in chunks of at most 4096 rows (bounded memory); trajectories of
           similar length share one compiled function.
         """
-        qs = np.asarray(trajectory, self._np_dtype)
+        qs = as_numbers(trajectory, "trajectory").astype(self._np_dtype, copy=False)
         if qs.ndim != 2 or qs.shape[1] != self.dof or qs.shape[0] < 1:
             raise ValueError(
                 f"trajectory: expected shape (N, {self.dof}) with N >= 1, got {qs.shape}"
@@ -710,7 +719,7 @@ class Monitor:
         if base_poses is None:
             bases = np.broadcast_to(self._identity_np, (n, 7))
         else:
-            bases = np.asarray(base_poses, self._np_dtype)
+            bases = as_numbers(base_poses, "base_poses").astype(self._np_dtype, copy=False)
             form = _validate_base_np(bases, "base_poses")
             one = 1 if form == "pose7" else 2
             if bases.ndim == one:  # one pose for every step
@@ -734,12 +743,16 @@ class Monitor:
         ]
         abort, d, crit, dmin = (np.concatenate(x) for x in zip(*parts, strict=True))
         crit = np.asarray(crit[:n], np.int64)
+        # The limits in the trajectory's dtype (rounding is monotone: a value within the float64
+        # limits stays within the rounded ones).
+        lo, hi = (np.asarray(x, self._np_dtype) for x in (self.robot.q_lower, self.robot.q_upper))
         return Trace(
             abort=np.asarray(abort[:n], bool),
             distances=np.asarray(d[:n]),
             pair_index=crit,
             min_distance=np.asarray(dmin[:n]),
             threshold=self.thresholds[crit],
+            within_limits=np.all((qs[:n] >= lo) & (qs[:n] <= hi), axis=-1),
         )
 
     def run(self, trajectory, base_poses=None) -> int | None:

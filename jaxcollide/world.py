@@ -1,4 +1,4 @@
-"""Shapes in the world: a robot's shapes moved by forward kinematics, ready for the pair kernels.
+"""Shapes placed for checking: a robot's shapes moved by forward kinematics, ready for the kernels.
 
 The paper's s1 for a batch of configurations. :class:`World` places every shape of a
 :class:`~jaxcollide.robot.Robot` at ``q`` and the base pose, kind by kind, and hands the checks
@@ -17,6 +17,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.kinematics import (
@@ -43,13 +44,21 @@ def i32(idx) -> Array:
 
 
 class World:
-    """Every shape of ``robot`` moved into the world at ``q`` and ``base_pose``, per kind: lists
-    (one item per shape) of entry triples.
+    """Every shape of ``robot`` at ``q`` and ``base_pose``, placed in the robot's BASE frame, per
+    kind: lists (one item per shape) of entry triples.
+
+    Self-collision distances do not depend on the base pose, so the robot's own shapes are placed
+    by forward kinematics from the base (the base pose never enters their coordinates, and a base
+    far from the origin costs them no precision). Only world obstacles (bodies on the ``"world"``
+    frame) are moved, into the base frame: ``R^T (p - t)`` for the base pose ``(R, t)``, with the
+    obstacle's float64 coordinates split into a float32 part and its remainder so that ``p - t`` is
+    as exact as ``t`` itself. Signed distances are the same in any frame. A non-finite base pose
+    makes every coordinate NaN (fail-safe: NaN in, NaN out), even where it does not enter.
 
     Attributes:
       batch: the common batch shape of ``q`` and the base pose.
       dtype: the float dtype of the computation (that of ``q``).
-      points: ``{kind: {field: [entries per shape]}}`` for the moving fields.
+      points: ``{kind: {field: [entries per shape]}}`` for the moving fields, base frame.
       static: ``robot.shape_stacks`` (the fields that do not move: radii, half extents).
     """
 
@@ -57,25 +66,40 @@ class World:
         kin = robot.kinematics
         q, T_base, batch = prepare(kin, q, base_pose)
         self.batch, self.dtype = batch, q.dtype
-        Ts = [constant_entries(np.eye(4)), *fk_entries(kin, q, T_base)]  # world frame first
+        if T_base is not None:
+            finite = jnp.all(jnp.isfinite(T_base), axis=(-2, -1))
+            q = q + jnp.where(finite, 0.0, jnp.nan).astype(q.dtype)[..., None]
+            R = [[T_base[..., i, j] for j in range(3)] for i in range(3)]
+            t = [T_base[..., i, 3] for i in range(3)]
+        # Frame 0 is the world: the identity without a base pose, else placed by place/turn below.
+        Ts = [constant_entries(np.eye(4)), *fk_entries(kin, q, None)]
+
+        def place(f, p):
+            if f != 0 or T_base is None:  # without a base pose, the base is the world frame
+                return apply_entries(Ts[f], p)
+            # R^T (p - t), with p = hi + lo and hi - t exact for t near hi. The barrier keeps XLA
+            # from folding hi + lo into one constant (which would round p again).
+            hi = np.asarray(p, self.dtype)
+            lo = np.asarray(p, np.float64) - hi.astype(np.float64)
+            near = lax.optimization_barrier([float(hi[c]) - t[c] for c in range(3)])
+            d = [near[c] + float(lo[c]) for c in range(3)]
+            return [R[0][c] * d[0] + R[1][c] * d[1] + R[2][c] * d[2] for c in range(3)]
+
+        def turn(f, Rl):
+            Rl = np.asarray(Rl).tolist()
+            if f != 0 or T_base is None:
+                return compose_entries(Ts[f], (Rl, [0.0, 0.0, 0.0]))[0]
+            Rt = [[R[j][i] for j in range(3)] for i in range(3)]  # R^T
+            return compose_entries((Rt, [0.0, 0.0, 0.0]), (Rl, [0.0, 0.0, 0.0]))[0]
+
         self.points: dict[str, dict[str, list]] = {}
         for kind, st in robot.shape_stacks.items():
             fr = st["frame"]
-            if kind in ("cylinder", "capsule"):
-                pts = {
-                    "p0": [apply_entries(Ts[f], p) for f, p in zip(fr, st["p0"], strict=True)],
-                    "p1": [apply_entries(Ts[f], p) for f, p in zip(fr, st["p1"], strict=True)],
-                }
-            else:
-                pts = {
-                    "center": [
-                        apply_entries(Ts[f], p) for f, p in zip(fr, st["center"], strict=True)
-                    ]
-                }
+            fields = ("p0", "p1") if kind in ("cylinder", "capsule") else ("center",)
+            pts = {f: [place(int(k), p) for k, p in zip(fr, st[f], strict=True)] for f in fields}
             if kind == "box":
                 pts["rotation"] = [
-                    compose_entries(Ts[f], (np.asarray(R).tolist(), [0.0, 0.0, 0.0]))[0]
-                    for f, R in zip(fr, st["rotation"], strict=True)
+                    turn(int(k), Rl) for k, Rl in zip(fr, st["rotation"], strict=True)
                 ]
             self.points[kind] = pts
         self.static = robot.shape_stacks

@@ -568,3 +568,100 @@ def test_second_derivatives(x64, cyl_arm):
         np.testing.assert_allclose(grad_of_grad(q0), H.sum(0), atol=1e-9)
     assert err[0] < 1e-6 and 1e-2 < err[1] < 1.0, err
     assert jax.jit(jax.vmap(jax.hessian(md)))(jnp.stack([q0, q0 + 0.1])).shape == (2, 3, 3)
+
+
+# --- far from the origin, out of the limits, bad input ----------------------------------------
+
+
+def _pose(d, angle=0.7, axis=(0.0, 0.6, 0.8)):
+    """A base pose at x = y = z = ``d`` metres, turned by ``angle`` about ``axis``."""
+    s = math.sin(angle / 2)
+    return np.array([d, d, d, math.cos(angle / 2), *(s * np.asarray(axis))])
+
+
+@pytest.mark.parametrize("d", [1e4, 1e6])
+def test_self_collision_is_invariant_under_a_far_base_pose(paper, paper_q, paper_report, d):
+    """Self-collision distances do not depend on the base pose: computed in the robot's frame,
+    they stay within 1e-5 m in float32 with the base 1e6 m from the origin (the world frame's
+    float32 spacing there is 6 cm)."""
+    rep = jc.self_collision(paper, paper_q, _pose(d))
+    np.testing.assert_allclose(rep.distances, paper_report.distances, atol=1e-5, rtol=0)
+    md = jc.min_distance(paper, paper_q, _pose(d))
+    np.testing.assert_allclose(md, jc.min_distance(paper, paper_q), atol=1e-5, rtol=0)
+    bt = jc.below_threshold(paper, paper_q, 0.1, _pose(d))
+    np.testing.assert_array_equal(bt, jc.below_threshold(paper, paper_q, 0.1))
+
+
+def _far_snake(offset, R):
+    """The snake with its world obstacles (a sphere and a box, float64 model coordinates) moved by
+    ``(R, offset)``: at the base pose ``(R, offset)`` it is the snake at the origin."""
+    from jaxcollide.robot import make_shape
+
+    rows = [(0.1, 0.6, 0.0), (0.0, 0.6, math.pi / 2), (0.0, 0.6, 0.0), (0.0, 0.5, -math.pi / 2)]
+    kin = from_dh(rows, lower=[-3] * 4, upper=[3] * 4, velocity=[1] * 4)
+    bodies = [Body("base", "O0", jc.Sphere([0, 0, 0], 0.15))]
+    for i in range(1, 5):
+        length = rows[i - 1][1]
+        bodies.append(Body(f"link{i}", f"O{i}", jc.Capsule([-length, 0, 0], [0, 0, 0], 0.05)))
+    c = offset + R @ np.array([0.8, 0.3, 0.2])
+    box_c = offset + R @ np.array([0.8, 0.7, 0.2])
+    obstacles = [
+        make_shape("sphere", center=c, radius=0.1),
+        make_shape("box", center=box_c, rotation=R, half_extents=[0.1, 0.2, 0.05]),
+    ]
+    bodies.append(Body("ball", WORLD, obstacles))
+    return Robot(kin, bodies, name="far snake")
+
+
+def test_world_obstacles_stay_exact_far_from_the_origin(snake_qs):
+    """Pairs with a world obstacle depend on the base pose: with the base and the obstacles 1e6 m
+    from the origin (float64 model coordinates, a float32 base pose), the distances equal those
+    at the origin within 1e-5 m."""
+    near = jc.self_collision(_far_snake(np.zeros(3), np.eye(3)), snake_qs)
+    for d in (1e3, 1e6):
+        pose = _pose(d)
+        w, x, y, z = pose[3:]
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        far_robot = _far_snake(pose[:3], R)
+        far = jc.self_collision(far_robot, snake_qs, pose)
+        np.testing.assert_allclose(far.distances, near.distances, atol=1e-5, rtol=0)
+        np.testing.assert_allclose(
+            jc.min_distance(far_robot, snake_qs, pose), near.min_distance, atol=1e-5, rtol=0
+        )
+
+
+def test_a_non_finite_base_pose_gives_nan_everywhere(snake, snake_qs):
+    """A NaN or infinite base pose poisons every distance, the self pairs' too (which do not
+    depend on the base pose): NaN in, NaN out, and every decision aborts."""
+    for bad in (np.nan, np.inf):
+        pose = np.array([0.0, bad, 0.0, 1.0, 0.0, 0.0, 0.0])
+        rep = jc.self_collision(snake, snake_qs[:8], pose)
+        assert np.all(np.isnan(rep.distances)) and np.all(rep.in_collision)
+        assert np.all(np.isnan(jc.min_distance(snake, snake_qs[:8], pose)))
+        assert np.all(jc.below_threshold(snake, snake_qs[:8], 0.0, pose))
+
+
+def test_report_says_when_q_is_outside_the_limits(paper, paper_q, paper_report):
+    assert np.all(paper_report.within_limits)
+    q = paper_q.copy()
+    q[0, 2] = paper.q_upper[2] + 1e-3  # just past joint 3's upper limit
+    q[1, 0] = np.nan
+    q[2] = paper.q_lower  # exactly at the limits: inside
+    rep = jc.self_collision(paper, q)
+    np.testing.assert_array_equal(rep.within_limits[:3], [False, False, True])
+    assert np.all(rep.within_limits[3:])
+    assert np.isfinite(rep.min_distance[0])  # the distances are still computed
+
+
+@pytest.mark.parametrize("q", ["1,2,3,4", None, [1j, 0, 0, 0], ["1", "2", "3", "4"]])
+def test_non_numbers_are_refused(snake, q):
+    with pytest.raises(ValueError, match="q: expected real numbers"):
+        jc.self_collision(snake, q)
+    with pytest.raises(ValueError, match="q: expected real numbers"):
+        jc.min_distance(snake, q)
