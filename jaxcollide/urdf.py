@@ -269,6 +269,13 @@ def _check_xml(path: str, root: ET.Element) -> None:
         if axis is not None:
             _numbers(path, where, axis, "xyz", 3, MAX_LENGTH)
         lim = j.find("limit")
+        if j.get("type") == "revolute" and (
+            lim is None or lim.get("lower") is None or lim.get("upper") is None
+        ):
+            raise ValueError(
+                f"{path}: {where}: a revolute joint needs <limit lower=... upper=...> (a joint "
+                'without limits is type="continuous")'
+            )
         if lim is not None and j.get("type") != "fixed":  # a fixed joint's limits mean nothing
             span = MAX_LENGTH if j.get("type") == "prismatic" else MAX_ANGLE
             _numbers(path, where, lim, "lower", 1, span)

@@ -357,6 +357,8 @@ BAD_URDF = [
     ('velocity="1.5"', 'velocity="-1.5"', ["joint 'j1'", '<limit velocity="-1.5">', "must be > 0"]),
     ('velocity="1.5"', 'velocity="nan"', ["joint 'j1'", '<limit velocity="nan">']),
     ('velocity="1.5"', 'velocity="1e300"', ["joint 'j1'", "beyond"]),
+    ('lower="-2" upper="2" velocity="1.5"', 'velocity="1.5"', ["joint 'j1'", "a revolute joint needs <limit lower"]),
+    ('<limit lower="-2" upper="2" velocity="1.5" effort="1"/>', "", ["joint 'j1'", "needs <limit"]),
     ('<link name="l2">', '<link name="l1">', ["duplicate link name 'l1'"]),
     ('<joint name="j2"', '<joint name="j1"', ["duplicate joint name 'j1'"]),
     ("</robot>", "", ["malformed URDF"]),

@@ -77,7 +77,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = None
     try:
-        args = build_parser().parse_args(argv)
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as done:  # --help has been printed
+            return int(done.code or 0)
         if not os.environ.get("JAXCOLLIDE_NO_CACHE"):
             # A command compiles the same programs every time it runs: keep them on disk.
             try:
