@@ -38,11 +38,12 @@ URDF's directory.
 **Refused at load**, with the file, the element and the value: malformed XML, duplicate link or
 joint names, a missing mesh file, non-finite numbers anywhere in an origin, axis, limit or
 geometry, radii, box sizes and mesh scales <= 0, a ``<cylinder>`` length <= 0 (a ``<capsule>`` of
-length 0 is a ball), a velocity limit <= 0, lengths, positions, angles and velocities beyond the
-bounds of :mod:`jaxcollide.kinematics` (``MAX_LENGTH`` = 1e4 m, ``MAX_ANGLE`` = 1e4 rad,
-``MAX_VELOCITY`` = 1e4 per second; a mesh in millimetres needs its ``scale``), a mesh whose
-vertices all lie at one point, and a robot that would check more than ``MAX_SHAPE_PAIRS`` =
-100,000 shape pairs (the message gives the count; an SRDF can disable pairs).
+length 0 is a ball), a velocity limit <= 0, a revolute joint without ``lower`` and ``upper``,
+lengths, positions, angles and velocities beyond the bounds of :mod:`jaxcollide.kinematics`
+(``MAX_LENGTH`` = 1e4 m, ``MAX_ANGLE`` = 1e4 rad, ``MAX_VELOCITY`` = 1e4 per second; a mesh in
+millimetres needs its ``scale``), a mesh whose vertices all lie at one point, and a robot that
+would check more than ``MAX_SHAPE_PAIRS`` = 100,000 shape pairs (the message gives the count; an
+SRDF can disable pairs).
 
 :func:`load_urdf` returns the robot together with the per-mesh fit report (volumes against each
 mesh's convex hull). ``jaxcollide fit`` (:mod:`jaxcollide.cli.fit`) writes the imported model as a
