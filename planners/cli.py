@@ -69,6 +69,10 @@ def run_plan(args: argparse.Namespace) -> int:
     if args.plot:
         check_output_file(args.plot, "--plot", PICTURE_SUFFIXES)
     robot = load_robot_from_args(args)
+    if len(robot.pairs) == 0:
+        raise UsageError(
+            f"--robot {args.robot}: the robot has no checked pairs: nothing to plan around"
+        )
     within = " (a plan stays within the joint limits)"
     start = joint_vector(args, robot.dof, "start-", robot=robot, hint=within)
     goal = joint_vector(args, robot.dof, "goal-", robot=robot, hint=within)

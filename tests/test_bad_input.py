@@ -496,6 +496,9 @@ def test_check_with_no_checked_pairs_says_there_is_nothing_to_check(capsys, tmp_
     assert rc == 0, err
     res = _strict_json(out)
     assert res["pairs"] == [] and res["min_distance"] is None and res["abort"] is False
+    line = usage_error(capsys, "plan", "--robot", path, "--start-rad", "0,0", "--goal-rad", "1,0",
+                       "--out", tmp_path / "t.npz")  # fmt: skip
+    assert "no checked pairs: nothing to plan around" in line
 
 
 def test_map_joints_and_plan_apply_the_same_limits(capsys, tmp_path, tiny_file):

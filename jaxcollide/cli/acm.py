@@ -87,8 +87,11 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     print(m.summary())
-    secs = m.seconds.get("sampling", float("nan"))
-    print(f"sampling: {m.n_samples / secs:,.0f} configurations/s ({secs:.2f} s, compile included)")
+    secs = m.seconds.get("sampling")
+    if secs:  # (a robot whose bodies are all adjacent samples nothing)
+        print(
+            f"sampling: {m.n_samples / secs:,.0f} configurations/s ({secs:.2f} s, compile included)"
+        )
     if args.out:
         try:
             m.write_srdf(args.out)
