@@ -37,13 +37,14 @@ URDF's directory.
 
 **Refused at load**, with the file, the element and the value: malformed XML, duplicate link or
 joint names, a missing mesh file, non-finite numbers anywhere in an origin, axis, limit or
-geometry, radii, box sizes and mesh scales <= 0, a ``<cylinder>`` length <= 0 (a ``<capsule>`` of
-length 0 is a ball), a velocity limit <= 0, a revolute joint without ``lower`` and ``upper``,
-lengths, positions, angles and velocities beyond the bounds of :mod:`jaxcollide.kinematics`
-(``MAX_LENGTH`` = 1e4 m, ``MAX_ANGLE`` = 1e4 rad, ``MAX_VELOCITY`` = 1e4 per second; a mesh in
-millimetres needs its ``scale``), a mesh whose vertices all lie at one point, and a robot that
-would check more than ``MAX_SHAPE_PAIRS`` = 100,000 shape pairs (the message gives the count; an
-SRDF can disable pairs).
+geometry, radii and box sizes <= 0, a mesh scale of 0 (a negative one mirrors the mesh), a
+``<cylinder>`` length <= 0 (a ``<capsule>`` of length 0 is a ball), a velocity limit <= 0, a
+revolute joint without ``lower`` and ``upper``, lengths, positions, angles and velocities beyond
+the bounds of :mod:`jaxcollide.kinematics` (``MAX_LENGTH`` = 1e4 m, ``MAX_ANGLE`` = 1e4 rad,
+``MAX_VELOCITY`` = 1e4 per second; a mesh in millimetres needs its ``scale``), a mesh whose
+vertices all lie at one point, and a robot that would check more than ``MAX_SHAPE_PAIRS`` =
+100,000 shape pairs (the message gives the count; an SRDF can disable pairs). The limits of a
+joint frozen by ``fixed_joints`` are not looked at.
 
 :func:`load_urdf` returns the robot together with the per-mesh fit report (volumes against each
 mesh's convex hull). ``jaxcollide fit`` (:mod:`jaxcollide.cli.fit`) writes the imported model as a
@@ -226,10 +227,11 @@ def _check_origin(path, where, parent):
         _numbers(path, where, o, "rpy", 3, MAX_ANGLE)
 
 
-def _check_xml(path: str, root: ET.Element) -> None:
+def _check_xml(path: str, root: ET.Element, fixed=()) -> None:
     """Refuse, naming the file, the element and the value, what yourdfpy would accept silently:
     duplicate names, and numbers that are not finite, not positive where a size must be, or
-    beyond the bounds of :mod:`jaxcollide.kinematics`."""
+    beyond the bounds of :mod:`jaxcollide.kinematics`. The limits of the joints in ``fixed``
+    (frozen by the caller) are not looked at."""
     seen: dict[str, set[str]] = {"link": set(), "joint": set()}
     for tag in ("link", "joint"):
         for el in root.findall(tag):
@@ -262,7 +264,13 @@ def _check_xml(path: str, root: ET.Element) -> None:
             elif shape.tag == "mesh":
                 if not shape.get("filename"):
                     raise ValueError(f"{path}: {where}: <mesh> needs a filename")
-                _numbers(path, where, shape, "scale", (1, 3), math.inf, positive=True)
+                scale = _numbers(path, where, shape, "scale", (1, 3), math.inf)
+                # A negative factor mirrors the mesh (a left arm from a right one); zero flattens.
+                if scale is not None and not all(scale):
+                    raise ValueError(
+                        f"{path}: {where}: {_element(shape, 'scale')}: a scale factor of 0 "
+                        "flattens the mesh"
+                    )
     for j in root.findall("joint"):
         where = f"joint {j.get('name')!r}"
         _check_origin(path, where, j)
@@ -270,6 +278,8 @@ def _check_xml(path: str, root: ET.Element) -> None:
         if axis is not None:
             _numbers(path, where, axis, "xyz", 3, MAX_LENGTH)
         lim = j.find("limit")
+        if j.get("name") in fixed:
+            continue
         if j.get("type") == "revolute" and (
             lim is None or lim.get("lower") is None or lim.get("upper") is None
         ):
@@ -289,16 +299,16 @@ def _check_xml(path: str, root: ET.Element) -> None:
                     )
 
 
-def _parse(path: str):
+def _parse(path: str, fixed=()):
     """Strict XML check + yourdfpy parse. <capsule> (not known to yourdfpy) is fed to it as a cylinder
     of the same radius/length and restored from the XML afterwards."""
     try:
-        return _parse_checked(path)
+        return _parse_checked(path, fixed)
     except RecursionError:
         raise ValueError(f"{path}: malformed URDF (elements nested too deeply)") from None
 
 
-def _parse_checked(path: str):
+def _parse_checked(path: str, fixed):
     import yourdfpy
 
     try:
@@ -316,7 +326,9 @@ def _parse_checked(path: str):
     root = tree.getroot()
     if root.tag != "robot":
         raise ValueError(f"{path}: malformed URDF (root element is <{root.tag}>, expected <robot>)")
-    _check_xml(path, root)
+    _check_xml(path, root, fixed)
+    if root.get("name") is None:  # required by yourdfpy, unused here (the robot is named by path)
+        root.set("name", Path(path).stem)
     geoms = _xml_collisions(root)
     for link, gs in geoms.items():
         for k, g in enumerate(gs):
@@ -434,7 +446,7 @@ def urdf_kinematics(
     Frame names are the link names (a link called ``"world"`` becomes frame ``"world_urdf"``: the
     name ``"world"`` is reserved for the inertial frame)."""
     path = os.fspath(path)
-    robot_xml, _ = _parse(path)
+    robot_xml, _ = _parse(path, tuple(fixed_joints or ()))
     return _kinematics(path, robot_xml, mimic, fixed_joints)
 
 
@@ -455,7 +467,7 @@ def load_urdf(
     margin = float(margin)
     if not math.isfinite(margin) or margin < 0:
         raise ValueError(f"margin: must be a finite number >= 0, got {margin!r}")
-    robot_xml, xml_geoms = _parse(path)
+    robot_xml, xml_geoms = _parse(path, tuple(fixed_joints or ()))
     kin = _kinematics(path, robot_xml, mimic, fixed_joints)
     link_names = [link.name for link in robot_xml.links]
     urdf_dir = os.path.dirname(os.path.abspath(path))

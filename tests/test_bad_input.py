@@ -332,8 +332,8 @@ def test_the_urdf_loads(urdf_dir):
 
 # (old, new, what the message says besides the file)
 BAD_URDF = [
-    ('scale="0.5 0.5 0.5"', 'scale="0 0 0"', ["link 'l3', collision 0", '<mesh scale="0 0 0">', "> 0"]),
-    ('scale="0.5 0.5 0.5"', 'scale="-1 1 1"', ["link 'l3'", '<mesh scale="-1 1 1">', "> 0"]),
+    ('scale="0.5 0.5 0.5"', 'scale="0 0 0"', ["link 'l3', collision 0", '<mesh scale="0 0 0">', "flattens"]),
+    ('scale="0.5 0.5 0.5"', 'scale="1 0 1"', ["link 'l3'", '<mesh scale="1 0 1">', "flattens"]),
     ('scale="0.5 0.5 0.5"', 'scale="nan 1 1"', ["link 'l3'", "not a finite number"]),
     ('scale="0.5 0.5 0.5"', 'scale="1 1"', ["link 'l3'", "expected 1 or 3 number"]),
     ('scale="0.5 0.5 0.5"', 'scale="1e6 1e6 1e6"', ["link 'l3'", "beyond 10000 m"]),
@@ -395,6 +395,24 @@ def test_urdf_values_that_stay_valid(tmp_path, urdf_dir):
     inside = edit(URDF, "package://mypkg/meshes/block.stl", "package://mypkg/x/../meshes/block.stl")
     (tmp_path / "inside.urdf").write_text(inside)
     assert _load_urdf(tmp_path / "inside.urdf", urdf_dir).robot.body_names[-1] == "l3"
+    # A negative scale factor mirrors the mesh: the fit is the mirror image.
+    mirrored = edit(URDF, 'scale="0.5 0.5 0.5"', 'scale="0.5 -0.5 0.5"')
+    (tmp_path / "mirror.urdf").write_text(mirrored)
+    a = _load_urdf(urdf_dir / "arm.urdf", urdf_dir).robot.body("l3").shapes[0]
+    b = _load_urdf(tmp_path / "mirror.urdf", urdf_dir).robot.body("l3").shapes[0]
+    assert float(b.radius) == pytest.approx(float(a.radius), rel=1e-6)
+    # A frozen joint's limits are not looked at; a robot without a name is named by its file.
+    rotor = edit(
+        URDF, 'lower="-2" upper="2" velocity="1.5"', 'lower="-1e16" upper="1e16" velocity="0"'
+    )
+    rotor = edit(rotor, '<robot name="arm">', "<robot>")
+    (tmp_path / "rotor.urdf").write_text(rotor)
+    from jaxcollide.urdf import from_urdf
+
+    robot = from_urdf(
+        tmp_path / "rotor.urdf", package_dirs=[urdf_dir / "pkgs"], fixed_joints={"j1": 0.0}
+    )
+    assert robot.joint_names == ("j2",) and robot.name == "rotor"
 
 
 def test_a_huge_urdf_fails_fast_with_the_pair_count(tmp_path):
