@@ -463,6 +463,8 @@ def check_output_file(path: str, option: str, suffixes: tuple[str, ...] = ()) ->
     # os.access says yes to root everywhere, and nothing about read-only or special file systems:
     # open the file as the command will (and remove it again when it was not there).
     existed = p.exists()
+    if existed and not p.is_file():
+        return  # a device such as /dev/null (opening a pipe would wait for its reader)
     try:
         with open(p, "ab"):
             pass
