@@ -6,8 +6,10 @@ error, not a silently "recovered" document) and builds:
 
 * **Kinematics**: one frame per URDF link (frame name = link name), the root link is the base. Joint
   types revolute, continuous, prismatic and fixed are supported, with origin xyz/rpy, axis, position
-  limits (continuous joints have none) and velocity limits (> 0; a missing ``velocity`` attribute
-  becomes ``inf``, "unknown"; a fixed joint's ``<limit>`` is ignored). **Joint order** (the order of ``q``): the movable joints in the order
+  limits (continuous joints have none) and velocity limits (>= 0; ``velocity="0"``, as many
+  exporters write an unspecified limit, and a missing attribute both become ``inf``, "unknown":
+  the collision checks work, the monitor's eq. 3 thresholds then need a limit; a fixed joint's
+  ``<limit>`` is ignored). **Joint order** (the order of ``q``): the movable joints in the order
   they appear in the URDF file. Other joint types (floating, planar, unknown) are refused with a
   ValueError naming the file and the joint. Mimic joints are refused by default
   (``mimic="error"``); ``mimic="independent"`` gives the mimic joint its own entry in ``q`` (what
@@ -38,7 +40,7 @@ URDF's directory.
 **Refused at load**, with the file, the element and the value: malformed XML, duplicate link or
 joint names, a missing mesh file, non-finite numbers anywhere in an origin, axis, limit or
 geometry, radii and box sizes <= 0, a mesh scale of 0 (a negative one mirrors the mesh), a
-``<cylinder>`` length <= 0 (a ``<capsule>`` of length 0 is a ball), a velocity limit <= 0, a
+``<cylinder>`` length <= 0 (a ``<capsule>`` of length 0 is a ball), a velocity limit < 0, a
 revolute joint without ``lower`` and ``upper``, lengths, positions, angles and velocities beyond
 the bounds of :mod:`jaxcollide.kinematics` (``MAX_LENGTH`` = 1e4 m, ``MAX_ANGLE`` = 1e4 rad,
 ``MAX_VELOCITY`` = 1e4 per second; a mesh in millimetres needs its ``scale``), a mesh whose
@@ -292,10 +294,10 @@ def _check_xml(path: str, root: ET.Element, fixed=()) -> None:
             _numbers(path, where, lim, "lower", 1, span)
             _numbers(path, where, lim, "upper", 1, span)
             if _numbers(path, where, lim, "velocity", 1, MAX_VELOCITY) is not None:
-                if not float(lim.get("velocity")) > 0:
+                if float(lim.get("velocity")) < 0:
                     raise ValueError(
                         f"{path}: {where}: {_element(lim, 'velocity')}: a velocity limit must be "
-                        "> 0 (leave the attribute out when the limit is unknown)"
+                        ">= 0 (0 or no attribute: unknown)"
                     )
 
 
@@ -401,7 +403,8 @@ def _kinematics(path: str, robot_xml, mimic: str, fixed_joints) -> Kinematics:
             if jtype in ("revolute", "prismatic"):
                 lower = -math.inf if j.limit.lower is None else float(j.limit.lower)
                 upper = math.inf if j.limit.upper is None else float(j.limit.upper)
-            if j.limit.velocity is not None:  # > 0 (checked in the XML); absent: unknown
+            # >= 0 (checked in the XML); 0, as many exporters write it, or absent: unknown.
+            if j.limit.velocity is not None and float(j.limit.velocity) > 0:
                 velocity = float(j.limit.velocity)
         if j.name in fixed_joints:
             if jtype == "fixed":

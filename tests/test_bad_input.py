@@ -353,8 +353,7 @@ BAD_URDF = [
     ('<axis xyz="0 0 1"/>', '<axis xyz="0 nan 1"/>', ["joint 'j1'", "<axis xyz="]),
     ('lower="-2" upper="2" velocity="1.5"', 'lower="nan" upper="2" velocity="1.5"', ["joint 'j1'", '<limit lower="nan">']),
     ('lower="-2" upper="2" velocity="1.5"', 'lower="-1e300" upper="2" velocity="1.5"', ["joint 'j1'", "beyond"]),
-    ('velocity="1.5"', 'velocity="0"', ["joint 'j1'", '<limit velocity="0">', "must be > 0"]),
-    ('velocity="1.5"', 'velocity="-1.5"', ["joint 'j1'", '<limit velocity="-1.5">', "must be > 0"]),
+    ('velocity="1.5"', 'velocity="-1.5"', ["joint 'j1'", '<limit velocity="-1.5">', "must be >= 0"]),
     ('velocity="1.5"', 'velocity="nan"', ["joint 'j1'", '<limit velocity="nan">']),
     ('velocity="1.5"', 'velocity="1e300"', ["joint 'j1'", "beyond"]),
     ('lower="-2" upper="2" velocity="1.5"', 'velocity="1.5"', ["joint 'j1'", "a revolute joint needs <limit lower"]),
@@ -551,11 +550,13 @@ def test_bad_files_through_the_command_line(capsys, tmp_path, urdf_dir, tiny_fil
         edit(TINY, 'base = "base"\n', 'base = "base"\njoints = []\n').split("[[joints]]")[0]
     )
     assert "'joints' is empty" in usage_error(capsys, "check", "--robot", empty, "--rad", "0")
+    # velocity="0" (an unspecified limit, as many exporters write it) loads as unknown: the
+    # monitor's thresholds then need a limit, and check says so in one line.
     zero_v = tmp_path / "zero_v.urdf"
     zero_v.write_text(edit(URDF, 'velocity="1.5"', 'velocity="0"'))
     line = usage_error(capsys, "check", "--robot", zero_v, "--rad", "0,0",
                        "--package-dir", urdf_dir / "pkgs")  # fmt: skip
-    assert "zero_v.urdf: joint 'j1': <limit velocity=\"0\">: a velocity limit must be > 0" in line
+    assert "joint 'j1': no finite velocity limit" in line
     dup = tmp_path / "dup.urdf"
     dup.write_text(edit(URDF, '<link name="l2">', '<link name="l1">'))
     line = usage_error(capsys, "fit", dup, "--out", tmp_path / "dup.toml")
