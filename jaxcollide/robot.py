@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollide.geometry.shapes import Box, Capsule, Cylinder, Sphere
-from jaxcollide.kinematics import Kinematics, fk
+from jaxcollide.kinematics import MAX_SHAPE_PAIRS, Kinematics, count_shape_pairs, fk
 
 WORLD = "world"
 """Name of the inertial frame world obstacles attach to (ignores the base pose)."""
@@ -146,6 +146,10 @@ class Robot:
       exclude: extra body-name pairs never to check (unknown names raise ValueError).
       name: a label.
 
+    A robot that would check more than :data:`jaxcollide.kinematics.MAX_SHAPE_PAIRS` (100,000)
+    shape pairs, far beyond any manipulator, is refused with a ValueError: its programs would take
+    minutes to compile and gigabytes to run.
+
     A Robot is immutable: its attributes cannot be reassigned and its NumPy arrays are read-only
     (jit caches are keyed on the object, so a changed robot would run stale programs).
 
@@ -213,6 +217,20 @@ class Robot:
         self.body_frame = _frozen(
             np.array([self.frame_names.index(b.frame) for b in self.bodies], np.int64)
         )
+        exclude = [tuple(p) for p in exclude]
+        # Refuse a robot too large to check before listing its pairs (a bound without the model's
+        # exclusions first, the exact count only when that bound is over the limit).
+        frames, counts = [b.frame for b in self.bodies], [len(b.shapes) for b in self.bodies]
+        n_pairs = count_shape_pairs(kinematics, frames, counts)
+        if n_pairs > MAX_SHAPE_PAIRS:
+            idx = [(self._body_index.get(a), self._body_index.get(b)) for a, b in exclude]
+            known = [(i, j) for i, j in idx if i is not None and j is not None]
+            n_pairs = count_shape_pairs(kinematics, frames, counts, known)
+            if n_pairs > MAX_SHAPE_PAIRS:
+                raise ValueError(
+                    f"robot {name!r}: {n_pairs:,} shape pairs to check, more than the limit of "
+                    f"{MAX_SHAPE_PAIRS:,} (jaxcollide.kinematics.MAX_SHAPE_PAIRS); exclude pairs"
+                )
 
         # Rigid group of every robot frame (world = -1), and the parent group of each group.
         group = np.concatenate([[-1], kinematics.rigid_group()])

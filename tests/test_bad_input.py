@@ -658,3 +658,26 @@ def test_plan_command_with_start_equal_to_goal(capsys, tmp_path, plan_file):
     assert "1 waypoint," in printed and "duration 0.0 s" in printed and f"wrote {out}" in printed
     with np.load(out) as z:
         assert z["q"].shape == (1, 2) and bool(z["success"])
+
+
+def test_a_robot_built_in_python_above_the_pair_limit_is_refused_before_listing_its_pairs():
+    import time
+
+    import jaxcollide as jc
+    from jaxcollide.kinematics import Joint, Kinematics
+    from jaxcollide.robot import Body, Robot
+
+    n = 1000  # a chain of 1,001 one-sphere links: about half a million pairs
+    joints = [
+        Joint(f"j{i}", "revolute", f"l{i}", f"l{i + 1}", origin=np.eye(4), axis=[0, 0, 1],
+              lower=-1, upper=1, velocity=1)
+        for i in range(n)
+    ]  # fmt: skip
+    kin = Kinematics(joints, base="l0")
+    bodies = [Body(f"b{i}", f"l{i}", jc.Sphere([0, 0, 0], 0.1)) for i in range(n + 1)]
+    t = time.perf_counter()
+    with pytest.raises(ValueError, match=f"more than the limit of {MAX_SHAPE_PAIRS:,}"):
+        Robot(kin, bodies)
+    assert time.perf_counter() - t < 5.0  # counted, not listed
+    small = Robot(kin, bodies[:300])  # a long chain under the limit loads
+    assert len(small.pairs) == 300 * 299 // 2 - 299
