@@ -56,7 +56,8 @@ def make_shape(kind: str, **fields: Any):
 
     The constructors in :mod:`jaxcollide.geometry.shapes` validate (ValueError naming the field) and
     store ``jax`` arrays in the default dtype; here the validated values are kept in float64 so that a
-    float64 computation sees the model's exact numbers.
+    float64 computation sees the model's exact numbers. A robot's shapes must also be finite (a body
+    with a NaN or infinite field could never be checked).
     """
     if kind not in SHAPE_CLASSES:
         raise ValueError(f"unknown shape type {kind!r} (expected one of {SHAPE_KINDS})")
@@ -66,6 +67,9 @@ def make_shape(kind: str, **fields: Any):
     except (TypeError, ValueError) as err:
         raise ValueError(f"{cls.__name__}: fields must be arrays of numbers") from err
     cls(**arrays)  # validation only
+    for k, a in arrays.items():  # model geometry: NaN and inf would make every distance NaN
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{cls.__name__}: {k} must be finite, got {a.tolist()!r}")
     if kind == "box" and "rotation" not in arrays:
         arrays["rotation"] = np.eye(3)
     return cls.tree_unflatten(None, tuple(arrays[f] for f in SHAPE_FIELDS[kind]))

@@ -681,3 +681,19 @@ def test_a_robot_built_in_python_above_the_pair_limit_is_refused_before_listing_
     assert time.perf_counter() - t < 5.0  # counted, not listed
     small = Robot(kin, bodies[:300])  # a long chain under the limit loads
     assert len(small.pairs) == 300 * 299 // 2 - 299
+
+
+@pytest.mark.parametrize(
+    "shape",
+    [
+        lambda jc: jc.Sphere([0.0, float("nan"), 0.0], 0.1),
+        lambda jc: jc.Cylinder([0, 0, 0], [0, 0, float("inf")], 0.1),
+        lambda jc: jc.Box([0, 0, 0], None, [0.1, float("nan"), 0.1]),
+    ],
+)
+def test_a_body_refuses_non_finite_geometry(shape):
+    import jaxcollide as jc
+    from jaxcollide.robot import Body
+
+    with pytest.raises(ValueError, match="must be finite"):
+        Body("b", "base", shape(jc))
