@@ -697,3 +697,35 @@ def test_a_body_refuses_non_finite_geometry(shape):
 
     with pytest.raises(ValueError, match="must be finite"):
         Body("b", "base", shape(jc))
+
+
+@pytest.fixture(scope="module")
+def paper_monitor(paper):
+    import jaxcollide as jc
+
+    return jc.Monitor(paper, control_period=0.1)
+
+
+@pytest.mark.parametrize("q", ["0,0,0,0,0,0,0", None, [1j] * 7, ["0"] * 7, [object()] * 7])
+def test_monitor_step_validates_like_self_collision(paper, paper_monitor, q):
+    """Strings, None, objects and complex numbers are refused by Monitor.step with the message
+    self_collision gives (they used to be converted, the complex ones silently truncated)."""
+    import jaxcollide as jc
+
+    with pytest.raises(ValueError, match="q: expected real numbers") as step:
+        paper_monitor.step(q)
+    with pytest.raises(ValueError, match="q: expected real numbers") as report:
+        jc.self_collision(paper, q)
+    assert str(step.value) == str(report.value)
+    with pytest.raises(ValueError, match="trajectory: expected real numbers"):
+        paper_monitor.evaluate([q] if q is not None else None)
+
+
+def test_monitor_says_when_q_is_outside_the_limits(paper, paper_monitor):
+    q = np.radians([89.0, -74, 180, 180, 34, -73, 153])  # Fig 10, within the limits
+    assert paper_monitor.step(q).within_limits
+    outside = np.degrees(q)  # degrees given as radians: far outside
+    d = paper_monitor.step(outside)
+    assert not d.within_limits and d.abort in (True, False)  # decided either way, and flagged
+    tr = paper_monitor.evaluate(np.stack([q, outside]))
+    np.testing.assert_array_equal(tr.within_limits, [True, False])
