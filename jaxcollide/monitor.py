@@ -657,7 +657,7 @@ class Monitor:
         bound, exact = exe
         if bound is not None:
             out = np.asarray(bound(q, base, self._thr_device))
-            if not out[-1]:  # every bound clears its threshold: decided without the exact kernels
+            if not out[5]:  # every bound clears its threshold: decided without the exact kernels
                 return out
         return np.asarray(exact(q, base, self._thr_device))
 

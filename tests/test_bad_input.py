@@ -729,3 +729,8 @@ def test_monitor_says_when_q_is_outside_the_limits(paper, paper_monitor):
     assert not d.within_limits and d.abort in (True, False)  # decided either way, and flagged
     tr = paper_monitor.evaluate(np.stack([q, outside]))
     np.testing.assert_array_equal(tr.within_limits, [True, False])
+    # The flag does not change how the step decides: the same decision as the exact distances,
+    # from the exact kernels wherever a bound is within its threshold.
+    assert d.abort == bool(tr.abort[1])
+    assert d.abort and d.exact  # this pose collides: decided on the exact distances
+    np.testing.assert_allclose(d.min_distance, tr.min_distance[1], atol=1e-5)
