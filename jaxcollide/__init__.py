@@ -41,6 +41,16 @@ from jaxcollide.urdf import from_urdf  # noqa: E402
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name: str):
+    # jc.view (the browser viewer, jaxcollide.viewer) is imported on first use.
+    if name == "view":
+        from jaxcollide.viewer import view
+
+        return view
+    raise AttributeError(f"module 'jaxcollide' has no attribute {name!r}")
+
+
 __all__ = [
     "Body",
     "Box",
@@ -76,5 +86,6 @@ __all__ = [
     "scalar_threshold",
     "self_collision",
     "signed_distance",
+    "view",
     "workspace_map",
 ]

@@ -7,6 +7,7 @@
     jaxcollide map joints --robot paper --joints 2,3 --out slice.png
     jaxcollide map workspace --robot paper --out ws.png
     jaxcollide plan --robot paper --start-deg ... --goal-deg ... --out traj.npz
+    jaxcollide view --robot paper [--deg ...] [--trajectory traj.npz] [--export scene.html]
 
 The core's subcommands are the modules in :data:`COMMANDS`; each defines ``add_cli(subparsers)``,
 which adds its parser with :func:`jaxcollide.cli.args.add_command`. Other packages add theirs
@@ -45,6 +46,7 @@ COMMANDS = (
     "jaxcollide.cli.fit",
     "jaxcollide.cli.acm",
     "jaxcollide.cli.map",
+    "jaxcollide.cli.view",
 )
 
 # Entry points of this group add subcommands from other packages: add_cli(subparsers).
