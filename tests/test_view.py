@@ -385,6 +385,33 @@ def test_slice_map_orientation_and_coordinates(tiny, evaluator):
     assert m.position_of(qa, qb) == pytest.approx((0.25, 0.75))
 
 
+def test_urdf_meshes_and_the_viewer_beside_the_bodies(tiny, evaluator):
+    import os
+    import sysconfig
+
+    from jaxcollide.viewer import urdf_meshes
+    from jaxcollide.viewer.meshes import Mesh
+    from jaxcollide.viewer.server import Viewer
+
+    share = os.path.join(sysconfig.get_paths()["purelib"], "cmeel.prefix", "share")
+    urdf = f"{share}/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
+    meshes = urdf_meshes(urdf, "collision", [share])
+    assert {"base_link", "shoulder_link", "upper_arm_link", "wrist_3_link"} <= set(meshes)
+    for items in meshes.values():
+        for m in items:
+            assert m.vertices.shape[1] == 3 and np.all(np.isfinite(m.vertices))
+            assert m.faces.max() < len(m.vertices) and m.T_frame_mesh.shape == (4, 4)
+    with pytest.raises(ValueError, match="visual' or 'collision"):
+        urdf_meshes(urdf, "both")
+    # Meshes go on the frames of their links (here: a mesh of the tool frame of the tiny robot).
+    box = shape_mesh(jc.Box([0, 0, 0], None, [0.05, 0.05, 0.05]))
+    with Viewer(tiny, Q0, port=0, map_joints=None, evaluator=evaluator,
+                meshes={"O4": [Mesh(box.vertices, box.faces, np.eye(4), (10, 200, 10))]}) as v:  # fmt: skip
+        node = v.server.scene.get_handle_by_name(f"/meshes/f{tiny.frame_names.index('O4')}")
+        assert node is not None
+        assert np.allclose(node.position, v.snapshot.poses[tiny.frame_names.index("O4")][:3, 3])
+
+
 def test_trajectory_file(traj_file, tmp_path):
     t = load_trajectory(traj_file, 4)
     assert t.success is True and t.clearance == 0.01 and t.duration == 2.0

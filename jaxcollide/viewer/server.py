@@ -403,7 +403,7 @@ class Viewer:
         self._map_image = None
         if self.map_joints is not None:
             # The map stands left of the robot in a vertical plane facing the camera.
-            self._map_w = 0.5 * size
+            self._map_w = 0.4 * size
             gap = 0.1 * size
             self._map_centre = self._centre + (left_edge - gap - 0.5 * self._map_w
                                                - float(self._centre @ right)) * right  # fmt: skip
@@ -421,7 +421,7 @@ class Viewer:
         look = 0.5 * (content.min(axis=0) + content.max(axis=0))
         radius = float(np.linalg.norm(content - look, axis=1).max())
         look = look + 0.12 * radius * right  # the panel covers the page's right side
-        self.camera = (look + 1.55 * radius * view_dir, look)
+        self.camera = (look + 1.4 * radius * view_dir, look)
         self._status.position = look + np.array([0.0, 0.0, 0.7 * radius])
         self.server.initial_camera.position = tuple(float(v) for v in self.camera[0])
         self.server.initial_camera.look_at = tuple(float(v) for v in self.camera[1])
