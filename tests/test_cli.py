@@ -141,6 +141,8 @@ NEGATIVE_LISTS = [
      (-97, 0, 0, 91, 9, 6, 20)),
     (["plan", "--start-deg", "0", "--out", "t.npz", "--goal-rad", NEG7_RAD], "goal_rad",
      (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
+    (["view", "--deg", NEG7], "deg", (-97, 0, 0, 91, 9, 6, 20)),
+    (["view", "--rad", NEG7_RAD], "rad", (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
 ]  # fmt: skip
 
 
@@ -324,7 +326,7 @@ def test_output_paths_are_checked_first(capsys, tmp_path, argv, match):
 def test_core_commands_and_the_plan_entry_point():
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    assert {"check", "demo", "fit", "acm", "map", "plan"} == set(sub.choices)
+    assert {"check", "demo", "fit", "acm", "map", "view", "plan"} == set(sub.choices)
     assert "jaxcollide.cli.demo" in cli.COMMANDS
     assert not any("planners" in m for m in cli.COMMANDS)
     (ep,) = [e for e in entry_points(group=cli.ENTRY_POINT_GROUP) if e.name == "plan"]

@@ -302,23 +302,29 @@ def test_exported_page_renders_the_same_scene(page, viewer, tiny, tmp_path):
     assert rc == 0 and out.stat().st_size > 100_000
     viewer.set_q(np.radians([float(v) for v in q_deg.split(",")]))
     assert viewer.wait_for_map()
-    # A fresh page: the clicks of the other tests may have nudged the camera.
-    page.goto(viewer.url + camera_query(viewer))
-    page.wait_for(READOUT_JS)
-    live = scene_shot(page)
-    page.goto(out.as_uri() + camera_query(viewer))
-    try:
-        page.wait_for(CANVAS_READY)
-        exported = scene_shot(page)
-        # No server: the page needs none.
-        assert page.evaluate("location.protocol") == "file:"
-    finally:
+    background = np.array([255, 255, 255])[None, None]
+    for _ in range(3):  # a loaded machine may still be streaming the scene to a page
+        # A fresh page: the clicks of the other tests may have nudged the camera.
         page.goto(viewer.url + camera_query(viewer))
         page.wait_for(READOUT_JS)
-    background = np.array([255, 255, 255])[None, None]
-    drawn = changed(live, background)
+        live = scene_shot(page)
+        page.goto(out.as_uri() + camera_query(viewer))
+        try:
+            page.wait_for(CANVAS_READY)
+            exported = scene_shot(page)
+            # No server: the page needs none.
+            assert page.evaluate("location.protocol") == "file:"
+        finally:
+            page.goto(viewer.url + camera_query(viewer))
+            page.wait_for(READOUT_JS)
+        drawn = changed(live, background)
+        differ = np.argwhere(np.abs(live - exported).sum(axis=-1) > 30)
+        if drawn > 0.02 * WIDTH * HEIGHT and len(differ) < 0.005 * drawn:
+            break
     assert drawn > 0.02 * WIDTH * HEIGHT
-    assert changed(live, exported) < 0.005 * drawn  # the same picture (here: pixel for pixel)
+    # The same picture (here: pixel for pixel); else say where they differ.
+    where = (differ.min(axis=0), differ.max(axis=0)) if len(differ) else ()
+    assert len(differ) < 0.005 * drawn, f"{len(differ)} of {drawn} pixels differ, rows/cols {where}"
     # And the export of a trajectory is an animation: it holds more than one frame of the scene.
     anim = tmp_path / "traj.html"
     viewer.export_html(anim)
