@@ -8,7 +8,9 @@ in closed form; :mod:`jaxcollide.check`, :mod:`jaxcollide.monitor`,
   signed distance can only shrink when shapes grow, so the twin's distances are lower bounds
   (:func:`capsule_bound_robot`); the capsule of the shortened axis, or the inscribed sphere, lies
   inside it, so that twin's are upper bounds (:func:`inner_bound_robot`). Both are robots with the
-  same pairs in the same order, evaluated by the closed-form kernels.
+  same pairs in the same order, evaluated by the closed-form kernels. A box gets twins too
+  (:func:`outer_bound_robot`, :func:`upper_bound_robot`): the capsule on its longest axis through
+  its corners around it, the capsule of its smallest half extent inside it.
 * **Enclosing capsules, per shape pair** (:func:`segment_lower_bound`), and for two cylinders the
   **separating-axis** bound of the end-face, cross and side-by-side directions
   (:func:`cylinder_sat_lower_bound`), on structure-of-arrays coordinates.
@@ -35,7 +37,7 @@ from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.primitives import segment_params_v3
 from jaxcollide.geometry.shapes import Capsule, Sphere
-from jaxcollide.robot import Body, KindGroup, Robot
+from jaxcollide.robot import Body, KindGroup, Robot, make_shape
 from jaxcollide.world import World, body_pair_values
 
 Array = jax.Array
@@ -105,23 +107,126 @@ def inner_bound_robot(robot: Robot) -> Robot:
     return _INNER[robot]
 
 
+def has_boxes(robot: Robot) -> bool:
+    """True if any body has a Box (whose exact kernels against cylinders are the slowest)."""
+    return any(s.kind == "box" for b in robot.bodies for s in b.shapes)
+
+
+def _box_axes(s):
+    """``(c, R, e, k, i, j)`` of a box: centre, rotation, half extents and the axis indices with
+    ``e[k]`` the largest and ``e[i] >= e[j]`` the others."""
+    c, R, e = (
+        np.asarray(getattr(s, f), np.float64) for f in ("center", "rotation", "half_extents")
+    )
+    k, i, j = (int(x) for x in np.argsort(-e, kind="stable"))
+    return c, R, e, k, i, j
+
+
+def enclosing_box_shape(s):
+    """A closed-form shape (Capsule or Sphere) containing the Box ``s``, of smallest Hausdorff
+    distance to it among the capsules on its longest axis (the sphere is the zero-length one),
+    with float64 fields.
+
+    The capsule of half-length ``h`` on the longest axis (half extent ``a``; ``b``, ``c`` the
+    others) with radius ``rho = sqrt((a - h)^2 + b^2 + c^2)`` reaches every corner, so it contains
+    the box; it lies within ``rho - min(a - h, b, c)`` of it. ``h`` is the best of a fine grid.
+    """
+    c, R, e, k, i, j = _box_axes(s)
+    a, side2 = e[k], e[i] ** 2 + e[j] ** 2
+    h = np.linspace(0.0, a, 257)
+    rho = np.sqrt((a - h) ** 2 + side2)
+    gap = rho - np.minimum(a - h, e[j])
+    best = int(np.argmin(gap))
+    h, rho = float(h[best]), float(rho[best])
+    if h <= 1e-9 * a:
+        return make_shape("sphere", center=c, radius=float(np.linalg.norm(e)))
+    return make_shape("capsule", p0=c - h * R[:, k], p1=c + h * R[:, k], radius=rho)
+
+
+def inscribed_box_shape(s):
+    """A closed-form shape inside the Box ``s``: the Capsule on its longest axis with the radius
+    of its smallest half extent (as long as the box allows), or the inscribed Sphere of a box
+    whose longest and smallest half extents are (nearly) equal."""
+    c, R, e, k, _, j = _box_axes(s)
+    r = float(e[j])
+    h = float(e[k]) - r
+    if h <= 1e-9 * float(e[k]):
+        return make_shape("sphere", center=c, radius=r)
+    return make_shape("capsule", p0=c - h * R[:, k], p1=c + h * R[:, k], radius=r)
+
+
+_OUTER_BOX: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_INNER_BOX: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def outer_bound_robot(robot: Robot) -> Robot | None:
+    """Closed-form LOWER-bound twin of every cylinder and box: :func:`capsule_bound_robot` itself
+    for a robot without boxes; otherwise its cylinders become their capsules and its boxes
+    :func:`enclosing_box_shape`. None for a robot of spheres and capsules only. Cached per robot
+    object."""
+    if not has_boxes(robot):
+        return capsule_bound_robot(robot)
+    if robot not in _OUTER_BOX:
+
+        def grow(s):
+            if s.kind == "cylinder":
+                return make_shape("capsule", p0=s.p0, p1=s.p1, radius=s.radius)
+            return enclosing_box_shape(s) if s.kind == "box" else s
+
+        _OUTER_BOX[robot] = _twin(robot, grow, "closed-form lower bound")
+    return _OUTER_BOX[robot]
+
+
+def upper_bound_robot(robot: Robot) -> Robot:
+    """Closed-form UPPER-bound twin of every cylinder and box: :func:`inner_bound_robot` itself
+    for a robot without boxes; otherwise its cylinders are shrunk as there and its boxes become
+    :func:`inscribed_box_shape`. Cached per robot object."""
+    if not has_boxes(robot):
+        return inner_bound_robot(robot)
+    if robot not in _INNER_BOX:
+        inner = inner_bound_robot(robot)
+
+        def shrink(body_index):
+            def f(k, s):
+                if s.kind == "box":
+                    return inscribed_box_shape(s)
+                return inner.bodies[body_index].shapes[k]
+
+            return f
+
+        bodies = [
+            Body(b.name, b.frame, [shrink(n)(k, s) for k, s in enumerate(b.shapes)])
+            for n, b in enumerate(robot.bodies)
+        ]
+        model = [pair for pair, why in robot.excluded.items() if why != "adjacent"]
+        twin = Robot(
+            robot.kinematics, bodies, exclude=model, name=f"{robot.name} (closed-form upper bound)"
+        )
+        if twin.pair_names != robot.pair_names:
+            raise ValueError("upper-bound twin: pair lists differ (internal error)")
+        _INNER_BOX[robot] = twin
+    return _INNER_BOX[robot]
+
+
 BOUND_METHODS = ("auto", "exact", "bounds")
 
 
 def bound_robots(robot: Robot, method: str) -> tuple[Robot, Robot]:
     """``(lower, upper)`` robots whose pair distances bound ``robot``'s from below and above.
 
-    ``method="exact"``: both are ``robot``. ``"bounds"``: :func:`capsule_bound_robot` and
-    :func:`inner_bound_robot` (closed-form kernels only). ``"auto"``: ``"bounds"`` if the robot
-    has cylinders, else exact.
+    ``method="exact"``: both are ``robot``. ``"bounds"``: :func:`outer_bound_robot` and
+    :func:`upper_bound_robot` (closed-form kernels only: every cylinder and box replaced by a
+    capsule or sphere containing it, or inside it). ``"auto"``: ``"bounds"`` if the robot has
+    cylinders or boxes, else exact.
     """
     if method not in BOUND_METHODS:
         raise ValueError(f"method must be one of {BOUND_METHODS}, got {method!r}")
+    needs = has_cylinders(robot) or has_boxes(robot)
     if method == "auto":
-        method = "bounds" if has_cylinders(robot) else "exact"
-    if method == "exact" or not has_cylinders(robot):
+        method = "bounds" if needs else "exact"
+    if method == "exact" or not needs:
         return robot, robot
-    return capsule_bound_robot(robot), inner_bound_robot(robot)
+    return outer_bound_robot(robot), upper_bound_robot(robot)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,55 +1,56 @@
-"""Which body pairs can collide: the allowed-collision matrix, checked adversarially, and SRDF files.
+"""Which body pairs can collide: the allowed-collision matrix, and SRDF files.
 
-:func:`collision_matrix` classifies every pair of bodies of a robot, in this order (first match wins),
-like MoveIt's setup assistant:
+An allowed-collision matrix is a safety document: a disabled pair is a collision nobody checks.
+:func:`collision_matrix` therefore disables a pair only on evidence, in this order:
 
 ``Adjacent``
-    the two bodies are rigidly attached or joined by one joint (the robot's own rule); not evaluated.
-``Default``
-    in collision at the default configuration (``q = 0``, clipped into the joint limits).
+    rigidly attached or joined by one joint (the robot's own rule); not evaluated.
 ``Always``
-    in collision in at least ``always_fraction`` (default 95 %) of the sampled configurations.
+    certainly in collision in at least ``always_fraction`` (default 95 %) of the samples.
 ``Never``
-    **never closer than** ``clearance`` over all samples **and** over an adversarial search (below).
-    Not merely "never in contact": the monitor aborts when a pair comes within its threshold
-    (:mod:`jaxcollide.monitor`, eq. 3), so every pair that can come within the largest threshold must
-    stay checked. The default clearance is the largest per-pair threshold of the monitor
-    (``control_period`` default 0.1 s) plus ``margin`` (default 0.05 m).
+    never closer than ``clearance``, in any sample **and** under an adversarial search. The monitor
+    aborts when a pair comes within its threshold (:mod:`jaxcollide.monitor`, eq. 3), so the
+    default clearance is the monitor's largest per-pair threshold (``control_period`` 0.1 s) plus
+    ``margin`` (0.05 m); ``clearance=0`` asks for "never in contact".
 ``Checked``
-    everything else: keep checking it.
+    everything else. A pair that overlaps at the default configuration but collides in fewer
+    samples stays checked (MoveIt's "Default" rule would disable it): the matrix reports it with
+    its collision rate and deepest penetration (:meth:`CollisionMatrix.at_default`).
 
-Distances: ``method="exact"`` evaluates the robot's exact kernels. ``method="bounds"`` (the default
-for robots with flat-capped cylinders, whose exact kernel is far slower than the closed-form ones)
-evaluates closed forms instead: a LOWER bound on every pair distance, the larger of the distance of
-the cylinders' capsules (which contain them) and the separating-axis bound of
-:func:`jaxcollide.bounds.pair_lower_bounds` (exact where end faces meet, where the capsule bound is off
-by up to a radius), and an UPPER bound from the capsule or sphere inscribed in each cylinder. Every
-decision stays on the safe side: ``Default`` and ``Always`` count only samples whose upper bound
-collides (certain collisions), ``Never`` needs the lower bound beyond the clearance in every sample
-(and the exact kernels beyond it in the adversarial search), and the reported minimum distance is
-the lower bound. A pair the bounds cannot decide stays ``Checked``.
+The default configuration is ``q = 0`` where 0 lies within a joint's limits and the middle of the
+range where it does not (:func:`default_configuration`); ``default=`` sets another.
 
-Sampling: ``n_samples`` configurations drawn uniformly within the joint limits (one turn, [-π, π],
-for joints without limits), made on the device from ``fold_in(key(seed), index)`` and evaluated in
-chunks by :func:`jaxcollide.sharding.map_chunks` (sharded over a device mesh if given). Per pair it
-keeps the fraction of samples in collision (signed distance < 0), the number within the clearance, the
-smallest distance seen and the configuration where it was seen.
+Distances. ``method="bounds"`` (``"auto"`` picks it for robots with cylinders or boxes, whose exact
+kernels are the expensive ones) samples closed forms only, all from one forward kinematics per
+configuration: a LOWER bound (the larger of :func:`jaxcollide.bounds.pair_lower_bounds` and the
+distance of the enclosing capsules and spheres of :func:`jaxcollide.bounds.bound_robots`) and an
+UPPER bound (the inscribed capsules and spheres). Every decision stays on the safe side:
+``Always`` counts only samples whose upper bound collides, ``Never`` needs the lower bound beyond
+the clearance everywhere, and the colliding fraction is bracketed (``fraction .. fraction_hi``).
+``method="exact"`` samples the exact kernels.
 
-Adversarial check: sampling can miss a small region of joint space. For every pair that sampling
-would call ``Never``, the pair's exact signed distance (whatever ``method`` sampled with) is minimised over ``q`` by projected gradient descent
-(optax Adam, projection = clipping into the joint limits) from ``n_seeds`` starts (the closest sample
-and random ones), all pairs and seeds vmapped in one jitted ``lax.scan``. A pair that can be driven
-within the clearance is *not* disabled: it is listed in :attr:`CollisionMatrix.flagged` and classified
-``Checked``. The search gives a local minimum; a pair that survives it is still only "not found
-within the clearance", which is what the reason ``Never`` means here.
+Sampling: ``n_samples`` configurations uniform within the joint limits (:mod:`jaxcollide.sampling`),
+evaluated in chunks by :func:`jaxcollide.sharding.map_chunks` (sharded over a device mesh if given).
+Per pair: the number of samples certainly and possibly in collision and within the clearance, the
+smallest lower bound and the smallest upper bound (the deepest certain penetration), each with the
+configuration where it was seen.
 
-SRDF: :meth:`CollisionMatrix.write_srdf` writes ``<disable_collisions link1= link2= reason=.../>`` for
-every non-``Checked`` pair; :func:`read_srdf_disabled` reads them back and :func:`apply_disabled` builds
-a robot that checks all pairs except those.
+Adversarial search: for every pair that sampling would call ``Never``, the sampled distance (the
+lower bound, or the exact one) is minimised over ``q`` by projected Adam (optax; projection = clip
+into the limits) from ``n_seeds`` starts (the closest sample and random ones). One jitted program
+per robot runs eight pairs at a time. A pair driven within the clearance stays ``Checked`` and is
+listed in :attr:`CollisionMatrix.flagged`; one that survives is "not found within the clearance",
+which is what ``Never`` means here.
+
+SRDF: :meth:`CollisionMatrix.write_srdf` writes a ``<disable_collisions>`` per disabled pair, each
+after a comment with its evidence; :meth:`CollisionMatrix.write_report` writes every pair's
+evidence as CSV; :func:`read_srdf_disabled` reads an SRDF's pairs and :func:`apply_disabled` builds a
+robot checking all pairs but those. :mod:`jaxcollide.audit` checks another SRDF's disabled pairs.
 """
 
 from __future__ import annotations
 
+import csv
 import functools
 import math
 import os
@@ -64,15 +65,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollide.bounds import BOUND_METHODS, bound_robots, pair_lower_bounds
-from jaxcollide.robot import Robot
+from jaxcollide.bounds import BOUND_METHODS, CLOSED_FORM_KINDS, bound_robots, pair_lower_bounds
+from jaxcollide.robot import Body, Robot
 from jaxcollide.sampling import sample_bounds, sample_q, sampler_args
-from jaxcollide.sharding import map_chunks
+from jaxcollide.sharding import Static, map_chunks
 
 REASONS = ("Adjacent", "Default", "Always", "Never", "Checked")
+"""The reasons an SRDF may give (MoveIt's); :func:`collision_matrix` assigns all but Default."""
+CLASSES = ("Adjacent", "Always", "Never", "Checked")
+"""The classes :func:`collision_matrix` assigns."""
 METHODS = BOUND_METHODS
 DEFAULT_PERIOD = 0.1  # s; the control period the default clearance is computed for
 DEFAULT_MARGIN = 0.05  # m; added to the monitor's largest threshold for the default clearance
+SEARCH_ROWS = 8  # pairs per call of the adversarial search's one compiled program
+EXTRA_ROWS = 8  # configurations evaluated beside every sampling chunk (the default pose)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -94,9 +100,27 @@ def all_pairs_robot(robot: Robot) -> Robot:
     return full
 
 
-def default_configuration(robot: Robot) -> np.ndarray:
-    """``(dof,)`` zeros clipped into the joint limits."""
-    return np.clip(np.zeros(robot.dof), robot.q_lower, robot.q_upper)
+def default_configuration(robot: Robot, q: Any = None) -> np.ndarray:
+    """``(dof,)`` the default pose: ``q = 0`` where 0 is within a joint's limits, else the middle
+    of its range (its finite limit when the other is infinite). With ``q`` given: ``q`` itself,
+    checked (ValueError naming the joint when it lies outside the limits)."""
+    lo = np.asarray(robot.q_lower, np.float64)
+    hi = np.asarray(robot.q_upper, np.float64)
+    if q is None:
+        fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
+        mid = np.where(fin_lo & fin_hi, 0.5 * (np.where(fin_lo, lo, 0) + np.where(fin_hi, hi, 0)),
+                       np.where(fin_lo, lo, np.where(fin_hi, hi, 0.0)))  # fmt: skip
+        return np.where((lo <= 0.0) & (0.0 <= hi), 0.0, mid)
+    q = np.asarray(q, np.float64).reshape(-1)
+    if q.shape != (robot.dof,):
+        raise ValueError(f"default: expected {robot.dof} joint values, got {q.size}")
+    for j, (v, a, b) in enumerate(zip(q, lo, hi, strict=True)):
+        if not (math.isfinite(v) and a - 1e-9 <= v <= b + 1e-9):
+            raise ValueError(
+                f"default: joint {robot.joint_names[j]!r} = {v:.6g} is outside its limits "
+                f"[{a:.6g}, {b:.6g}]"
+            )
+    return np.clip(q, lo, hi)
 
 
 def default_clearance(
@@ -111,25 +135,103 @@ def default_clearance(
     return float(np.max(pair_thresholds(full, control_period))) + float(margin)
 
 
-def _distances(robot: Robot, q):
-    from jaxcollide.check import pair_distances
-
-    return pair_distances(robot, q)
+# ----------------------------------------------------------------------------------------------
+# Distances sampled: the bounds of one combined robot (one forward kinematics), or exact
 
 
-_distances_jit = jax.jit(_distances)
+_COMBINED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _closed_form(robot: Robot) -> bool:
+    return all(s.kind in CLOSED_FORM_KINDS for b in robot.bodies for s in b.shapes)
+
+
+def sampled_distances(full: Robot, method: str, upper: bool = True) -> tuple[Robot, Static]:
+    """``(robot, spec)`` for :func:`pair_bounds`: what the matrix evaluates for the pairs of
+    ``full`` (every non-adjacent pair of a robot, :func:`all_pairs_robot`).
+
+    For ``"bounds"``: one robot holding each body up to three times on its frame, checking only the
+    pairs of like with like, so that a single :func:`jaxcollide.bounds.pair_lower_bounds`
+    evaluates every bound from one forward kinematics. The lower bound of a pair is the body's
+    own (capsules and separating axes for cylinders) where neither body has a box, else that of
+    the enclosing twins of :func:`jaxcollide.bounds.bound_robots` (a box's bounding sphere in
+    ``pair_lower_bounds`` is looser than its enclosing capsule); the upper bound (if ``upper``)
+    that of the inscribed twins. Cached per robot, method and ``upper``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    closed = _closed_form(full)
+    if method == "exact" or closed:
+        return full, Static(("closed" if closed else "exact",))
+    cache = _COMBINED.setdefault(full, {})
+    if upper not in cache:
+        outer, inner = bound_robots(full, "bounds")
+        boxed = [any(s.kind == "box" for s in b.shapes) for b in full.bodies]
+        parts = [("", full), (" (enclosing)", outer)] + ([(" (inscribed)", inner)] if upper else [])
+        bodies = [Body(b.name + tag, b.frame, b.shapes) for tag, twin in parts for b in twin.bodies]
+        n, ix = len(full.bodies), full.body_index
+        keep = set()
+        for a, b in full.pair_names:
+            boxes = boxed[ix(a)] or boxed[ix(b)]
+            keep.add((1 if boxes else 0, ix(a), ix(b)))
+            if upper:
+                keep.add((2, ix(a), ix(b)))
+        exclude = [
+            (bodies[t * n + i].name, bodies[u * n + j].name)
+            for t in range(len(parts))
+            for u in range(t, len(parts))
+            for i in range(n)
+            for j in range(i + 1 if t == u else 0, n)
+            if not (t == u and (t, i, j) in keep)
+        ]
+        comb = Robot(full.kinematics, bodies, exclude=exclude, name=f"{full.name} (bounds)")
+        tag = [p[0] for p in parts]
+        lower = tuple(
+            comb.pair_index(a + tag[t], b + tag[t])
+            for a, b in full.pair_names
+            for t in [1 if boxed[ix(a)] or boxed[ix(b)] else 0]
+        )
+        spec = ("bounds", lower)
+        if upper:
+            spec += (tuple(comb.pair_index(a + tag[2], b + tag[2]) for a, b in full.pair_names),)
+        cache[upper] = (comb, Static(spec))
+    return cache[upper]
+
+
+def pair_bounds(robot: Robot, spec: Static, q: Any) -> tuple[jax.Array, jax.Array]:
+    """``(lower, upper)``, each ``(..., P)``: bounds of the signed distance of every pair of the
+    robot :func:`sampled_distances` was built for (equal when exact; ``upper`` is ``lower`` when
+    it was built without). Traceable."""
+    mode = spec.value[0]
+    if mode == "exact":
+        from jaxcollide.check import pair_distances
+
+        d = pair_distances(robot, q)
+        return d, d
+    d = pair_lower_bounds(robot, q)
+    if mode == "closed":  # spheres and capsules: pair_lower_bounds is exact for them
+        return d, d
+    lower = d[..., np.asarray(spec.value[1], np.int64)]
+    if len(spec.value) < 3:
+        return lower, lower
+    return lower, d[..., np.asarray(spec.value[2], np.int64)]
 
 
 # ----------------------------------------------------------------------------------------------
 # The result
 
 
+def _q_text(q: np.ndarray) -> str:
+    return "[" + ", ".join(f"{v:.4f}" for v in np.asarray(q, np.float64)) + "]"
+
+
 @dataclass(frozen=True, eq=False)
 class CollisionMatrix:
     """Classification of every body pair (``a < b`` in body order), with the evidence.
 
-    Arrays are ``(M,)`` over :attr:`pair_names` (M = N(N-1)/2 for N bodies); NaN where not evaluated
-    (adjacent pairs; ``adversarial_min`` for pairs not searched). Distances in metres.
+    Arrays are ``(M,)`` over :attr:`pair_names` (M = N(N-1)/2 for N bodies); NaN where not
+    evaluated (adjacent pairs; ``adversarial_min`` for pairs not searched). Distances in metres,
+    configurations ``(M, dof)`` in radians (metres for prismatic joints).
     """
 
     robot_name: str
@@ -138,10 +240,13 @@ class CollisionMatrix:
     reason: list[str]
     fraction: np.ndarray  # fraction of samples certainly in collision (exact: in collision)
     fraction_hi: np.ndarray  # fraction possibly in collision (= fraction when exact)
-    within: np.ndarray  # number of samples closer than the clearance
+    within: np.ndarray  # number of samples (possibly) closer than the clearance
     min_distance: np.ndarray  # smallest sampled distance (the lower bound if "bounds")
     min_q: np.ndarray  # (M, dof) where it was seen
+    min_upper: np.ndarray  # smallest sampled upper bound: < 0 is a certain penetration this deep
+    min_upper_q: np.ndarray  # (M, dof) where it was seen (the witness of that penetration)
     default_distance: np.ndarray  # at the default configuration (the upper bound if "bounds")
+    default_lower: np.ndarray  # at the default configuration (the lower bound if "bounds")
     adversarial_min: np.ndarray  # smallest distance found by the adversarial search
     adversarial_q: np.ndarray  # (M, dof) where
     flagged: list[tuple[str, str]]  # sampling said Never, the search came within the clearance
@@ -151,6 +256,9 @@ class CollisionMatrix:
     always_fraction: float
     q_default: np.ndarray
     method: str = "exact"
+    joint_names: tuple[str, ...] = ()
+    adjacent_joints: dict = field(default_factory=dict)  # (a, b) -> joints between them
+    search: tuple[int, int] = (0, 0)  # (starts, steps) of the adversarial search per pair
     seconds: dict[str, float] = field(default_factory=dict)
 
     def index(self, a: str, b: str) -> int:
@@ -177,22 +285,72 @@ class CollisionMatrix:
         return [p for p, r in zip(self.pair_names, self.reason, strict=True) if r == "Checked"]
 
     def counts(self) -> dict[str, int]:
-        """Number of pairs per reason."""
-        return {r: self.reason.count(r) for r in REASONS}
+        """Number of pairs per class."""
+        return {r: self.reason.count(r) for r in CLASSES}
+
+    def overlaps_default(self, k: int) -> str:
+        """``"yes"`` if pair ``k`` certainly overlaps at the default configuration, ``"maybe"``
+        if only its lower bound does (bounds), else ``""``."""
+        if self.default_distance[k] < 0:
+            return "yes"
+        return "maybe" if self.default_lower[k] < 0 else ""
+
+    def at_default(self) -> list[tuple[str, str, float, float]]:
+        """``[(a, b, collision rate, deepest penetration)]`` of the checked pairs that overlap
+        (or, on bounds, may overlap) at the default configuration, which MoveIt's "Default" rule
+        would disable: the rate is the certain fraction, the depth the smallest upper bound
+        sampled (a penetration at least that deep was seen when it is negative)."""
+        return [
+            (a, b, float(self.fraction[k]), float(self.min_upper[k]))
+            for k, (a, b) in enumerate(self.pair_names)
+            if self.reason[k] == "Checked" and self.overlaps_default(k)
+        ]
+
+    def evidence(self, k: int) -> str:
+        """One line of evidence for pair ``k`` (what the SRDF comment of a disabled pair says)."""
+        r, n = self.reason[k], self.n_samples
+        a, b = self.pair_names[k]
+        if r == "Adjacent":
+            joints = self.adjacent_joints.get((a, b), ())
+            return (
+                f"Adjacent: joined by joint {joints[0]}"
+                if joints
+                else "Adjacent: rigidly attached (no joint between them)"
+            )
+        bound = " (lower bound)" if self.method == "bounds" else ""
+        closest = (
+            f"smallest distance {self.min_distance[k]:.4g} m{bound} at q = {_q_text(self.min_q[k])}"
+        )
+        if r == "Always":
+            hi = f" ({self.fraction_hi[k]:.2%} possibly)" if self.method == "bounds" else ""
+            return (
+                f"Always: in collision in {self.fraction[k]:.2%} of {n:,} samples{hi} "
+                f"(seed {self.seed}); deepest {self.min_upper[k]:.4g} m at q = "
+                f"{_q_text(self.min_upper_q[k])}"
+            )
+        text = (
+            f"{r}: {int(self.within[k]):,} of {n:,} samples (seed {self.seed}) within the "
+            f"clearance {self.clearance:.4g} m, {self.fraction[k]:.2%} in collision; {closest}"
+        )
+        if np.isfinite(self.adversarial_min[k]):
+            starts, steps = self.search
+            text += (
+                f"; adversarial search ({starts} starts x {steps} steps): smallest "
+                f"{self.adversarial_min[k]:.4g} m at q = {_q_text(self.adversarial_q[k])}"
+            )
+        return text
 
     def summary(self) -> str:
-        """A plain-text table: one line per pair."""
+        """A plain-text table: one line per pair, then the checked pairs that overlap at the
+        default configuration."""
+        bounds = self.method == "bounds"
         lines = [
             f"{self.robot_name}: {len(self.pair_names)} body pairs, {self.n_samples:,} samples "
             f"(seed {self.seed}), clearance {self.clearance:.4f} m, Always at >= "
             f"{self.always_fraction:.0%}; distances {self.method}"
-            + (
-                " (min sampled = capsule lower bound; colliding = certain .. possible)"
-                if self.method == "bounds"
-                else ""
-            ),
+            + (" (min sampled = lower bound; colliding = certain .. possible)" if bounds else ""),
             "  " + ", ".join(f"{r} {c}" for r, c in self.counts().items()),
-            f"  {'pair':<24} {'reason':<9} {'colliding':>9} {'min sampled':>12} {'adversarial':>12}",
+            f"  {'pair':<24} {'class':<9} {'colliding':>9} {'min sampled':>12} {'adversarial':>12}",
         ]
         for k, (a, b) in enumerate(self.pair_names):
             r = self.reason[k]
@@ -201,31 +359,88 @@ class CollisionMatrix:
                 continue
             adv = self.adversarial_min[k]
             adv_s = f"{adv:12.4f}" if np.isfinite(adv) else f"{'-':>12}"
-            flag = (
-                "  <- flagged: adversarial search came within the clearance"
-                if (a, b) in self.flagged
-                else ""
-            )
+            notes = []
+            if (a, b) in self.flagged:
+                notes.append("flagged: the adversarial search came within the clearance")
+            ov = self.overlaps_default(k)
+            if ov:
+                notes.append(
+                    "overlaps at the default pose" + (" (bounds: maybe)" if ov == "maybe" else "")
+                )
             frac = f"{self.fraction[k]:9.2%}"
             if self.fraction_hi[k] != self.fraction[k]:
                 frac += f" .. {self.fraction_hi[k]:.2%}"
             lines.append(
-                f"  {a + '-' + b:<24} {r:<9} {frac:>9} {self.min_distance[k]:12.4f} {adv_s}{flag}"
+                f"  {a + '-' + b:<24} {r:<9} {frac:>9} {self.min_distance[k]:12.4f} {adv_s}"
+                + ("  <- " + "; ".join(notes) if notes else "")
             )
+        dflt = self.at_default()
+        if dflt:
+            lines.append(
+                f"  default pose q = {_q_text(self.q_default)}: {len(dflt)} pair(s) overlap there "
+                "and stay checked (not Always):"
+            )
+            for a, b, rate, depth in dflt:
+                deep = f"deepest {depth:.4f} m" if depth < 0 else "no certain penetration sampled"
+                lines.append(f"    {a}-{b}: in collision in {rate:.2%} of the samples, {deep}")
         return "\n".join(lines)
 
     def write_srdf(self, path: str | os.PathLike) -> None:
-        """Write an SRDF with one ``<disable_collisions>`` per disabled pair (see :meth:`disabled`)."""
+        """Write an SRDF with one ``<disable_collisions>`` per disabled pair (see
+        :meth:`disabled`), each after a comment with its evidence (:meth:`evidence`)."""
+        disabled = [
+            (a, b, r, self.evidence(k))
+            for k, ((a, b), r) in enumerate(zip(self.pair_names, self.reason, strict=True))
+            if r != "Checked"
+        ]
         write_srdf(
             path,
             self.robot_name,
-            self.disabled(),
+            disabled,
             comment=(
-                f" generated by jaxcollide.collision_matrix: {self.n_samples} samples (seed "
-                f"{self.seed}), clearance {self.clearance:.6g} m, Always at >= {self.always_fraction:g}; "
-                f"{len(self.checked())} pairs left checked "
+                f" generated by jaxcollide.collision_matrix: {self.n_samples:,} samples (seed "
+                f"{self.seed}) within the joint limits, distances {self.method}, clearance "
+                f"{self.clearance:.6g} m, Always at >= {self.always_fraction:g}; default pose q = "
+                f"{_q_text(self.q_default)}; {len(self.checked())} pairs left checked "
             ),
         )
+
+    REPORT_COLUMNS = (
+        "link1", "link2", "class", "overlaps_default", "collision_rate",
+        "collision_rate_possible", "within_clearance_rate", "smallest_distance", "q_smallest",
+        "deepest_certain", "q_deepest", "default_distance_lower", "default_distance_upper",
+        "adversarial_min", "q_adversarial", "flagged",
+    )  # fmt: skip
+
+    def write_report(self, path: str | os.PathLike) -> None:
+        """Write every pair's evidence as CSV, one row per pair (columns :attr:`REPORT_COLUMNS`):
+        its class, the certain and possible collision rates, the rate within the clearance, the
+        smallest sampled distance (a lower bound with ``method="bounds"``) and the configuration
+        where it occurred, the smallest upper bound (a certain penetration when negative) and
+        where, the distance at the default pose, and the adversarial result. Configurations are
+        space-separated joint values in radians (metres for prismatic joints), in
+        :attr:`joint_names` order; empty cells where a pair was not evaluated."""
+
+        def num(x):
+            return "" if not np.isfinite(x) else f"{float(x):.6g}"
+
+        def qs(q):
+            return "" if not np.all(np.isfinite(q)) else " ".join(f"{v:.6g}" for v in q)
+
+        n = max(self.n_samples, 1)
+        with open(os.fspath(path), "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(self.REPORT_COLUMNS)
+            for k, (a, b) in enumerate(self.pair_names):
+                w.writerow([
+                    a, b, self.reason[k], self.overlaps_default(k), num(self.fraction[k]),
+                    num(self.fraction_hi[k]),
+                    "" if self.reason[k] == "Adjacent" else num(self.within[k] / n),
+                    num(self.min_distance[k]), qs(self.min_q[k]), num(self.min_upper[k]),
+                    qs(self.min_upper_q[k]), num(self.default_lower[k]),
+                    num(self.default_distance[k]), num(self.adversarial_min[k]),
+                    qs(self.adversarial_q[k]), "yes" if (a, b) in self.flagged else "",
+                ])  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -240,20 +455,29 @@ def write_srdf(
 ) -> None:
     """Write ``<robot name=...>`` with ``<disable_collisions link1 link2 reason/>`` per entry.
 
-    ``disabled``: ``(link1, link2, reason)`` triples; reason one of ``REASONS`` except "Checked".
+    ``disabled``: ``(link1, link2, reason)`` triples, or ``(link1, link2, reason, evidence)``
+    with a comment written before the element; reason one of ``REASONS`` except "Checked".
     """
     root = ET.Element("robot", {"name": str(robot_name)})
     if comment:
-        root.append(ET.Comment(comment))
+        root.append(ET.Comment(_comment_text(comment)))
     for k, entry in enumerate(disabled):
-        if len(entry) != 3:
+        if len(entry) not in (3, 4):
             raise ValueError(f"disabled[{k}]: expected (link1, link2, reason), got {entry!r}")
-        a, b, r = (str(x) for x in entry)
+        a, b, r = (str(x) for x in entry[:3])
         if r not in REASONS or r == "Checked":
             raise ValueError(f"disabled[{k}]: reason must be one of {REASONS[:-1]}, got {r!r}")
+        if len(entry) == 4 and entry[3]:
+            root.append(ET.Comment(_comment_text(f" {entry[3]} ")))
         ET.SubElement(root, "disable_collisions", {"link1": a, "link2": b, "reason": r})
     ET.indent(root)
     ET.ElementTree(root).write(os.fspath(path), encoding="utf-8", xml_declaration=True)
+
+
+def _comment_text(text: str) -> str:
+    # XML comments may not hold "--" nor end with "-".
+    text = str(text).replace("--", "- -")
+    return text + " " if text.endswith("-") else text
 
 
 def read_srdf_disabled(path: str | os.PathLike) -> list[tuple[str, str, str]]:
@@ -307,31 +531,33 @@ def _pair_table(robot: Robot, full: Robot) -> tuple[list[tuple[str, str]], np.nd
     return names, np.asarray(where, np.int64)
 
 
-def _stats_chunk(idx, valid, lower, upper, tight, key, lo, span, clearance):
+def _stats_chunk(idx, valid, robot, spec, key, lo, span, clearance, q_extra):
     q = sample_q(key, lo, span, idx)
-    if tight is None:
-        d = _distances(lower, q)  # (chunk, P) exact, or a lower bound
-    else:  # the robot itself: its closed-form bounds (separating axes) are tighter
-        d = pair_lower_bounds(tight, q)
-        if any(s.kind == "box" for b in tight.bodies for s in b.shapes):
-            # Its box bounds are bounding spheres: the lower robot's exact box kernels are tighter.
-            # Without boxes they already hold the outer capsules' distances (less a few ulps).
-            d = jnp.maximum(d, _distances(lower, q))
-    du = d if upper is lower else _distances(upper, q)  # exact, or an upper bound
+    c = q.shape[0]
+    d, du = pair_bounds(robot, spec, jnp.concatenate([q, q_extra.astype(q.dtype)]))
+    extra_lo, extra_hi = d[c:], du[c:]  # the default pose (and padding rows)
+    d, du = d[:c], du[:c]
     v = valid[:, None]
     dm = jnp.where(v, d, jnp.inf)
+    dum = jnp.where(v, du, jnp.inf)
     # NaN distances (not expected from valid q) count as near (keeps the pair checked) but not as
     # certainly colliding (which could disable it as Always): fail-safe both ways.
     coll = (du < 0) & v
     coll_hi = ((d < 0) | jnp.isnan(d)) & v
     near = ((d < clearance) | jnp.isnan(d)) & v
     k = jnp.argmin(dm, axis=0)
+    ku = jnp.argmin(dum, axis=0)
     return {}, {
         "colliding": jnp.sum(coll.astype(jnp.int32), axis=0),
         "colliding_hi": jnp.sum(coll_hi.astype(jnp.int32), axis=0),
         "within": jnp.sum(near.astype(jnp.int32), axis=0),
         "min_d": jnp.min(dm, axis=0),
         "min_idx": idx[k],
+        "min_u": jnp.min(dum, axis=0),
+        "min_u_idx": idx[ku],
+        # The same every chunk: min keeps it (NaN would too, and keeps the pair checked).
+        "extra_lo": jnp.where(jnp.isnan(extra_lo), -jnp.inf, extra_lo),
+        "extra_hi": extra_hi,
     }
 
 
@@ -341,33 +567,45 @@ _STATS_RED = {
     "within": "sum",
     "min_d": "min",
     "min_idx": "argmin:min_d",
+    "min_u": "min",
+    "min_u_idx": "argmin:min_u",
+    "extra_lo": "min",
+    "extra_hi": "max",
 }
 _sample_q_jit = jax.jit(sample_q)
 
 
-def _sample_stats(
-    lower, upper, n: int, seed: int, clearance: float, chunk: int, mesh, progress, tight=None
-):
-    key, lo, span = sampler_args(lower, seed)
-    args = (lower, upper, tight, key, lo, span, jnp.asarray(clearance, lo.dtype))
+def _sample_stats(robot, spec, n, seed, clearance, chunk, mesh, progress, q_default):
+    key, lo, span = sampler_args(robot, seed)
+    extra = np.repeat(np.asarray(q_default, np.float64)[None], EXTRA_ROWS, axis=0)
+    args = (
+        robot,
+        spec,
+        key,
+        lo,
+        span,
+        jnp.asarray(clearance, lo.dtype),
+        jnp.asarray(extra, lo.dtype),
+    )
     r = map_chunks(_stats_chunk, n, args=args, chunk=chunk, reductions=_STATS_RED, mesh=mesh,
                    progress=progress, desc="collision matrix")  # fmt: skip
-    idx = jnp.asarray(r.reduced["min_idx"], jnp.int32)
-    min_q = np.asarray(_sample_q_jit(key, lo, span, idx), np.float64)
-    return r, min_q
+    both = jnp.asarray(np.stack([r.reduced["min_idx"], r.reduced["min_u_idx"]]), jnp.int32)
+    qs = np.asarray(_sample_q_jit(key, lo, span, both), np.float64)
+    return r, qs[0], qs[1]
 
 
 @functools.lru_cache(maxsize=8)
 def _adversarial_runner(steps: int, learning_rate: float):
-    """Jitted ``run(robot, q0 (K, S, dof), pair (K,), lo, hi) -> (d (K, S), q (K, S, dof))``."""
+    """Jitted ``run(robot, spec, q0 (K, S, dof), pair (K,), lo, hi) -> (d (K, S), q (K, S, dof))``:
+    projected Adam on the lower distance of :func:`pair_bounds`."""
     import optax
 
     sched = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01)
     opt = optax.adam(sched)
 
-    def solve(robot, q, p, lo, hi):
+    def solve(robot, spec, q, p, lo, hi):
         def loss(q):
-            return _distances(robot, q)[p]
+            return pair_bounds(robot, spec, q)[0][p]
 
         def body(carry, _):
             q, state, best_d, best_q = carry
@@ -383,11 +621,12 @@ def _adversarial_runner(steps: int, learning_rate: float):
         init = (q, opt.init(q), jnp.asarray(jnp.inf, q.dtype), q)
         (q, _, best_d, best_q), _ = jax.lax.scan(body, init, None, length=steps)
         d_last = loss(q)
-        better = d_last < best_d
+        # NaN anywhere keeps the pair checked: report it as the minimum.
+        better = (d_last < best_d) | jnp.isnan(d_last)
         return jnp.where(better, d_last, best_d), jnp.where(better, q, best_q)
 
-    per_seed = jax.vmap(solve, in_axes=(None, 0, None, None, None))
-    per_pair = jax.vmap(per_seed, in_axes=(None, 0, 0, None, None))
+    per_seed = jax.vmap(solve, in_axes=(None, None, 0, None, None, None))
+    per_pair = jax.vmap(per_seed, in_axes=(None, None, 0, 0, None, None))
     return jax.jit(per_pair)
 
 
@@ -400,17 +639,20 @@ def adversarial_search(
     steps: int = 200,
     learning_rate: float = 0.05,
     seed: int = 0,
+    method: str = "exact",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Minimise the signed distance of each of ``robot``'s pairs ``pair_index`` over ``q``.
 
     Projected Adam (optax; projection = clip into the joint limits; unlimited joints free) from
     ``n_seeds`` starts per pair: ``q_start[k]`` (e.g. the closest sample) if given, the rest uniform
     in :func:`sample_bounds`. The learning rate (radians or metres per step) decays by cosine to 1 %.
-    All pairs and seeds run vmapped in one jitted scan (pairs padded to a multiple of 8 to limit
-    recompiles).
+    ``method="exact"`` minimises the exact distance; ``"bounds"`` its closed-form lower bound (a
+    minimum found there is no higher than the exact one). One jitted program per robot, method and
+    search size, called on :data:`SEARCH_ROWS` pairs at a time (all their seeds vmapped in one
+    ``lax.scan``).
 
     Returns:
-      ``(d_min (K,), q_min (K, dof))``: the smallest distance found per pair (metres, re-evaluated at
+      ``(d_min (K,), q_min (K, dof))``: the smallest distance found per pair (metres, evaluated at
       ``q_min``) and where.
     """
     pair_index = np.asarray(pair_index, np.int64).reshape(-1)
@@ -420,26 +662,29 @@ def adversarial_search(
         return np.zeros(0), np.zeros((0, dof))
     if n_seeds < 1 or steps < 1:
         raise ValueError(f"n_seeds and steps must be >= 1, got {n_seeds}, {steps}")
-    Kp = int(math.ceil(K / 8) * 8)
+    evaluated, spec = sampled_distances(robot, method, upper=False)
+    Kp = int(math.ceil(K / SEARCH_ROWS) * SEARCH_ROWS)
     pidx = np.concatenate([pair_index, np.full(Kp - K, pair_index[0])])
     dtype = jnp.result_type(float)
     lo, hi = sample_bounds(robot)
     rng = np.random.default_rng(seed)
     q0 = lo + (hi - lo) * rng.random((Kp, n_seeds, dof))
     if q_start is not None:
-        qs = np.asarray(q_start, np.float64).reshape(K, dof)
-        q0[:K, 0] = qs
+        q0[:K, 0] = np.asarray(q_start, np.float64).reshape(K, dof)
     clip_lo = jnp.asarray(np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.inf), dtype)
     clip_hi = jnp.asarray(np.where(np.isfinite(robot.q_upper), robot.q_upper, np.inf), dtype)
     run = _adversarial_runner(int(steps), float(learning_rate))
-    d, q = run(robot, jnp.asarray(q0, dtype), jnp.asarray(pidx, jnp.int32), clip_lo, clip_hi)
-    d, q = np.asarray(d)[:K], np.asarray(q)[:K]
-    best = np.argmin(np.where(np.isnan(d), np.inf, d), axis=1)
-    q_min = q[np.arange(K), best].astype(np.float64)
-    # Re-evaluate where the minimum was found (one batched call).
-    d_eval = np.asarray(_distances_jit(robot, jnp.asarray(q_min, dtype)))
-    d_min = d_eval[np.arange(K), pair_index]
-    return d_min.astype(np.float64), q_min
+    ds, qs = [], []
+    for s in range(0, Kp, SEARCH_ROWS):
+        rows = slice(s, s + SEARCH_ROWS)
+        d, q = run(evaluated, spec, jnp.asarray(q0[rows], dtype),
+                   jnp.asarray(pidx[rows], jnp.int32), clip_lo, clip_hi)  # fmt: skip
+        ds.append(np.asarray(d))
+        qs.append(np.asarray(q))
+    d, q = np.concatenate(ds)[:K], np.concatenate(qs)[:K]
+    best = np.argmin(np.where(np.isnan(d), -np.inf, d), axis=1)
+    rows = np.arange(K)
+    return d[rows, best].astype(np.float64), q[rows, best].astype(np.float64)
 
 
 def collision_matrix(
@@ -451,6 +696,7 @@ def collision_matrix(
     always_fraction: float = 0.95,
     control_period: float = DEFAULT_PERIOD,
     margin: float = DEFAULT_MARGIN,
+    default: Any = None,
     adversarial: bool = True,
     method: str = "auto",
     n_seeds: int = 32,
@@ -467,11 +713,13 @@ def collision_matrix(
       seed: sampling (and adversarial start) seed.
       clearance: ``Never`` means never closer than this (m); default :func:`default_clearance`
         (monitor's largest threshold at ``control_period`` + ``margin``).
-      always_fraction: ``Always`` if at least this fraction of samples collides.
+      always_fraction: ``Always`` if at least this fraction of samples certainly collides.
+      default: ``(dof,)`` the default configuration (within the limits); None:
+        :func:`default_configuration`. Pairs overlapping there are reported, not disabled.
       adversarial: run the gradient search on every ``Never`` candidate (``n_seeds``, ``steps``).
-      method: ``"exact"`` (the robot's exact kernels), ``"bounds"`` (closed-form capsule bounds
-        below and above every cylinder, see :func:`bound_robots`; every decision stays
-        conservative) or ``"auto"`` (bounds if the robot has cylinders).
+      method: ``"exact"`` (the robot's exact kernels), ``"bounds"`` (closed-form bounds below and
+        above every cylinder and box, see :func:`sampled_distances`; every decision stays
+        conservative) or ``"auto"`` (bounds if the robot has cylinders or boxes).
       chunk, mesh, progress: passed to :func:`jaxcollide.sharding.map_chunks`.
 
     Returns:
@@ -493,47 +741,39 @@ def collision_matrix(
     clearance = float(clearance)
     if not math.isfinite(clearance) or clearance < 0:
         raise ValueError(f"clearance must be a finite number >= 0, got {clearance}")
+    q_def = default_configuration(robot, default)
     full = all_pairs_robot(robot)
+    evaluated, spec = sampled_distances(full, method)
+    used = "bounds" if spec.value[0] == "bounds" else "exact"
     names, where = _pair_table(robot, full)
     M, dof = len(names), robot.dof
     times: dict[str, float] = {}
 
-    q_def = default_configuration(robot)
-    fraction = np.full(M, np.nan)
-    fraction_hi = np.full(M, np.nan)
+    def nan(*shape):
+        return np.full(shape, np.nan)
+
+    fraction, fraction_hi, min_d, min_u = nan(M), nan(M), nan(M), nan(M)
+    d_def, d_def_lo, adv_d = nan(M), nan(M), nan(M)
+    min_q, min_uq, adv_q = nan(M, dof), nan(M, dof), nan(M, dof)
     within = np.zeros(M, np.int64)
-    min_d = np.full(M, np.nan)
-    min_q = np.full((M, dof), np.nan)
-    d_def = np.full(M, np.nan)
-    adv_d = np.full(M, np.nan)
-    adv_q = np.full((M, dof), np.nan)
     reason = ["Adjacent" if w < 0 else "" for w in where]
     flagged: list[tuple[str, str]] = []
     ev = where >= 0
-    used = "exact" if bound_robots(full, method)[0] is full else "bounds"
     if len(full.pairs):
         t0 = time.perf_counter()
-        lower, upper = bound_robots(full, method)
-        used = "exact" if lower is upper else "bounds"
-        qd = jnp.asarray(q_def, jnp.result_type(float))
-        # Default must be certain (it disables the pair): the upper bound must collide.
-        dd = np.asarray(_distances_jit(upper, qd))
-        d_def[ev] = dd[where[ev]]
-        tight = None if lower is upper else full
-        r, mq = _sample_stats(
-            lower, upper, n_samples, seed, clearance, chunk, mesh, progress, tight=tight
+        r, mq, muq = _sample_stats(
+            evaluated, spec, n_samples, seed, clearance, chunk, mesh, progress, q_def
         )
         times["sampling"] = time.perf_counter() - t0
-        # Always must be certain too: count only samples whose upper bound collides.
-        fraction[ev] = r.reduced["colliding"][where[ev]] / n_samples
-        fraction_hi[ev] = r.reduced["colliding_hi"][where[ev]] / n_samples
-        within[ev] = r.reduced["within"][where[ev]]
-        min_d[ev] = r.reduced["min_d"][where[ev]]
-        min_q[ev] = mq[where[ev]]
+        red, w = r.reduced, where[ev]
+        fraction[ev] = red["colliding"][w] / n_samples
+        fraction_hi[ev] = red["colliding_hi"][w] / n_samples
+        within[ev] = red["within"][w]
+        min_d[ev], min_q[ev] = red["min_d"][w], mq[w]
+        min_u[ev], min_uq[ev] = red["min_u"][w], muq[w]
+        d_def_lo[ev], d_def[ev] = red["extra_lo"][0, w], red["extra_hi"][0, w]
         for k in np.flatnonzero(ev):
-            if d_def[k] < 0 or np.isnan(d_def[k]):
-                reason[k] = "Default"
-            elif fraction[k] >= always_fraction:
+            if fraction[k] >= always_fraction:
                 reason[k] = "Always"
             elif within[k] == 0 and min_d[k] >= clearance:
                 reason[k] = "Never"
@@ -542,23 +782,19 @@ def collision_matrix(
         cand = [k for k in range(M) if reason[k] == "Never"]
         if adversarial and cand:
             t0 = time.perf_counter()
-            # On the exact kernels (differentiable, and cheap to differentiate: their gradient is
-            # a small closed form), whatever the sampling used: the capsule bound of a pair whose
-            # end faces meet is off by up to a radius, and would flag every such pair.
-            # Only the candidates are checked in the searched robot (each step evaluates them).
-            names_c = {names[k] for k in cand}
-            others = [pn for pn in full.pair_names if tuple(pn) not in names_c]
-            sub = Robot(full.kinematics, full.bodies, exclude=others, name=full.name)
-            sub_idx = [sub.pair_index(*names[k]) for k in cand]
             dmin, qmin = adversarial_search(
-                sub, sub_idx, min_q[cand], n_seeds=n_seeds, steps=steps, seed=seed
-            )
+                full, where[cand], min_q[cand], n_seeds=n_seeds, steps=steps, seed=seed,
+                method="exact" if used == "exact" else "bounds",
+            )  # fmt: skip
             times["adversarial"] = time.perf_counter() - t0
             for j, k in enumerate(cand):
                 adv_d[k], adv_q[k] = dmin[j], qmin[j]
                 if not dmin[j] >= clearance:  # NaN also keeps the pair checked
                     reason[k] = "Checked"
                     flagged.append(names[k])
+    adjacent_joints = {
+        names[k]: tuple(robot.joints_between(*names[k])) for k in range(M) if where[k] < 0
+    }
     return CollisionMatrix(
         robot_name=robot.name,
         body_names=tuple(robot.body_names),
@@ -569,7 +805,10 @@ def collision_matrix(
         within=within,
         min_distance=min_d,
         min_q=min_q,
+        min_upper=min_u,
+        min_upper_q=min_uq,
         default_distance=d_def,
+        default_lower=d_def_lo,
         adversarial_min=adv_d,
         adversarial_q=adv_q,
         flagged=flagged,
@@ -579,5 +818,8 @@ def collision_matrix(
         always_fraction=float(always_fraction),
         q_default=q_def,
         method=used,
+        joint_names=tuple(robot.joint_names),
+        adjacent_joints=adjacent_joints,
+        search=(int(n_seeds), int(steps)) if adversarial else (0, 0),
         seconds=times,
     )

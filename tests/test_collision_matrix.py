@@ -129,21 +129,31 @@ def test_adjacent_pairs_by_construction(arm, acm):
     assert len(acm.pair_names) == 11 * 10 // 2
 
 
-def test_default_and_always(acm, samples):
-    assert acm.reason_of("hub", "knuckle") == "Default"
+def test_always_and_the_default_pose(acm, samples):
+    # Always: in collision in every sample (the default pose too).
+    assert acm.reason_of("hub", "knuckle") == "Always"
     assert acm.fraction[acm.index("hub", "knuckle")] == 1.0
     np.testing.assert_allclose(acm.min_distance[acm.index("hub", "knuckle")], -0.1, atol=1e-6)
-    assert acm.reason_of("stop", "upper") == "Default"
-    assert acm.fraction[acm.index("stop", "upper")] < 0.05
+    # Overlapping at the default pose (q = 0, within the limits) but rarely elsewhere: checked,
+    # and reported with its rate and deepest penetration (MoveIt's "Default" would disable it).
+    k = acm.index("stop", "upper")
+    assert acm.reason_of("stop", "upper") == "Checked"
+    np.testing.assert_array_equal(acm.q_default, [0.0, 0.0, 0.0])
+    assert acm.default_distance[k] < 0 and acm.overlaps_default(k) == "yes"
+    assert 0 < acm.fraction[k] < 0.05
+    (row,) = [r for r in acm.at_default() if r[:2] == ("stop", "upper")]
+    assert row[2] == acm.fraction[k] and row[3] == acm.min_upper[k] < 0
+    assert "stop-upper: in collision in" in acm.summary()
     # Always: the ring overlaps the collar except for |q1| < 0.1, so not at q = 0.
     k = acm.index("collar", "ring")
     assert acm.reason_of("collar", "ring") == "Always"
-    assert acm.default_distance[k] > 0
+    assert acm.default_distance[k] > 0 and not acm.overlaps_default(k)
     _, collar = numpy_points(samples)
     d = np.linalg.norm(collar - RING_C, axis=-1) - RING_R - 0.05
     np.testing.assert_allclose(acm.fraction[k], np.mean(d < 0), atol=2.0 / N)  # same samples
     assert abs(acm.fraction[k] - (1 - 0.2 / (2 * np.pi))) < 0.01  # exact measure, 5 sigma
     np.testing.assert_allclose(acm.min_distance[k], d.min(), atol=1e-5)
+    np.testing.assert_allclose(acm.min_upper[k], d.min(), atol=1e-5)  # exact: the same
 
 
 def test_sampling_misses_the_tiny_region_and_the_search_finds_it(arm, acm, samples):
@@ -315,3 +325,209 @@ def test_paper_never_with_small_clearance(paper):
         exact_there = at_best[j, names.index(m.pair_names[k])]
         assert m.min_distance[k] <= exact_there + 1e-5  # the sampled figure is a lower bound
         assert m.adversarial_min[k] <= exact_there + 1e-4
+
+
+# ----------------------------------------------------------------------------------------------
+# The default pose, the evidence in the SRDF and the report, one search program per robot
+
+
+def test_default_configuration_lies_within_the_limits():
+    from jaxcollide.collision_matrix import default_configuration
+
+    lim = [(-1.0, 1.0), (0.5, 1.5), (-2.0, -1.0)]
+    joints = [
+        Joint(f"j{i}", "revolute", f"F{i}", f"F{i + 1}", transform(), [0, 0, 1], lower=a, upper=b,
+              velocity=1.0)
+        for i, (a, b) in enumerate(lim)
+    ]  # fmt: skip
+    joints.append(Joint("j3", "continuous", "F3", "F4", transform(), [0, 0, 1], velocity=1.0))
+    bodies = [Body("a", "F0", Sphere([0, 0, 0], 0.1)), Body("b", "F4", Sphere([1, 0, 0], 0.1))]
+    r = Robot(Kinematics(joints, base="F0"), bodies)
+    # 0 where it is within the limits (and for the unlimited joint), else the middle of the range.
+    np.testing.assert_array_equal(default_configuration(r), [0.0, 1.0, -1.5, 0.0])
+    np.testing.assert_array_equal(
+        default_configuration(r, [0.5, 0.6, -1.2, 3.0]), [0.5, 0.6, -1.2, 3.0]
+    )
+    with pytest.raises(ValueError, match="joint 'j1' = 0 is outside its limits"):
+        default_configuration(r, [0.0, 0.0, -1.5, 0.0])
+    with pytest.raises(ValueError, match="expected 4 joint values"):
+        default_configuration(r, [0.0])
+
+
+def test_a_default_set_by_the_user(arm):
+    m = collision_matrix(arm, n_samples=N, seed=SEED, clearance=0.0, adversarial=False,
+                         default=[0.5, 0.0, 0.0])  # fmt: skip
+    np.testing.assert_array_equal(m.q_default, [0.5, 0.0, 0.0])
+    k = m.index("stop", "upper")  # the arm turned away from the stop: no overlap there
+    assert m.default_distance[k] > 0.1 and not m.overlaps_default(k)
+    assert m.reason_of("stop", "upper") == "Checked"
+    with pytest.raises(ValueError, match="outside its limits"):
+        collision_matrix(arm, n_samples=16, clearance=0.0, default=[4.0, 0.0, 0.0])
+
+
+def _srdf_items(path):
+    import xml.etree.ElementTree as ET
+
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    return list(ET.parse(path, parser).getroot())
+
+
+def test_every_disabled_pair_carries_its_evidence(tmp_path, acm):
+    import xml.etree.ElementTree as ET
+
+    path = tmp_path / "synthetic.srdf"
+    acm.write_srdf(path)
+    items = _srdf_items(path)
+    assert items[0].tag is ET.Comment and "default pose q = [0.0000" in items[0].text
+    pairs = [(k, el) for k, el in enumerate(items) if el.tag == "disable_collisions"]
+    assert len(pairs) == len(acm.disabled())
+    for k, el in pairs:
+        note = items[k - 1]
+        assert note.tag is ET.Comment, el.attrib
+        assert note.text.strip().startswith(el.get("reason") + ":"), (el.attrib, note.text)
+        assert "--" not in note.text
+    text = path.read_text()
+    assert "Adjacent: joined by joint j2" in text  # e.g. turret-knuckle
+    i = acm.index("post", "tip")
+    assert acm.evidence(i) in text and "adversarial search (16 starts x 150 steps)" in acm.evidence(
+        i
+    )
+    assert "Always: in collision in 100.00% of 10,000 samples" in acm.evidence(
+        acm.index("hub", "knuckle")
+    )
+
+
+def test_report_has_every_pair_and_its_witness(tmp_path, acm):
+    import csv
+
+    path = tmp_path / "report.csv"
+    acm.write_report(path)
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0]) == type(acm).REPORT_COLUMNS
+    assert [(r["link1"], r["link2"]) for r in rows] == acm.pair_names
+    assert [r["class"] for r in rows] == acm.reason
+    for r in rows:
+        if r["class"] == "Adjacent":
+            assert r["collision_rate"] == r["q_smallest"] == ""
+    r = rows[acm.index("target", "tip")]
+    assert r["flagged"] == "yes" and r["class"] == "Checked"
+    q = np.array([float(x) for x in r["q_smallest"].split()])
+    tip, _ = numpy_points(q)  # the configuration is where the smallest distance occurred
+    np.testing.assert_allclose(float(r["smallest_distance"]), np.linalg.norm(tip - TARGET) - 0.1,
+                               atol=2e-5)  # fmt: skip
+    q = np.array([float(x) for x in r["q_adversarial"].split()])
+    tip, _ = numpy_points(q)
+    np.testing.assert_allclose(float(r["adversarial_min"]), np.linalg.norm(tip - TARGET) - 0.1,
+                               atol=2e-5)  # fmt: skip
+    s = rows[acm.index("stop", "upper")]
+    assert s["overlaps_default"] == "yes" and float(s["default_distance_upper"]) < 0
+    assert float(s["deepest_certain"]) < 0 and len(s["q_deepest"].split()) == 3
+
+
+def test_one_search_program_per_robot(arm, acm):
+    from jaxcollide.collision_matrix import _adversarial_runner
+
+    run = _adversarial_runner(150, 0.05)
+    before = run._cache_size()
+    # Another clearance: other candidates (more of them), the same compiled search.
+    m = collision_matrix(arm, n_samples=N, seed=SEED, clearance=0.5, n_seeds=16, steps=150)
+    assert sum(r == "Never" for r in m.reason) != sum(r == "Never" for r in acm.reason)
+    assert run._cache_size() == before == 1
+
+
+# ----------------------------------------------------------------------------------------------
+# Closed-form twins of boxes and cylinders: enclosing shapes below, inscribed ones above
+
+
+def boxy_arm():
+    rng = np.random.default_rng(7)
+
+    def rot():
+        Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        return Q * np.sign(np.linalg.det(Q))
+
+    lim = dict(lower=-2.5, upper=2.5, velocity=1.0)
+    joints = [
+        Joint("j1", "revolute", "B", "F1", transform(), [0, 0, 1], **lim),
+        Joint("j2", "revolute", "F1", "F2", transform([0, 0, 0.3]), [0, 1, 0], **lim),
+        Joint("j3", "revolute", "F2", "F3", transform([0.4, 0, 0]), [0, 1, 0], **lim),
+        Joint("j4", "revolute", "F3", "F4", transform([0.3, 0, 0]), [1, 0, 0], **lim),
+    ]
+    from jaxcollide.geometry import Box, Cylinder
+
+    bodies = [
+        Body("base", "B", [Box([0, 0, 0.05], rot(), [0.15, 0.1, 0.05]),
+                           Cylinder([0.25, 0, 0], [0.25, 0, 0.3], 0.06)]),
+        Body("pillar", "B", Cylinder([-0.2, 0.1, 0], [-0.2, 0.1, 0.5], 0.05)),
+        Body("shoulder", "F1", Box([0, 0, 0.15], rot(), [0.06, 0.05, 0.12])),
+        Body("upper", "F2", [Cylinder([0, 0, 0], [0.4, 0, 0], 0.05),
+                             Box([0.2, 0.08, 0], rot(), [0.12, 0.03, 0.005])]),
+        Body("fore", "F3", [Box([0.15, 0, 0], np.eye(3), [0.15, 0.02, 0.02]),
+                            Capsule([0, 0, 0.05], [0.2, 0, 0.05], 0.02)]),
+        Body("elbow", "F3", Cylinder([0, -0.06, 0], [0, 0.06, 0], 0.06)),
+        Body("hand", "F4", [Box([0.05, 0, 0], rot(), [0.03, 0.03, 0.03]),
+                            Sphere([0.1, 0, 0], 0.04), Cylinder([0.1, 0, 0], [0.14, 0, 0], 0.05)]),
+    ]  # fmt: skip
+    return Robot(Kinematics(joints, base="B"), bodies, name="boxy")
+
+
+def test_box_and_cylinder_twins_bound_the_exact_distances():
+    import jax
+
+    from jaxcollide.bounds import enclosing_box_shape, inscribed_box_shape
+    from jaxcollide.check import pair_distances
+    from jaxcollide.collision_matrix import all_pairs_robot, pair_bounds, sampled_distances
+
+    full = all_pairs_robot(boxy_arm())
+    comb, spec = sampled_distances(full, "auto")
+    assert spec.value[0] == "bounds"
+    # No box kernel is evaluated: the boxes' pairs go through their twins.
+    kinds = {(g.kind_a, g.kind_b) for g in comb.groups}
+    assert ("cylinder", "cylinder") in kinds and not any("box" in k for k in kinds)
+    q = np.asarray(sampler(full, 5)(np.arange(256, dtype=np.int32)), np.float32)
+    lo, up = (np.asarray(x) for x in jax.jit(pair_bounds)(comb, spec, q))
+    exact = np.asarray(pair_distances(full, q))
+    tol = 2e-5  # float32 round-off of the kernels
+    assert np.all(lo <= exact + tol), np.max(lo - exact)
+    assert np.all(exact <= up + tol), np.max(exact - up)
+    # Not vacuous: both sides collide somewhere, and the bounds are close where boxes meet.
+    assert (up < 0).any() and (lo < 0).any() and ((lo > 0) & (exact > 0)).mean() > 0.5
+    # Each twin of a box, alone: inside or around it (every corner inside the enclosing shape;
+    # the inscribed one within the box's faces).
+    for b in full.bodies:
+        for s in b.shapes:
+            if s.kind != "box":
+                continue
+            c, R, e = (
+                np.asarray(getattr(s, f), np.float64)
+                for f in ("center", "rotation", "half_extents")
+            )
+            corners = c + (np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T * e) @ R.T
+            out, inn = enclosing_box_shape(s), inscribed_box_shape(s)
+            # (1e-7: the shapes were built in float32, so their rotations are orthonormal to ~1e-8)
+            assert np.all(_point_distance(out, corners) <= 1e-7)
+            for p in _surface_points(inn):
+                local = (p - c) @ R
+                assert np.all(np.abs(local) <= e + 1e-7)
+
+
+def _point_distance(shape, pts):
+    """Signed distance of points to a sphere or capsule (float64 NumPy)."""
+    if shape.kind == "sphere":
+        return np.linalg.norm(pts - np.asarray(shape.center), axis=-1) - float(shape.radius)
+    p0, p1 = np.asarray(shape.p0), np.asarray(shape.p1)
+    u = p1 - p0
+    t = np.clip((pts - p0) @ u / (u @ u), 0.0, 1.0)
+    return np.linalg.norm(pts - (p0 + t[:, None] * u), axis=-1) - float(shape.radius)
+
+
+def _surface_points(shape, n=200):
+    """Points on the surface of a sphere or capsule (its farthest reach in every direction)."""
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    if shape.kind == "sphere":
+        return np.asarray(shape.center) + float(shape.radius) * d
+    ends = [np.asarray(shape.p0), np.asarray(shape.p1)]
+    return np.concatenate([e + float(shape.radius) * d for e in ends])
