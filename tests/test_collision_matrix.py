@@ -531,3 +531,66 @@ def _surface_points(shape, n=200):
         return np.asarray(shape.center) + float(shape.radius) * d
     ends = [np.asarray(shape.p0), np.asarray(shape.p1)]
     return np.concatenate([e + float(shape.radius) * d for e in ends])
+
+
+# ----------------------------------------------------------------------------------------------
+# Auditing another SRDF, and the command line
+
+
+def test_audit_lists_the_disabled_pairs_that_collide(acm):
+    from jaxcollide.audit import audit_srdf
+
+    shipped = [("knuckle", "hub", "Default"), ("target", "tip", "Never"), ("post", "tip", "Never"),
+               ("stop", "upper", "Default"), ("turret", "knuckle", "Adjacent"),
+               ("hub", "nope", "Never")]  # fmt: skip
+    a = audit_srdf(acm, shipped, name="shipped.srdf")
+    got = {(e.link1, e.link2): e for e in a.entries}
+    assert [(e.link1, e.link2) for e in a.entries] == [p[:2] for p in shipped]
+    assert got["knuckle", "hub"].verdict == "collides" and got["knuckle", "hub"].rate == 1.0
+    # Found by the search only (sampling missed it): a collision, with the search's witness.
+    tt = got["target", "tip"]
+    assert tt.verdict == "collides" and tt.rate == 0.0 and tt.depth < 0
+    tip, _ = numpy_points(tt.witness)
+    assert np.linalg.norm(tip - TARGET) - 0.1 < 0
+    su = got["stop", "upper"]
+    assert su.verdict == "collides" and su.depth < 0 and su.witness is not None
+    assert got["post", "tip"].verdict == "no collision found"
+    assert got["turret", "knuckle"].verdict == "adjacent"
+    assert got["hub", "nope"].verdict == "unknown link"
+    assert {(e.link1, e.link2) for e in a.colliding()} == {("knuckle", "hub"), ("target", "tip"),
+                                                          ("stop", "upper")}  # fmt: skip
+    text = a.summary()
+    assert "audit of shipped.srdf: 6 disabled pairs; 3 collide" in text
+    assert "meshes: not checked" in text and "target-tip (Never; ours: Checked): collides" in text
+
+
+def test_cli_acm_report_default_pose_and_audit(tmp_path, capsys, arm):
+    from jaxcollide.cli import main
+    from jaxcollide.model_file import save_robot
+
+    model = tmp_path / "arm.toml"
+    save_robot(arm, model)
+    shipped = tmp_path / "shipped.srdf"
+    write_srdf(shipped, "synthetic", [("hub", "knuckle", "Default"), ("post", "tip", "Never")])
+    out, report = tmp_path / "out.srdf", tmp_path / "pairs.csv"
+    rc = main(["acm", "--robot", str(model), "--samples", str(N), "--seed", str(SEED),
+               "--clearance", "0", "--no-adversarial", "--quiet", "--default-deg", "-10,20,30",
+               "--out", str(out), "--report", str(report), "--audit", str(shipped)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert f"wrote {out}" in text and f"wrote {report}" in text
+    assert (
+        "audit of " + str(shipped) in text
+        and "hub-knuckle (Default; ours: Always): collides" in text
+    )
+    assert "meshes: not checked (the robot is not a URDF)" in text
+    assert "<!-- Always: in collision in 100.00%" in out.read_text()
+    assert "default pose q = [-0.1745, 0.3491, 0.5236]" in out.read_text()
+    assert len(report.read_text().splitlines()) == 1 + 55
+    # acm takes --srdf like every subcommand, and audits it (it classifies every pair itself).
+    rc = main(["acm", "--robot", str(model), "--samples", "64", "--clearance", "0",
+               "--no-adversarial", "--quiet", "--srdf", str(shipped)])  # fmt: skip
+    assert rc == 0 and "audit of " + str(shipped) in capsys.readouterr().out
+    rc = main(["acm", "--robot", str(model), "--samples", "64", "--default-deg", "200,0,0"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--default-deg: joint 'j1' = 200 deg is outside its limits" in err

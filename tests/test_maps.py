@@ -220,7 +220,8 @@ def test_cli_map_joints_npz(tmp_path, robot_toml, sl, capsys):
         (["acm", "--samples", "abc"], "cannot parse"),
         (["acm", "--always", "2"], "--always"),
         (["acm", "--robot", "/no/such/file.toml"], "file.toml"),
-        (["acm", "--srdf", "in.srdf"], "write the matrix's SRDF with --out"),
+        (["acm", "--srdf", "a.srdf", "--audit", "b.srdf"], "acm audits one SRDF"),
+        (["acm", "--default-deg", "1,2"], "the robot has 7 joints"),
         (["acm", "--out", "/no/such/dir/x.srdf"], "does not exist"),
     ],
 )
@@ -245,11 +246,11 @@ def test_cli_acm_writes_srdf(tmp_path, robot_toml, capsys):
                "--no-adversarial", "--out", str(out), "--quiet"])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
-    assert "hub-knuckle" in text and "Default" in text
+    assert "hub-knuckle" in text and "Always" in text
     from jaxcollide.collision_matrix import read_srdf_disabled
 
     disabled = {frozenset(p[:2]): p[2] for p in read_srdf_disabled(out)}
-    assert disabled[frozenset(("hub", "knuckle"))] == "Default"
+    assert disabled[frozenset(("hub", "knuckle"))] == "Always"
     assert disabled[frozenset(("post", "tip"))] == "Never"
     assert frozenset(("hub", "upper")) not in disabled  # collides sometimes: checked
     # Read back through --srdf of any subcommand: the disabled pairs are not checked.
