@@ -1,13 +1,19 @@
 """``jaxcollide plan``: plan a verified trajectory from the command line.
 
     jaxcollide plan --robot paper --start-deg 0,30,120,0,0,0,0 --goal-deg 0,30,-120,0,0,0,0 \\
-                    --out traj.npz [--plot traj.png] [--margin 0.05] [--seeds 4] [--rrt]
+                    --out traj.npz [--plot traj.png] [--margin 0.05] [--seeds 4] \\
+                    [--time-limit 5] [--rrt]
 
-Writes ``traj.npz`` (the name must end in ``.npz``) with ``q`` (waypoints x joints, radians; first
-row the start, last the goal; one row when the goal equals the start),
-``t`` (seconds, within the joint velocity limits), ``clearance`` (the certified minimum clearance,
-metres) and ``success``. Exit status: 0 for a verified plan, 1 when none was found (the file is still
-written, with ``success = False``, for inspection), 2 for bad input (one line on stderr).
+Runs the planning pipeline (:mod:`planners.pipeline`: the global stage, the optax smoothing, the
+timing and the dense exact verification); ``--rrt`` stops after the global stage (its path timed
+stop-and-go, verified the same way). Writes ``traj.npz`` (the name must end in ``.npz``) with ``q``
+(samples x joints, radians; first row the start, last the goal; one row when the goal equals the
+start), ``t`` (seconds, within the joint velocity and acceleration limits), ``clearance`` (the
+certified minimum clearance, metres), ``success``, ``margin``, ``max_acceleration`` and
+``max_jerk``. Exit status: 0 for a verified plan, 1 when none was found (a start or goal closer than
+the margin, a proven wall between them, no path within ``--time-limit``, or no trajectory verified;
+the file is still written, with ``success = False``, for inspection), 2 for bad input (one line on
+stderr).
 
 The command reaches ``jaxcollide`` through the entry point group ``jaxcollide.commands``
 (``plan = "planners.cli:add_cli"`` in pyproject.toml); the core does not name it.
@@ -54,8 +60,12 @@ def add_cli(subparsers) -> None:
                    help="required clearance in metres (0.05)")  # fmt: skip
     p.add_argument("--seeds", type=int_at_least(1), default=4, help="parallel seeds (4)")
     p.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    p.add_argument("--time-limit", type=positive_float, default=5.0,
+                   help="seconds for the global stage's search (5)")  # fmt: skip
     p.add_argument(
-        "--rrt", action="store_true", help="use OMPL RRTConnect (same checker) instead of trajopt"
+        "--rrt",
+        action="store_true",
+        help="the global stage's path only (no smoothing), timed stop-and-go and verified",
     )
 
 
@@ -82,9 +92,17 @@ def run_plan(args: argparse.Namespace) -> int:
     if args.rrt and not np.array_equal(start, goal):  # (start = goal: the planner's trivial plan)
         from planners.batched import rrt_plan
 
-        res = rrt_plan(robot, start, goal, margin=args.margin, planner=planner)
+        res = rrt_plan(
+            robot,
+            start,
+            goal,
+            margin=args.margin,
+            planner=planner,
+            time_limit=args.time_limit,
+            key=args.seed,
+        )
     else:
-        res = planner.plan(start, goal, key=args.seed)
+        res = planner.plan(start, goal, key=args.seed, time_limit=args.time_limit)
     try:
         np.savez(
             args.out,
@@ -93,6 +111,8 @@ def run_plan(args: argparse.Namespace) -> int:
             clearance=np.float64(res.clearance),
             success=np.bool_(res.success),
             margin=np.float64(args.margin),
+            max_acceleration=np.float64(res.max_acceleration),
+            max_jerk=np.float64(res.max_jerk),
         )
     except OSError as err:
         raise UsageError(f"--out {args.out}: {err.strerror or err}") from None
@@ -104,6 +124,11 @@ def run_plan(args: argparse.Namespace) -> int:
         f"path length {res.path_length:.3f} rad, certified clearance {res.clearance:.4f} m "
         f"({a}-{b}), margin {args.margin:g} m, {res.time_s:.2f} s"
     )
+    if res.success and res.q.shape[0] > 1:
+        print(
+            f"largest joint acceleration {res.max_acceleration:.3g} rad/s^2, "
+            f"jerk {res.max_jerk:.3g} rad/s^3"
+        )
     if not res.success:
         print(res.message)
     if args.plot:

@@ -75,6 +75,26 @@ def upsample(q: Array, factor: int) -> Array:
     return jnp.concatenate([inner.reshape(-1, q.shape[1]), q[-1:]], axis=0)
 
 
+def bspline_samples(q: Array, factor: int) -> Array:
+    """Points on the clamped uniform cubic B-spline of waypoints ``q`` ``(N, dof)`` (first and
+    last repeated three times, as :func:`planners.timing.bspline_trajectory` runs it), ``factor``
+    per segment: ``(N+1) * factor + 1`` points, the ends included."""
+    if factor < 1:
+        raise ValueError(f"bspline_samples: factor must be >= 1, got {factor}")
+    C = jnp.concatenate([q[:1], q[:1], q, q[-1:], q[-1:]], axis=0)  # (N+4, dof)
+    n_seg = C.shape[0] - 3
+    t = jnp.arange(factor, dtype=q.dtype) / factor
+    basis = (
+        jnp.stack(
+            [(1 - t) ** 3, 3 * t**3 - 6 * t**2 + 4, -3 * t**3 + 3 * t**2 + 3 * t + 1, t**3], axis=1
+        )
+        / 6.0
+    )  # (factor, 4)
+    windows = jnp.stack([C[k : k + n_seg] for k in range(4)], axis=1)  # (n_seg, 4, dof)
+    pts = jnp.einsum("fk,skd->sfd", basis, windows).reshape(-1, q.shape[1])
+    return jnp.concatenate([pts, q[-1:]], axis=0)
+
+
 def path_length(q: Array) -> Array:
     """Euclidean joint-space length of the piecewise-linear path (radians for revolute joints)."""
     return jnp.sum(jnp.linalg.norm(velocity(q), axis=-1))

@@ -31,7 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from planners import costs, verify
+from planners import costs, pipeline, verify
+from planners.result import PlanResult
 
 Array = jax.Array
 
@@ -48,6 +49,9 @@ class TrajOptOptions(NamedTuple):
         buffer: the optimiser aims for ``margin + buffer`` (metres) so that the exact, densely
             verified clearance ends above ``margin`` despite the surrogate and the sampling.
         smooth_weight, acc_weight, clearance_weight, limit_weight: cost weights.
+        curve: what the clearance samples lie on: ``"polyline"`` (the waypoints joined by
+            straight lines) or ``"bspline"`` (the clamped cubic B-spline of the waypoints, the
+            curve the planner's timing runs, :mod:`planners.timing`).
     """
 
     n_waypoints: int = 16
@@ -60,6 +64,7 @@ class TrajOptOptions(NamedTuple):
     acc_weight: float = 0.1
     clearance_weight: float = 1.0e4
     limit_weight: float = 1.0e3
+    curve: str = "polyline"
 
 
 class TrajOptState(NamedTuple):
@@ -117,7 +122,10 @@ def make_cost(
 
     def cost(q_inner, start, goal, margin):
         q = jnp.concatenate([start[None], q_inner, goal[None]], axis=0)
-        samples = costs.upsample(q, options.substeps)
+        if options.curve == "bspline":
+            samples = costs.bspline_samples(q, options.substeps)
+        else:
+            samples = costs.upsample(q, options.substeps)
         d = batched_clearance(samples)  # (S, P)
         total = (
             options.smooth_weight * costs.smoothness_cost(q, options.acc_weight)
@@ -150,6 +158,8 @@ def make_optimizer(
     a 12 m boom tip by 0.36 m, the same step of a wrist joint moves 0.2 m of end effector by 6 mm).
     """
     options = TrajOptOptions() if options is None else options
+    if options.curve not in ("polyline", "bspline"):
+        raise ValueError(f"options.curve: 'polyline' or 'bspline', got {options.curve!r}")
     cost = make_cost(clearance_fn, q_lower, q_upper, options)
     schedule = optax.cosine_decay_schedule(options.learning_rate, options.max_iterations, alpha=0.1)
     tx = optax.adam(schedule)
@@ -222,33 +232,6 @@ def time_parameterise(q: Array, velocity_limits: Array) -> Array:
     return jnp.arange(q.shape[0], dtype=q.dtype) * dt
 
 
-class PlanResult(NamedTuple):
-    """A planned trajectory (host NumPy values).
-
-    Attributes:
-        q: ``(N, dof)`` waypoints, first row the start, last the goal (radians / metres); one row
-            when the goal equals the start (:meth:`Planner.stay`).
-        t: ``(N,)`` time stamps in seconds (velocity limits respected, see :func:`time_parameterise`).
-        success: True only when the exact, dense verification certified the trajectory.
-        clearance: certified lower bound of the clearance along the whole path (metres).
-        iterations: optimiser iterations of the returned trajectory.
-        time_s: wall time of the call (seconds, including any compilation on the first call).
-        path_length: joint-space length (radians).
-        worst_pair: ``(body_a, body_b)`` of the pair that attains ``clearance``.
-        message: a one-line reason when not successful ("" otherwise).
-    """
-
-    q: np.ndarray
-    t: np.ndarray
-    success: bool
-    clearance: float
-    iterations: int
-    time_s: float
-    path_length: float
-    worst_pair: tuple[str, str]
-    message: str = ""
-
-
 def initial_guesses(
     start: Array,
     goal: Array,
@@ -296,20 +279,29 @@ def validate_joint_vector(robot, name: str, q) -> np.ndarray:
 
 
 class Planner:
-    """Trajectory optimiser for one robot and one set of options, compiled once and reused.
+    """The planning pipeline for one robot and one set of options, compiled once and reused.
+
+    :meth:`plan` / :meth:`plan_many` run :mod:`planners.pipeline`: honest failures (ends closer
+    than the margin, a proven wall between them), the global stage (:mod:`planners.connect`), the
+    optax smoothing of its path, B-spline timing within the velocity and acceleration limits and
+    the dense exact verification, which alone decides ``success``.
 
     Args:
         robot: a :class:`jaxcollide.robot.Robot` (cylinders, capsules and spheres).
         margin: required clearance of every checked pair along the whole path (metres, > 0).
         options: :class:`TrajOptOptions`.
-        n_seeds: trajectories optimised in parallel per problem (seed 0 starts from the straight line,
-            the others from random via-point paths); the best verified one is returned.
-        seed_spread: half-width (radians) of the random via-point offsets.
+        n_seeds: trajectories optimised in parallel per problem (seed 0 starts from the global
+            stage's path, the others from bent copies of it); the first that verifies is returned.
+        seed_spread: half-width (radians) of the random via-point offsets of :meth:`optimise_lines`.
         verify_samples: samples of the dense verification per trajectory.
         exact_samples: of those, how many get the exact cylinder distances (the ones where the
             capsule lower bound is smallest); the others use the capsule bound, which is never above
             the exact distance, so the certificate stays a proven lower bound.
         batch: problems per compiled call (``plan`` pads to it, ``plan_many`` chunks by it).
+        time_limit: seconds the global stage may search per group of ``batch`` problems; a
+            problem without a path by then fails with a message that says so.
+        acceleration_limits: ``(dof,)`` rad/s^2 (m/s^2 for prismatic joints); default twice the
+            velocity limits (full speed in half a second).
 
     Example:
         >>> import jaxcollide, numpy as np
@@ -330,10 +322,13 @@ class Planner:
         options: TrajOptOptions | None = None,
         n_seeds: int = 4,
         seed_spread: float = 1.5,
-        verify_samples: int = 4096,
-        exact_samples: int = 64,
+        verify_samples: int = 16384,
+        exact_samples: int = 256,
         batch: int = 1,
+        time_limit: float = 5.0,
+        acceleration_limits=None,
     ):
+        from jaxcollide import bounds
         from jaxcollide.check import pair_distances
         from jaxcollide.monitor import motion_radii
 
@@ -362,6 +357,16 @@ class Planner:
         self.exact_samples = int(exact_samples)
         if self.batch < 1:
             raise ValueError(f"batch: must be >= 1, got {batch!r}")
+        self.time_limit = float(time_limit)
+        if not (np.isfinite(self.time_limit) and self.time_limit >= 0):
+            raise ValueError(f"time_limit: must be a number of seconds >= 0, got {time_limit!r}")
+        self.velocity_limits = v
+        a = 2.0 * v if acceleration_limits is None else np.asarray(acceleration_limits, np.float64)
+        if a.shape != v.shape or not (np.all(np.isfinite(a)) and np.all(a > 0)):
+            raise ValueError(
+                f"acceleration_limits: expected {robot.dof} finite, positive values, got {a!r}"
+            )
+        self.acceleration_limits = a
         self.reach = motion_radii(robot)  # (P, dof), the monitor's eq. 3 radii
         dt = jnp.result_type(float)
         q_lower, q_upper = jnp.asarray(lo, dt), jnp.asarray(hi, dt)
@@ -394,12 +399,31 @@ class Planner:
                 n_exact=self.exact_samples,
             )
 
-        def solve_lane(start, goal, q_init):
-            q, iters, feasible = optimise(start, goal, q_init, margin)
+        # The smoothing of the global stage's paths: clearance sampled on the B-spline the timing
+        # runs, and a smaller buffer (some pairs of an arm stay close along whole regions).
+        self.smooth_options = options._replace(
+            curve="bspline",
+            buffer=min(options.buffer, 0.02),
+            substeps=max(options.substeps, 4),
+            max_iterations=min(options.max_iterations, 100),
+        )
+        optimise_curve = make_optimizer(
+            lambda q: bounds.pair_lower_bounds(robot, q),
+            q_lower,
+            q_upper,
+            self.smooth_options,
+            joint_scale=jnp.asarray(self.joint_scale, dt),
+        )
+
+        def solve_lane(start, goal, q_init, fn=optimise):
+            q, iters, feasible = fn(start, goal, q_init, margin)
             # Project the interior into the limits (the hinge leaves it at most slightly outside);
             # start and goal are inside already.
             q = q.at[1:-1].set(jnp.clip(q[1:-1], q_lower[None, :], q_upper[None, :]))
             return q, iters, feasible
+
+        def smooth_lane(start, goal, q_init):
+            return solve_lane(start, goal, q_init, optimise_curve)
 
         def solve(starts, goals, keys):
             # starts, goals (B, dof); keys (B, 2) -> lanes (B, n_seeds).
@@ -425,36 +449,72 @@ class Planner:
         self._check_batch = jax.jit(lambda qs: jax.lax.map(check, qs))
         self._dtype = dt
 
+        def smooth(starts, goals, inits):
+            # starts, goals (B, dof); inits (B, S, N, dof): optimise every lane from its guess.
+            B, S = inits.shape[:2]
+            flat = inits.reshape(B * S, *inits.shape[2:])
+            rep = lambda x: jnp.repeat(x, S, axis=0)  # noqa: E731
+            q, iters, feasible = jax.vmap(smooth_lane)(rep(starts), rep(goals), flat)
+            length = jax.vmap(costs.path_length)(q)
+            unflat = lambda x: x.reshape(B, S, *x.shape[1:])  # noqa: E731
+            return jax.tree.map(unflat, (q, iters, feasible, length))
+
+        self._smooth = jax.jit(smooth)
+
+        n_verify = self.verify_samples
+
+        def dense(q):
+            # The verification's samples, their motion bounds and safe lower bounds of their
+            # distances (capsules and separating axes); the exact distances come on the host.
+            qs, S = verify.dense_samples(q, reach, n_verify)
+            return qs, S, bounds.pair_lower_bounds(robot, qs)
+
+        self._dense = jax.jit(lambda qs: jax.lax.map(dense, qs))
+        self._certify = jax.jit(
+            lambda d, S, q, m: verify.certify(d, S, q, q_lower, q_upper, m, jnp.asarray(margin, dt))
+        )
+        self._walker = None
+        self._walls = None
+
     # -- public -------------------------------------------------------------------------
 
     def verify(self, q) -> verify.Verification:
         """Certify any piecewise-linear trajectory ``q`` ``(K, dof)`` with the exact checker.
 
-        Trajectories are padded to a multiple of ``options.n_waypoints`` rows by repeating the last
-        row (a zero-length segment changes nothing), so few lengths are ever compiled.
+        Trajectories are padded to a multiple of 128 rows by repeating the last row (a
+        zero-length segment changes nothing), so few lengths are ever compiled; the samples
+        are ``verify_samples`` and the capsule / separating-axis bounds of
+        :func:`jaxcollide.bounds.pair_lower_bounds` with the exact distances where they are
+        smallest.
         """
         q = np.asarray(q, np.float64)
         if q.ndim != 2 or q.shape[1] != self.robot.dof or q.shape[0] < 2:
             raise ValueError(f"q: expected (K >= 2, {self.robot.dof}) waypoints, got {q.shape}")
-        n = self.options.n_waypoints
-        target = -(-q.shape[0] // n) * n  # round up to a multiple of N: few compiled lengths
-        if q.shape[0] < target:
-            q = np.concatenate([q, np.repeat(q[-1:], target - q.shape[0], axis=0)])
-        return self._check(jnp.asarray(q, self._dtype))
+        return self.verify_many([q], [self.margin])[0]
 
-    def plan(self, start, goal, key: Array | int = 0) -> PlanResult:
-        """Plan one start-goal problem (radians); see :class:`PlanResult`."""
-        return self.plan_many(np.asarray(start)[None], np.asarray(goal)[None], key)[0]
+    def plan(
+        self, start, goal, key: Array | int = 0, time_limit: float | None = None
+    ) -> PlanResult:
+        """Plan one start-goal problem (radians); see :class:`PlanResult` and :meth:`plan_many`."""
+        return self.plan_many(np.asarray(start)[None], np.asarray(goal)[None], key, time_limit)[0]
 
-    def plan_many(self, starts, goals, key: Array | int = 0) -> list[PlanResult]:
-        """Plan B problems (vmap over problems and seeds): ``starts``, ``goals`` ``(B, dof)``.
+    def plan_many(
+        self, starts, goals, key: Array | int = 0, time_limit: float | None = None
+    ) -> list[PlanResult]:
+        """Plan B problems: ``starts``, ``goals`` ``(B, dof)`` radians -> B :class:`PlanResult`.
 
-        Problems run ``batch`` at a time through one compiled function (the last group padded by
-        repetition). Each result's ``time_s`` is its group's wall time divided by the number of
-        real problems in the group (amortised). A problem whose goal equals its start gets the
-        trivial trajectory (:meth:`stay`) without optimising.
+        The pipeline (:mod:`planners.pipeline`) runs ``batch`` problems at a time, each group with
+        the global stage's ``time_limit``; each result's ``time_s`` is its group's wall time divided
+        by the number of problems in the group (amortised). A problem whose goal equals its start
+        gets the trivial trajectory (:meth:`stay`). ``time_limit`` (seconds) overrides the
+        planner's for this call.
         """
+        import time
+
         starts, goals = self._problems(starts, goals)
+        limit = self.time_limit if time_limit is None else float(time_limit)
+        if not (np.isfinite(limit) and limit >= 0):
+            raise ValueError(f"time_limit: must be a number of seconds >= 0, got {time_limit!r}")
         if isinstance(key, int):
             key = jax.random.PRNGKey(key)
         same = np.all(starts == goals, axis=1)
@@ -464,14 +524,97 @@ class Planner:
         todo = np.flatnonzero(~same)
         for c, lo in enumerate(range(0, len(todo), self.batch)):
             idx = todo[lo : lo + self.batch]
-            s, g = starts[idx], goals[idx]
-            n = s.shape[0]
-            if n < self.batch:
-                s = np.concatenate([s, np.repeat(s[-1:], self.batch - n, axis=0)])
-                g = np.concatenate([g, np.repeat(g[-1:], self.batch - n, axis=0)])
-            res = self._plan_group(s, g, jax.random.fold_in(key, c))
-            for b, r in zip(idx, res[:n], strict=True):
-                out[b] = r._replace(time_s=r.time_s * self.batch / n)
+            t0 = time.perf_counter()
+            res = pipeline.run(self, starts[idx], goals[idx], jax.random.fold_in(key, c), limit)
+            wall = (time.perf_counter() - t0) / len(idx)
+            for b, r in zip(idx, res, strict=True):
+                out[b] = r._replace(time_s=wall)
+        return out
+
+    # -- the pipeline's parts --------------------------------------------------------------
+
+    @property
+    def walker(self):
+        """The global stage's certified edge walks (:class:`planners.connect.EdgeWalker`)."""
+        if self._walker is None:
+            from planners.connect import EdgeWalker
+
+            self._walker = EdgeWalker(self.robot, self.margin, self.reach)
+        return self._walker
+
+    def walls(self) -> list:
+        """The proven walls of the robot at the margin (:func:`planners.walls.find_walls`)."""
+        if self._walls is None:
+            from planners.walls import find_walls
+
+            self._walls = find_walls(self.robot, self.reach, self.margin)
+        return self._walls
+
+    def blocking_wall(self, start, goal):
+        """The proven wall between ``start`` and ``goal``, or None."""
+        from planners.walls import blocking_wall
+
+        return blocking_wall(self.walls(), np.asarray(start), np.asarray(goal))
+
+    def pair_clearances(self, qs) -> np.ndarray:
+        """``(n, P)`` exact per-pair distances of configurations ``qs`` ``(n, dof)``
+        (:func:`jaxcollide.self_collision` in padded chunks of 256 rows: one compiled shape,
+        shared with other callers of that size)."""
+        import jaxcollide as jc
+
+        qs = np.asarray(qs, np.float64)
+        out = []
+        for lo in range(0, len(qs), EXACT_CHUNK):
+            part = qs[lo : lo + EXACT_CHUNK]
+            pad = np.concatenate([part, np.repeat(part[:1], EXACT_CHUNK - len(part), axis=0)])
+            d = jc.self_collision(self.robot, pad.astype(self._dtype)).distances
+            out.append(np.asarray(d, np.float64)[: len(part)])
+        return np.concatenate(out)
+
+    def smooth(self, starts, goals, paths, rng):
+        """Optimise ``n_seeds`` lanes per problem seeded from its certified path; returns host
+        arrays ``q (B, S, N, dof)``, ``iterations``, ``feasible``, ``length`` ``(B, S)``."""
+
+        n = self.options.n_waypoints
+        inits = np.stack(
+            [pipeline.smooth_seeds(p, n, self.n_seeds, self.joint_scale, rng) for p in paths]
+        )
+        outs = []
+        for lo in range(0, len(paths), self.batch):
+            s, g, x = (
+                starts[lo : lo + self.batch],
+                goals[lo : lo + self.batch],
+                inits[lo : lo + self.batch],
+            )
+            k = s.shape[0]
+            if k < self.batch:
+                s, g, x = (_pad_to(a, self.batch) for a in (s, g, x))
+            r = jax.device_get(self._smooth(*(jnp.asarray(a, self._dtype) for a in (s, g, x))))
+            outs.append([np.asarray(a)[:k] for a in r])
+        return tuple(np.concatenate([o[i] for o in outs]) for i in range(4))
+
+    def verify_many(self, qs: list, margins: list) -> list:
+        """Verify trajectories (each ``(K, dof)``) at their own margins; host results."""
+
+        out: list = [None] * len(qs)
+        groups: dict = {}
+        for i, q in enumerate(qs):
+            q = pipeline.pad_rows(np.asarray(q, np.float64))
+            groups.setdefault(q.shape[0], []).append((i, q))
+        for items in groups.values():
+            q = np.stack([q for _, q in items])
+            qs, S, d = jax.device_get(self._dense(jnp.asarray(q, self._dtype)))
+            for k, (i, _) in enumerate(items):
+                m = float(margins[i])
+                dk = np.array(d[k])
+                if _certified_min(dk, S[k]) < m:
+                    # Exact distances where the bound is smallest; the larger of two values that
+                    # are both at most the truth is kept.
+                    idx = np.argsort(np.min(dk, axis=1))[: self.exact_samples]
+                    dk[idx] = np.maximum(dk[idx], self.pair_clearances(qs[k][idx]))
+                out[i] = jax.device_get(
+                    self._certify(*(jnp.asarray(x, self._dtype) for x in (dk, S[k], q[k], m)))
+                )
         return out
 
     def stay(self, q) -> PlanResult:
@@ -481,9 +624,7 @@ class Planner:
 
         t0 = time.perf_counter()
         q = validate_joint_vector(self.robot, "q", q)
-        d = np.asarray(
-            jax.device_get(self._exact(jnp.asarray(q[None], self._dtype))), np.float64
-        ).reshape(-1)
+        d = self.pair_clearances(q[None])[0]
         worst = int(np.argmin(d))
         clearance = float(d[worst])
         ok = bool(clearance >= self.margin)
@@ -520,7 +661,11 @@ class Planner:
             goals[b] = validate_joint_vector(self.robot, f"goal[{b}]", goals[b])
         return starts, goals
 
-    def _plan_group(self, starts, goals, key) -> list[PlanResult]:
+    def optimise_lines(self, starts, goals, key) -> list[PlanResult]:
+        """Trajectory optimisation alone, from the straight line and random via-point paths
+        (``n_seeds`` lanes per problem; ``batch`` problems, already validated), each lane verified
+        with the uniform timing of :func:`time_parameterise`: the local method, without the
+        global stage (kept for comparison; :meth:`plan_many` runs the pipeline)."""
         import time
 
         starts, goals = self._problems(starts, goals)
@@ -566,6 +711,22 @@ class Planner:
                 )
             )
         return results
+
+
+def _pad_to(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` padded to ``n`` rows with copies of its last row."""
+    return np.concatenate([a, np.repeat(a[-1:], n - a.shape[0], axis=0)])
+
+
+EXACT_CHUNK = 256  # rows per exact evaluation (the size other paper-arm callers use)
+
+
+def _certified_min(d: np.ndarray, S: np.ndarray) -> float:
+    """NumPy twin of ``min(verify.certified_lower_bound(d, S))`` (a quick test before the exact
+    refinement; the verdict is :func:`planners.verify.certify`'s)."""
+    da, db = d[:-1], d[1:]
+    lb = np.minimum(np.minimum(da, db), 0.5 * (da + db - (S[1:] - S[:-1])))
+    return float(np.min(lb)) if np.all(np.isfinite(lb)) else -np.inf
 
 
 def _finite(x) -> float:

@@ -158,6 +158,17 @@ def verify_path(
             # The exact kernel runs only when the bound alone does not certify the path.
             enough = jnp.min(certified_lower_bound(d, S)) >= margin
             d = jax.lax.cond(enough, lambda d: d, refine, d)
+    return certify(d, S, q, q_lower, q_upper, margin, step_limit)
+
+
+def certify(
+    d: Array, S: Array, q: Array, q_lower: Array, q_upper: Array, margin, step_limit
+) -> Verification:
+    """The :class:`Verification` of a path ``q`` ``(N, dof)`` from its samples' distances ``d``
+    ``(M, P)`` (each at most the exact one) and cumulative motion bounds ``S`` ``(M, P)``
+    (:func:`dense_samples`); the last step of :func:`verify_path`, for callers that compute the
+    sample distances themselves."""
+    n_samples = d.shape[0]
     lb = certified_lower_bound(d, S)  # (M-1, P)
     flat = jnp.argmin(lb)
     i, p = jnp.divmod(flat, lb.shape[1])

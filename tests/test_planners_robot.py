@@ -1,9 +1,10 @@
-"""Planning on the paper arm: repair of a colliding line, verification, batching, RRT, the CLI.
+"""Planning on the paper arm: the pipeline (global stage, smoothing, timing, verification), its
+honest failures, batching, the global stage alone, the CLI.
 
-Every claim of the planner is re-checked here independently of its own certificate: the exact
-per-pair distances on a much denser sampling of the returned path, the joint limits, and the joint
-velocities implied by the returned time stamps. One Planner (the CLI's: same robot object, same
-options) is compiled once for the whole module.
+Every claimed success is re-checked here independently of the planner's certificate: the exact
+distances (``min_distance_chunked``) on a 16x denser sampling of the returned trajectory, the joint
+limits, and the joint velocities and accelerations implied by the returned samples and time stamps.
+One Planner (the CLI's: same robot object, same options) is compiled once for the whole module.
 """
 
 import numpy as np
@@ -22,6 +23,10 @@ MARGIN = 0.05
 START_DEG = [-6.0, -44.0, 18.0, 7.0, -30.0, -55.0, 12.0]
 GOAL_DEG = [-17.0, -101.0, -26.0, -27.0, -58.0, -37.0, -37.0]
 START, GOAL = np.radians(START_DEG), np.radians(GOAL_DEG)
+# Drawn as a user would (uniform within +-170 deg, both ends > 0.1 m clear, the line colliding, q4
+# on one side of the fold): far apart in every joint, where optimisation from the line gets stuck.
+FAR_START = np.radians([146.2, -115.0, -60.6, -41.2, -31.8, 8.7, 109.0])
+FAR_GOAL = np.radians([73.7, 154.2, -138.8, 7.5, 108.5, 125.5, 65.7])
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +68,28 @@ def dense_exact_min(robot, q, factor=16):
     return float(np.min(np.asarray(min_distance_chunked(robot, qs, chunk=CHUNK))))
 
 
+def independently_verified(robot, res, start, goal):
+    """The checks every success must pass, independent of the planner's certificate."""
+    assert res.success, res.message
+    assert res.clearance >= MARGIN
+    np.testing.assert_allclose(res.q[0], start, atol=1e-6)
+    np.testing.assert_allclose(res.q[-1], goal, atol=1e-6)
+    dense = dense_exact_min(robot, res.q)
+    assert dense >= res.clearance - 1e-4  # the certificate is a lower bound
+    assert dense >= MARGIN
+    assert np.all(res.q >= robot.q_lower - 1e-6) and np.all(res.q <= robot.q_upper + 1e-6)
+    # Velocity and acceleration limits from the samples and their time stamps.
+    dt = np.diff(res.t)
+    assert np.all(dt > 0)
+    v = np.diff(res.q, axis=0) / dt[:, None]
+    assert np.all(np.abs(v) <= robot.velocity_limits[None, :] * (1 + 1e-5))
+    a_lim = 2.0 * robot.velocity_limits  # the planner's default acceleration limits
+    a = np.diff(v, axis=0) / (0.5 * (dt[1:] + dt[:-1]))[:, None]
+    assert np.all(np.abs(a) <= a_lim[None, :] * (1 + 1e-3))
+    assert np.isfinite(res.max_acceleration) and res.max_acceleration <= a_lim.max() * (1 + 1e-9)
+    assert np.isfinite(res.max_jerk)
+
+
 def test_the_straight_line_collides_and_the_certificate_says_so(robot, planner):
     line = np.linspace(START, GOAL, 16)
     ends = exact_distances(robot, np.stack([START, GOAL]).astype(np.float32))
@@ -84,21 +111,14 @@ def test_verification_catches_tunnelling_between_two_clear_samples(robot, planne
 
 
 def test_colliding_line_is_repaired_and_independently_clear(robot, planned):
-    res = planned
-    assert res.success, res.message
-    assert res.clearance >= MARGIN
-    np.testing.assert_allclose(res.q[0], START, atol=1e-6)
-    np.testing.assert_allclose(res.q[-1], GOAL, atol=1e-6)
-    # The certified clearance is a lower bound of the exact clearance on a 16x denser sampling.
-    dense = dense_exact_min(robot, res.q)
-    assert dense >= res.clearance - 1e-4
-    assert dense >= MARGIN
-    # Joint limits and velocity limits from the time stamps.
-    assert np.all(res.q >= robot.q_lower - 1e-6) and np.all(res.q <= robot.q_upper + 1e-6)
-    dt = np.diff(res.t)
-    assert np.all(dt > 0)
-    speed = np.abs(np.diff(res.q, axis=0)) / dt[:, None]
-    assert np.all(speed <= robot.velocity_limits[None, :] * (1 + 1e-5))
+    independently_verified(robot, planned, START, GOAL)
+
+
+def test_far_problem_is_solved_by_the_global_stage_and_smoothed(robot, planner):
+    line = planner.verify(np.stack([FAR_START, FAR_GOAL]))
+    assert not bool(line.ok) and float(line.clearance) < 0
+    res = planner.plan(FAR_START, FAR_GOAL, key=1)
+    independently_verified(robot, res, FAR_START, FAR_GOAL)
 
 
 def test_certificate_is_below_the_dense_truth_on_the_arm(robot, planner, planned):
@@ -108,19 +128,18 @@ def test_certificate_is_below_the_dense_truth_on_the_arm(robot, planner, planned
 
 
 def test_second_plan_does_not_recompile(planner, planned):
-    size = planner._solve._cache_size()
+    fns = (planner._smooth, planner._dense, planner.walker._walk)
+    sizes = [f._cache_size() for f in fns]
     res = planner.plan(GOAL, START, key=3)
-    assert planner._solve._cache_size() == size
+    assert [f._cache_size() for f in fns] == sizes
     assert res.success, res.message
 
 
 def test_plan_many_matches_single_problems(robot, planner):
     res = planner.plan_many(np.stack([START, GOAL]), np.stack([GOAL, START]), key=1)
-    assert len(res) == 2 and all(r.success for r in res)
+    assert len(res) == 2
     for r, (s, g) in zip(res, [(START, GOAL), (GOAL, START)], strict=True):
-        np.testing.assert_allclose(r.q[0], s, atol=1e-6)
-        np.testing.assert_allclose(r.q[-1], g, atol=1e-6)
-        assert dense_exact_min(robot, r.q) >= MARGIN
+        independently_verified(robot, r, s, g)
 
 
 def test_bad_inputs_raise_value_errors(planner):
@@ -132,14 +151,39 @@ def test_bad_inputs_raise_value_errors(planner):
         planner.plan(START[:6], GOAL)
     with pytest.raises(ValueError, match="margin"):
         type(planner)(planner.robot, margin=-1.0)
+    with pytest.raises(ValueError, match="time_limit"):
+        planner.plan(START, GOAL, time_limit=float("nan"))
 
 
-def test_rrt_baseline_finds_a_verified_path(robot, planner):
+def test_across_the_fold_fails_fast_with_the_wall_named(planner):
+    import time
+
+    # q4 = -90 deg folds the lower boom back onto the upper one whatever q3 is: a proven wall.
+    start = np.radians([0.0, 30.0, 60.0, -60.0, 0.0, 0.0, 0.0])
+    goal = np.radians([0.0, 30.0, 60.0, -120.0, 0.0, 0.0, 0.0])
+    planner.walls()  # found once per planner
+    t0 = time.perf_counter()
+    res = planner.plan(start, goal)
+    assert time.perf_counter() - t0 < 2.0
+    assert not res.success and "wall" in res.message and "q4" in res.message, res.message
+    wall = planner.blocking_wall(start, goal)
+    assert wall is not None and wall.joint == 3 and abs(np.degrees(wall.value) + 90) <= 1.0
+
+
+def test_ends_closer_than_the_margin_and_the_time_limit_are_reported(robot, planner):
+    close = np.radians([-97.0, -11, -137, 91, 9, 6, 20])  # 0.042 m from L0-L4 (jc's docstring)
+    res = planner.plan(close, GOAL)
+    assert not res.success and "start is closer than the margin" in res.message
+    res = planner.plan(START, close)
+    assert not res.success and "goal is closer than the margin" in res.message
+    res = planner.plan(START, GOAL, time_limit=0.0)  # the straight line collides: no search
+    assert not res.success and "within the time limit" in res.message
+
+
+def test_global_stage_alone_is_verified_and_timed(robot, planner):
     res = rrt_plan(robot, START, GOAL, margin=MARGIN, planner=planner, time_limit=30.0)
-    assert res.success, res.message
-    np.testing.assert_allclose(res.q[0], START, atol=1e-9)
-    np.testing.assert_allclose(res.q[-1], GOAL, atol=1e-9)
-    assert dense_exact_min(robot, res.q) >= MARGIN
+    assert res.iterations == 0
+    independently_verified(robot, res, START, GOAL)
 
 
 def _deg(v):
@@ -156,9 +200,11 @@ def test_cli_plan_writes_a_verified_npz_and_plot(tmp_path, robot, planned, capsy
     np.testing.assert_allclose(data["q"][0], START, atol=1e-6)
     np.testing.assert_allclose(data["q"][-1], GOAL, atol=1e-6)
     assert bool(data["success"]) and float(data["clearance"]) >= MARGIN
+    assert np.isfinite(float(data["max_jerk"]))
     assert dense_exact_min(robot, data["q"]) >= MARGIN
     assert png.stat().st_size > 10_000
-    assert "plan verified" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "plan verified" in printed and "jerk" in printed
 
 
 def test_cli_exit_1_when_no_verified_plan(tmp_path, capsys):
@@ -168,9 +214,11 @@ def test_cli_exit_1_when_no_verified_plan(tmp_path, capsys):
     goal = [0.0, 30.0, 60.0, -120.0, 0.0, 0.0, 0.0]
     out = tmp_path / "none.npz"
     argv = ["plan", "--start-deg", _deg(start), "--goal-deg", _deg(goal), "--out", str(out)]
+    assert cli.main(argv + ["--rrt"]) == 1
     assert cli.main(argv) == 1
     assert not bool(np.load(out)["success"])
-    assert "NOT verified" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "NOT verified" in printed and "wall" in printed
 
 
 @pytest.mark.parametrize(
