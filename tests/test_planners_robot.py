@@ -214,7 +214,7 @@ def test_cli_exit_1_when_no_verified_plan(tmp_path, capsys):
     goal = [0.0, 30.0, 60.0, -120.0, 0.0, 0.0, 0.0]
     out = tmp_path / "none.npz"
     argv = ["plan", "--start-deg", _deg(start), "--goal-deg", _deg(goal), "--out", str(out)]
-    assert cli.main(argv + ["--rrt"]) == 1
+    assert cli.main([*argv, "--rrt"]) == 1
     assert cli.main(argv) == 1
     assert not bool(np.load(out)["success"])
     printed = capsys.readouterr().out
