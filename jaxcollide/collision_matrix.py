@@ -156,7 +156,7 @@ def sampled_distances(full: Robot, method: str, upper: bool = True) -> tuple[Rob
     own (capsules and separating axes for cylinders) where neither body has a box, else that of
     the enclosing twins of :func:`jaxcollide.bounds.bound_robots` (a box's bounding sphere in
     ``pair_lower_bounds`` is looser than its enclosing capsule); the upper bound (if ``upper``)
-    that of the inscribed twins. Cached per robot, method and ``upper``.
+    that of the largest inscribed twin of each body. Cached per robot, method and ``upper``.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -168,7 +168,11 @@ def sampled_distances(full: Robot, method: str, upper: bool = True) -> tuple[Rob
         outer, inner = bound_robots(full, "bounds")
         boxed = [any(s.kind == "box" for s in b.shapes) for b in full.bodies]
         parts = [("", full), (" (enclosing)", outer)] + ([(" (inscribed)", inner)] if upper else [])
-        bodies = [Body(b.name + tag, b.frame, b.shapes) for tag, twin in parts for b in twin.bodies]
+        bodies = [
+            Body(b.name + tag, b.frame, _largest(b.shapes) if tag == " (inscribed)" else b.shapes)
+            for tag, twin in parts
+            for b in twin.bodies
+        ]
         n, ix = len(full.bodies), full.body_index
         keep = set()
         for a, b in full.pair_names:
@@ -196,6 +200,18 @@ def sampled_distances(full: Robot, method: str, upper: bool = True) -> tuple[Rob
             spec += (tuple(comb.pair_index(a + tag[2], b + tag[2]) for a, b in full.pair_names),)
         cache[upper] = (comb, Static(spec))
     return cache[upper]
+
+
+def _largest(shapes) -> list:
+    """The shape of largest volume among spheres and capsules: inside a body, one shape is
+    enough for an upper bound (a distance to part of a body is no smaller than to all of it)."""
+
+    def volume(s):
+        r = float(s.radius)
+        length = 0.0 if s.kind == "sphere" else float(np.linalg.norm(np.subtract(s.p1, s.p0)))
+        return math.pi * r * r * (length + 4.0 * r / 3.0)
+
+    return [max(shapes, key=volume)]
 
 
 def pair_bounds(robot: Robot, spec: Static, q: Any) -> tuple[jax.Array, jax.Array]:
