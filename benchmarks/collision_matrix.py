@@ -96,11 +96,12 @@ def time_cli(samples: int) -> dict:
         raise RuntimeError(out.stderr)
     line = next(x for x in out.stdout.splitlines() if x.startswith("sampling:"))
     sampling = float(line.split("(")[1].split(" s")[0])
+    sampling_cpu = float(line.split("; ")[1].split(" s")[0]) if "; " in line else float("nan")
     cpu = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
     cmd = " ".join(["jaxcollide", "acm", "--robot", "…/panda.urdf", "--package-dir", "…",
                     "--mimic", "independent", "--samples", f"{samples:g}", "--quiet"])  # fmt: skip
-    return dict(samples=samples, wall=wall, sampling=sampling, cpu=cpu, command=cmd,
-                load=os.getloadavg()[0])  # fmt: skip
+    return dict(samples=samples, wall=wall, sampling=sampling, sampling_cpu=sampling_cpu, cpu=cpu,
+                command=cmd, load=os.getloadavg()[0])  # fmt: skip
 
 
 def markdown(rows: list, timing: dict | None, args, command: str, skipped: dict) -> str:
@@ -179,8 +180,10 @@ def markdown(rows: list, timing: dict | None, args, command: str, skipped: dict)
             f"(load average {timing['load']:.2f} at the end): {timing['wall']:.1f} s for the "
             f"whole call (URDF import and mesh fit, compilation, sampling, search), of which "
             f"{timing['sampling']:.1f} s sampling ({rate:,.0f} configurations/s, its compilation "
-            f"included); {timing['cpu']:.1f} s of CPU time. Floors: ≤ 20 s of sampling and ≤ 40 "
-            "s for the call, on this 2-core machine when it is not shared"
+            f"included); CPU time {timing['cpu']:.1f} s for the call, "
+            f"{timing.get('sampling_cpu', float('nan')):.1f} s for the sampling (both cores' "
+            "work, whatever the load: on an idle 2-core machine the wall time is at least half "
+            "of it). Floors: ≤ 20 s of sampling and ≤ 40 s for the call"
             + (
                 " — met."
                 if timing["sampling"] <= 20 and timing["wall"] <= 40

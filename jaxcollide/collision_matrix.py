@@ -776,11 +776,12 @@ def collision_matrix(
     flagged: list[tuple[str, str]] = []
     ev = where >= 0
     if len(full.pairs):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r, mq, muq = _sample_stats(
             evaluated, spec, n_samples, seed, clearance, chunk, mesh, progress, q_def
         )
         times["sampling"] = time.perf_counter() - t0
+        times["sampling_cpu"] = time.process_time() - c0  # all threads: the work, whatever the load
         red, w = r.reduced, where[ev]
         fraction[ev] = red["colliding"][w] / n_samples
         fraction_hi[ev] = red["colliding_hi"][w] / n_samples

@@ -114,8 +114,10 @@ def run(args: argparse.Namespace) -> int:
     print(m.summary())
     secs = m.seconds.get("sampling")
     if secs:  # (a robot whose bodies are all adjacent samples nothing)
+        cpu = m.seconds.get("sampling_cpu", float("nan"))
         print(
-            f"sampling: {m.n_samples / secs:,.0f} configurations/s ({secs:.2f} s, compile included)"
+            f"sampling: {m.n_samples / secs:,.0f} configurations/s ({secs:.2f} s, compile "
+            f"included; {cpu:.2f} s of CPU time)"
         )
     for path, option, write, what in (
         (args.out, "--out", m.write_srdf, f"{len(m.disabled())} disabled pairs, "
