@@ -32,7 +32,7 @@ from jaxcollide.bounds import CLOSED_FORM_KINDS, group_lower_bound, top_certific
 from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.kinematics import base_pose_matrix, float_dtype, prepare
-from jaxcollide.robot import Robot
+from jaxcollide.robot import KindGroup, Robot
 from jaxcollide.world import World, body_pair_values, i32
 from jaxcollide.xla import concrete, forward_jit
 
@@ -134,6 +134,89 @@ _report_jit = jax.jit(_report)
 # ----------------------------------------------------------------------------------------------
 # The exact minimum, fast: lower bounds for every shape pair, exact kernels only where needed
 
+# Slack of the cylinder-box bound, in ulps of its coordinates' scale (see there).
+CYLINDER_BOX_SLACK = 4096
+
+
+def cylinder_box_sat_lower_bound(A, B) -> Array:
+    """Separating-axis lower bound of a cylinder's and a box's signed distance (SoA, ``(*batch,
+    G)``).
+
+    ``A = (p0 xyz, p1 xyz, radius)`` is the cylinder, ``B = (centre xyz, R, half_extents)`` the box
+    with ``R[i][k]`` the entries of its rotation (column ``k`` is box axis ``R_k``) and
+    ``half_extents (G, 3)``. As for two cylinders, ``-h(n) <= sd`` for any unit ``n`` (``h`` the
+    support function of ``A - B``); the candidates are the symmetric ones of
+    :func:`jaxcollide.geometry.box.cylinder_box`, in closed form: the box face normals ``R_k``, the
+    cylinder axis ``a`` and the cross directions ``a x R_k``, whose box term is ``e_i |a.R_j| +
+    e_j |a.R_i|`` (``R_i.(a x R_k) = ±a.R_j`` for the other two axes ``i, j``). Exact where a box
+    face or the cylinder's end face is the closest feature; the enclosing capsule of a box (its
+    bounding sphere) is loose for a long, thin box. Never differentiated."""
+    (p0, p1, r), (c, R, e) = A, B
+    e = [jnp.broadcast_to(e[..., k], jnp.shape(c[0])) for k in range(3)]
+    ua = [p1[k] - p0[k] for k in range(3)]
+    L = jnp.sqrt(ua[0] * ua[0] + ua[1] * ua[1] + ua[2] * ua[2])
+    inv = 1.0 / L
+    a = [ua[k] * inv for k in range(3)]
+    hl = 0.5 * L
+    D = [c[k] - 0.5 * (p0[k] + p1[k]) for k in range(3)]
+    col = [[R[i][k] for i in range(3)] for k in range(3)]  # box axis k in the frame
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    ak = [dot(a, col[k]) for k in range(3)]
+    abs_ak = [jnp.abs(x) for x in ak]
+    # Box face k: the box's own term is e_k; the cylinder's hl |a.R_k| + r sqrt(1 - (a.R_k)^2).
+    best = None
+    for k in range(3):
+        radial = jnp.sqrt(jnp.maximum(1.0 - ak[k] * ak[k], 0.0))
+        v = jnp.abs(dot(D, col[k])) - e[k] - hl * abs_ak[k] - r * radial
+        best = v if best is None else jnp.maximum(best, v)
+    # Cylinder end face: n = a.
+    v = jnp.abs(dot(D, a)) - hl - (e[0] * abs_ak[0] + e[1] * abs_ak[1] + e[2] * abs_ak[2])
+    best = jnp.maximum(best, v)
+    # Side against a box edge: n = (a x R_k) / |a x R_k| (a.n = 0: the cylinder's term is r).
+    for k in range(3):
+        i, j = (k + 1) % 3, (k + 2) % 3
+        u = col[k]
+        wk = [a[1] * u[2] - a[2] * u[1], a[2] * u[0] - a[0] * u[2], a[0] * u[1] - a[1] * u[0]]
+        ww = dot(wk, wk)
+        ok = ww > 1e-12
+        inv_w = lax.rsqrt(jnp.where(ok, ww, 1.0))
+        v = (jnp.abs(dot(D, wk)) - e[i] * abs_ak[j] - e[j] * abs_ak[i]) * inv_w - r
+        best = jnp.maximum(best, jnp.where(ok, v, -jnp.inf))
+    # Round-off slack of the same form as the other bounds', but wider: the bound must also stay
+    # below the exact kernel's own float32 value, which can lie a few hundred ulps of the scale
+    # below the true distance (its rim-edge arcs are polished by a search).
+    scale = L + jnp.sqrt(dot(D, D)) + r + e[0] + e[1] + e[2]
+    return best - CYLINDER_BOX_SLACK * jnp.finfo(best.dtype).eps * scale
+
+
+def group_bound(w: World, grp: KindGroup) -> Array:
+    """``(B, G)`` the safe lower bound the bound-first loop starts from: ``bounds.group_lower_bound``,
+    and for cylinder-box pairs also :func:`cylinder_box_sat_lower_bound` (the box's enclosing
+    sphere leaves most pairs of a long finger box to its exact kernel, the slowest of all)."""
+    lb = group_lower_bound(w, grp)
+    if (grp.kind_a, grp.kind_b) == ("cylinder", "box"):
+        A = w.segments("cylinder", grp.ia)
+        lb = jnp.maximum(lb, w.flat(cylinder_box_sat_lower_bound(A, w.box_soa(grp.ib))))
+    return lb
+
+
+def group_order(robot: Robot) -> list[int]:
+    """The order in which :func:`bound_first_minimum` visits ``robot.groups``: the closed forms,
+    then the cylinder pairs, then the groups with a box (whose exact kernels are the slowest), so
+    that a costly pair is evaluated only where its bound is below the exact minimum of the cheap
+    ones."""
+
+    def cost(gi):
+        g = robot.groups[gi]
+        kinds = {g.kind_a, g.kind_b}
+        return 0 if kinds <= CLOSED_FORM_KINDS else 2 if "box" in kinds else 1
+
+    return sorted(range(len(robot.groups)), key=cost)
+
+
 # Shape pairs evaluated exactly per pass of the bound-first loop, as a fraction of the batch (a
 # sweep of 1/4 to 1/32 on the paper arm ran fastest at 1/16, about equal to 1/32).
 CAPACITY_FRACTION = 0.0625
@@ -204,7 +287,8 @@ def bound_first_minimum(
     nan = jnp.zeros((B,), bool)
     zero = jnp.zeros((B,), w.dtype)
     wit = (jnp.zeros((B,), jnp.int32), (zero, zero, zero), (zero, zero))
-    for gi, grp in enumerate(robot.groups):
+    for gi in group_order(robot):
+        grp = robot.groups[gi]
         off = 0.0
         if offset is not None:
             off = jnp.take(offset, i32(grp.pair))[None, :]
@@ -217,7 +301,7 @@ def bound_first_minimum(
             best_idx = jnp.where(better, jnp.argmin(d, axis=-1).astype(jnp.int32), best_idx)
             best_grp = jnp.where(better, gi, best_grp)
             continue
-        lb = group_lower_bound(w, grp) - off
+        lb = group_bound(w, grp) - off
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
         cyl = grp.kind_a == grp.kind_b == "cylinder"
         cyl_wit = witness and cyl
@@ -309,15 +393,16 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
     first_pair = jnp.argmin(masked, axis=-1).astype(jnp.int32)
     need = jnp.min(masked, axis=-1) < state[0]
     if stop is not None:
-        need = need & (state[0] >= stop)
+        need = need & (jnp.min(masked, axis=-1) < stop) & (state[0] >= stop)
     (first_cfg,) = jnp.nonzero(need, size=B, fill_value=B)
     n_first = jnp.sum(need.astype(jnp.int32))
     first_passes = (n_first + cap - 1) // cap
     first_cfg = jnp.concatenate([first_cfg, jnp.full((cap,), B, first_cfg.dtype)])  # slice pad
 
+    # With ``stop``, a pair whose bound is >= stop cannot bring the minimum below it: never wanted.
     def wanted(pending, best):
         want = pending & (lb < best[:, None])
-        return want if stop is None else want & (best >= stop)[:, None]
+        return want if stop is None else want & (lb < stop) & (best >= stop)[:, None]
 
     def first_items(k, pending, best):
         cfg = lax.dynamic_slice(first_cfg, (k * cap,), (cap,))

@@ -198,6 +198,19 @@ class World:
             )
         return p0, p1, jnp.broadcast_to(jnp.asarray(r, self.dtype), (*self.batch, len(idx)))
 
+    def box_soa(self, idx: np.ndarray):
+        """The boxes ``idx`` as SoA coordinates ``(centre xyz, R, half_extents)``: the centre and
+        the rotation entries ``R[i][k]`` (column ``k`` is box axis ``k`` in the base frame) each
+        ``(*batch, len(idx))``, the half extents ``(len(idx), 3)``."""
+        c = [self.coord("box", "center", idx, k) for k in range(3)]
+        rot = self.points["box"]["rotation"]
+        R = [
+            [jnp.stack([self.mat(rot[s][i][k]) for s in idx], -1) for k in range(3)]
+            for i in range(3)
+        ]
+        e = jnp.asarray(np.asarray(self.static["box"]["half_extents"])[np.asarray(idx)], self.dtype)
+        return c, R, e
+
     def group_distances(self, grp: KindGroup) -> Array:
         """``(*batch, G)`` exact distances of every shape pair of a kind group: one vmapped
         kernel."""

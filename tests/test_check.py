@@ -665,3 +665,91 @@ def test_non_numbers_are_refused(snake, q):
         jc.self_collision(snake, q)
     with pytest.raises(ValueError, match="q: expected real numbers"):
         jc.min_distance(snake, q)
+
+
+# --- mixed kinds: cylinders and boxes (a gripper's fingers) ------------------------------------
+
+
+@pytest.fixture(scope="module")
+def boxed_arm():
+    """Three cylinder links with two box fingers at the tip and a box on the base: a cylinder-box
+    group beside the cylinder-cylinder one, as a URDF gripper gives."""
+    rows = [(0.2, 0.5, math.pi / 2), (0.0, 0.5, 0.0), (0.0, 0.4, -math.pi / 2)]
+    kin = from_dh(rows, lower=[-3] * 3, upper=[3] * 3, velocity=[1] * 3)
+    bodies = [
+        Body("base", "O0", [jc.Cylinder([0, 0, -0.3], [0, 0, 0], 0.12)]),
+        Body("plate", "O0", [jc.Box([0.0, 0.0, -0.35], np.eye(3), [0.3, 0.3, 0.02])]),
+    ]
+    for i in range(1, 4):
+        length = rows[i - 1][1]
+        bodies.append(Body(f"link{i}", f"O{i}", jc.Cylinder([-length, 0, 0], [0, 0, 0], 0.06)))
+    turn = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    for k, y in enumerate((-0.05, 0.05)):
+        boxes = [
+            jc.Box([0.06, y, 0.0], np.eye(3), [0.06, 0.01, 0.02]),
+            jc.Box([0.12, y, 0.0], turn, [0.01, 0.02, 0.015]),
+        ]
+        bodies.append(Body(f"finger{k}", "O3", boxes))
+    return Robot(kin, bodies, exclude=[("finger0", "finger1")], name="boxed arm")
+
+
+def test_cylinder_box_bound_never_above_the_oracle(x64):
+    """The cylinder-box separating-axis bound against the support-function oracle (float64, random
+    arm-scale pairs, separated and penetrating), and exact where a box face meets the cylinder's
+    side or end face."""
+    rng = np.random.default_rng(11)
+    n = 40
+    c = rng.uniform(-0.3, 0.3, (n, 3))
+    u = rng.standard_normal((n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    h = rng.uniform(0.02, 0.4, (n, 1))
+    p0, p1, r = c - h * u, c + h * u, rng.uniform(0.02, 0.1, n)
+    Rs = np.linalg.qr(rng.standard_normal((n, 3, 3)))[0]
+    Rs[:, :, 2] *= np.sign(np.linalg.det(Rs))[:, None]  # proper rotations
+    cb = rng.uniform(-0.3, 0.3, (n, 3))
+    e = rng.uniform(0.005, 0.1, (n, 3))
+    # Two hand-made cases: a cylinder standing on a box face, and one lying on it.
+    p0[0], p1[0], r[0] = [0, 0, 0.15], [0, 0, 0.5], 0.05
+    p0[1], p1[1], r[1] = [-0.2, 0, 0.2], [0.2, 0, 0.2], 0.05
+    for k in (0, 1):
+        Rs[k], cb[k], e[k] = np.eye(3), [0, 0, 0], [0.1, 0.1, 0.1]
+
+    def soa(x):
+        return [jnp.asarray(x[:, k]) for k in range(3)]
+
+    A = (soa(p0), soa(p1), jnp.asarray(r))
+    R = [[jnp.asarray(Rs[:, i, k]) for k in range(3)] for i in range(3)]
+    bound = np.asarray(jax.jit(check.cylinder_box_sat_lower_bound)(A, (soa(cb), R, jnp.asarray(e))))
+    truth = np.array(
+        [
+            reference_signed_distance(jc.Cylinder(p0[i], p1[i], r[i]), jc.Box(cb[i], Rs[i], e[i]))
+            for i in range(n)
+        ]
+    )
+    assert np.any(truth < 0) and np.any(truth > 0)
+    assert np.all(bound <= truth + 1e-9), np.max(bound - truth)
+    np.testing.assert_allclose(bound[:2], [0.05, 0.05], atol=1e-9)
+
+
+def test_mixed_kinds_fast_paths_match_the_dense_report(boxed_arm):
+    """min_distance and below_threshold on a robot with cylinder-box pairs (visited after the
+    cylinder pairs, with their own separating-axis bound) against the dense report of every
+    exact pair distance."""
+    robot = boxed_arm
+    kinds = [(g.kind_a, g.kind_b) for g in robot.groups]
+    assert kinds == [("box", "box"), ("cylinder", "box"), ("cylinder", "cylinder")]
+    assert kinds[check.group_order(robot)[0]] == ("cylinder", "cylinder")
+    qs = np.random.default_rng(5).uniform(-3, 3, size=(B, 3)).astype(np.float32)
+    rep = jc.self_collision(robot, qs)
+    _assert_fast_min(jc.min_distance(robot, qs), rep.min_distance)
+    # The closest pair is a cylinder-box pair in some configurations, a cylinder pair in others.
+    names = rep.closest_names()
+    boxy = np.array(["finger" in a + b or "plate" in a + b for a, b in names])
+    assert boxy.any() and not boxy.all()
+    for thr in (0.0, 0.05):
+        got = np.asarray(jc.below_threshold(robot, qs, thr))
+        margin = np.asarray(rep.distances) - thr
+        want = margin.min(axis=-1) < 0
+        clear = np.abs(margin).min(axis=-1) > 1e-5
+        assert want[clear].any() and not want[clear].all()
+        np.testing.assert_array_equal(got[clear], want[clear])
