@@ -32,6 +32,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 Array = jax.Array
 
@@ -706,34 +707,42 @@ def fk_entries(kin: Kinematics, q: Array, T_world_base: Array | None) -> list:
         )
     Ts = [base]
     for k, j in enumerate(kin.joints):
-        O = j.origin
-        if not j.movable:
-            local = constant_entries(O)
-        else:
+        x = None
+        if j.movable:
             x = q[..., int(kin.joint_q_index[k])]
             if j.offset != 0.0:
                 x = x + j.offset
-            OR, Ot = O[:3, :3], O[:3, 3]
-            if j.type == "prismatic":
-                Ou = OR @ j.axis
-                R = [[_snap(OR[a, b]) for b in range(3)] for a in range(3)]
-                t = [_add(_snap(Ot[a]), _mul(_snap(Ou[a]), x)) for a in range(3)]
-            else:
-                u = j.axis
-                K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-                B, C = OR @ K, OR @ K @ K
-                s = jnp.sin(x)
-                c1 = 2.0 * jnp.sin(0.5 * x) ** 2  # 1 - cos(x) without cancellation near 0
-                # Rodrigues: origin_R @ (I + sin K + (1 - cos) K²)
-                R = [
-                    [_lin([(_snap(OR[a, b]), 1.0), (_snap(B[a, b]), s), (_snap(C[a, b]), c1)])
-                     for b in range(3)]
-                    for a in range(3)
-                ]  # fmt: skip
-                t = [_snap(Ot[a]) for a in range(3)]
-            local = (R, t)
-        Ts.append(compose_entries(Ts[int(kin.frame_parent[k + 1])], local))
+        Ts.append(compose_entries(Ts[int(kin.frame_parent[k + 1])], _joint_entries(j, x)))
     return Ts
+
+
+def _joint_entries(j: Joint, x, barrier: bool = False):
+    """``T_parent_child`` of joint ``j`` at the joint value ``x`` (``q + offset``; None for a fixed
+    joint) as ``(R, t)`` entries. With ``barrier`` the ``sin`` terms are materialised once (see
+    :func:`fk_frames`)."""
+    O = j.origin
+    if not j.movable:
+        return constant_entries(O)
+    OR, Ot = O[:3, :3], O[:3, 3]
+    if j.type == "prismatic":
+        Ou = OR @ j.axis
+        R = [[_snap(OR[a, b]) for b in range(3)] for a in range(3)]
+        t = [_add(_snap(Ot[a]), _mul(_snap(Ou[a]), x)) for a in range(3)]
+        return R, t
+    u = j.axis
+    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    B, C = OR @ K, OR @ K @ K
+    s = jnp.sin(x)
+    c1 = 2.0 * jnp.sin(0.5 * x) ** 2  # 1 - cos(x) without cancellation near 0
+    if barrier:
+        s, c1 = lax.optimization_barrier((s, c1))
+    # Rodrigues: origin_R @ (I + sin K + (1 - cos) K²)
+    R = [
+        [_lin([(_snap(OR[a, b]), 1.0), (_snap(B[a, b]), s), (_snap(C[a, b]), c1)])
+         for b in range(3)]
+        for a in range(3)
+    ]  # fmt: skip
+    return R, [_snap(Ot[a]) for a in range(3)]
 
 
 def materialise_entry(e, batch, dtype) -> Array:
@@ -741,15 +750,6 @@ def materialise_entry(e, batch, dtype) -> Array:
     if _is_c(e):
         return jnp.full(batch, e, dtype)
     return e.astype(dtype)
-
-
-def stack_entries(T, batch, dtype) -> Array:
-    """``(R, t)`` entries → ``(*batch, 4, 4)`` array."""
-    R, t = T
-    rows = [[*R[i], t[i]] for i in range(3)] + [[0.0, 0.0, 0.0, 1.0]]
-    return jnp.stack(
-        [jnp.stack([materialise_entry(e, batch, dtype) for e in row], -1) for row in rows], -2
-    )
 
 
 def apply_entries(T, p: np.ndarray) -> list:
@@ -793,8 +793,68 @@ def fk(kin: Kinematics, q: Any, T_world_base: Any = None) -> Array:
       [1.0, 0.0, 0.0]
     """
     q, T_base, batch = prepare(kin, q, T_world_base)
-    Ts = fk_entries(kin, q, T_base)
-    return jnp.stack([stack_entries(T, batch, q.dtype) for T in Ts], axis=-3)
+    n = math.prod(batch)
+    q2 = q.reshape((n, kin.dof))
+    T2 = None if T_base is None else T_base.reshape((n, 4, 4))
+    frames = fk_frames(kin, q2, T2)  # (F, 12, n)
+    F = frames.shape[0]
+    R = frames[:, :9].reshape((F, 3, 3, n))
+    t = frames[:, 9:].reshape((F, 3, 1, n))
+    bottom = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0], q.dtype)[:, None], (F, 1, 4, n))
+    out = jnp.concatenate([jnp.concatenate([R, t], axis=2), bottom], axis=1)  # (F, 4, 4, n)
+    return jnp.transpose(out, (3, 0, 1, 2)).reshape((*batch, F, 4, 4))
+
+
+def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> Array:
+    """World pose of every frame as one ``(F, 12, B)`` array (``R`` row by row, then ``t``), for
+    ``q (B, dof)`` and ``T_world_base (B, 4, 4)`` or None: the core of :func:`fk`.
+
+    Each frame is materialised as it is computed (``lax.optimization_barrier``), from its parent's
+    array and its joint's ``sin`` and ``1 - cos``, themselves computed once: written as one
+    expression, XLA's CPU backend evaluated the whole chain of ancestors again for every entry it
+    wrote out, several times the arithmetic (benchmarks/RESULTS.md, "Robots: URDF arms"). Static
+    zeros and ones of the joint transforms still cost nothing (see :func:`compose_entries`)."""
+    B = q.shape[0]
+    qT = q.T  # (dof, B): each joint's column contiguous
+    if T_world_base is None:
+        base = constant_entries(np.eye(4))
+        arrays: list = [None]
+    else:
+        base = (
+            [[T_world_base[:, i, j] for j in range(3)] for i in range(3)],
+            [T_world_base[:, i, 3] for i in range(3)],
+        )
+        arrays = [_frame_array(base, (B,), q.dtype)]
+    entries = [base]
+    for k, j in enumerate(kin.joints):
+        p = int(kin.frame_parent[k + 1])
+        if arrays[p] is None:
+            parent = entries[p]
+        else:
+            A = arrays[p]
+            parent = (
+                [[A[3 * i + c] for c in range(3)] for i in range(3)],
+                [A[9 + i] for i in range(3)],
+            )
+        x = None
+        if j.movable:
+            x = qT[int(kin.joint_q_index[k])]
+            if j.offset != 0.0:
+                x = x + j.offset
+        local = _joint_entries(j, x, barrier=True)
+        T = compose_entries(parent, local)
+        entries.append(T)
+        arrays.append(lax.optimization_barrier(_frame_array(T, (B,), q.dtype)))
+    eye = jnp.asarray([1.0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0], q.dtype)[:, None]
+    full = [jnp.broadcast_to(eye, (12, B)) if a is None else a for a in arrays]
+    return jnp.stack(full)
+
+
+def _frame_array(T, batch, dtype) -> Array:
+    """``(R, t)`` entries as one ``(12, *batch)`` array (``R`` row by row, then ``t``)."""
+    R, t = T
+    flat = [*R[0], *R[1], *R[2], *t]
+    return jnp.stack([materialise_entry(e, batch, dtype) for e in flat])
 
 
 def joint_axes_world(kin: Kinematics, Ts_world_frame: Array) -> tuple[Array, Array]:
