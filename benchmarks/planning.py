@@ -1,28 +1,33 @@
-"""Planning benchmark: trajectory optimisation (single and batched) against OMPL RRTConnect.
+"""Planning benchmark: the pipeline (single and batched) on problems drawn as a user would, against
+OMPL's RRTConnect on pinocchio + coal, on the paper arm and the Panda.
 
-A fixed suite of start-goal problems for the paper arm, generated with a fixed seed: starts uniform
-in [-150, 150] deg per joint, goals the start plus a uniform offset in [-90, 90] deg (clipped into
-the limits), both ends at least 0.15 m clear (exact checker), q4 on the same side of -90 deg at both
-ends (q4 = -90 deg folds the lower boom back onto the upper one: every configuration there collides,
-so no path crosses it; checked below on random configurations), and the straight joint-space line
-between them self-colliding (exact distance < 0 on 64 samples). Every reported success is a plan the
-exact dense certificate verified; the script re-checks each success independently on 8 exact samples per
-segment.
+Suite (per robot, a fixed seed): start and goal uniform within the joint limits (any sides of the
+paper arm's joint-4 fold), both at least ``CLEAR`` = 0.1 m clear (exact), the straight joint-space
+line between them self-colliding (exact distance < 0 on one of 64 samples). Each problem is
+labelled:
 
-Reported: success rate, time per problem (batched: wall time of a chunk / problems in it; single:
-one problem per call, on a subset), joint-space path length, the smallest certified clearance over the
-successes, and the same for RRTConnect (OMPL 2, exact checker as validity test, certified edges,
-OMPL's path simplification) on the same subset.
+* **wall** — start and goal on opposite sides of a proven wall (:mod:`planners.walls`: on the paper
+  arm the q4 fold): no path exists, so OMPL is not run on it;
+* **feasible** — OMPL's RRTConnect (``planners.rrt``, OMPL's discrete edge check every 0.5 deg),
+  with pinocchio + coal distances of the same shapes as its validity test (every pair at least the
+  margin clear), finds a path within ``--ompl-time`` seconds (the issue: 20 s);
+* **unknown** — neither.
 
-Sizing: the issue's suite is 200 problems; ``make bench`` (limit: ``run_all.LIMITS``) runs the first
-10 of the same suite, RRT on the first 3 with a 1 s limit, and the single-problem row only if it
-fits the ``--budget`` (``DEFAULT_BUDGET`` seconds from the process start, about 70 % of the limit;
-rows that would end past it say not run). The issue's size: ``.venv/bin/python
-benchmarks/planning.py --problems 200 --subset 40 --rrt-time 5 --budget 0``. The section is
-rewritten after every row.
+Rows: the pipeline one problem per call (``Planner.plan``), and ``--chunk`` problems per call
+(``Planner.plan_many``: time per problem = the chunk's wall time / its problems); OMPL with
+pinocchio + coal (the labeller) and, on the first ``--subset`` feasible problems, OMPL with this
+library's exact checker (``jaxcollide.min_distance``) as its validity test. Reported: success on the
+feasible problems (every success certified by the dense exact verification, then re-checked here
+with exact distances on 16 samples per interval of the returned trajectory: a success that fails it
+counts as a false success), time per problem (median and p95; compilation excluded: a warm-up
+problem first), path length, largest joint acceleration and jerk (the trajectory's own bounds), and
+the smallest certified clearance. Problems the pipeline reports infeasible fast (walls, ends
+closer than the margin) are counted separately.
 
-Usage: ``.venv/bin/python benchmarks/planning.py [--problems 200] [--subset 40] [--rrt-time 5]
-[--chunk 25] [--budget 0] [--no-write]``
+Sizing: ``make bench`` (limit: ``run_all.LIMITS``) runs what fits its ``--budget``
+(``DEFAULT_BUDGET`` seconds from the process start); rows that would end past it say not run. The
+issue's size: ``.venv/bin/python benchmarks/planning.py --problems 200 --panda 50 --budget 0``;
+``--quick`` is ``--problems 30 --panda 10 --subset 5``. The section is rewritten after every row.
 """
 
 from __future__ import annotations
@@ -37,238 +42,295 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import _common as C
-import jax
 import numpy as np
 
+import jaxcollide as jc
 from jaxcollide.check import min_distance_chunked
-from jaxcollide.model_file import load_robot
-from planners import costs
-from planners.batched import rrt_plan
-from planners.trajopt import Planner, TrajOptOptions
+from planners import costs, rrt
+from planners.trajopt import Planner
 
 MARGIN = 0.05
-SEED = 20260613
+CLEAR = 0.1
+SEED = 20260627
+CHUNK = 256  # exact checks in compiled chunks of this many configurations
+DEFAULT_BUDGET = 42.0  # seconds from process start: 75 % of run_all.LIMITS[this script]
 
 
-# Exact checks in compiled chunks of 1024 configurations (bounded memory, one executable).
-CHUNK = 1024
+def load_panda():
+    """The Panda of example-robot-data (fitted cylinders, its SRDF), fingers fixed half open."""
+    import urdf_validation as V
+
+    from jaxcollide.urdf import load_urdf
+
+    urdf, srdf = V.ROBOTS["panda"]
+    fixed = {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}
+    return load_urdf(urdf, srdf, [V.SHARE], fixed_joints=fixed).robot
 
 
-def exact_fn(robot):
-    """Exact per-configuration min distance of ``(n, dof)`` configurations (chunked)."""
-
-    def f(q):
-        return np.asarray(min_distance_chunked(robot, np.asarray(q, np.float32), chunk=CHUNK))
-
-    return f
+def exact_min(robot, q: np.ndarray) -> np.ndarray:
+    return np.asarray(min_distance_chunked(robot, np.asarray(q, np.float32), chunk=CHUNK))
 
 
 def make_problems(robot, n: int, seed: int = SEED):
-    """The fixed suite (see the module docstring): ``(starts, goals)`` ``(n, dof)`` radians."""
+    """The suite (module docstring): ``(starts, goals)`` ``(n, dof)`` radians."""
     rng = np.random.default_rng(seed)
-    cap = jax.jit(jax.vmap(costs.capsule_clearance(robot)))
-    exact = exact_fn(robot)
     lo, hi = robot.q_lower, robot.q_upper
-    wall = np.radians(-90.0)
+    s = np.linspace(0.0, 1.0, 64)[:, None]
     starts, goals = [], []
-    s = np.linspace(0.0, 1.0, 64)[None, :, None]
     while len(starts) < n:
-        a = rng.uniform(np.radians(-150), np.radians(150), size=(4096, robot.dof))
-        b = np.clip(a + rng.uniform(-np.pi / 2, np.pi / 2, size=a.shape), lo, hi)
-        keep = (a[:, 3] > wall) == (b[:, 3] > wall)
-        a, b = a[keep], b[keep]
-        # Capsule clearance > 0.15 m at both ends proves the exact one is too (capsules contain
-        # the cylinders).
-        ends = np.asarray(cap(np.concatenate([a, b]).astype(np.float32))).min(axis=1)
-        keep = (ends[: len(a)] > 0.15) & (ends[len(a) :] > 0.15)
-        a, b = a[keep], b[keep]
-        lines = (a[:, None, :] + s * (b - a)[:, None, :]).reshape(-1, robot.dof)
-        # The capsules contain the cylinders: capsule clearance >= 0 on the whole line proves the
-        # exact one is too, so only capsule-colliding lines need the exact check.
-        dcap = np.asarray(cap(lines.astype(np.float32))).min(axis=1).reshape(len(a), -1)
-        for i in np.flatnonzero(dcap.min(axis=1) < 0):
-            # Exact distances only where the capsules collide (elsewhere exact >= capsule >= 0).
-            line = lines.reshape(len(a), -1, robot.dof)[i][dcap[i] < 0]
-            if exact(line).min() < 0:
+        a = rng.uniform(lo, hi, size=(CHUNK, robot.dof))
+        b = rng.uniform(lo, hi, size=(CHUNK, robot.dof))
+        keep = (exact_min(robot, a) >= CLEAR) & (exact_min(robot, b) >= CLEAR)
+        for i in np.flatnonzero(keep):
+            if exact_min(robot, a[i] + s * (b[i] - a[i])).min() < 0:
                 starts.append(a[i])
                 goals.append(b[i])
                 if len(starts) >= n:
                     break
-    return np.array(starts[:n]), np.array(goals[:n])
+    return np.array(starts), np.array(goals)
 
 
-def wall_check(robot, n: int = 512) -> float:
-    """Largest exact min distance over random configurations with q4 = -90 deg (metres)."""
-    rng = np.random.default_rng(1)
-    q = rng.uniform(robot.q_lower, robot.q_upper, size=(n, robot.dof))
-    q[:, 3] = np.radians(-90.0)
-    return float(exact_fn(robot)(q).max())
+def ompl_pinocchio(robot):
+    """State validity by pinocchio + coal (same shapes): every pair at least the margin clear."""
+    from peers import PinocchioModel
+
+    pm = PinocchioModel(robot)
+
+    def valid(q):
+        return bool(pm.distances(pm.q(q)).min() >= MARGIN)
+
+    return valid
 
 
-def independent_min(exact, q: np.ndarray) -> float:
-    return float(exact(np.asarray(costs.upsample(np.asarray(q, np.float32), 8))).min())
+def ompl_ours(robot):
+    """State validity by this library's exact checker (one configuration per call)."""
+
+    def valid(q):
+        return bool(float(jc.min_distance(robot, np.asarray(q, np.float32))) >= MARGIN)
+
+    return valid
 
 
-def summarise(name: str, results, exact) -> dict:
-    ok = [r for r in results if r.success]
-    times = [r.time_s for r in results]
-    indep = [independent_min(exact, r.q) for r in ok]
+def run_ompl(robot, valid, starts, goals, limit: float):
+    out = []
+    for s, g in zip(starts, goals, strict=True):
+        t0 = time.perf_counter()
+        r = rrt.rrt_connect(valid, None, s, g, robot.q_lower, robot.q_upper, time_limit=limit)
+        out.append((r.solved, time.perf_counter() - t0, r.q))
+    return out
+
+
+def independent_min(robot, q: np.ndarray) -> float:
+    """Exact min distance on 16 samples per interval of a returned trajectory."""
+    return float(exact_min(robot, np.asarray(costs.upsample(np.asarray(q, np.float32), 16))).min())
+
+
+def summarise_ours(robot, name, results, feasible) -> dict:
+    fe = [r for r, f in zip(results, feasible, strict=True) if f]
+    ok = [r for r in fe if r.success]
+    false = sum(independent_min(robot, r.q) < MARGIN for r in results if r.success)
+    times = [r.time_s for r in fe] or [float("nan")]
     return {
         "name": name,
-        "n": len(results),
-        "success": len(ok) / len(results),
-        "n_success": len(ok),
+        "n": len(fe),
+        "success": f"{100 * len(ok) / max(len(fe), 1):.1f} % ({len(ok)}/{len(fe)})",
+        "false": false,
         "median_s": statistics.median(times),
         "p95_s": float(np.percentile(times, 95)),
         "length": statistics.median([r.path_length for r in ok]) if ok else float("nan"),
-        "min_clearance": min((r.clearance for r in ok), default=float("nan")),
-        "indep_min": min(indep, default=float("nan")),
-        "indep_ok": all(d >= MARGIN for d in indep),
+        "acc": statistics.median([r.max_acceleration for r in ok]) if ok else float("nan"),
+        "jerk": statistics.median([r.max_jerk for r in ok]) if ok else float("nan"),
+        "clear": min((r.clearance for r in ok), default=float("nan")),
     }
 
 
-DEFAULT_BUDGET = 42.0  # seconds from process start: ~75 % of run_all.LIMITS[this script]
+def summarise_ompl(name, results) -> dict:
+    ok = [r for r in results if r[0]]
+    times = [r[1] for r in results] or [float("nan")]
+    lengths = [float(np.sum(np.linalg.norm(np.diff(r[2], axis=0), axis=1))) for r in ok]
+    return {
+        "name": name,
+        "n": len(results),
+        "success": f"{100 * len(ok) / max(len(results), 1):.1f} % ({len(ok)}/{len(results)})",
+        "false": "—",
+        "median_s": statistics.median(times),
+        "p95_s": float(np.percentile(times, 95)),
+        "length": statistics.median(lengths) if lengths else float("nan"),
+        "acc": float("nan"),
+        "jerk": float("nan"),
+        "clear": float("nan"),
+    }
+
+
 HEADERS = [
+    "robot",
     "planner",
-    "problems",
-    "success",
+    "feasible problems",
+    "solved and verified",
+    "false successes",
     "median time / problem",
     "p95 time / problem",
     "median path length (rad)",
+    "median max acceleration (rad/s^2)",
+    "median max jerk (rad/s^3)",
     "min certified clearance (m)",
-    "min exact clearance, 8 samples / segment re-check (m)",
 ]
 
 
-def _row(r) -> list:
-    if isinstance(r, list):  # [name, note]: not measured
-        return [r[0], "—", r[1], *(["—"] * 5)]
+def _f(x, fmt):
+    return "—" if not isinstance(x, float) or x != x else format(x, fmt)
+
+
+def _row(robot_name, r) -> list:
+    if isinstance(r, list):
+        return [robot_name, r[0], "—", r[1], *(["—"] * 7)]
     return [
+        robot_name,
         r["name"],
         r["n"],
-        f"{100 * r['success']:.1f} % ({r['n_success']})",
+        r["success"],
+        r["false"],
         C.fmt_s(r["median_s"]),
         C.fmt_s(r["p95_s"]),
-        f"{r['length']:.2f}",
-        f"{r['min_clearance']:.4f}",
-        f"{r['indep_min']:.4f}",
+        _f(r["length"], ".2f"),
+        _f(r["acc"], ".3g"),
+        _f(r["jerk"], ".3g"),
+        _f(r["clear"], ".4f"),
     ]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--problems", type=int, default=10, help="the issue's suite: 200")
-    ap.add_argument("--subset", type=int, default=3, help="problems for single and RRT runs")
-    ap.add_argument("--chunk", type=int, default=25, help="problems per batched call (at most)")
-    ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--rrt-time", type=float, default=1.0)
-    ap.add_argument(
-        "--budget",
-        type=float,
-        default=DEFAULT_BUDGET,
-        help="seconds from process start; rows that would end past it are not run (0: none)",
-    )
+    ap.add_argument("--problems", type=int, default=4, help="paper-arm problems (issue: 200)")
+    ap.add_argument("--panda", type=int, default=0, help="Panda problems (issue: 50)")
+    ap.add_argument("--subset", type=int, default=3, help="problems for OMPL on our checker")
+    ap.add_argument("--chunk", type=int, default=8, help="problems per batched call")
+    ap.add_argument("--ompl-time", type=float, default=20.0, help="OMPL's limit (issue: 20 s)")
+    ap.add_argument("--time-limit", type=float, default=5.0, help="the pipeline's search limit")
+    ap.add_argument("--quick", action="store_true", help="--problems 30 --panda 10 --subset 5")
+    ap.add_argument("--budget", type=float, default=DEFAULT_BUDGET,
+                    help="seconds from process start; rows that would end past it are not run")  # fmt: skip
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.problems, args.panda, args.subset = 30, 10, 5
     budget = C.Budget(args.budget)
     command = C.command_line(argv if argv is None else ["benchmarks/planning.py", *argv])
 
     def log(msg):
         print(f"[planning {budget.spent():5.0f} s] {msg}", flush=True)
 
-    robot = load_robot("paper")
-    exact = exact_fn(robot)
-    t0 = time.perf_counter()
-    starts, goals = make_problems(robot, args.problems)
-    t_gen = time.perf_counter() - t0
-    wall = wall_check(robot)
-    log(f"{len(starts)} problems in {t_gen:.1f} s; max clearance at q4=-90 deg: {wall:.3f} m")
-    chunk = min(args.chunk, len(starts))
-    subset = min(args.subset, len(starts))
-    sub = slice(0, subset)
-    options = TrajOptOptions()
-    batched = Planner(robot, margin=MARGIN, options=options, n_seeds=args.seeds, batch=chunk)
-    names = {
-        "batched": f"trajopt, batched ({chunk} problems x {args.seeds} seeds per call)",
-        "sub": "trajopt, batched, same subset",
-        "single": f"trajopt, single problem ({args.seeds} seeds)",
-        "rrt": f"RRTConnect (OMPL, {args.rrt_time:g} s limit, simplified)",
-    }
-    rows: dict = {k: [v, C.PENDING] for k, v in names.items()}
-    t_compile: dict = {}
+    robots = [("paper arm", lambda: jc.load_robot("paper"), args.problems)]
+    if args.panda:
+        robots.append(("Panda", load_panda, args.panda))
+    rows: list = []
+    notes: list = []
 
     def flush(final=False):
-        compile_txt = ", ".join(f"{k} {v:.0f} s" for k, v in t_compile.items()) or "—"
-        sizing = (
-            f"Sizing: {len(starts)} of the issue's 200 problems (`--problems 200 --subset 40 "
-            "--rrt-time 5 --budget 0` runs the issue's size); "
-            + (
-                f"rows that would end past the script's budget ({budget.seconds:.0f} s from its "
-                "start, `--budget`) say not run."
-                if budget.seconds
-                else "no time budget."
-            )
-        )
         body = f"""Command: `{command}` — CPU only ({C.cpu_model()}), float32; {C.load_note()}.
 {"" if final else chr(10) + C.PARTIAL_NOTE + chr(10)}
-{sizing}
+Suite per robot (seed {SEED}): start and goal uniform within the joint limits, both >= {CLEAR} m
+clear, the straight line self-colliding; margin {MARGIN} m. Labels: *wall* (a proven wall between
+start and goal: no path; OMPL not run), *feasible* (OMPL RRTConnect on pinocchio + coal, 0.5 deg
+edge checks, finds a path within {args.ompl_time:g} s), otherwise *unknown*. Success is counted on
+the feasible problems; every success is certified by the dense exact verification and re-checked
+with exact distances on 16 samples per interval (a failure there is a false success). Times
+exclude compilation (a warm-up problem first); batched = `plan_many` with {args.chunk} problems
+per call, time per problem = the call's wall time / its problems. The pipeline's search limit
+{args.time_limit:g} s.
 
-Suite: {len(starts)} start-goal problems of the paper arm (seed {SEED}; starts uniform in
-[-150, 150] deg, goals within +-90 deg per joint of the start, both ends >= 0.15 m clear, q4 on one
-side of the folded-elbow wall at -90 deg, the straight line self-colliding with the exact checker).
-Margin {MARGIN} m. Every success is certified by the dense exact verification (samples spaced so no
-point moves more than the margin, eq. 3's motion bound) and re-checked with exact distances at 8
-samples per segment. The single-problem and RRT rows use the first {subset} problems (RRT: seconds
-per problem, OMPL not reseeded per problem; it shares the batched planner's verifier). Problem
-generation {t_gen:.0f} s; compilation and warm-up (not in the times): {compile_txt}. Largest exact
-clearance found at q4 = -90 deg over 512 random configurations: {wall:.3f} m.
+{chr(10).join(notes)}
 
-{C.table(HEADERS, [_row(rows[k]) for k in ("batched", "sub", "single", "rrt")])}
+{C.table(HEADERS, [_row(n, r) for n, r in rows])}
 """
         if not args.no_write:
             C.write_section("Planning", body)
         if final:
             print(body)
 
-    # Batched: compile (and warm) on the first chunk, outside the timings; then the whole suite.
-    t0 = time.perf_counter()
-    batched.plan_many(starts[:chunk], goals[:chunk])
-    t_compile["batched"] = time.perf_counter() - t0
-    res_b = batched.plan_many(starts, goals, key=1)
-    rows["batched"] = summarise(names["batched"], res_b, exact)
-    rows["sub"] = summarise(names["sub"], res_b[sub], exact)
-    log(rows["batched"])
-    flush()
-
-    # RRTConnect on the subset (certified edges, the batched planner's verifier).
-    per = args.rrt_time + 2.0
-    est = 0.8 * t_compile["batched"] + per * (subset + 1)
-    if budget.fits(est):
+    for name, load, n in robots:
+        if n <= 0:
+            continue
+        est = 15.0 + 3.0 * n
+        if not budget.fits(est):
+            rows.append((name, ["problem generation", budget.why(est)]))
+            continue
+        robot = load()
         t0 = time.perf_counter()
-        rrt_plan(robot, starts[0], goals[0], margin=MARGIN, planner=batched, time_limit=1.0)
-        t_compile["RRT checker"] = time.perf_counter() - t0
-        res_r = [
-            rrt_plan(robot, s, g, margin=MARGIN, planner=batched, time_limit=args.rrt_time)
-            for s, g in zip(starts[sub], goals[sub], strict=True)
-        ]
-        rows["rrt"] = summarise(names["rrt"], res_r, exact)
-        log(rows["rrt"])
-    else:
-        rows["rrt"] = [names["rrt"], budget.why(est)]
-    flush()
-
-    # Single problem per call: another compile (batch 1).
-    est = t_compile["batched"] + 2.0 * subset
-    if budget.fits(est):
-        single = Planner(robot, margin=MARGIN, options=options, n_seeds=args.seeds, batch=1)
-        t0 = time.perf_counter()
-        single.plan(starts[0], goals[0])
-        t_compile["single"] = time.perf_counter() - t0
-        res_s = [single.plan(s, g, key=1) for s, g in zip(starts[sub], goals[sub], strict=True)]
-        rows["single"] = summarise(names["single"], res_s, exact)
-        log(rows["single"])
-    else:
-        rows["single"] = [names["single"], budget.why(est)]
+        starts, goals = make_problems(robot, n)
+        single = Planner(robot, margin=MARGIN, time_limit=args.time_limit)
+        walls = [single.blocking_wall(s, g) is not None for s, g in zip(starts, goals, strict=True)]
+        log(f"{name}: {n} problems in {time.perf_counter() - t0:.0f} s, {sum(walls)} across a wall")
+        # Labels by OMPL on pinocchio + coal (not on the wall problems: proven infeasible).
+        est = args.ompl_time * 0.5 * (n - sum(walls))
+        if budget.fits(est):
+            valid = ompl_pinocchio(robot)
+            idx = [i for i in range(n) if not walls[i]]
+            res = run_ompl(robot, valid, starts[idx], goals[idx], args.ompl_time)
+            feasible = np.zeros(n, bool)
+            feasible[idx] = [r[0] for r in res]
+            rows.append((name, summarise_ompl("OMPL RRTConnect, pinocchio + coal", res)))
+        else:
+            rows.append((name, ["OMPL RRTConnect, pinocchio + coal", budget.why(est)]))
+            feasible = ~np.asarray(walls)
+            notes.append(f"{name}: not labelled by OMPL (budget): every non-wall problem counted.")
+        notes.append(
+            f"{name}: {n} problems, {sum(walls)} across a wall, {int(feasible.sum())} feasible, "
+            f"{n - sum(walls) - int(feasible.sum())} unknown."
+        )
+        log(rows[-1])
+        flush()
+        # The pipeline, one problem per call (warm-up first: compilation not in the times).
+        # The warm-up is a problem that reaches every stage (not a wall problem).
+        w0 = next((i for i in range(n) if not walls[i]), 0)
+        est = 90.0 + 4.0 * n
+        if budget.fits(est):
+            t0 = time.perf_counter()
+            single.plan(starts[w0], goals[w0])
+            compile_s = time.perf_counter() - t0
+            res_s = [
+                single.plan(s, g, key=k) for k, (s, g) in enumerate(zip(starts, goals, strict=True))
+            ]
+            rows.append((name, summarise_ours(robot, "pipeline, single problem", res_s, feasible)))
+            fast = [r for r, w in zip(res_s, walls, strict=True) if w]
+            if fast:
+                notes.append(
+                    f"{name}: the {len(fast)} wall problems reported infeasible in a median "
+                    f"{C.fmt_s(statistics.median(r.time_s for r in fast))} each, "
+                    f"{sum(not r.success for r in fast)} of them without a success."
+                )
+            notes.append(f"{name}: compilation and warm-up {compile_s:.0f} s.")
+        else:
+            rows.append((name, ["pipeline, single problem", budget.why(est)]))
+        log(rows[-1])
+        flush()
+        # Batched.
+        est = 90.0 + 3.0 * n
+        if budget.fits(est):
+            chunk = min(args.chunk, n)
+            many = Planner(robot, margin=MARGIN, time_limit=args.time_limit, batch=chunk)
+            many.plan_many(starts[[w0] * chunk], goals[[w0] * chunk])  # warm-up
+            res_b = many.plan_many(starts, goals, key=1)
+            rows.append(
+                (name, summarise_ours(robot, f"pipeline, batched ({chunk})", res_b, feasible))
+            )
+        else:
+            rows.append((name, ["pipeline, batched", budget.why(est)]))
+        log(rows[-1])
+        flush()
+        # OMPL on our checker, a subset of the feasible problems.
+        idx = np.flatnonzero(feasible)[: args.subset]
+        est = 30.0 + args.ompl_time * len(idx)
+        if len(idx) == 0:
+            rows.append((name, ["OMPL RRTConnect, jaxcollide checker", "no feasible problem"]))
+        elif budget.fits(est):
+            jc.min_distance(robot, starts[0].astype(np.float32))  # compile
+            res = run_ompl(robot, ompl_ours(robot), starts[idx], goals[idx], args.ompl_time)
+            rows.append((name, summarise_ompl("OMPL RRTConnect, jaxcollide checker", res)))
+        else:
+            rows.append((name, ["OMPL RRTConnect, jaxcollide checker", budget.why(est)]))
+        log(rows[-1])
+        flush()
     flush(final=True)
     return 0
 

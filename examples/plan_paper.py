@@ -3,9 +3,11 @@
     .venv/bin/python examples/plan_paper.py [--out out/plan] [--no-plot]
 
 1. The straight joint-space line between two clear configurations passes through the arm; the
-   trajectory optimiser repairs it and the exact dense verification certifies the result
-   (writes ``traj.npz`` and, unless ``--no-plot``, ``traj.png``: joint angles and clearance over
-   time).
+   planner (global stage, optax smoothing, B-spline timing within the velocity and acceleration
+   limits) finds a trajectory and the exact dense verification certifies it (writes ``traj.npz``
+   and, unless ``--no-plot``, ``traj.png``: joint angles and clearance over time). A second
+   problem, start and goal far apart in every joint, needs the global stage; a third, across the
+   joint-4 fold, has no path, and the planner says so at once.
 2. A proportional joint-velocity command along the same line is aborted by the monitor (eq. 3
    thresholds); with the control-barrier filter the arm slides past and reaches the goal without
    the monitor ever aborting.
@@ -28,10 +30,13 @@ from jaxcollide.monitor import Monitor, pair_thresholds
 from jaxcollide.plot import plot_trajectory
 from planners import avoid
 from planners.costs import capsule_pair_lower_bound
+from planners.result import thinned
 from planners.trajopt import get_planner
 
 START = np.radians([-6.0, -44.0, 18.0, 7.0, -30.0, -55.0, 12.0])
 GOAL = np.radians([-17.0, -101.0, -26.0, -27.0, -58.0, -37.0, -37.0])
+FAR_START = np.radians([146.2, -115.0, -60.6, -41.2, -31.8, 8.7, 109.0])
+FAR_GOAL = np.radians([73.7, 154.2, -138.8, 7.5, 108.5, 125.5, 65.7])
 
 
 def main(argv=None) -> int:
@@ -54,14 +59,27 @@ def main(argv=None) -> int:
     a, b = res.worst_pair
     print(
         f"planned: success={res.success}, certified clearance {res.clearance:.3f} m ({a}-{b}), "
-        f"{res.q.shape[0]} waypoints over {res.t[-1]:.1f} s, {res.iterations} iterations"
+        f"{res.q.shape[0]} samples over {res.t[-1]:.1f} s, largest joint acceleration "
+        f"{res.max_acceleration:.3g} rad/s^2, jerk {res.max_jerk:.3g} rad/s^3"
     )
     assert res.success and res.clearance >= planner.margin  # certified along the whole path
     assert np.allclose(res.q[[0, -1]], [START, GOAL], atol=1e-6)  # from the start to the goal
+    dt = np.diff(res.t)
+    assert np.all(np.abs(np.diff(res.q, axis=0)) <= robot.velocity_limits * dt[:, None] * 1.00001)
+    far = planner.plan(FAR_START, FAR_GOAL, key=1)
+    print(
+        f"far apart: success={far.success}, certified clearance {far.clearance:.3f} m, "
+        f"{far.t[-1]:.1f} s of motion, planned in {far.time_s:.1f} s"
+    )
+    assert far.success and np.allclose(far.q[[0, -1]], [FAR_START, FAR_GOAL], atol=1e-6)
+    fold = np.radians([[0.0, 30.0, 60.0, -60.0, 0.0, 0.0, 0.0], [0.0, 30.0, 60.0, -120.0, 0, 0, 0]])
+    none = planner.plan(fold[0], fold[1])
+    print(f"across the fold: success={none.success}: {none.message}")
+    assert not none.success and "wall" in none.message
     np.savez(out / "traj.npz", q=res.q, t=res.t)
     written = [out / "traj.npz"]
     if not args.no_plot:
-        plot_trajectory(robot, planner, res, str(out / "traj.png"))
+        plot_trajectory(robot, planner, thinned(res), str(out / "traj.png"))
         written.append(out / "traj.png")
 
     # 2. Real-time avoidance: the same motion as a velocity command, filtered.

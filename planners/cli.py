@@ -47,8 +47,10 @@ def add_cli(subparsers) -> None:
         "plan",
         run_plan,
         help="plan a verified, smooth, collision-free joint trajectory",
-        description="Trajectory optimisation (optax) with exact, dense verification; exit 0 only "
-        "for a verified plan, 1 when none is found, 2 for bad input.",
+        description="A global stage (batched RRT-Connect, certified edges), optax smoothing, "
+        "timing within the velocity and acceleration limits, and the exact, dense verification; "
+        "exit 0 only for a verified plan, 1 when none is found (ends closer than the margin, a "
+        "proven wall between them, no path within --time-limit), 2 for bad input.",
     )
     add_robot_options(p)
     add_joint_vector(p, "start-", what="start joint values")
@@ -132,7 +134,9 @@ def run_plan(args: argparse.Namespace) -> int:
     if not res.success:
         print(res.message)
     if args.plot:
-        plot_trajectory(robot, planner, res, args.plot)
+        from planners.result import thinned
+
+        plot_trajectory(robot, planner, thinned(res), args.plot)
         print(f"wrote {args.out} and {args.plot}")
     else:
         print(f"wrote {args.out}")

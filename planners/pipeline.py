@@ -75,15 +75,15 @@ def run(
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel()[-1:])
     paths: list = [None] * B
     if todo:
-        left = max(0.0, time_limit - (time.perf_counter() - t0))
+        walker = pl.walker  # (compiled on first use, outside the search's time limit)
         res = connect.rrt_connect(
-            pl.walker,
+            walker,
             starts[todo],
             goals[todo],
             pl.robot.q_lower,
             pl.robot.q_upper,
             pl.joint_scale,
-            time_limit=left,
+            time_limit=time_limit,
             plan_margin=pl.margin + PLAN_BUFFER,
             end_margins=(m_ends[:B][todo], m_ends[B:][todo]),
             rng=rng,

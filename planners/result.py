@@ -39,3 +39,13 @@ class PlanResult(NamedTuple):
     message: str = ""
     max_acceleration: float = float("nan")
     max_jerk: float = float("nan")
+
+
+def thinned(res, keep: int = 33):
+    """``res`` with about ``keep`` of its samples (the first and last among them), for a picture
+    whose markers stay readable; the curves between them are drawn from the same trajectory."""
+    n = res.q.shape[0]
+    if n <= keep:
+        return res
+    idx = np.unique(np.linspace(0, n - 1, keep).round().astype(int))
+    return res._replace(q=res.q[idx], t=res.t[idx])

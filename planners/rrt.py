@@ -1,16 +1,14 @@
-"""A sampling-based baseline: OMPL's RRTConnect with the exact checker as its validity test.
+"""The sampling-based comparison: OMPL's RRTConnect on any state checker.
 
-``pip install ompl`` (2.0.1 here) ships Python bindings whose ``MotionValidator`` can be
-subclassed, so every edge RRTConnect (and the path shortcutting after it) tries is checked by the
-same continuous certificate as the optimiser's plans (:func:`planners.verify.verify_path` on the
-two-point path, split until each piece's motion step is within the limit). A state is valid when
-its exact clearance is at least the margin and it is inside the joint limits (the sampler only
-draws inside the limits). OMPL is an optional dependency (the ``test`` extra); importing this module
-without it raises an ImportError that says so.
+``pip install ompl`` ships Python bindings whose ``MotionValidator`` can be subclassed, so every
+edge RRTConnect (and the path shortcutting after it) tries can be checked by a caller's certified
+edge test; without one, OMPL's discrete check tests states every ``resolution`` radians along each
+edge. OMPL is an optional dependency (the ``test`` extra); importing this module without it raises
+an ImportError that says so.
 
-The planner is generic: it needs only ``state_clearance(q (dof,)) -> float`` and
-``segment_certified(qa, qb) -> bool`` (host callables). The robot-level wrapper is
-:func:`planners.batched.rrt_plan`.
+The planner is generic: it needs only ``state_valid(q (dof,)) -> bool`` and optionally
+``segment_certified(qa, qb) -> bool`` (host callables). ``benchmarks/planning.py`` runs it with
+pinocchio + coal and with this library's checker, as the comparison for :mod:`planners.connect`.
 """
 
 from __future__ import annotations
@@ -76,7 +74,7 @@ class _CertifiedMotion(ob.MotionValidator):
 
 def rrt_connect(
     state_valid: Callable[[np.ndarray], bool],
-    segment_certified: Callable[[np.ndarray, np.ndarray], bool],
+    segment_certified: Callable[[np.ndarray, np.ndarray], bool] | None,
     start: np.ndarray,
     goal: np.ndarray,
     q_lower: np.ndarray,
@@ -85,17 +83,21 @@ def rrt_connect(
     time_limit: float = 5.0,
     planner_range: float = 0.0,
     simplify: bool = True,
+    resolution: float = np.radians(0.5),
 ) -> RRTResult:
     """Plan from start to goal with OMPL's RRTConnect.
 
     Args:
         state_valid: host predicate on one configuration ``(dof,)``.
-        segment_certified: host predicate on a straight joint-space edge (qa, qb).
+        segment_certified: host predicate on a straight joint-space edge (qa, qb), or None for
+            OMPL's discrete check of ``state_valid`` every ``resolution`` radians along the edge.
         start, goal: ``(dof,)`` joint vectors inside the limits.
         q_lower, q_upper: ``(dof,)`` joint limits (the sampling box).
         time_limit: seconds given to OMPL's solve (simplification comes on top, also time-limited).
         planner_range: RRT step length in joint space (0 = OMPL's default, 20 % of the extent).
         simplify: shortcut and smooth the path with OMPL's simplifier (each edge re-certified).
+        resolution: joint-space step (radians) of the discrete edge check (``segment_certified``
+            None).
     """
     start = np.asarray(start, np.float64)
     goal = np.asarray(goal, np.float64)
@@ -108,8 +110,14 @@ def rrt_connect(
     space.setBounds(bounds)
     ss = og.SimpleSetup(space)
     si = ss.getSpaceInformation()
-    motion = _CertifiedMotion(si, dof, segment_certified)
-    si.setMotionValidator(motion)
+    if segment_certified is None:
+        # OMPL's own discrete motion check: states every ``resolution`` (radians) along an edge.
+        extent = float(np.linalg.norm(np.asarray(q_upper) - np.asarray(q_lower)))
+        si.setStateValidityCheckingResolution(float(resolution) / extent)
+        motion = None
+    else:
+        motion = _CertifiedMotion(si, dof, segment_certified)
+        si.setMotionValidator(motion)
 
     def valid(s):
         q = np.fromiter((s[i] for i in range(dof)), np.float64, dof)
@@ -138,4 +146,6 @@ def rrt_connect(
             [[path.getState(i)[j] for j in range(dof)] for i in range(path.getStateCount())]
         )
     elapsed = time.perf_counter() - t0
-    return RRTResult(q=q, solved=solved, time_s=elapsed, edge_checks=motion.count)
+    return RRTResult(
+        q=q, solved=solved, time_s=elapsed, edge_checks=-1 if motion is None else motion.count
+    )

@@ -287,7 +287,8 @@ class Planner:
     the dense exact verification, which alone decides ``success``.
 
     Args:
-        robot: a :class:`jaxcollide.robot.Robot` (cylinders, capsules and spheres).
+        robot: a :class:`jaxcollide.robot.Robot` (any shapes; the smoothing uses the lower bounds of
+            :func:`jaxcollide.bounds.pair_lower_bounds`).
         margin: required clearance of every checked pair along the whole path (metres, > 0).
         options: :class:`TrajOptOptions`.
         n_seeds: trajectories optimised in parallel per problem (seed 0 starts from the global
@@ -374,7 +375,7 @@ class Planner:
         # Joint scale: the largest reach of any checked body about each joint (metres / radian).
         self.joint_scale = np.maximum(self.reach.max(axis=0, initial=0.0), 0.1)
         optimise = make_optimizer(
-            costs.capsule_clearance(robot),
+            lambda q: bounds.pair_lower_bounds(robot, q),
             q_lower,
             q_upper,
             options,
@@ -384,7 +385,8 @@ class Planner:
         def exact(qs):
             return pair_distances(robot, qs)
 
-        lower = jax.vmap(costs.capsule_pair_lower_bound(robot))
+        def lower(qs):
+            return bounds.pair_lower_bounds(robot, qs)
 
         def check(q):
             return verify.verify_path(
@@ -539,7 +541,10 @@ class Planner:
         if self._walker is None:
             from planners.connect import EdgeWalker
 
-            self._walker = EdgeWalker(self.robot, self.margin, self.reach)
+            lanes = 64 * min(self.batch, 4)  # a batch of problems shares wider calls
+            self._walker = EdgeWalker(self.robot, self.margin, self.reach, lanes=lanes)
+            q = np.zeros((1, self.robot.dof))
+            self._walker.walk(q, q)  # compile now, not inside a search's time limit
         return self._walker
 
     def walls(self) -> list:

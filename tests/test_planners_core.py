@@ -166,3 +166,83 @@ def test_barrier_qp_two_constraints_matches_scipy_and_respects_limits():
     assert np.all(np.abs(np.asarray(x)) <= 1.0 + 1e-6)
     assert float(A[0] @ x) >= -1.0 - 1e-6
     assert float(scale) < 1.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Timing (planners.timing), the global stage's helpers, walls, OMPL
+
+
+def _finite_difference_limits(q, t):
+    dt = np.diff(t)
+    v = np.diff(q, axis=0) / dt[:, None]
+    a = np.diff(v, axis=0) / (0.5 * (dt[1:] + dt[:-1]))[:, None]
+    return np.abs(v).max(axis=0), np.abs(a).max(axis=0)
+
+
+def test_bspline_trajectory_is_exact_at_the_ends_and_within_its_limits():
+    from planners import timing
+
+    rng = np.random.default_rng(0)
+    w = np.cumsum(rng.normal(size=(9, 3)), axis=0)
+    v_max, a_max = np.array([1.0, 0.5, 2.0]), np.array([0.3, 1.0, 0.2])
+    tr = timing.bspline_trajectory(w, v_max, a_max, rows=2001)
+    np.testing.assert_array_equal(tr.q[0], w[0])
+    np.testing.assert_array_equal(tr.q[-1], w[-1])
+    assert tr.t[0] == 0.0 and np.all(np.diff(tr.t) > 0)
+    v, a = _finite_difference_limits(tr.q, tr.t)
+    assert np.all(v <= v_max * (1 + 1e-6)) and np.all(a <= a_max * (1 + 1e-3))
+    # One of the two limits is reached (the shortest duration under the bounds), up to sampling.
+    assert np.max(np.maximum(v / v_max, a / a_max)) > 0.9
+    assert tr.max_acceleration <= a_max.max() + 1e-12 and np.isfinite(tr.max_jerk)
+    # The samples of costs.bspline_samples lie on the same curve (the optimiser's view of it).
+    pts = np.asarray(costs.bspline_samples(jnp.asarray(w), 4))
+    dense = timing.bspline_trajectory(w, v_max, a_max, rows=(len(w) + 1) * 4 + 1).q
+    np.testing.assert_allclose(pts, dense, atol=1e-5)
+    # The chord deviation bound holds between samples (checked at midpoints).
+    coarse = timing.bspline_trajectory(w, v_max, a_max, rows=41)
+    mid = timing.bspline_trajectory(w, v_max, a_max, rows=81).q[1::2]
+    chord = 0.5 * (coarse.q[1:] + coarse.q[:-1])
+    assert np.all(np.abs(mid - chord) <= coarse.deviation[None, :] + 1e-9)
+
+
+def test_stop_and_go_follows_the_polygon_within_its_limits():
+    from planners import timing
+
+    V = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0], [-1.0, 2.5]])
+    v_max, a_max = np.array([1.0, 1.0]), np.array([2.0, 0.5])
+    tr = timing.stop_and_go(V, v_max, a_max, rows=401)
+    assert tr.q.shape[0] == 401
+    for vertex in V:  # every vertex is a sample
+        assert np.min(np.abs(tr.q - vertex).sum(axis=1)) == 0.0
+    v, a = _finite_difference_limits(tr.q, tr.t)
+    assert np.all(v <= v_max * (1 + 1e-6)) and np.all(a <= a_max * (1 + 1e-2))
+    np.testing.assert_array_equal(tr.deviation, 0.0)
+
+
+def test_resample_and_walls_between_start_and_goal():
+    from planners import connect, walls
+
+    p = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    r = connect.resample(p, 5, np.array([1.0, 1.0]))
+    np.testing.assert_allclose(r, [[0, 0], [0.5, 0], [1, 0], [1, 0.5], [1, 1]])
+    w = [walls.Wall(joint=1, value=-0.5, pair=0, bound=-0.1)]
+    assert walls.blocking_wall(w, np.array([0.0, 0.0]), np.array([0.0, -1.0])) == w[0]
+    assert walls.blocking_wall(w, np.array([0.0, 0.0]), np.array([5.0, -0.4])) is None
+
+
+def test_ompl_rrt_connect_around_the_disc():
+    from planners import rrt
+
+    def valid(q):
+        return float(point_distance(jnp.asarray(q))[0]) >= 0.05
+
+    start, goal = np.array([-1.0, 0.01]), np.array([1.0, 0.0])
+    rrt.seed(0)
+    res = rrt.rrt_connect(
+        valid, None, start, goal, np.asarray(LOWER), np.asarray(UPPER), time_limit=5.0
+    )
+    assert res.solved
+    np.testing.assert_allclose(res.q[0], start)
+    np.testing.assert_allclose(res.q[-1], goal)
+    dense = np.asarray(jax.vmap(point_distance)(costs.upsample(jnp.asarray(res.q), 200)))
+    assert dense.min() >= 0.05 - 1e-3  # OMPL's discrete check: clear at 0.5 deg (here 0.0087)
