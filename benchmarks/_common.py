@@ -27,6 +27,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+# The benchmarks time compiles: no persistent compilation cache unless a script asks for one
+# (importing jaxcollide turns it on by default; benchmarks/robots.py times first calls with it).
+os.environ.setdefault("JAXCOLLIDE_NO_CACHE", "1")
+
 import jaxcollide  # sets XLA_FLAGS before any JAX backend starts
 
 # The benchmarks measure the library as a throughput user runs it: with glibc keeping freed memory

@@ -4,9 +4,15 @@ Conventions, stated once: lengths in metres, angles in radians; a signed distanc
 clearance and negative for penetration depth; a rotation matrix maps local to world coordinates.
 """
 
-from jaxcollide.xla import configure_xla_flags, enable_compilation_cache, retain_freed_memory
+from jaxcollide.xla import (
+    configure_xla_flags,
+    enable_compilation_cache,
+    enable_default_cache,
+    retain_freed_memory,
+)
 
 configure_xla_flags()
+enable_default_cache()
 
 from jaxcollide.check import (  # noqa: E402
     CollisionReport,

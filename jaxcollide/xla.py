@@ -20,9 +20,11 @@ before the first JAX computation. Flags already present in ``XLA_FLAGS`` are kep
 explicit ``JAX_CPU_ENABLE_ASYNC_DISPATCH`` leaves the dispatch setting alone. GPU backends ignore
 the CPU flags.
 
-Opt-in, never applied at import: :func:`retain_freed_memory` (glibc keeps freed memory, so a large
-batch's temporaries reuse the last call's pages instead of faulting in fresh ones) and
-:func:`enable_compilation_cache` (JAX's persistent compilation cache; the command line turns it on).
+Applied at import unless ``JAXCOLLIDE_NO_CACHE`` is set: :func:`enable_default_cache` (JAX's
+persistent compilation cache in :func:`default_cache_dir`, so that a later process loads the
+programs a first one compiled). Opt-in, never applied at import: :func:`retain_freed_memory` (glibc
+keeps freed memory, so a large batch's temporaries reuse the last call's pages instead of faulting
+in fresh ones).
 """
 
 from __future__ import annotations
@@ -152,8 +154,9 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
     The setting is JAX's and process-wide (``jax_compilation_cache_dir``): every program this
     process compiles for more than JAX's threshold (``jax_persistent_cache_min_compile_time_secs``,
     1 s by default) is written there. If a cache directory is already configured (for example by
-    ``JAX_COMPILATION_CACHE_DIR``) it is kept and returned. The command line calls this unless
-    ``JAXCOLLIDE_NO_CACHE`` is set; the library never does on its own.
+    ``JAX_COMPILATION_CACHE_DIR``) it is kept and returned, except the import's default, which a
+    ``path`` replaces (call it before the first compile). The command line calls this unless
+    ``JAXCOLLIDE_NO_CACHE`` is set, and so does importing jaxcollide (:func:`enable_default_cache`).
 
     Args:
       path: the directory (created if missing); default :func:`default_cache_dir`.
@@ -167,10 +170,39 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
     """
     import jax
 
+    global _DEFAULT_IN_USE
     current = jax.config.jax_compilation_cache_dir
-    if current:
+    # Kept, unless it is the import's default and another path is asked for.
+    if current and not (path is not None and current == _DEFAULT_IN_USE):
         return Path(current)
     p = Path(path).expanduser() if path is not None else default_cache_dir()
     p.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(p))
+    _DEFAULT_IN_USE = None
+    return p
+
+
+_DEFAULT_IN_USE: str | None = None  # the directory enable_default_cache set, while it is in use
+
+
+def enable_default_cache() -> Path | None:
+    """The library's default, applied when jaxcollide is imported: :func:`enable_compilation_cache`
+    in :func:`default_cache_dir`, unless ``JAXCOLLIDE_NO_CACHE`` is set (to anything non-empty).
+
+    Returns:
+      the directory in use, or None when turned off or when the directory cannot be created (an
+      unwritable or unknown home: the library then runs without a cache).
+    """
+    global _DEFAULT_IN_USE
+    if os.environ.get("JAXCOLLIDE_NO_CACHE"):
+        return None
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:  # chosen already (JAX_COMPILATION_CACHE_DIR): kept
+        return Path(jax.config.jax_compilation_cache_dir)
+    try:
+        p = enable_compilation_cache()
+    except (OSError, RuntimeError):
+        return None
+    _DEFAULT_IN_USE = str(p)
     return p

@@ -76,3 +76,34 @@ def test_ynnpack_runs_matrix_products_only():
     assert "kind=kCustom" not in reduce_hlo.as_text()
     dot_hlo = jax.jit(lambda x: x @ x).lower(jnp.ones((256, 256))).compile()
     assert "kind=kCustom" in dot_hlo.as_text()
+
+
+def test_import_turns_the_cache_on_unless_told_not_to(tmp_path):
+    """Importing jaxcollide turns JAX's persistent compilation cache on in the default place;
+    JAXCOLLIDE_NO_CACHE leaves it off; an explicit path replaces the import's default."""
+    code = textwrap.dedent(
+        """
+        import sys, jax, jaxcollide
+        print(jax.config.jax_compilation_cache_dir)
+        if len(sys.argv) > 1:
+            print(jaxcollide.enable_compilation_cache(sys.argv[1]))
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXCOLLIDE_", "JAX_COMP"))}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "xdg")
+
+    def run(extra_env, *args):
+        out = subprocess.run(
+            [sys.executable, "-c", code, *args],
+            env={**env, **extra_env},
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return out.stdout.split()
+
+    default = str(tmp_path / "xdg" / "jaxcollide" / "xla")
+    assert run({}) == [default]
+    assert run({"JAXCOLLIDE_NO_CACHE": "1"}) == ["None"]
+    other = str(tmp_path / "other")
+    assert run({}, other) == [default, other]
