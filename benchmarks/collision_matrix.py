@@ -169,7 +169,8 @@ def markdown(rows: list, timing: dict | None, args, command: str, skipped: dict)
             for e in bad:
                 q = ", ".join(f"{v:.3f}" for v in e.mesh_witness)
                 parts.append(
-                    f'- {r["label"]}, {a.srdf}: {e.link1}–{e.link2} ("{e.reason}") collides on '
+                    f"- {r['label']}, {a.srdf}: {e.link1}–{e.link2} ({e.reason or 'no reason'}) "
+                    "collides on "
                     f"the meshes in {e.mesh_rate:.2%} of the configurations, e.g. at q = [{q}] "
                     f"rad ({', '.join(r['robot'].joint_names)})."
                 )

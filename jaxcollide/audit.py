@@ -95,7 +95,8 @@ class Audit:
                 continue
             head = f"  {e.link1}-{e.link2} ({e.reason or 'no reason'}; ours: {e.our_class or '-'})"
             if e.verdict == "unknown link":
-                lines.append(f"{head}: unknown link")
+                lines.append(f"{head}: not a body pair of the robot (a link without collision "
+                             "geometry, or not in its URDF)")  # fmt: skip
                 continue
             env = f"envelopes {e.rate:.2%}"
             if e.rate_possible != e.rate:
