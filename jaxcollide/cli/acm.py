@@ -46,8 +46,11 @@ def add_cli(subparsers) -> None:
         run,
         help="classify every body pair (Adjacent/Always/Never/Checked); write an SRDF; audit one",
         description="Allowed-collision matrix by sampling (and an adversarial gradient search for "
-        "pairs that look like they never come within the clearance). Prints one line per pair; "
-        "--out writes the disabled pairs as <disable_collisions> elements of an SRDF.",
+        "pairs that look like they never come within the clearance). A pair is disabled only when "
+        "adjacent, always in collision or never within the clearance. Prints one line per pair; "
+        "--out writes the disabled pairs as <disable_collisions> elements of an SRDF, each with "
+        "its evidence; --audit (or --srdf, which acm audits rather than applies) lists the "
+        "disabled pairs of another SRDF that collide within the joint limits.",
     )
     add_robot_options(p)
     p.add_argument("--samples", type=int_at_least(1, MAX_SAMPLES), default=1_000_000,
@@ -75,8 +78,8 @@ def add_cli(subparsers) -> None:
                    help="'Always' = colliding in at least this fraction of samples (default 0.95)")  # fmt: skip
     p.add_argument("--no-adversarial", action="store_true", help="skip the gradient search")
     p.add_argument("--method", choices=METHODS, default="auto",
-                   help="exact kernels, or closed-form capsule bounds (conservative decisions); "
-                   "auto = bounds when the robot has cylinders (default)")  # fmt: skip
+                   help="exact kernels, or closed-form bounds (conservative decisions); auto = "
+                   "bounds when the robot has cylinders or boxes (default)")  # fmt: skip
     p.add_argument(
         "--chunk", type=int_at_least(1), default=65536, help="configurations per compiled call"
     )
