@@ -55,7 +55,7 @@ def main(argv=None) -> int:
         f"straight line: certified clearance {float(line.clearance):.3f} m (verified: {bool(line.ok)})"
     )
     assert not line.ok and line.clearance < 0  # the straight line passes through the arm
-    res = planner.plan(START, GOAL)
+    res = planner.plan(START, GOAL, time_limit=60.0)  # seconds of search at most
     a, b = res.worst_pair
     print(
         f"planned: success={res.success}, certified clearance {res.clearance:.3f} m ({a}-{b}), "
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     assert np.allclose(res.q[[0, -1]], [START, GOAL], atol=1e-6)  # from the start to the goal
     dt = np.diff(res.t)
     assert np.all(np.abs(np.diff(res.q, axis=0)) <= robot.velocity_limits * dt[:, None] * 1.00001)
-    far = planner.plan(FAR_START, FAR_GOAL, key=1)
+    far = planner.plan(FAR_START, FAR_GOAL, key=1, time_limit=60.0)
     print(
         f"far apart: success={far.success}, certified clearance {far.clearance:.3f} m, "
         f"{far.t[-1]:.1f} s of motion, planned in {far.time_s:.1f} s"

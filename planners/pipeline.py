@@ -55,11 +55,15 @@ def run(
                     f"no path: the {name} is closer than the margin ({float(d.min()):.4g} m < "
                     f"{pl.margin:.4g} m, pair {a}-{c})"
                 )
+    bound = np.full(B, np.nan)  # what a failure reports as its clearance, and its pair
+    pair = np.argmin(np.minimum(d_ends[:B], d_ends[B:]), axis=1)
     for b in range(B):
         if msg[b]:
+            bound[b] = min(d_ends[b].min(), d_ends[B + b].min())
             continue
         w = pl.blocking_wall(starts[b], goals[b])
         if w is not None:
+            bound[b], pair[b] = w.bound, w.pair  # every path crosses it: none is clearer
             a, c = pl.robot.pair_names[w.pair]
             msg[b] = (
                 f"no path: {pl.robot.joint_names[w.joint]} = {np.degrees(w.value):.1f} deg is a "
@@ -159,17 +163,15 @@ def run(
             )
         else:
             q = np.stack([starts[b], goals[b]])
-            d = d_ends[b] if "start" in msg[b] else d_ends[B + b]
-            worst = int(np.argmin(d))
             out[b] = PlanResult(
                 q=q,
                 t=np.zeros(2),
                 success=False,
-                clearance=float(min(d_ends[b].min(), d_ends[B + b].min())),
+                clearance=float(bound[b]),
                 iterations=0,
                 time_s=elapsed / B,
                 path_length=float(np.linalg.norm(q[1] - q[0])),
-                worst_pair=tuple(pl.robot.pair_names[worst]),
+                worst_pair=tuple(pl.robot.pair_names[int(pair[b])]),
                 message=msg[b],
             )
     return out

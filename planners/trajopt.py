@@ -408,6 +408,9 @@ class Planner:
             buffer=min(options.buffer, 0.02),
             substeps=max(options.substeps, 4),
             max_iterations=min(options.max_iterations, 100),
+            # Smaller steps: Adam moves every joint by about the step (in metres of motion),
+            # joints that barely affect the clearance included, and the path is feasible already.
+            learning_rate=0.25 * options.learning_rate,
         )
         optimise_curve = make_optimizer(
             lambda q: bounds.pair_lower_bounds(robot, q),
@@ -541,8 +544,9 @@ class Planner:
         if self._walker is None:
             from planners.connect import EdgeWalker
 
-            lanes = 64 * min(self.batch, 4)  # a batch of problems shares wider calls
-            self._walker = EdgeWalker(self.robot, self.margin, self.reach, lanes=lanes)
+            # 64 lanes per call, shared by a batch's problems: on a CPU a call's cost grows with
+            # its lanes, so wider calls buy nothing there (RESULTS.md, Planning).
+            self._walker = EdgeWalker(self.robot, self.margin, self.reach, lanes=64)
             q = np.zeros((1, self.robot.dof))
             self._walker.walk(q, q)  # compile now, not inside a search's time limit
         return self._walker

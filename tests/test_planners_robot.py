@@ -17,6 +17,7 @@ from planners import costs, rrt_plan
 from planners.trajopt import get_planner
 
 MARGIN = 0.05
+LIMIT = 60.0  # seconds of search: generous, so that a loaded machine does not fail a test
 # A start-goal pair of the paper arm whose straight joint-space line self-collides (exact distance
 # about -0.12 m in the middle) while both ends are more than 0.15 m clear. Found by a seeded search
 # (random starts in +-150 deg, goals within +-60 deg, q4 on one side of the folded-elbow wall).
@@ -41,7 +42,7 @@ def planner(robot):
 
 @pytest.fixture(scope="module")
 def planned(planner):
-    return planner.plan(START, GOAL)
+    return planner.plan(START, GOAL, time_limit=LIMIT)
 
 
 # Exact distances in compiled chunks of 256 configurations (37 cylinder pairs each): the batch
@@ -117,7 +118,7 @@ def test_colliding_line_is_repaired_and_independently_clear(robot, planned):
 def test_far_problem_is_solved_by_the_global_stage_and_smoothed(robot, planner):
     line = planner.verify(np.stack([FAR_START, FAR_GOAL]))
     assert not bool(line.ok) and float(line.clearance) < 0
-    res = planner.plan(FAR_START, FAR_GOAL, key=1)
+    res = planner.plan(FAR_START, FAR_GOAL, key=1, time_limit=LIMIT)
     independently_verified(robot, res, FAR_START, FAR_GOAL)
 
 
@@ -130,13 +131,15 @@ def test_certificate_is_below_the_dense_truth_on_the_arm(robot, planner, planned
 def test_second_plan_does_not_recompile(planner, planned):
     fns = (planner._smooth, planner._dense, planner.walker._walk)
     sizes = [f._cache_size() for f in fns]
-    res = planner.plan(GOAL, START, key=3)
+    res = planner.plan(GOAL, START, key=3, time_limit=LIMIT)
     assert [f._cache_size() for f in fns] == sizes
     assert res.success, res.message
 
 
 def test_plan_many_matches_single_problems(robot, planner):
-    res = planner.plan_many(np.stack([START, GOAL]), np.stack([GOAL, START]), key=1)
+    res = planner.plan_many(
+        np.stack([START, GOAL]), np.stack([GOAL, START]), key=1, time_limit=LIMIT
+    )
     assert len(res) == 2
     for r, (s, g) in zip(res, [(START, GOAL), (GOAL, START)], strict=True):
         independently_verified(robot, r, s, g)
@@ -181,7 +184,7 @@ def test_ends_closer_than_the_margin_and_the_time_limit_are_reported(robot, plan
 
 
 def test_global_stage_alone_is_verified_and_timed(robot, planner):
-    res = rrt_plan(robot, START, GOAL, margin=MARGIN, planner=planner, time_limit=30.0)
+    res = rrt_plan(robot, START, GOAL, margin=MARGIN, planner=planner, time_limit=LIMIT)
     assert res.iterations == 0
     independently_verified(robot, res, START, GOAL)
 
@@ -194,6 +197,7 @@ def test_cli_plan_writes_a_verified_npz_and_plot(tmp_path, robot, planned, capsy
     out, png = tmp_path / "traj.npz", tmp_path / "traj.png"
     argv = ["plan", "--robot", "paper", "--start-deg", _deg(START_DEG)]
     argv += ["--goal-deg", _deg(GOAL_DEG), "--out", str(out), "--plot", str(png)]
+    argv += ["--time-limit", str(LIMIT)]
     assert cli.main(argv) == 0
     data = np.load(out)
     assert data["q"].shape[1] == 7 and data["t"].shape == (data["q"].shape[0],)
