@@ -54,20 +54,22 @@ and ``base_rate`` (rad/s) bounds and the pair threshold adds ``T (base_speed + b
 The monitor
 ===========
 
-:class:`Monitor` compiles the check of one configuration when it is built (a ``jax.jit`` of fixed
-shapes and dtype, called once) so that a steady-state :meth:`Monitor.step` never traces or
-compiles, copies one small array device → host per executable it runs and returns a
-:class:`Decision`. :meth:`Monitor.run`
-checks a whole trajectory in one batched call and returns the first aborting step (s4) or None.
-Fail-safe: a NaN or inf in q, in the base pose or in any distance aborts.
+:class:`Monitor` compiles the check of one configuration when it is built (``jax.jit`` of fixed
+shapes and dtype, called once per argument form) so that a steady-state :meth:`Monitor.step` never
+traces or compiles, copies one small array device → host per executable it runs and returns a
+:class:`Decision`. :meth:`Monitor.run` checks a whole trajectory in one batched call and returns
+the first aborting step (s4) or None. Fail-safe: a NaN or inf in q, in the base pose or in any
+bound aborts.
 
-Cheap where it can be, exact where it matters: ``step`` first evaluates every pair on the robot's
-*capsule twin* (each cylinder replaced by the capsule with the same axis and radius, which contains
-it, so its distances are lower bounds: closed form, several times cheaper). Only when some bound is
-below its pair's threshold (or NaN) does it run the exact cylinder kernels, as a second compiled
-executable (not a ``lax.cond`` branch: see ``_step_jit``). The abort decision is therefore always the
-exact one; ``Decision.exact`` says whether the reported
-distances are exact or the (lower) capsule bounds.
+Decided by certified bounds (:mod:`jaxcollide.realtime`): one executable computes, for every pair,
+a lower bound (enclosing capsules, separating axes) and an upper bound (the distance between two
+points that lie in the two bodies: inscribed capsules, alternating projection) of its distance.
+A pair whose upper bound is below its threshold aborts for certain; if every lower bound is at or
+above its threshold the step is safe for certain. Otherwise a second executable runs the exact
+kernels on the straddling shape pairs, at most :data:`jaxcollide.realtime.BUDGET` per kind group;
+only if more straddle than that does a third compute every pair's exact distance. Every decision
+is the one exact distances give; ``Decision.by`` says how it was reached, and the exact distances
+are computed only when read.
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollide.bounds import capsule_bound_robot
+from jaxcollide import realtime
 from jaxcollide.check import as_numbers, bound_first_minimum, pair_distances, within_limits
 from jaxcollide.kinematics import Kinematics
 from jaxcollide.xla import forward_options
@@ -330,36 +332,89 @@ def scalar_threshold(robot, control_period: float) -> float:
 # The monitor
 
 
-class Decision(NamedTuple):
-    """One monitor decision (host Python values).
+class Decision:
+    """One monitor decision (host Python values), and the exact distances on request.
 
     Attributes:
       abort: True when some checked pair's distance is below its threshold, or when anything (q,
-        base pose, a distance) is NaN/inf (fail-safe). The paper's s4.
-      min_distance: smallest signed distance over the checked pairs (metres; negative = penetration).
-      pair: ``(name_a, name_b)`` of the deciding pair: the one with the least ``distance − threshold``
-        (the pair that aborts, if any).
+        base pose, a bound) is NaN/inf (fail-safe). The paper's s4.
+      by: how it was decided: ``"bound"`` (certified bounds alone), ``"exact"`` (the exact kernels
+        on the straddling shape pairs, within the step's budget), ``"every pair"`` (more pairs
+        straddled than the budget allows: the exact distances of every pair) or ``"non-finite"``.
+      pair: ``(name_a, name_b)`` of the deciding pair: the one whose bound or exact distance
+        decided. An abort: a pair certainly below its threshold (the least upper margin); safe:
+        the pair of least lower margin.
+      pair_index: its index into ``Monitor.pair_names``.
       threshold: that pair's threshold, margin included (metres).
-      distance: that pair's signed distance (metres).
-      closest_pair: ``(name_a, name_b)`` of the pair at ``min_distance`` (equal to ``pair`` when all
-        thresholds are equal, as with ``threshold="scalar"``).
-      exact: True when the distances are the exact ones; False when the capsule prefilter showed
-        every pair's lower bound at or above its threshold, in which case ``min_distance`` and
-        ``distance`` are those lower bounds (below the truth, never above) and ``abort`` is False,
-        as it would be with exact distances.
+      lower, upper: certified bounds of that pair's signed distance (metres): ``lower <= d <=
+        upper`` (equal where the exact kernel ran).
+      exact: True: the distances a decision reports (below) are the exact ones, whichever way
+        it was decided (``by`` says that).
       within_limits: every joint value inside the robot's position limits (False for NaN). The
         decision is made either way; outside the limits ``q`` describes a pose the robot should
         not be in (a wrong unit, a sensor fault), which the caller should treat as such.
+
+    On request, computed when first read (one exact evaluation of every pair, after the decision
+    was returned, so it never delays it): ``distance`` (the deciding pair's exact signed distance),
+    ``min_distance`` (the smallest over the checked pairs; negative = penetration),
+    ``closest_pair`` (its names) and ``distances`` (every pair's, ``(P,)``).
     """
 
-    abort: bool
-    min_distance: float
-    pair: tuple[str, str]
-    threshold: float
-    distance: float
-    closest_pair: tuple[str, str]
-    exact: bool
-    within_limits: bool = True
+    __slots__ = ("_d", "_src", "abort", "by", "lower", "pair_index", "upper", "within_limits")
+
+    def __init__(self, abort, by, pair_index, lower, upper, within_limits, src):
+        self.abort = abort
+        self.by = by
+        self.pair_index = pair_index
+        self.lower = lower
+        self.upper = upper
+        self.within_limits = within_limits
+        self._src = src  # (monitor, q, base pose) for the exact distances on request
+        self._d = None
+
+    @property
+    def exact(self) -> bool:
+        return True
+
+    @property
+    def pair(self) -> tuple[str, str]:
+        return self._src[0].pair_names[self.pair_index]
+
+    @property
+    def threshold(self) -> float:
+        return self._src[0]._thr_list[self.pair_index]
+
+    @property
+    def distances(self) -> np.ndarray:
+        if self._d is None:
+            mon, q, base = self._src
+            self._d = mon.exact_distances(q, base)
+        return self._d
+
+    @property
+    def distance(self) -> float:
+        return float(self.distances[self.pair_index])
+
+    @property
+    def min_distance(self) -> float:
+        d = self.distances
+        return float(d[_nan_first_argmin(d)])
+
+    @property
+    def closest_pair(self) -> tuple[str, str]:
+        return self._src[0].pair_names[_nan_first_argmin(self.distances)]
+
+    def __repr__(self) -> str:
+        return (
+            f"Decision(abort={self.abort}, by={self.by!r}, pair={self.pair}, "
+            f"lower={self.lower:.6g}, upper={self.upper:.6g}, threshold={self.threshold:.6g}, "
+            f"within_limits={self.within_limits})"
+        )
+
+
+def _nan_first_argmin(d: np.ndarray) -> int:
+    """Index of the smallest entry, a NaN first (a NaN distance is the one to report)."""
+    return int(np.argmin(np.where(np.isnan(d), -np.inf, d)))
 
 
 class Trace(NamedTuple):
@@ -453,14 +508,6 @@ def _packed(robot, q, base, d, thr, flag):
     return jnp.stack([x.astype(q.dtype) for x in out])
 
 
-def _bound_step_fn(twin, q, base, thr):
-    """One configuration on the capsule twin → ``[abort, pair, distance, closest, min_distance,
-    need_exact]``: ``need_exact`` where some pair's lower bound is within its threshold (or NaN);
-    otherwise every exact distance is >= its bound >= its threshold: no abort, certainly."""
-    bound = pair_distances(twin, q, base)
-    return _packed(twin, q, base, bound, thr, jnp.any(jnp.logical_not(bound >= thr)))
-
-
 def _exact_step_fn(robot, q, base, thr):
     """One configuration, exact distances → ``[abort, pair, distance, closest, min_distance, 1]``.
 
@@ -523,6 +570,7 @@ def _batch_fn(robot, qs, bases, thr):
 
 
 _batch_jit = jax.jit(_batch_fn)
+_distances_jit = jax.jit(pair_distances)
 # Batches are padded to a power of two, at least this: few distinct shapes, few compilations.
 _MIN_BUCKET = 64
 # Longer batches run in chunks of this many rows (the demo's 131072 configurations in one call
@@ -543,10 +591,9 @@ class Monitor:
         thresholds in metres.
       base_speed, base_rate: bounds on the base's linear (m/s) and angular (rad/s) speed, used for
         pairs with world bodies (default 0).
-      prefilter: in :meth:`step`, first compute capsule lower bounds of all pair distances
-        (:func:`capsule_bound_robot`, closed form) and run the exact kernels only when some bound is
-        below its threshold. The abort decision is the same either way (see :class:`Decision`);
-        default True.
+      prefilter: in :meth:`step`, decide from certified bounds first and run exact kernels only
+        for pairs they leave open (module docstring); False: every step computes every pair's
+        exact distance. The abort decision is the same either way; default True.
       precompile: compile :meth:`step` for ``base_pose=None`` now (default True), so that even the
         first step is fast.
       dtype: float dtype of the computation (default: JAX's default float, float32 unless x64).
@@ -555,8 +602,8 @@ class Monitor:
       thresholds: ``(P,)`` float64 thresholds compared with the distances (margin included).
       pair_names: the robot's checked pairs. scalar_threshold: the paper's scalar eq. 3 value.
 
-    ``step`` takes NumPy (or list) input, calls a compiled executable and copies one
-    small array back. No tracing or compilation happens after the first call of each base-pose form
+    ``step`` takes NumPy (or list) input, calls a compiled executable (rarely a second or a
+    third) and copies one small array back. No tracing or compilation happens after the first call of each base-pose form
     (``None`` and ``(7,)`` share one, compiled in the constructor; ``(4, 4)`` has its own). Compiled
     functions are shared by monitors of the same robot
     object, dtype and shapes.
@@ -621,8 +668,9 @@ class Monitor:
         self.dof = robot.dof
         self._qshape = (robot.dof,)
         self._thr_device = jnp.asarray(self.thresholds, self.dtype)
-        self._twin = capsule_bound_robot(robot) if prefilter else None
+        self.prefilter = bool(prefilter)
         self._exe: dict[str, Any] = {}
+        self._P = P
         # No base pose = the identity pose: one compiled form serves both (the quaternion to
         # matrix conversion costs far less than a second executable would).
         # On the device once: a NumPy argument costs a host-to-device copy per call.
@@ -634,32 +682,63 @@ class Monitor:
     # --- compiled single-configuration check ------------------------------------------
 
     def _compiled(self, form: str):
-        """``(bound, exact)`` jitted steps for a base-pose form (``bound`` None without
-        prefilter), compiled on first use by calls with the argument kinds :meth:`step` passes
-        (NumPy ``q``; the base pose as the persistent device identity or as NumPy), so that no
-        later call traces or compiles."""
+        """``(bounds, budget, every_pair)`` jitted steps for a base-pose form (the first two None
+        without prefilter), compiled on first use by calls with the argument kinds :meth:`step`
+        passes (NumPy ``q``; the base pose as the persistent device identity or as NumPy), so that
+        no later call traces or compiles."""
         exe = self._exe.get(form)
         if exe is None:
-            bound = None if self._twin is None else _step_jit(_bound_step_fn, self._twin)
-            exact = _step_jit(_exact_step_fn, self.robot)
+            every = _step_jit(_exact_step_fn, self.robot)
+            steps = [every]
+            if self.prefilter:
+                bounds = realtime.step_function(self.robot, 0)
+                budget = realtime.step_function(self.robot, realtime.BUDGET)
+                steps += [bounds, budget]
+            else:
+                bounds = budget = None
             q = np.zeros(self._qshape, self._np_dtype)
             if form == "pose7":
                 bases = [self._identity, self._identity_np]
             else:
                 bases = [np.eye(4, dtype=self._np_dtype)]
-            for f in (bound, exact) if bound is not None else (exact,):
+            for f in steps:
                 for b in bases:
                     jax.block_until_ready(f(q, b, self._thr_device))
-            exe = self._exe[form] = (bound, exact)
+            exe = self._exe[form] = (bounds, budget, every)
         return exe
 
-    def _call(self, exe, q, base):
-        bound, exact = exe
-        if bound is not None:
-            out = np.asarray(bound(q, base, self._thr_device))
-            if not out[5]:  # every bound clears its threshold: decided without the exact kernels
-                return out
-        return np.asarray(exact(q, base, self._thr_device))
+    def _decide(self, exe, q, base) -> Decision:
+        bounds, budget, every = exe
+        src = (self, q, base)
+        thr = self._thr_list
+        if bounds is not None:
+            for f, by in ((bounds, "bound"), (budget, "exact")):
+                v = realtime.read(np.asarray(f(q, base, self._thr_device)).tolist(), self._P)
+                if v.how != realtime.OPEN:
+                    t = thr[v.pair]
+                    if v.how == realtime.NON_FINITE:
+                        by = "non-finite"
+                    return Decision(v.abort, by, v.pair, v.lower + t, v.upper + t,
+                                    v.within_limits, src)  # fmt: skip
+        # Every pair exactly: more shape pairs straddled their thresholds than the budget holds.
+        abort, crit, dcrit, _, _, _, within = np.asarray(every(q, base, self._thr_device)).tolist()
+        crit = int(crit)
+        finite = (
+            math.isfinite(dcrit)
+            and bool(np.all(np.isfinite(q)))
+            and bool(np.all(np.isfinite(np.asarray(base))))
+        )
+        by = "every pair" if finite else "non-finite"
+        return Decision(bool(abort), by, crit, dcrit, dcrit, bool(within), src)
+
+    def exact_distances(self, q, base_pose=None) -> np.ndarray:
+        """``(P,)`` exact signed distance of every checked pair at ``q`` (float64 NumPy, metres):
+        what :class:`Decision` reports on request. Not for the control loop (every pair's exact
+        kernel: RESULTS.md, Monitor latency)."""
+        q = as_numbers(q).astype(self._np_dtype, copy=False)
+        if base_pose is not None:
+            base_pose = np.asarray(base_pose, self._np_dtype)
+        return np.asarray(_distances_jit(self.robot, q, base_pose), np.float64)
 
     def step(self, q, base_pose=None) -> Decision:
         """Check one configuration (s1–s2) and decide whether to abort (s4).
@@ -671,29 +750,17 @@ class Monitor:
         Returns:
           a :class:`Decision`. NaN/inf anywhere → ``abort=True``. Wrong shapes raise ValueError.
         """
-        q = as_numbers(q).astype(self._np_dtype, copy=False)
-        if q.shape != self._qshape:
-            raise ValueError(f"q: expected shape ({self.dof},), got {q.shape}")
+        if not (type(q) is np.ndarray and q.dtype == self._np_dtype and q.shape == self._qshape):
+            q = as_numbers(q).astype(self._np_dtype, copy=False)
+            if q.shape != self._qshape:
+                raise ValueError(f"q: expected shape ({self.dof},), got {q.shape}")
         if base_pose is None:
-            out = self._call(self._compiled("pose7"), q, self._identity)
-        else:
-            b = as_numbers(base_pose, "base_pose").astype(self._np_dtype, copy=False)
-            form = _validate_base_np(b, "base_pose")
-            if b.ndim != (1 if form == "pose7" else 2):
-                raise ValueError(f"base_pose: expected one pose, got shape {b.shape}")
-            out = self._call(self._compiled(form), q, b)
-        abort, crit, dcrit, closest, dmin, exact, within = out.tolist()
-        crit = int(crit)
-        return Decision(
-            abort=bool(abort),
-            min_distance=dmin,
-            pair=self.pair_names[crit],
-            threshold=self._thr_list[crit],
-            distance=dcrit,
-            closest_pair=self.pair_names[int(closest)],
-            exact=bool(exact),
-            within_limits=bool(within),
-        )
+            return self._decide(self._compiled("pose7"), q, self._identity)
+        b = as_numbers(base_pose, "base_pose").astype(self._np_dtype, copy=False)
+        form = _validate_base_np(b, "base_pose")
+        if b.ndim != (1 if form == "pose7" else 2):
+            raise ValueError(f"base_pose: expected one pose, got shape {b.shape}")
+        return self._decide(self._compiled(form), q, b)
 
     # --- batched trajectory check -----------------------------------------------------
 

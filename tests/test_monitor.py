@@ -12,6 +12,7 @@ from jaxcollide.geometry import Box, Capsule, Cylinder, Sphere
 from jaxcollide.kinematics import Joint, Kinematics, transform
 from jaxcollide.monitor import (
     Monitor,
+    Trace,
     base_radii,
     count_compilations,
     motion_radii,
@@ -371,9 +372,11 @@ def test_step_figures_against_coal(paper, monitor, fig_q):
     for k, q in enumerate(fig_q):
         ref = coal_pair_distances(paper, q)
         d = monitor.step(q)
-        # a reported clearance may be below the truth (capsule bound), never above it
-        assert d.min_distance <= ref.min() + 1e-4
-        assert d.distance <= ref[monitor.pair_names.index(d.pair)] + 1e-4
+        # the deciding pair's certified bounds hold; the distances on request are exact
+        i = monitor.pair_names.index(d.pair)
+        assert d.lower <= ref[i] + 1e-4 and ref[i] <= d.upper + 1e-4
+        assert d.min_distance == pytest.approx(ref.min(), abs=1e-4)
+        assert d.distance == pytest.approx(ref[i], abs=1e-4)
         margin = ref - monitor.thresholds
         if abs(margin).min() > 1e-3:  # the decision is unambiguous
             assert d.abort == bool(np.any(margin < 0)), k
@@ -384,26 +387,30 @@ def test_step_figures_against_coal(paper, monitor, fig_q):
     # is inside its threshold (the boom swings the whole arm about joints 1-3).
     assert not monitor.step(fig_q[0]).abort
     d13 = monitor.step(fig_q[3])
-    assert d13.abort and d13.pair == ("L0", "L4") and d13.exact
+    assert d13.abort and d13.pair == ("L0", "L4") and d13.by == "bound"
+    assert d13.upper < d13.threshold  # certainly inside: no exact kernel was needed
 
 
 def test_step_agrees_with_batched_evaluate(monitor, batch_configs, batch_trace):
     tr = batch_trace
+    thr = monitor.thresholds
     # The batched decision is the rule itself: some pair's distance below its threshold, or NaN.
-    np.testing.assert_array_equal(tr.abort, np.any(tr.distances < monitor.thresholds, axis=1))
+    np.testing.assert_array_equal(tr.abort, np.any(tr.distances < thr, axis=1))
     np.testing.assert_allclose(tr.min_distance, tr.distances.min(axis=1), rtol=0, atol=0)
-    n_fast = 0
+    by = []
     for k, q in enumerate(batch_configs):
         d = monitor.step(q)
         assert d.abort == bool(tr.abort[k]), k
-        if d.exact:
-            assert d.min_distance == pytest.approx(float(tr.min_distance[k]), abs=2e-5)
-            assert d.pair == monitor.pair_names[int(tr.pair_index[k])]
-        else:  # prefilter: lower bounds, all clear of their thresholds
-            n_fast += 1
-            assert not d.abort
-            assert d.min_distance <= tr.min_distance[k] + 2e-5
-    assert 0 < n_fast < len(batch_configs)  # both paths were exercised
+        exact = tr.distances[k, d.pair_index]
+        assert d.lower <= exact + 2e-5 and exact <= d.upper + 2e-5, k
+        if d.abort:  # the deciding pair is one that is below its threshold
+            assert exact < thr[d.pair_index] + 2e-5, k
+        else:  # ... and safe: the pair of least lower margin, every pair clear
+            assert np.all(tr.distances[k] >= thr - 2e-5), k
+        by.append(d.by)
+    assert d.min_distance == pytest.approx(float(tr.min_distance[k]), abs=2e-5)
+    assert d.closest_pair == monitor.pair_names[int(np.argmin(tr.distances[k]))]
+    assert "bound" in by
 
 
 def test_scalar_threshold_mode(paper, monitor, fig_q):
@@ -434,10 +441,10 @@ def test_fail_safe_non_finite(monitor, fig_q):
         q = fig_q[0].copy()
         q[3] = bad
         d = monitor.step(q)
-        assert d.abort and d.exact
+        assert d.abort and d.by == "non-finite"
     q = fig_q[0]
     assert not monitor.step(q, [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]).abort
-    assert monitor.step(q, [np.nan, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]).abort
+    assert monitor.step(q, [np.nan, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]).by == "non-finite"
     assert monitor.step(q, [0.0, 0.0, np.inf, 1.0, 0.0, 0.0, 0.0]).abort
     traj = np.repeat(fig_q[:1], 10, axis=0)
     traj[6, 2] = np.nan
@@ -505,3 +512,94 @@ def test_monitor_constructor_errors(paper):
         Monitor(paper, control_period=0.1, threshold=np.ones(3), precompile=False)
     with pytest.raises(ValueError, match="threshold"):
         Monitor(paper, control_period=0.1, threshold=-1.0, precompile=False)
+
+
+# ----------------------------------------------------------------------------------------------
+# The real-time path over a long mixed run: every decision against the exact distances
+
+
+@pytest.fixture(scope="module")
+def panda():
+    from test_realtime import load_panda
+
+    return load_panda()
+
+
+def _mixed_run(robot, monitor, n, seed):
+    """Far from every threshold, uniform random, within 2 cm of a threshold (either side), and a
+    motion into contact (the paper arm: Fig. 13's; others: a joint-space line into collision)."""
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.pi)
+    hi = np.where(np.isfinite(robot.q_upper), robot.q_upper, np.pi)
+    pool = rng.uniform(lo, hi, size=(4096, robot.dof)).astype(np.float32)
+    tr = monitor.evaluate(pool)
+    margin = np.min(tr.distances - monitor.thresholds, axis=1)
+    near = pool[np.abs(margin) < 0.02][:n]
+    assert len(near) >= n // 4
+    if robot.name == "paper":
+        motion = demo_trajectory(robot, 0.1).astype(np.float32)  # on into contact
+    else:
+        end = pool[np.argmin(np.min(tr.distances, axis=1))]
+        s = np.linspace(0.0, 1.0, n, dtype=np.float32)[:, None]
+        motion = (1 - s) * pool[np.argmax(margin)] + s * end
+    return {"far": pool[margin > 0.05][:n], "random": pool[:n], "near": near, "motion": motion}
+
+
+def _check_run(monitor, cases, tol=5e-5):
+    """Every step's decision equals the exact one; the deciding pair's bounds hold and, for an
+    abort, that pair is below its threshold. Returns how often each way of deciding was used."""
+    thr = monitor.thresholds
+    by: dict[str, int] = {}
+    # One batched reference for every case, padded to the pool's 4096 rows (its compiled size).
+    allq = np.concatenate(list(cases.values()))
+    assert len(allq) <= 4096
+    ref = monitor.evaluate(np.concatenate([allq, np.repeat(allq[:1], 4096 - len(allq), 0)]))
+    start = 0
+    with count_compilations() as c:
+        for name, qs in cases.items():
+            tr = Trace(*(x[start : start + len(qs)] for x in ref))
+            start += len(qs)
+            for k, q in enumerate(qs):
+                d = monitor.step(q)
+                assert d.abort == bool(tr.abort[k]), (name, k, d)
+                e = tr.distances[k, d.pair_index]
+                assert d.lower <= e + tol and e <= d.upper + tol, (name, k, d, e)
+                if d.abort:
+                    assert e < thr[d.pair_index] + tol, (name, k, d, e)
+                by[d.by] = by.get(d.by, 0) + 1
+    assert c.compiles == 0 and c.traces == 0  # steady state: nothing traced or compiled
+    return by
+
+
+@pytest.fixture(scope="module")
+def paper_run(paper):
+    mon = Monitor(paper, control_period=0.05)
+    return mon, _mixed_run(paper, mon, 400, seed=11)
+
+
+def test_mixed_run_decisions_paper(paper_run):
+    mon, cases = paper_run
+    assert np.any(mon.evaluate(cases["motion"]).min_distance < 0)  # it does reach contact
+    by = _check_run(mon, cases)
+    assert by["bound"] > 0.9 * sum(by.values()) and by.get("exact", 0) > 0, by
+
+
+def test_mixed_run_decisions_panda(panda):
+    mon = Monitor(panda, control_period=0.01)
+    cases = _mixed_run(panda, mon, 400, seed=12)
+    assert np.any(mon.evaluate(cases["motion"]).min_distance < 0)
+    by = _check_run(mon, cases)
+    assert by["bound"] > 0.9 * sum(by.values()), by
+    q = cases["far"][0].copy()
+    q[-1] = np.nan
+    assert mon.step(q).abort and mon.step(q).by == "non-finite"
+
+
+def test_over_budget_falls_back_to_every_pair(paper, paper_run, monkeypatch):
+    # With no exact evaluations allowed, every straddling step computes every pair's distance.
+    from jaxcollide import realtime
+
+    monkeypatch.setattr(realtime, "BUDGET", 0)
+    mon = Monitor(paper, control_period=0.05)
+    by = _check_run(mon, {"near": paper_run[1]["near"]})
+    assert by.get("every pair", 0) > 0 and "exact" not in by, by
