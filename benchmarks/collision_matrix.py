@@ -13,8 +13,9 @@ independent):
 2. the SRDFs example-robot-data ships for it, audited (:func:`jaxcollide.audit.audit_srdf`): their
    disabled pairs that collide within the limits, on our envelopes and on the meshes.
 
-Then ``jaxcollide acm`` on the Panda with ``--timing-samples`` (1e6) samples, in a fresh process
-with an empty compilation cache, wall time of the whole call and the sampling time it prints.
+First ``jaxcollide acm`` on the Panda with ``--timing-samples`` (1e6) samples, in a fresh process
+with an empty compilation cache: the wall and CPU time of the whole call and of the sampling (as
+it prints them). Robots then run in order while the ``--budget`` allows (``--budget 0``: all).
 
 Run:  .venv/bin/python benchmarks/collision_matrix.py [--robots panda,ur5,kinova|all] [--n 100000]
       [--mesh-n 20000] [--timing-samples 1000000] [--budget 0] [--no-write]
@@ -50,7 +51,7 @@ ROBOTS = {
 }  # fmt: skip
 DEFAULT_ROBOTS = "panda,ur5,kinova"
 TITLE = "Collision matrix on real robots"
-DEFAULT_BUDGET = 0.0
+DEFAULT_BUDGET = 85.0  # seconds from process start: ~70 % of run_all's default limit per script
 
 
 def run_robot(name: str, n: int, mesh_n: int) -> dict:
