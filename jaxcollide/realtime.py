@@ -1,31 +1,30 @@
-"""One configuration, decided in a few microseconds: two-sided certified bounds, exact kernels only
-for the pairs they leave open, on a fixed budget.
+"""One configuration decided by two-sided certified bounds, with exact kernels only for the shape
+pairs they leave open, on a fixed budget: the real-time monitor's step.
 
-Every shape is given two capsules in closed form (a sphere is a capsule of zero length):
+Per shape pair, in closed form and elementwise over "lanes" (one per side of every shape pair,
+each with its own forward kinematics: no gathers, so XLA fuses the step into few loops):
 
-* an **outer** one that contains it (a cylinder's own capsule; a box's capsule along its longest
-  axis, radius the diagonal of the other two half extents), so capsule distances are LOWER bounds
-  of the shape pair's signed distance (a signed distance only shrinks when shapes grow); two
-  cylinders also get the separating-axis bound (:func:`jaxcollide.bounds.cylinder_sat_lower_bound`);
-* an **inner** one that it contains (a cylinder's axis shortened by its radius at both ends, or the
-  inscribed sphere of a short one; a box's capsule along its longest axis with the smaller other
-  half extent as radius), so capsule distances are UPPER bounds: they are the distance between
-  two points that lie in the two bodies.
+* **lower bounds** (a signed distance only shrinks when shapes grow): the distance of enclosing
+  capsules (a cylinder's own; a box's along its longest axis), for two cylinders the
+  separating-axis bound (:func:`jaxcollide.bounds.cylinder_sat_lower_bound`), and ``-h(n)``
+  along the direction ``n`` between the alternating-projection points below;
+* **upper bounds** (the distance between two points that lie in the two bodies): the distance
+  of inscribed capsules (a cylinder's axis shortened by its radius at both ends, or its inscribed
+  sphere; a box's along its longest axis) and the distance between the points that
+  :data:`PROJECTION_ROUNDS` rounds of alternating projection reach.
 
-A body pair's distance is the minimum over its shape pairs, so the minimum of the shape pairs'
-lower bounds bounds it from below and the minimum of their upper bounds from above. Against a
-threshold ``t`` a body pair is then decided by its bounds alone unless ``lower < t <= upper``; for
-those straddling pairs the exact kernel runs on their shape pairs whose lower bound is below
-``t``, up to :data:`BUDGET` of them per kind group, chosen by smallest ``lower - t`` (one
-fixed-size gather, so a step's work does not depend on the configuration). More open shape pairs
-than that: the step says so (``OPEN``) and the caller decides another way
-(:class:`jaxcollide.monitor.Monitor` runs its every-pair exact step). Every value carries a slack
-of a few ulps of its coordinates' scale on its safe side, so round-off cannot move a bound across
-the distance.
+Spheres and capsules are their own capsules: their pairs get the exact distance. A body pair's
+bounds are the minima over its shape pairs. Against a threshold ``t``: an upper bound below ``t``
+aborts for certain, all lower bounds at or above ``t`` are safe for certain; otherwise, with a
+budget, the exact kernel runs on the straddling shape pairs (lower bound below ``t``, upper not) of
+smallest ``lower - t``, at most ``budget`` per kind group (one fixed-size gather: a step's work does
+not depend on the configuration). More than that, and the step says so (``OPEN``): the caller
+decides another way (:class:`jaxcollide.monitor.Monitor` computes every pair's exact distance).
+Each bound carries a slack of a few ulps of its coordinates' scale on its safe side, so that
+round-off cannot move it across the distance.
 
-:func:`decide_fn` is the whole decision of one configuration as one traceable function;
-:func:`compiled` turns it into an ahead-of-time compiled executable per robot (the real-time
-call: no tracing, no Python beyond the call and one small device-to-host copy).
+:func:`decide_fn` is one step as a traceable function, :func:`step_function` its jitted form per
+robot, :func:`read` the decision from its output vector.
 """
 
 from __future__ import annotations
@@ -270,7 +269,7 @@ def _capsule_distance(A, B):
     return jnp.sqrt(v3.dot(gap, gap)) - ra - rb, s, t
 
 
-PROJECTION_ROUNDS = int(__import__("os").environ.get("RT_ROUNDS", "6"))
+PROJECTION_ROUNDS = 6
 """Alternating-projection rounds of the upper bound (unrolled: elementwise, one fused loop)."""
 
 
