@@ -812,8 +812,9 @@ def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> A
     Each frame is materialised as it is computed (``lax.optimization_barrier``), from its parent's
     array and its joint's ``sin`` and ``1 - cos``, themselves computed once: written as one
     expression, XLA's CPU backend evaluated the whole chain of ancestors again for every entry it
-    wrote out, several times the arithmetic (benchmarks/RESULTS.md, "Robots: URDF arms"). Static
-    zeros and ones of the joint transforms still cost nothing (see :func:`compose_entries`)."""
+    wrote out, several times the arithmetic (FK times: benchmarks/RESULTS.md, "Robots: URDF
+    arms"). Static zeros and ones of the joint transforms still cost nothing (see
+    :func:`compose_entries`)."""
     B = q.shape[0]
     qT = q.T  # (dof, B): each joint's column contiguous
     if T_world_base is None:
