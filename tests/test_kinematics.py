@@ -270,3 +270,30 @@ def test_rpy_round_trip():
         ref = Rotation.from_euler("xyz", rpy).as_matrix()  # extrinsic x, y, z = URDF rpy
         np.testing.assert_allclose(R, ref, atol=1e-12)
         np.testing.assert_allclose(rpy_matrix(matrix_rpy(R)), R, atol=1e-12)
+
+
+def test_fk_matches_the_entries_the_checks_use():
+    """fk (one materialised array per frame) and fk_entries (the expressions the collision checks
+    place their shapes with) are two codings of the same products: equal to float32 rounding, on
+    a tree of revolute, prismatic and fixed joints with a batched base pose and a 2-D batch; an
+    empty batch gives an empty result."""
+    from jaxcollide.kinematics import fk_entries, prepare
+
+    rng = np.random.default_rng(4)
+    kin, _ = _random_tree(rng)
+    q = rng.uniform(-2, 2, size=(3, 4, kin.dof)).astype(np.float32)
+    base = np.concatenate([rng.normal(size=(4, 3)), Rotation.random(4, rng).as_quat()], -1)
+    base = base[:, [0, 1, 2, 6, 3, 4, 5]].astype(np.float32)
+    got = np.asarray(jax.jit(lambda q, b: fk(kin, q, b))(q, base))
+    qq, T, batch = prepare(kin, q, base)
+    for f, (R, t) in enumerate(fk_entries(kin, qq, T)):
+        want = np.zeros((*batch, 3, 4), np.float32)
+        for i in range(3):
+            for j in range(3):
+                want[..., i, j] = R[i][j]
+            want[..., i, 3] = t[i]
+        np.testing.assert_allclose(got[..., f, :3, :], want, atol=2e-6)
+    np.testing.assert_array_equal(
+        got[..., 3, :], np.broadcast_to([0, 0, 0, 1], (3, 4, len(got[0, 0]), 4))
+    )
+    assert fk(kin, np.zeros((0, kin.dof), np.float32)).shape == (0, len(kin.frame_names), 4, 4)
