@@ -1,155 +1,270 @@
-"""Monitor latency: ``Monitor.step`` from a NumPy ``q`` in to a Python ``bool`` out, paper arm, float32.
+"""Monitor latency: ``Monitor.step`` from a NumPy ``q`` in to a Python ``bool`` out, per case, on the
+paper arm and the Panda, beside pinocchio + coal on the same pairs.
 
-Cases: a configuration far from every threshold (Fig 10: the capsule prefilter decides, no exact
-kernel runs), one inside a threshold (Fig 13: the exact kernels run), a stream of random
-configurations, and the same with ``prefilter=False`` (always exact). Reports the median, p99 and
-max over many calls, the number of XLA compilations and traces during the timed calls (must be 0),
-the compile time of the monitor, and the raw executable call without the Python Decision around it.
+Cases (:func:`mixed_run`): configurations far from every threshold, uniform random ones, random ones
+whose exact clearance is within 2 cm of a threshold, and a motion into contact (the paper arm:
+Fig. 13's, joint 2 driving the arm into its base; the Panda: a straight line in joint space from a
+safe configuration into a colliding one). Every decision is compared with the exact distances
+(``Monitor.evaluate``); the table says how many steps each way of deciding took (certified bounds,
+exact kernels on the budget, every pair) and how many decisions were wrong (must be 0). Reports the
+median, p99 and max per case and over the whole mixed run, the compilations and traces while
+timing (must be 0), the monitor's build (compile) time, and pinocchio + coal's
+``computeDistances`` / ``computeCollisions`` per configuration on the same shape pairs.
 
-    .venv/bin/python benchmarks/monitor_latency.py [--calls 1000] [--no-write]
+    .venv/bin/python benchmarks/monitor_latency.py [--n 1000] [--no-write]
 
-Sizing (``make bench`` kills it at its entry in ``run_all.LIMITS``): most of the time is the two
-monitors' compiles; 1000 timed calls per case keep the p99 meaningful (10 calls above
-it).
+Timings on a shared machine: the load average goes with them.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
+import sysconfig
 import time
+from pathlib import Path
 
 import _common as C
 import jax
 import numpy as np
 
-from jaxcollide.cli import load_preset
-from jaxcollide.demo import FIGURES
+from jaxcollide.demo import demo_trajectory
+from jaxcollide.model_file import load_preset
 from jaxcollide.monitor import Monitor, count_compilations
 
+# Control periods: the paper's T for its arm; the Panda's 1 kHz torque loop would make every
+# threshold a millimetre, so a 100 Hz supervisory loop (thresholds of centimetres) is used.
+PERIODS = {"paper": 0.05, "panda": 0.01}
 
-def time_steps(monitor: Monitor, qs: np.ndarray, calls: int):
-    """Per-call wall seconds of ``bool(monitor.step(q).abort)`` cycling through ``qs``, the process
-    CPU seconds per call (all threads; less sensitive to other processes on a busy machine),
-    compilations and traces seen while timing, and the fraction of calls on the exact path."""
-    for k in range(50):  # warm
-        monitor.step(qs[k % len(qs)])
-    times = np.empty(calls)
-    exact = 0
-    cpu0 = time.process_time()
+
+def panda():
+    """example-robot-data's Panda (URDF + SRDF, mimic joints independent, as pinocchio loads it)."""
+    from jaxcollide.urdf import from_urdf
+
+    share = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share"
+    erd = share / "example-robot-data/robots/panda_description"
+    return from_urdf(erd / "urdf/panda.urdf", erd / "srdf/panda.srdf", [share], mimic="independent")
+
+
+def load(name: str):
+    return load_preset("paper") if name == "paper" else panda()
+
+
+def _limits(robot):
+    lo = np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.pi)
+    hi = np.where(np.isfinite(robot.q_upper), robot.q_upper, np.pi)
+    return lo, hi
+
+
+def mixed_run(robot, monitor: Monitor, n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """``{case: (m, dof) float32 configurations}``: ``far`` (every pair at least 5 cm clear of
+    its threshold), ``random``, ``near threshold`` (the least exact ``distance - threshold``
+    within 2 cm of 0, either side) and ``into contact`` (a motion ending in penetration), ``n``
+    each (fewer where the sampling finds fewer)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = _limits(robot)
+    pool = rng.uniform(lo, hi, size=(max(20 * n, 4096), robot.dof)).astype(np.float32)
+    tr = monitor.evaluate(pool)
+    margin = np.min(tr.distances - monitor.thresholds, axis=1)
+    cases = {
+        "far": pool[margin > 0.05][:n],
+        "random": pool[:n],
+        "near threshold (±2 cm)": pool[np.abs(margin) < 0.02][:n],
+    }
+    if robot.name == "paper":
+        traj = demo_trajectory(robot, 0.1).astype(np.float32)  # sampled on into contact
+        reps = -(-n // len(traj))
+        cases["into contact (Fig. 13)"] = np.tile(traj, (reps, 1))[:n]
+    else:
+        start = pool[np.argmax(margin)]
+        inside = pool[np.min(tr.distances, axis=1) < -0.01]
+        end = inside[0] if len(inside) else pool[np.argmin(margin)]
+        s = np.linspace(0.0, 1.0, n, dtype=np.float32)[:, None]
+        cases["into contact (joint-space line)"] = (1 - s) * start + s * end
+    return cases
+
+
+def time_steps(monitor: Monitor, qs: np.ndarray):
+    """Per-step wall seconds of ``bool(monitor.step(q).abort)``, the decisions, how each was
+    reached, and the compilations and traces seen while timing."""
+    for q in qs[:50]:  # warm
+        monitor.step(q)
+    times = np.empty(len(qs))
+    aborts = np.empty(len(qs), bool)
+    by: list[str] = []
     with count_compilations() as c:
-        for k in range(calls):
-            q = qs[k % len(qs)]
+        for k, q in enumerate(qs):
             t0 = time.perf_counter()
             d = monitor.step(q)
-            abort = bool(d.abort)
+            aborts[k] = bool(d.abort)
             times[k] = time.perf_counter() - t0
-            exact += d.exact
-            del abort
-    cpu = (time.process_time() - cpu0) / calls
-    return times, cpu, c.compiles, c.traces, exact / calls
+            by.append(d.by)
+    return times, aborts, by, c.compiles + c.traces
+
+
+def pin_coal_times(robot, monitor: Monitor, qs: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-configuration seconds of pinocchio + coal on the robot's checked shape pairs."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import peers
+
+    pm = peers.PinocchioModel(robot, monitor.thresholds)
+    out = {}
+    for name, fn in (("computeDistances", pm.distances), ("computeCollisions", pm.collides)):
+        qp = [pm.q(q) for q in qs.astype(np.float64)]
+        for q in qp[:20]:
+            fn(q)
+        t = np.empty(len(qp))
+        for k, q in enumerate(qp):
+            t0 = time.perf_counter()
+            fn(q)
+            t[k] = time.perf_counter() - t0
+        out[name] = t
+    return out
+
+
+def stats(t: np.ndarray) -> list[str]:
+    return [C.fmt_s(float(np.median(t))), C.fmt_s(float(np.percentile(t, 99))), C.fmt_s(t.max())]
+
+
+def robot_rows(name: str, n: int, log) -> tuple[list, dict]:
+    robot = load(name)
+    T = PERIODS[name]
+    t0 = time.perf_counter()
+    mon = Monitor(robot, control_period=T)
+    t_build = time.perf_counter() - t0
+    cases = mixed_run(robot, mon, n)
+    rows, all_t, wrong_total, recompiles = [], [], 0, 0
+    all_q = []
+    for case, qs in cases.items():
+        t, aborts, by, rc = time_steps(mon, qs)
+        ref = mon.evaluate(qs).abort
+        wrong = int(np.sum(aborts != ref))
+        wrong_total += wrong
+        recompiles += rc
+        all_t.append(t)
+        all_q.append(qs)
+        counts = {k: by.count(k) for k in ("bound", "exact", "every pair", "non-finite")}
+        rows.append(
+            [
+                f"{name}: {case}",
+                str(len(qs)),
+                *stats(t),
+                " / ".join(str(counts[k]) for k in ("bound", "exact", "every pair")),
+                str(wrong),
+                str(rc),
+            ]
+        )
+        log(rows[-1])
+    t = np.concatenate(all_t)
+    rows.append([f"**{name}: mixed run (all of the above)**", str(len(t)), *stats(t), "", "", ""])
+    # Fail-safe: NaN in q aborts.
+    q = all_q[0][0].copy()
+    q[0] = np.nan
+    nan_ok = mon.step(q).abort
+    peer = pin_coal_times(robot, mon, np.concatenate(all_q))
+    for pname, pt in peer.items():
+        rows.append([f"{name}: pinocchio + coal {pname}", str(len(pt)), *stats(pt), "", "", ""])
+    # The functional API on one configuration: below_threshold takes the monitor's path.
+    import jaxcollide as jc
+
+    qs = np.concatenate([all_q[1][:300], all_q[2][:300]])
+    thr = mon.thresholds
+    for fname, fn in (
+        (
+            "below_threshold(robot, q, thresholds)",
+            lambda q: bool(jc.below_threshold(robot, q, thr)),
+        ),
+        ("min_distance(robot, q)", lambda q: float(jc.min_distance(robot, q))),
+    ):
+        for q in qs[:20]:
+            fn(q)
+        ft = np.empty(len(qs))
+        for k, q in enumerate(qs):
+            t0 = time.perf_counter()
+            fn(q)
+            ft[k] = time.perf_counter() - t0
+        rows.append([f"{name}: {fname}, random + near", str(len(ft)), *stats(ft), "", "", ""])
+    facts = dict(
+        build=t_build,
+        wrong=wrong_total,
+        recompiles=recompiles,
+        nan_aborts=bool(nan_ok),
+        pairs=len(robot.pairs),
+        shape_pairs=robot.n_shape_pairs,
+        T=T,
+        thresholds=(float(mon.thresholds.min()), float(mon.thresholds.max())),
+        median=float(np.median(t)),
+        p99=float(np.percentile(t, 99)),
+        max=float(t.max()),
+    )
+    return rows, facts
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--calls", type=int, default=1000, help="timed step() calls per case")
+    ap.add_argument("--n", type=int, default=1000, help="steps per case")
+    ap.add_argument("--robots", default="paper,panda")
     ap.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
     args = ap.parse_args()
-
-    robot = load_preset("paper")
-    rng = np.random.default_rng(0)
-    fig10 = np.radians(FIGURES[0][1])[None].astype(np.float32)
-    fig13 = np.radians(FIGURES[3][1])[None].astype(np.float32)
-    rand = rng.uniform(robot.q_lower, robot.q_upper, size=(256, robot.dof)).astype(np.float32)
-
-    t0 = time.perf_counter()
-    mon = Monitor(robot, control_period=0.1)
-    t_build = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    mon_exact = Monitor(robot, control_period=0.1, prefilter=False)
-    t_build_exact = time.perf_counter() - t0
-
-    cases = [
-        ("Fig 10 (far: prefilter decides)", mon, fig10),
-        ("Fig 13 (inside threshold: exact)", mon, fig13),
-        ("256 random configurations", mon, rand),
-        ("Fig 10, prefilter=False (always exact)", mon_exact, fig10),
-        ("256 random, prefilter=False", mon_exact, rand),
-    ]
-    rows = []
-    worst_compiles = 0
-    for name, m, qs in cases:
-        t, cpu, compiles, traces, frac = time_steps(m, qs, args.calls)
-        worst_compiles = max(worst_compiles, compiles + traces)
-        rows.append(
-            [
-                name,
-                C.fmt_s(float(np.median(t))),
-                C.fmt_s(float(np.percentile(t, 99))),
-                C.fmt_s(float(t.max())),
-                C.fmt_s(cpu),
-                f"{100 * frac:.0f}%",
-                f"{compiles} / {traces}",
-            ]
-        )
-        print(rows[-1], flush=True)
-
-    # The raw compiled call of the prefilter executable (NumPy in, one device->host copy out),
-    # without building a Decision: what Fig 10 costs below Monitor.step's Python.
-    bound, _ = mon._compiled("pose7")
-    ident = mon._identity
-    q = fig10[0]
-    for _ in range(50):
-        np.asarray(bound(q, ident, mon._thr_device))
-    raw = np.empty(args.calls)
-    for k in range(args.calls):
+    load_before = C.load_note()
+    # The floor of any step: one trivial jitted call, NumPy in, one small array out.
+    triv = jax.jit(lambda q: q * 2.0)
+    q0 = np.zeros(7, np.float32)
+    for _ in range(100):
+        np.asarray(triv(q0))
+    tt = np.empty(3000)
+    for k in range(len(tt)):
         t0 = time.perf_counter()
-        np.asarray(bound(q, ident, mon._thr_device))
-        raw[k] = time.perf_counter() - t0
-    rows.append(
-        [
-            "raw prefilter executable call, Fig 10 (no Decision)",
-            C.fmt_s(float(np.median(raw))),
-            C.fmt_s(float(np.percentile(raw, 99))),
-            C.fmt_s(float(raw.max())),
-            "—",
-            "—",
-            "—",
-        ]
-    )
-
+        np.asarray(triv(q0))
+        tt[k] = time.perf_counter() - t0
+    rows, facts = [["a trivial jitted call (the floor)", str(len(tt)), *stats(tt), "", "", ""]], {}
+    for name in args.robots.split(","):
+        r, f = robot_rows(name, args.n, lambda x: print(x, flush=True))
+        rows += r
+        facts[name] = f
     device = str(jax.devices()[0])
-    body = "\n".join(
-        [
-            f"Command: `{C.command_line()}`",
-            "",
-            f"Device: {device}, {C.cpu_model()}, {len(__import__('os').sched_getaffinity(0))} "
-            f"cores; {C.load_note()}. Paper arm (25 pairs, 37 cylinder pairs), float32, control "
-            f"period 0.1 s, {args.calls} timed calls per case after 50 warm-up calls. Time = "
-            "NumPy `q` in → `bool(decision.abort)` out (host wall clock, `time.perf_counter`); "
-            "CPU time / call = process CPU time (all threads) over the timed calls / calls.",
-            "",
-            C.table(
-                [
-                    "case",
-                    "median",
-                    "p99",
-                    "max",
-                    "CPU time / call",
-                    "exact path",
-                    "compiles / traces while timed",
-                ],
-                rows,
-            ),
-            "",
-            f"Monitor construction (compile of `step`, prefilter + exact kernels): "
-            f"{t_build:.1f} s; with `prefilter=False`: {t_build_exact:.1f} s (compiled functions "
-            "are cached per robot object, so a second monitor of the same robot compiles nothing).",
-            f"Recompilations in steady state: {worst_compiles} (counted with "
-            "`jaxcollide.monitor.count_compilations`, a `jax.monitoring` listener).",
-            "Issue targets: median ≤ 100 µs (floor), ideally ≤ 20 µs. Timings on a shared, loaded "
-            "2-core machine (see the load average) are upper bounds of what an idle core does.",
-        ]
-    )
+    lines = [
+        f"Command: `{C.command_line()}`",
+        "",
+        f"Device: {device}, {C.cpu_model()}, {len(os.sched_getaffinity(0))} cores; before: "
+        f"{load_before}; after: {C.load_note()}. float32. Time = NumPy `q` in → "
+        "`bool(decision.abort)` out (host wall clock, `time.perf_counter`), after 50 warm-up "
+        "steps per case; pinocchio + coal = one `computeDistances` / `computeCollisions` "
+        "(stop at first) call per configuration on the same shape pairs, same configurations.",
+        "",
+        C.table(
+            [
+                "case",
+                "steps",
+                "median",
+                "p99",
+                "max",
+                "decided by bound / exact / every pair",
+                "wrong decisions",
+                "compiles + traces while timed",
+            ],
+            rows,
+        ),
+        "",
+    ]
+    for name, f in facts.items():
+        lines.append(
+            f"- {name}: {f['pairs']} pairs ({f['shape_pairs']} shape pairs), control period "
+            f"{f['T']} s (thresholds {f['thresholds'][0]:.4f} .. {f['thresholds'][1]:.4f} m); "
+            f"monitor built (3 executables compiled) in {f['build']:.1f} s; wrong decisions "
+            f"{f['wrong']}; NaN in q aborts: {f['nan_aborts']}; recompilations while timed "
+            f"{f['recompiles']}."
+        )
+    lines += [
+        "",
+        "Floors (issue #26): mixed run median ≤ 25 µs, p99 ≤ 60 µs, max ≤ 150 µs; 0 wrong "
+        "decisions; a single configuration through `min_distance` or `below_threshold` median ≤ "
+        "100 µs. The p99 and max of a process on a shared, loaded 2-core machine include the "
+        "scheduler's preemptions (see the load average); the first row is the cost of any "
+        "jitted call here.",
+    ]
+    body = "\n".join(lines)
     print(body)
     if not args.no_write:
         C.write_section("Monitor latency", body)

@@ -455,3 +455,30 @@ def step_function(robot: Robot, budget: int):
 
         per[budget] = jax.jit(step, compiler_options=forward_options())
     return per[budget]
+
+
+_IDENTITY: dict = {}
+_BOOLS: dict = {}
+
+
+def below_threshold_one(robot: Robot, q: np.ndarray, thr) -> Array | None:
+    """:func:`jaxcollide.check.below_threshold` of one concrete configuration ``q (dof,)`` (base
+    pose at the identity) by the monitor's path: the bounds' executable, then the exact kernels on
+    the budget; None where more shape pairs straddle than the budget holds (the caller then runs
+    its own path). Returns a 0-d device bool (one of two kept on the device: no transfer)."""
+    # q's own float dtype, as a jitted call would see it (float64 only with x64 on)
+    x64 = jax.config.jax_enable_x64
+    dtype = jnp.dtype(q.dtype if (x64 or q.dtype.itemsize <= 4) else np.float32)
+    q = np.asarray(q, dtype)
+    base = _IDENTITY.get(dtype.name)
+    if base is None:
+        base = _IDENTITY[dtype.name] = jnp.asarray([0, 0, 0, 1, 0, 0, 0], dtype)
+    if not _BOOLS:
+        _BOOLS.update({True: jnp.asarray(True), False: jnp.asarray(False)})
+    thr = thr if isinstance(thr, jax.Array) else np.asarray(thr, dtype)
+    P = len(robot.pairs)
+    for budget in (0, BUDGET):
+        v = read(np.asarray(step_function(robot, budget)(q, base, thr)).tolist(), P)
+        if v.how != OPEN:
+            return _BOOLS[bool(v.abort)]
+    return None
