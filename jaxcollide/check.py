@@ -242,6 +242,13 @@ def certify_tolerance(dtype) -> float | None:
     return CERTIFY_TOLERANCE.get(jnp.dtype(dtype).name)
 
 
+# From this many configurations :func:`bound_first_minimum` places its shapes from one array per
+# frame (``World(materialise=True)``): on the Panda at 1e4 configurations min_distance and
+# below_threshold ran 2.2-2.5x faster and compiled in half the time. A single configuration (the
+# Monitor's exact step) keeps the fused program.
+MATERIALISE_FROM = 256
+
+
 def _capacity(batch_size: int) -> int:
     return max(min(batch_size, 64), math.ceil(CAPACITY_FRACTION * batch_size))
 
@@ -279,7 +286,7 @@ def bound_first_minimum(
     (:func:`_min_fast_jvp`). On that path the certificates run :data:`CERTIFY_ITERS_WITNESS`
     projection rounds: they halve the cost of a value and gradient, for a few seconds more
     compile."""
-    w = World(robot, q, base_pose)
+    w = World(robot, q, base_pose, materialise=math.prod(np.shape(q)[:-1]) >= MATERIALISE_FROM)
     B = w.size
     best = jnp.full((B,), jnp.inf, w.dtype)
     best_grp = jnp.zeros((B,), jnp.int32)

@@ -851,6 +851,23 @@ def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> A
     return jnp.stack(full)
 
 
+def fk_frame_entries(kin: Kinematics, q: Array) -> list:
+    """:func:`fk_entries` without a base pose, each frame but the base materialised by
+    :func:`fk_frames`: the entries are rows of one array per frame, so that XLA computes every
+    frame once instead of re-evaluating its ancestors inside each consumer (what a large batch's
+    bounds and kernels would otherwise do). ``q (..., dof)``; entries of shape ``q.shape[:-1]``."""
+    batch = q.shape[:-1]
+    n = math.prod(batch)
+    frames = fk_frames(kin, q.reshape((n, kin.dof)), None)  # (F, 12, n)
+    out = [constant_entries(np.eye(4))]
+    for f in range(1, frames.shape[0]):
+        A = frames[f].reshape((12, *batch))
+        out.append(
+            ([[A[3 * i + c] for c in range(3)] for i in range(3)], [A[9 + i] for i in range(3)])
+        )
+    return out
+
+
 def _frame_array(T, batch, dtype) -> Array:
     """``(R, t)`` entries as one ``(12, *batch)`` array (``R`` row by row, then ``t``)."""
     R, t = T

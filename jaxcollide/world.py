@@ -25,6 +25,7 @@ from jaxcollide.kinematics import (
     compose_entries,
     constant_entries,
     fk_entries,
+    fk_frame_entries,
     materialise_entry,
     prepare,
 )
@@ -55,6 +56,10 @@ class World:
     as exact as ``t`` itself. Signed distances are the same in any frame. A non-finite base pose
     makes every coordinate NaN (fail-safe: NaN in, NaN out), even where it does not enter.
 
+    With ``materialise`` the frames come from :func:`jaxcollide.kinematics.fk_frame_entries`, one
+    array per frame: the same products, computed once per frame instead of once per consumer
+    (equal to float32 rounding; what a large batch wants).
+
     Attributes:
       batch: the common batch shape of ``q`` and the base pose.
       dtype: the float dtype of the computation (that of ``q``).
@@ -62,7 +67,7 @@ class World:
       static: ``robot.shape_stacks`` (the fields that do not move: radii, half extents).
     """
 
-    def __init__(self, robot: Robot, q: Any, base_pose: Any):
+    def __init__(self, robot: Robot, q: Any, base_pose: Any, materialise: bool = False):
         kin = robot.kinematics
         q, T_base, batch = prepare(kin, q, base_pose)
         self.batch, self.dtype = batch, q.dtype
@@ -72,7 +77,8 @@ class World:
             R = [[T_base[..., i, j] for j in range(3)] for i in range(3)]
             t = [T_base[..., i, 3] for i in range(3)]
         # Frame 0 is the world: the identity without a base pose, else placed by place/turn below.
-        Ts = [constant_entries(np.eye(4)), *fk_entries(kin, q, None)]
+        frames = fk_frame_entries(kin, q) if materialise else fk_entries(kin, q, None)
+        Ts = [constant_entries(np.eye(4)), *frames]
 
         def place(f, p):
             if f != 0 or T_base is None:  # without a base pose, the base is the world frame
