@@ -3,7 +3,8 @@
 An edge from ``qa`` to ``qb`` is walked from ``s = 0`` towards ``s = 1`` (``q(s) = qa + s (qb - qa)``)
 with steps that are safe by construction: at ``q(s)`` a lower bound ``d_p`` of every checked pair's
 distance is known (:func:`jaxcollide.bounds.pair_lower_bounds`: capsules and separating axes, never
-above the exact distance), and pair p's distance changes by at most ``L_p = sum_j rho[p, j] |qb_j -
+above the exact distance; the exact distances at a step where that bound is below the margin),
+and pair p's distance changes by at most ``L_p = sum_j rho[p, j] |qb_j -
 qa_j|`` per unit of ``s`` (``rho`` = :func:`jaxcollide.monitor.motion_radii`, the monitor's eq. 3
 reach; the argument is the one of :mod:`planners.verify`). So every point of ``[s, s + ds]`` with
 ``ds = min_p (d_p - margin) / L_p`` is at least ``margin`` clear, and the walk has certified the
@@ -30,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollide import bounds
+from jaxcollide.check import pair_distances
 
 Array = jax.Array
 
@@ -60,6 +62,10 @@ class EdgeWalker:
         max_steps: steps per call; a lane still walking then returns its certified prefix.
         min_step: metres of motion below which a step counts as blocked.
         node_slack: extra clearance (metres) a position needs to become a tree node.
+        exact_below: a step where some lane's bound is less than this above its margin uses the
+            exact distances (None: bounds only; default: where a bound alone would stop a lane).
+            Near contact the bound can be off by up to a radius; without it an end whose bound
+            is below the margin could not be left at all.
     """
 
     def __init__(
@@ -72,6 +78,7 @@ class EdgeWalker:
         max_steps: int = 48,
         min_step: float = 2e-3,
         node_slack: float = 0.01,
+        exact_below: float | None = 0.0,
     ):
         self.robot = robot
         self.margin = float(margin)
@@ -97,6 +104,13 @@ class EdgeWalker:
                 k, s, s_node, active = c
                 q = qa + s[:, None] * dq
                 d = bounds.pair_lower_bounds(robot, q)  # (R, P) <= exact
+                if exact_below is not None:
+                    # Where a walking lane's bound is within exact_below of its margin, the exact
+                    # distances (for all lanes at once): the larger of two values <= the truth.
+                    near = jnp.any(active & (jnp.min(d - m, axis=1) < exact_below))
+                    d = jax.lax.cond(
+                        near, lambda d: jnp.maximum(d, pair_distances(robot, q)), lambda d: d, d
+                    )
                 gap = d - m
                 gap = jnp.where(jnp.isnan(gap), -jnp.inf, gap)
                 ds = jnp.min(jnp.where(L > 0, gap / jnp.maximum(L, 1e-30), jnp.inf), axis=1)

@@ -7,10 +7,13 @@ rows are pinned to the start and the goal. The cost (all terms in :mod:`planners
   + clearance_weight * mean_samples sum_pairs max(0, margin + buffer - d_pair(q_sample))**2
   + limit_weight * joint-limit violation**2
 
-where the clearance samples are the waypoints plus ``substeps - 1`` points inside every segment and
-``d_pair`` is a differentiable *surrogate* of the per-pair distances (for a robot: capsules around the
-cylinders, a lower bound of the exact distance — see :func:`planners.costs.capsule_clearance`). The optimiser result is
-never trusted: :mod:`planners.verify` certifies it with the exact checker.
+where the clearance samples are the waypoints plus ``substeps - 1`` points inside every segment
+(``curve="polyline"``) or ``substeps`` points per segment of the waypoints' B-spline
+(``curve="bspline"``, the curve :mod:`planners.timing` runs), and ``d_pair`` is a differentiable
+*surrogate* of the per-pair distances (for a robot: :func:`jaxcollide.bounds.pair_lower_bounds`,
+a lower bound of the exact distance). The optimiser result is never trusted: :mod:`planners.verify`
+certifies it with the exact checker. :class:`Planner` runs the optimiser as the smoothing stage of
+:mod:`planners.pipeline`.
 
 Optimiser: ``optax.adam`` with a cosine-decayed step. Adam's per-coordinate normalisation makes the
 step size (in radians) independent of the very different scales of the smoothness and clearance
@@ -295,9 +298,10 @@ class Planner:
             stage's path, the others from bent copies of it); the first that verifies is returned.
         seed_spread: half-width (radians) of the random via-point offsets of :meth:`optimise_lines`.
         verify_samples: samples of the dense verification per trajectory.
-        exact_samples: of those, how many get the exact cylinder distances (the ones where the
-            capsule lower bound is smallest); the others use the capsule bound, which is never above
-            the exact distance, so the certificate stays a proven lower bound.
+        exact_samples: exact distances per chunk where the lower bounds alone do not certify an
+            interval (at most 4 chunks); elsewhere the bound of
+            :func:`jaxcollide.bounds.pair_lower_bounds`, never above the exact distance, so the
+            certificate stays a proven lower bound.
         batch: problems per compiled call (``plan`` pads to it, ``plan_many`` chunks by it).
         time_limit: seconds the global stage may search per group of ``batch`` problems; a
             problem without a path by then fails with a message that says so.
@@ -616,11 +620,18 @@ class Planner:
             for k, (i, _) in enumerate(items):
                 m = float(margins[i])
                 dk = np.array(d[k])
-                if _certified_min(dk, S[k]) < m:
-                    # Exact distances where the bound is smallest; the larger of two values that
-                    # are both at most the truth is kept.
-                    idx = np.argsort(np.min(dk, axis=1))[: self.exact_samples]
+                exact = np.zeros(dk.shape[0], bool)
+                for _ in range(EXACT_ROUNDS):
+                    # Exact distances at the ends of the intervals the bounds do not certify,
+                    # smallest bound first, a chunk at a time; the larger of two values that are
+                    # both at most the truth is kept.
+                    bad = _uncertified(dk, S[k], m)
+                    cand = np.flatnonzero((np.r_[bad, False] | np.r_[False, bad]) & ~exact)
+                    if len(cand) == 0:
+                        break
+                    idx = cand[np.argsort(np.min(dk[cand], axis=1))][: self.exact_samples]
                     dk[idx] = np.maximum(dk[idx], self.pair_clearances(qs[k][idx]))
+                    exact[idx] = True
                 out[i] = jax.device_get(
                     self._certify(*(jnp.asarray(x, self._dtype) for x in (dk, S[k], q[k], m)))
                 )
@@ -730,12 +741,16 @@ def _pad_to(a: np.ndarray, n: int) -> np.ndarray:
 EXACT_CHUNK = 256  # rows per exact evaluation (the size other paper-arm callers use)
 
 
-def _certified_min(d: np.ndarray, S: np.ndarray) -> float:
-    """NumPy twin of ``min(verify.certified_lower_bound(d, S))`` (a quick test before the exact
-    refinement; the verdict is :func:`planners.verify.certify`'s)."""
+EXACT_ROUNDS = 4  # at most this many chunks of exact distances per verified trajectory
+
+
+def _uncertified(d: np.ndarray, S: np.ndarray, margin: float) -> np.ndarray:
+    """``(M-1,)`` the intervals whose :func:`planners.verify.certified_lower_bound` is below
+    ``margin`` (or not finite) for some pair: where the exact distances are worth computing (the
+    verdict is :func:`planners.verify.certify`'s)."""
     da, db = d[:-1], d[1:]
     lb = np.minimum(np.minimum(da, db), 0.5 * (da + db - (S[1:] - S[:-1])))
-    return float(np.min(lb)) if np.all(np.isfinite(lb)) else -np.inf
+    return ~np.all(lb >= margin, axis=1)
 
 
 def _finite(x) -> float:
