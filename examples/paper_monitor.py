@@ -23,19 +23,17 @@ FIGURES = [
 ]
 for fig, deg, closest, exact_distance, abort in FIGURES:
     d = monitor.step(np.radians(deg))
-    # exact=False: the cheap capsule bounds already clear every threshold; the distances printed
-    # are then those lower bounds (below the truth), and the decision is the exact one.
-    kind = "exact" if d.exact else "capsule lower bound"
+    # d.by: how the step decided ("bound": certified bounds settled every pair); the distances
+    # printed are exact, computed when first read, after the decision.
     print(
-        f"Fig {fig}: closest {d.closest_pair} at {d.min_distance:.3f} m ({kind}); deciding pair "
-        f"{d.pair} at {d.distance:.3f} m vs threshold {d.threshold:.3f} m -> abort={d.abort}"
+        f"Fig {fig}: closest {d.closest_pair} at {d.min_distance:.3f} m (decided by {d.by}); "
+        f"deciding pair {d.pair} at {d.distance:.3f} m vs threshold {d.threshold:.3f} m "
+        f"-> abort={d.abort}"
     )
     assert d.abort == abort and d.closest_pair == closest
     assert d.abort == (d.distance < d.threshold)
-    if d.exact:
-        assert abs(d.min_distance - exact_distance) < 1e-4
-    else:
-        assert d.min_distance <= exact_distance
+    assert d.lower <= d.distance <= d.upper  # the certified bounds of the deciding pair
+    assert abs(d.min_distance - exact_distance) < 1e-4
 
 # A whole trajectory (one row per control period) in one batched call: the first step to abort.
 # The trajectory drives q2 and q3 at their velocity limits towards Fig. 13 and past it.
