@@ -17,7 +17,6 @@ from jaxpr_walk import equations
 
 import jaxcollide as jc
 from jaxcollide import check, monitor
-from jaxcollide.bounds import capsule_bound_robot
 
 CALLBACKS = ("callback", "debug_print", "outside_call", "host", "infeed", "outfeed")
 
@@ -81,14 +80,21 @@ def test_robot_checks_have_no_host_round_trip(paper):
 
 
 def test_monitor_step_has_no_host_round_trip(paper):
-    # The two programs Monitor.step runs (traced here, not compiled: building a Monitor compiles).
+    # The programs Monitor.step runs (traced here, not compiled: building a Monitor compiles):
+    # the certified bounds, the exact kernels on the budget, and every pair's exact distance.
+    from jaxcollide import realtime
+
     q = jnp.zeros((paper.dof,), jnp.float32)
     base = jnp.asarray([0, 0, 0, 1.0, 0, 0, 0], jnp.float32)
     thr = jnp.asarray(monitor.pair_thresholds(paper, 0.1), jnp.float32)
-    twin = capsule_bound_robot(paper)
-    for fn, robot in ((monitor._exact_step_fn, paper), (monitor._bound_step_fn, twin)):
-        jp = jax.make_jaxpr(lambda q, b, fn=fn, robot=robot: fn(robot, q, b, thr))(q, base)
-        assert not host_primitives(jp), fn.__name__
+    lay = realtime.Layout(paper)
+    fns = {
+        "bounds": lambda q, b: realtime.decide_fn(paper, lay, 0, q, b, thr),
+        "budget": lambda q, b: realtime.decide_fn(paper, lay, realtime.BUDGET, q, b, thr),
+        "every pair": lambda q, b: monitor._exact_step_fn(paper, q, b, thr),
+    }
+    for name, fn in fns.items():
+        assert not host_primitives(jax.make_jaxpr(fn)(q, base)), name
 
 
 def test_planner_and_filter_have_no_host_round_trip(paper):
