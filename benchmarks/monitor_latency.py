@@ -203,7 +203,7 @@ def robot_rows(name: str, n: int, log) -> tuple[list, dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n", type=int, default=1000, help="steps per case")
+    ap.add_argument("--n", type=int, default=300, help="steps per case")
     ap.add_argument("--robots", default="paper,panda")
     ap.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
     args = ap.parse_args()
