@@ -61,6 +61,7 @@ LIMITS = {
     "maps.py": 80,
     "planning.py": 56,
     "accuracy_cylinder.py": 68,
+    "collision_matrix.py": 120,
 }
 DEFAULT_LIMIT = 120
 BUDGET = 1240.0  # default --budget: make bench must finish in under 21 minutes
