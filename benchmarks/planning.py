@@ -3,8 +3,9 @@ OMPL's RRTConnect on pinocchio + coal, on the paper arm and the Panda.
 
 Suite (per robot, a fixed seed): start and goal uniform within the joint limits (any sides of the
 paper arm's joint-4 fold), both at least ``CLEAR`` = 0.1 m clear (exact), the straight joint-space
-line between them self-colliding (exact distance < 0 on one of 64 samples). Each problem is
-labelled:
+line between them self-colliding (exact distance < 0 on one of 64 samples); for the Panda, whose
+lines between such ends almost never collide, ends 0.06 m clear and the line closer than the margin.
+Each problem is labelled:
 
 * **wall** — start and goal on opposite sides of a proven wall (:mod:`planners.walls`: on the paper
   arm the q4 fold): no path exists, so OMPL is not run on it;
@@ -51,6 +52,9 @@ from planners.trajopt import Planner
 
 MARGIN = 0.05
 CLEAR = 0.1
+# The Panda: with both ends 0.1 m clear its straight lines almost never self-collide (none of 25
+# drawn), so its ends are 0.06 m clear and its line closer than the margin somewhere.
+PANDA_CLEAR = 0.06
 SEED = 20260627
 CHUNK = 256  # exact checks in compiled chunks of this many configurations
 DEFAULT_BUDGET = 42.0  # seconds from process start: 75 % of run_all.LIMITS[this script]
@@ -71,8 +75,9 @@ def exact_min(robot, q: np.ndarray) -> np.ndarray:
     return np.asarray(min_distance_chunked(robot, np.asarray(q, np.float32), chunk=CHUNK))
 
 
-def make_problems(robot, n: int, seed: int = SEED):
-    """The suite (module docstring): ``(starts, goals)`` ``(n, dof)`` radians."""
+def make_problems(robot, n: int, seed: int = SEED, clear: float = CLEAR, line_below: float = 0.0):
+    """The suite (module docstring): ``(starts, goals)`` ``(n, dof)`` radians; ends at least
+    ``clear`` clear, the straight line closer than ``line_below`` somewhere."""
     rng = np.random.default_rng(seed)
     lo, hi = robot.q_lower, robot.q_upper
     s = np.linspace(0.0, 1.0, 64)[:, None]
@@ -80,9 +85,9 @@ def make_problems(robot, n: int, seed: int = SEED):
     while len(starts) < n:
         a = rng.uniform(lo, hi, size=(CHUNK, robot.dof))
         b = rng.uniform(lo, hi, size=(CHUNK, robot.dof))
-        keep = (exact_min(robot, a) >= CLEAR) & (exact_min(robot, b) >= CLEAR)
+        keep = (exact_min(robot, a) >= clear) & (exact_min(robot, b) >= clear)
         for i in np.flatnonzero(keep):
-            if exact_min(robot, a[i] + s * (b[i] - a[i])).min() < 0:
+            if exact_min(robot, a[i] + s * (b[i] - a[i])).min() < line_below:
                 starts.append(a[i])
                 goals.append(b[i])
                 if len(starts) >= n:
@@ -220,9 +225,10 @@ def main(argv=None) -> int:
     def log(msg):
         print(f"[planning {budget.spent():5.0f} s] {msg}", flush=True)
 
-    robots = [("paper arm", lambda: jc.load_robot("paper"), args.problems)]
+    # (name, loader, problems, ends' clearance, the line's distance below which it counts)
+    robots = [("paper arm", lambda: jc.load_robot("paper"), args.problems, CLEAR, 0.0)]
     if args.panda:
-        robots.append(("Panda", load_panda, args.panda))
+        robots.append(("Panda", load_panda, args.panda, PANDA_CLEAR, MARGIN))
     rows: list = []
     notes: list = []
 
@@ -230,7 +236,8 @@ def main(argv=None) -> int:
         body = f"""Command: `{command}` — CPU only ({C.cpu_model()}), float32; {C.load_note()}.
 {"" if final else chr(10) + C.PARTIAL_NOTE + chr(10)}
 Suite per robot (seed {SEED}): start and goal uniform within the joint limits, both >= {CLEAR} m
-clear, the straight line self-colliding; margin {MARGIN} m. Labels: *wall* (a proven wall between
+clear, the straight line self-colliding (Panda: ends >= {PANDA_CLEAR} m clear, the line closer
+than the margin); margin {MARGIN} m. Labels: *wall* (a proven wall between
 start and goal: no path; OMPL not run), *feasible* (OMPL RRTConnect on pinocchio + coal, 0.5 deg
 edge checks, finds a path within {args.ompl_time:g} s), otherwise *unknown*. Success is counted on
 the feasible problems; every success is certified by the dense exact verification and re-checked
@@ -248,7 +255,7 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
         if final:
             print(body)
 
-    for name, load, n in robots:
+    for name, load, n, clear, line_below in robots:
         if n <= 0:
             continue
         est = 15.0 + 3.0 * n
@@ -257,7 +264,7 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
             continue
         robot = load()
         t0 = time.perf_counter()
-        starts, goals = make_problems(robot, n)
+        starts, goals = make_problems(robot, n, clear=clear, line_below=line_below)
         single = Planner(robot, margin=MARGIN, time_limit=args.time_limit)
         walls = [single.blocking_wall(s, g) is not None for s, g in zip(starts, goals, strict=True)]
         log(f"{name}: {n} problems in {time.perf_counter() - t0:.0f} s, {sum(walls)} across a wall")
