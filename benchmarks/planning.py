@@ -57,7 +57,7 @@ CLEAR = 0.1
 PANDA_CLEAR = 0.06
 SEED = 20260627
 CHUNK = 256  # exact checks in compiled chunks of this many configurations
-DEFAULT_BUDGET = 42.0  # seconds from process start: 75 % of run_all.LIMITS[this script]
+DEFAULT_BUDGET = 180.0  # seconds from process start: 75 % of run_all.LIMITS[this script]
 
 
 def load_panda():
