@@ -141,6 +141,8 @@ NEGATIVE_LISTS = [
      (-97, 0, 0, 91, 9, 6, 20)),
     (["plan", "--start-deg", "0", "--out", "t.npz", "--goal-rad", NEG7_RAD], "goal_rad",
      (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
+    (["acm", "--default-deg", NEG7], "default_deg", (-97, 0, 0, 91, 9, 6, 20)),
+    (["acm", "--default-rad", NEG7_RAD], "default_rad", (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
     (["view", "--deg", NEG7], "deg", (-97, 0, 0, 91, 9, 6, 20)),
     (["view", "--rad", NEG7_RAD], "rad", (-1.5, -0.25, 0, 1e-3, -1e-3, 0, 0.5)),
 ]  # fmt: skip
