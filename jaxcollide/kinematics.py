@@ -785,7 +785,8 @@ def fk(kin: Kinematics, q: Any, T_world_base: Any = None) -> Array:
 
     Returns:
       ``Ts_world_frame`` ``(..., F, 4, 4)`` in :attr:`Kinematics.frame_names` order, dtype of ``q``
-      (float32 by default).
+      (float32 by default). A large batch is computed in blocks of ``_FK_BLOCK`` configurations,
+      with the same values.
 
     Example:
       >>> kin = from_dh([(0.0, 1.0, 0.0)])
@@ -796,13 +797,55 @@ def fk(kin: Kinematics, q: Any, T_world_base: Any = None) -> Array:
     n = math.prod(batch)
     q2 = q.reshape((n, kin.dof))
     T2 = None if T_base is None else T_base.reshape((n, 4, 4))
-    frames = fk_frames(kin, q2, T2)  # (F, 12, n)
-    F = frames.shape[0]
+    if n > _FK_BLOCK:
+        out = _fk_blocks(kin, q2, T2, _FK_BLOCK)
+    else:
+        out = _frames_matrices(fk_frames(kin, q2, T2))
+    return out.reshape((*batch, len(kin.frame_names), 4, 4))
+
+
+# Configurations per block of a large fk batch: one block's frames (a few hundred kilobytes) stay
+# in cache, and the temporaries do not grow with the batch (a fresh buffer of tens of megabytes
+# pays its page faults again on every call). Not a power of two, so that the rows of a block do not
+# fall into the same cache sets.
+_FK_BLOCK = 2000
+
+
+def _frames_matrices(frames: Array) -> Array:
+    """``(F, 12, B)`` frames (see :func:`fk_frames`) as ``(B, F, 4, 4)`` matrices."""
+    F, _, n = frames.shape
     R = frames[:, :9].reshape((F, 3, 3, n))
     t = frames[:, 9:].reshape((F, 3, 1, n))
-    bottom = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0], q.dtype)[:, None], (F, 1, 4, n))
+    bottom = jnp.broadcast_to(
+        jnp.asarray([0.0, 0.0, 0.0, 1.0], frames.dtype)[:, None], (F, 1, 4, n)
+    )
     out = jnp.concatenate([jnp.concatenate([R, t], axis=2), bottom], axis=1)  # (F, 4, 4, n)
-    return jnp.transpose(out, (3, 0, 1, 2)).reshape((*batch, F, 4, 4))
+    return jnp.transpose(out, (3, 0, 1, 2))
+
+
+def _fk_blocks(kin: Kinematics, q: Array, T_world_base: Array | None, block: int) -> Array:
+    """:func:`fk` of ``q (n, dof)``, ``n > block``, as ``(n, F, 4, 4)``: one loop step per block
+    of ``block`` configurations, the last one ending at ``n`` (it overlaps the one before).
+
+    Each step runs :func:`fk_frames`' program on its block, so that a configuration gets the same
+    values as in a small batch. ``q`` is transposed once, before the loop: a step reads each
+    joint's values as one contiguous row."""
+    n = q.shape[0]
+    qT = q.T  # (dof, n)
+
+    def step(i, out):
+        start = jnp.minimum(i * block, n - block)
+        q_block = lax.dynamic_slice_in_dim(qT, start, block, 1)
+        T_block = (
+            None
+            if T_world_base is None
+            else lax.dynamic_slice_in_dim(T_world_base, start, block, 0)
+        )
+        Ts = _frames_matrices(_frames_columns(kin, q_block, T_block))
+        return lax.dynamic_update_slice_in_dim(out, Ts, start, 0)
+
+    out = jnp.zeros((n, len(kin.frame_names), 4, 4), q.dtype)
+    return lax.fori_loop(0, -(-n // block), step, out)
 
 
 def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> Array:
@@ -815,8 +858,13 @@ def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> A
     wrote out, several times the arithmetic (FK times: benchmarks/RESULTS.md, "Robots: URDF
     arms"). Static zeros and ones of the joint transforms still cost nothing (see
     :func:`compose_entries`)."""
-    B = q.shape[0]
-    qT = q.T  # (dof, B): each joint's column contiguous
+    return _frames_columns(kin, q.T, T_world_base)
+
+
+def _frames_columns(kin: Kinematics, qT: Array, T_world_base: Array | None) -> Array:
+    """:func:`fk_frames` of ``qT (dof, B)``: ``q`` transposed, each joint's values one row."""
+    B = qT.shape[1]
+    dtype = qT.dtype
     if T_world_base is None:
         base = constant_entries(np.eye(4))
         arrays: list = [None]
@@ -825,7 +873,7 @@ def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> A
             [[T_world_base[:, i, j] for j in range(3)] for i in range(3)],
             [T_world_base[:, i, 3] for i in range(3)],
         )
-        arrays = [_frame_array(base, (B,), q.dtype)]
+        arrays = [_frame_array(base, (B,), dtype)]
     entries = [base]
     for k, j in enumerate(kin.joints):
         p = int(kin.frame_parent[k + 1])
@@ -845,8 +893,8 @@ def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> A
         local = _joint_entries(j, x, barrier=True)
         T = compose_entries(parent, local)
         entries.append(T)
-        arrays.append(lax.optimization_barrier(_frame_array(T, (B,), q.dtype)))
-    eye = jnp.asarray([1.0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0], q.dtype)[:, None]
+        arrays.append(lax.optimization_barrier(_frame_array(T, (B,), dtype)))
+    eye = jnp.asarray([1.0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0], dtype)[:, None]
     full = [jnp.broadcast_to(eye, (12, B)) if a is None else a for a in arrays]
     return jnp.stack(full)
 

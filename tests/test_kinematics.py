@@ -297,3 +297,27 @@ def test_fk_matches_the_entries_the_checks_use():
         got[..., 3, :], np.broadcast_to([0, 0, 0, 1], (3, 4, len(got[0, 0]), 4))
     )
     assert fk(kin, np.zeros((0, kin.dof), np.float32)).shape == (0, len(kin.frame_names), 4, 4)
+
+
+def test_large_batch_blocks_match_small_batches():
+    """A batch above the block size runs block by block, the last block overlapping the one before
+    it: the same values, bit for bit, as small batches of the same configurations (here with a
+    per-configuration base pose), and the same gradient (here without one)."""
+    from jaxcollide.kinematics import _FK_BLOCK
+
+    rng = np.random.default_rng(9)
+    kin, _ = _random_tree(rng)
+    n = _FK_BLOCK + 8  # two halves of one shape: one small-batch program each
+    half = n // 2
+    q = rng.uniform(-2, 2, size=(n, kin.dof)).astype(np.float32)
+    base = np.concatenate([rng.normal(size=(n, 3)), Rotation.random(n, rng).as_quat()], -1)
+    base = base[:, [0, 1, 2, 6, 3, 4, 5]].astype(np.float32)
+    f = jax.jit(lambda q, b: fk(kin, q, b))
+    want = np.concatenate(
+        [np.asarray(f(q[:half], base[:half])), np.asarray(f(q[half:], base[half:]))]
+    )
+    np.testing.assert_array_equal(np.asarray(f(q, base)), want)
+    w = jnp.asarray(rng.normal(size=(1, len(kin.frame_names), 4, 4)), jnp.float32)
+    grad = jax.jit(jax.grad(lambda q: jnp.sum(fk(kin, q) * w)))
+    want = np.concatenate([np.asarray(grad(q[:half])), np.asarray(grad(q[half:]))])
+    np.testing.assert_allclose(np.asarray(grad(q)), want, rtol=1e-6, atol=1e-6)
