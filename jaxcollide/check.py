@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxcollide import realtime
 from jaxcollide.bounds import CLOSED_FORM_KINDS, group_lower_bound, top_certificates
 from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry.distance import signed_distance
@@ -641,6 +642,12 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     """
     q, base_pose = _validate(robot, q, base_pose)
     if concrete(q, base_pose):  # nothing to differentiate: the faster forward program
+        if base_pose is None and np.ndim(q) == 1:
+            # One configuration: certified bounds and certificates settle most (RESULTS.md,
+            # Monitor latency), within the certificate tolerance as below; the rest, below.
+            out = realtime.min_distance_one(robot, np.asarray(q), certify_tolerance, CERTIFY_TOP)
+            if out is not None:
+                return out
         return forward_jit(_min_distance)(robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
 
@@ -698,10 +705,16 @@ def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None
     zero = False
     if not isinstance(thr, jax.core.Tracer):
         host = np.asarray(thr)
-        if not np.all(np.isfinite(host)):
+        if not np.isfinite(host).all():
             raise ValueError("thresholds: expected finite numbers")
-        zero = not np.any(host)
+        zero = not host.any()
     if concrete(q, base_pose, thr):
+        if base_pose is None and np.ndim(q) == 1:
+            # One configuration: the monitor's certified bounds decide most (RESULTS.md, Monitor
+            # latency); what they leave open, this path below.
+            out = realtime.below_threshold_one(robot, np.asarray(q), host)
+            if out is not None:
+                return out
         if zero:  # the offset-free program: the same decisions (see _below_zero)
             return forward_jit(_below_zero)(robot, q, base_pose)
         return forward_jit(_below_threshold)(robot, q, base_pose, thr)
