@@ -853,8 +853,8 @@ def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> A
     ``q (B, dof)`` and ``T_world_base (B, 4, 4)`` or None: the core of :func:`fk`.
 
     Each frame is materialised as it is computed (``lax.optimization_barrier``), from its parent's
-    array and its joint's ``sin`` and ``1 - cos``, themselves computed once: written as one
-    expression, XLA's CPU backend evaluated the whole chain of ancestors again for every entry it
+    array and its joint's ``sin`` and ``1 - cos`` (which XLA's CPU backend evaluates again in the
+    loop of each entry that reads them): written as one expression, XLA's CPU backend evaluated the whole chain of ancestors again for every entry it
     wrote out, several times the arithmetic (FK times: benchmarks/RESULTS.md, "Robots: URDF
     arms"). Static zeros and ones of the joint transforms still cost nothing (see
     :func:`compose_entries`)."""
