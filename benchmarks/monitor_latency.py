@@ -9,9 +9,11 @@ safe configuration into a colliding one). Every decision is compared with the ex
 exact kernels on the budget, every pair) and how many decisions were wrong (must be 0). Reports the
 median, p99 and max per case and over the whole mixed run, the compilations and traces while
 timing (must be 0), the monitor's build (compile) time, and pinocchio + coal's
-``computeDistances`` / ``computeCollisions`` per configuration on the same shape pairs.
+``computeDistances`` / ``computeCollisions`` per configuration on the same shape pairs. Then the
+functional API on one configuration per case (``below_threshold``, beside its batched path on the
+same configurations, with their disagreements; ``min_distance``).
 
-    .venv/bin/python benchmarks/monitor_latency.py [--n 1000] [--no-write]
+    .venv/bin/python benchmarks/monitor_latency.py [--n 1000] [--n-func 200] [--no-write]
 
 Timings on a shared machine: the load average goes with them.
 """
@@ -123,11 +125,73 @@ def pin_coal_times(robot, monitor: Monitor, qs: np.ndarray) -> dict[str, np.ndar
     return out
 
 
+def functional_rows(name: str, robot, thr: np.ndarray, cases: dict, n: int) -> list[list[str]]:
+    """``below_threshold(robot, q, thr)`` and ``min_distance(robot, q)`` of one configuration per
+    case, and ``below_threshold`` with its single-configuration path switched off (the batched
+    path, as the call runs it then), each over the case's configurations in turn, twice (an A/B
+    under the same load): median, p99, max; how many configurations the single-configuration path
+    answered itself (the rest it passed to the batched path); decisions that differ between the
+    two; compiles."""
+    import jaxcollide as jc
+    from jaxcollide import realtime
+
+    single = realtime.below_threshold_one
+    thr_p = np.asarray(thr, np.float64)
+
+    def batched_below(q):
+        realtime.below_threshold_one = lambda *a: None  # the caller's own path for every q
+        try:
+            return bool(jc.below_threshold(robot, q, thr))
+        finally:
+            realtime.below_threshold_one = single
+
+    fns = {
+        "below_threshold(robot, q, thresholds)": lambda q: bool(jc.below_threshold(robot, q, thr)),
+        "below_threshold, the batched path": batched_below,
+        "min_distance(robot, q)": lambda q: float(jc.min_distance(robot, q)),
+    }
+    rows = []
+    for case, qs in cases.items():
+        qs = qs[:n]
+        for q in qs[:20]:
+            for fn in fns.values():
+                fn(q)
+        t = {k: [] for k in fns}
+        out = {k: [] for k in fns}
+        with count_compilations() as c:
+            for rep in range(2):  # blocks in turn: A, B, C, A, B, C (the same load on each)
+                for k, fn in fns.items():
+                    for q in qs:
+                        t0 = time.perf_counter()
+                        v = fn(q)
+                        t[k].append(time.perf_counter() - t0)
+                        if rep == 0:
+                            out[k].append(v)
+        own = sum(single(robot, q, thr_p) is not None for q in qs)
+        keys = list(fns)
+        wrong = int(np.sum(np.array(out[keys[0]]) != np.array(out[keys[1]])))
+        for k in keys:
+            extra = ["", ""]
+            if k == keys[0]:
+                extra = [f"{own} / {len(qs) - own} batched", str(wrong)]
+            rows.append(
+                [
+                    f"{name}: {k}, {case}",
+                    str(len(qs)),
+                    *stats(np.asarray(t[k])),
+                    *extra,
+                    str(c.compiles + c.traces),
+                ]
+            )
+            print(rows[-1], flush=True)
+    return rows
+
+
 def stats(t: np.ndarray) -> list[str]:
     return [C.fmt_s(float(np.median(t))), C.fmt_s(float(np.percentile(t, 99))), C.fmt_s(t.max())]
 
 
-def robot_rows(name: str, n: int, log) -> tuple[list, dict]:
+def robot_rows(name: str, n: int, n_func: int, log) -> tuple[list, dict]:
     robot = load(name)
     T = PERIODS[name]
     t0 = time.perf_counter()
@@ -165,26 +229,9 @@ def robot_rows(name: str, n: int, log) -> tuple[list, dict]:
     peer = pin_coal_times(robot, mon, np.concatenate(all_q))
     for pname, pt in peer.items():
         rows.append([f"{name}: pinocchio + coal {pname}", str(len(pt)), *stats(pt), "", "", ""])
-    # The functional API on one configuration: below_threshold takes the monitor's path.
-    import jaxcollide as jc
-
-    qs = np.concatenate([all_q[1][:300], all_q[2][:300]])
-    thr = mon.thresholds
-    for fname, fn in (
-        (
-            "below_threshold(robot, q, thresholds)",
-            lambda q: bool(jc.below_threshold(robot, q, thr)),
-        ),
-        ("min_distance(robot, q)", lambda q: float(jc.min_distance(robot, q))),
-    ):
-        for q in qs[:20]:
-            fn(q)
-        ft = np.empty(len(qs))
-        for k, q in enumerate(qs):
-            t0 = time.perf_counter()
-            fn(q)
-            ft[k] = time.perf_counter() - t0
-        rows.append([f"{name}: {fname}, random + near", str(len(ft)), *stats(ft), "", "", ""])
+    # The functional API on one configuration, per case: below_threshold beside its batched path
+    # on the same q (dof,) in turn (an A/B under the same load); the decisions must agree.
+    rows += functional_rows(name, robot, mon.thresholds, cases, n_func)
     facts = dict(
         build=t_build,
         wrong=wrong_total,
@@ -205,6 +252,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=300, help="steps per case")
     ap.add_argument("--robots", default="paper,panda")
+    ap.add_argument(
+        "--n-func", type=int, default=200, help="configurations per case, functional API"
+    )
     ap.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
     args = ap.parse_args()
     load_before = C.load_note()
@@ -220,7 +270,7 @@ def main() -> None:
         tt[k] = time.perf_counter() - t0
     rows, facts = [["a trivial jitted call (the floor)", str(len(tt)), *stats(tt), "", "", ""]], {}
     for name in args.robots.split(","):
-        r, f = robot_rows(name, args.n, lambda x: print(x, flush=True))
+        r, f = robot_rows(name, args.n, args.n_func, lambda x: print(x, flush=True))
         rows += r
         facts[name] = f
     device = str(jax.devices()[0])
@@ -260,7 +310,13 @@ def main() -> None:
         "",
         "Floors (issue #26): mixed run median ≤ 25 µs, p99 ≤ 60 µs, max ≤ 150 µs; 0 wrong "
         "decisions; a single configuration through `min_distance` or `below_threshold` median ≤ "
-        "100 µs. The p99 and max of a process on a shared, loaded 2-core machine include the "
+        "100 µs. Functional API rows: the decided-by column says how many configurations "
+        "below_threshold's single-configuration path answered itself / passed on to the batched "
+        "path, and the wrong column how many decisions differ from the batched path's; its "
+        "batched-path rows time the same call with that path switched off, on the same "
+        "configurations, in turn with it (two blocks each); min_distance of one configuration "
+        "runs the batched path. "
+        "The p99 and max of a process on a shared, loaded 2-core machine include the "
         "scheduler's preemptions (see the load average); the first row is the cost of any "
         "jitted call here.",
     ]

@@ -642,12 +642,6 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     """
     q, base_pose = _validate(robot, q, base_pose)
     if concrete(q, base_pose):  # nothing to differentiate: the faster forward program
-        if base_pose is None and np.ndim(q) == 1:
-            # One configuration: certified bounds and certificates settle most (RESULTS.md,
-            # Monitor latency), within the certificate tolerance as below; the rest, below.
-            out = realtime.min_distance_one(robot, np.asarray(q), certify_tolerance, CERTIFY_TOP)
-            if out is not None:
-                return out
         return forward_jit(_min_distance)(robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
 
@@ -688,8 +682,10 @@ def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None
     ``q``/``base_pose`` batching as :func:`self_collision`. Exact, but cheaper than comparing
     :func:`pair_distances`: a pair is evaluated exactly only where its lower bound is below its
     threshold, and a configuration is done as soon as one pair is. Zero thresholds (contact) run
-    without per-pair offsets: the same decisions, faster. NaN in ``q`` or the base pose gives True
-    (fail-safe). Not differentiable (a decision).
+    without per-pair offsets: the same decisions, faster. One configuration ``q (dof,)`` without a
+    base pose is decided by the real-time monitor's certified bounds where they settle it
+    (:func:`jaxcollide.realtime.below_threshold_one`): the same decisions. NaN in ``q`` or the base
+    pose gives True (fail-safe). Not differentiable (a decision).
     """
     q, base_pose = _validate(robot, q, base_pose)
     P = len(robot.pairs)

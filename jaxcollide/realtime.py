@@ -38,7 +38,6 @@ import numpy as np
 from jax import lax
 
 from jaxcollide.bounds import CLOSED_FORM_KINDS, cylinder_sat_lower_bound
-from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.geometry.primitives import segment_params_v3
@@ -312,13 +311,6 @@ def shape_pair_bounds(
     one configuration ``q (dof,)``, in ``robot.groups`` order (the order ``robot.pair_gather``
     indexes), in the robot's base frame: shapes on the world frame are moved by the inverse of
     ``T_base (4, 4)`` (their round-off then scales with the base's offset, added to the slack)."""
-    parts = group_bounds(robot, lay, q, T_base, dtype)
-    return jnp.concatenate([p[2] for p in parts]), jnp.concatenate([p[3] for p in parts])
-
-
-def group_bounds(robot: Robot, lay: Layout, q: Array, T_base: Array | None, dtype) -> list:
-    """:func:`shape_pair_bounds` per kind group: ``[(A, B, lower, upper)]`` in ``robot.groups``
-    order, with each side's placed shapes (SoA dicts: V3 of ``(G,)`` arrays and radii)."""
     M = _frame_fk(lay, q, dtype)
     extra = 0.0
     if lay.world.any() and T_base is not None:
@@ -331,7 +323,7 @@ def group_bounds(robot: Robot, lay: Layout, q: Array, T_base: Array | None, dtyp
     R = [[M[3 * a + b] for b in range(3)] for a in range(3)]
     t = [M[9 + a] for a in range(3)]
     placed = _place(lay, R, t)
-    parts = []
+    lows, ups = [], []
     for g, grp in enumerate(robot.groups):
         A, B = (
             {k: (jnp.asarray(v, dtype) if isinstance(v, np.ndarray) else v) for k, v in S.items()}
@@ -341,8 +333,9 @@ def group_bounds(robot: Robot, lay: Layout, q: Array, T_base: Array | None, dtyp
             if "e_np" in raw:
                 S["e"], S["e_np"] = jnp.asarray(raw["e_np"], dtype), raw["e_np"]
         lo, up = _group_bounds(grp.kind_a, grp.kind_b, A, B, dtype, extra)
-        parts.append((A, B, lo, up))
-    return parts
+        lows.append(lo)
+        ups.append(up)
+    return jnp.concatenate(lows), jnp.concatenate(ups)
 
 
 def _per_pair(robot: Robot, s_values: Array) -> Array:
@@ -505,8 +498,9 @@ def below_threshold_one(robot: Robot, q: np.ndarray, thr) -> Array | None:
     pose at the identity) against ``thr (P,)`` by the monitor's path: the bounds' executable, then
     the exact kernels on the budget. None (the caller then runs its own path) where more shape
     pairs straddle than the budget holds, where the deciding margin is within
-    :data:`AGREEMENT_BAND` of its threshold, for non-finite input, and for a ``q`` that is not
-    float32 or float64. Returns a 0-d device bool (one of two kept on the device: no transfer)."""
+    :data:`AGREEMENT_BAND` of its threshold, and for a ``q`` that is not float32 or float64.
+    Non-finite input: True (fail-safe). Returns a 0-d device bool (one of two kept on the device:
+    no transfer)."""
     dtype = _single_dtype(q)
     if dtype is None or not robot.groups:
         return None
@@ -521,81 +515,10 @@ def below_threshold_one(robot: Robot, q: np.ndarray, thr) -> Array | None:
     P = len(robot.pairs)
     for budget in (0, BUDGET):
         v = read(np.asarray(step_function(robot, budget)(q, base, thr)).tolist(), P)
-        if v.how == NON_FINITE:
-            return None
+        if v.how == NON_FINITE:  # fail-safe, as the monitor (NaN or inf anywhere in q)
+            return _BOOLS[True]
         if v.how == ABORT:
             return _BOOLS[True] if v.upper <= -band else None
         if v.how == SAFE:
             return _BOOLS[False] if v.lower >= band else None
     return None
-
-
-def min_distance_fn(robot: Robot, lay: Layout, tol: float, top: int, iters: int, q: Array):
-    """``(best, open)``, both 0-d: the smallest signed distance over the checked pairs at one
-    configuration ``q (dof,)`` (base at the identity), from the bounds alone, within ``tol`` below
-    the exact minimum (the safe side), and whether it is not known so (``open``: the caller
-    computes it another way).
-
-    Each cylinder group's ``top`` shape pairs of smallest lower bound also get a certificate
-    (``cylinder.certificate`` after ``iters`` projection rounds, computed from the axes' offset:
-    tighter than the lanes' bounds, whose slack scales with the coordinates). A shape pair whose
-    bounds are within ``tol`` is settled at its lower bound (closed forms at their exact distance);
-    ``best`` is the least settled value, and it is the minimum within ``tol`` where every
-    unsettled pair's lower bound is at least ``best``. Non-finite input or bounds: ``open``."""
-    dtype = q.dtype
-    lows, ups = [], []
-    for grp, (A, B, lo, up) in zip(robot.groups, group_bounds(robot, lay, q, None, dtype),
-                                   strict=True):  # fmt: skip
-        if grp.kind_a == grp.kind_b == "cylinder":
-            k = min(top, len(grp))
-            _, sel = lax.top_k(-lo, k)
-
-            def take(S, sel=sel):
-                return tuple(x[sel] for x in S["p0"]), tuple(x[sel] for x in S["p1"]), S["r"][sel]
-
-            c_lo, c_up = cylinder_kernels.certificate(*take(A), *take(B), iters)
-            lo = lo.at[sel].max(c_lo)
-            up = up.at[sel].min(c_up)
-        lows.append(lo)
-        ups.append(up)
-    lo_s, up_s = jnp.concatenate(lows), jnp.concatenate(ups)
-    settled = up_s - lo_s <= tol
-    best = jnp.min(jnp.where(settled, lo_s, jnp.inf))
-    bad = jnp.any(jnp.isnan(lo_s) | jnp.isnan(up_s)) | ~jnp.all(jnp.isfinite(q))
-    return best, bad | jnp.any(~settled & (lo_s < best))
-
-
-_MINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-CERTIFY_ROUNDS = 16
-"""Alternating-projection rounds of :func:`min_distance_one`'s certificates (unrolled and
-elementwise: more rounds add no loops to the program, and settle more pairs)."""
-
-
-def min_distance_one(robot: Robot, q: np.ndarray, tol_of, top: int) -> Array | None:
-    """:func:`jaxcollide.check.min_distance` of one concrete configuration ``q (dof,)`` (base
-    pose at the identity) by :func:`min_distance_fn` with ``top`` certificates per cylinder group
-    (one jitted program per robot and settings): the minimum within ``tol_of(dtype)`` below the
-    exact one, as a 0-d device array; None (the caller then runs its own path) where the bounds
-    leave it open (most often a penetration), where ``tol_of`` gives None for ``q``'s dtype, and
-    for a ``q`` that is not float32 or float64."""
-    dtype = _single_dtype(q)
-    if dtype is None or not robot.groups:
-        return None
-    tol = tol_of(dtype)
-    if tol is None:
-        return None
-    per = _MINS.setdefault(robot, {})
-    key = (tol, top)
-    f = per.get(key)
-    if f is None:
-        ref = weakref.ref(robot)
-        lay = Layout(robot)
-
-        def run(q):
-            return min_distance_fn(ref(), lay, tol, top, CERTIFY_ROUNDS, q)
-
-        f = per[key] = jax.jit(run, compiler_options=forward_options())
-    best, unknown = f(np.asarray(q, dtype))
-    return None if unknown else best

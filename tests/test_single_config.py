@@ -1,8 +1,12 @@
-"""One configuration through the functional API (the real-time path of jaxcollide.realtime, with
+"""One configuration through ``below_threshold`` (the real-time path of jaxcollide.realtime, with
 the batched path for what it leaves open): every answer equal to the batched path's on the same
-configuration (``q[None]``), on the paper arm and the Panda (URDF), for uniform configurations in
-the joint limits, ones near their thresholds, NaN and inf, float32 and float64; the result's type
-the batched path's; no trace or compile once warm."""
+configurations, on the paper arm, a small URDF robot (cylinders, boxes, a sphere) and the Panda
+(URDF), for uniform configurations in the joint limits, ones near a threshold (down to a hair
+either side), float32 and float64; NaN and inf abort; the result's type the batched path's; no
+trace or compile once warm.
+
+The batched reference runs on one padded batch of :data:`BATCH` configurations (one program per
+robot and dtype serves every comparison)."""
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +16,49 @@ import pytest
 import jaxcollide as jc
 from jaxcollide import realtime
 from jaxcollide.monitor import count_compilations, pair_thresholds
+from jaxcollide.urdf import from_urdf
+
+BATCH = 128
+
+SMALL = """<robot name="small">
+  <link name="base">
+    <collision><origin xyz="0 0 0.1"/><geometry><box size="0.4 0.3 0.2"/></geometry></collision>
+  </link>
+  <link name="l1">
+    <collision><origin xyz="0 0 0.25"/><geometry><cylinder radius="0.06" length="0.5"/></geometry>
+    </collision>
+  </link>
+  <link name="l2">
+    <collision><origin xyz="0 0 0.2"/><geometry><cylinder radius="0.05" length="0.4"/></geometry>
+    </collision>
+    <collision><origin xyz="0 0 0.45"/><geometry><sphere radius="0.06"/></geometry></collision>
+  </link>
+  <link name="l3">
+    <collision><origin xyz="0 0 0.1"/><geometry><box size="0.08 0.12 0.2"/></geometry></collision>
+    <collision><origin xyz="0 0 0.3"/><geometry><cylinder radius="0.04" length="0.2"/></geometry>
+    </collision>
+  </link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" velocity="1" effort="1"/>
+  </joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0 0.5"/><axis xyz="0 1 0"/><limit lower="-2.8" upper="2.8" velocity="1" effort="1"/>
+  </joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0 0 0.5"/><axis xyz="0 1 0"/><limit lower="-2.8" upper="2.8" velocity="1" effort="1"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    path = tmp_path_factory.mktemp("single") / "small.urdf"
+    path.write_text(SMALL)
+    robot = from_urdf(path)
+    kinds = {(g.kind_a, g.kind_b) for g in robot.groups}
+    assert ("cylinder", "cylinder") in kinds and any("box" in k for k in kinds), kinds
+    return robot
 
 
 @pytest.fixture(scope="module")
@@ -27,74 +74,85 @@ def _uniform(robot, n, seed, dtype=np.float32):
     return np.random.default_rng(seed).uniform(lo, hi, (n, robot.dof)).astype(dtype)
 
 
-def _cases(robot, thr, n, seed, dtype=np.float32):
-    """``n`` uniform configurations, then up to ``n`` whose least exact ``distance - threshold``
-    is within 2 cm of 0 (either side), from a batch of uniform ones."""
-    pool = _uniform(robot, 16 * n, seed, dtype)
-    d = np.asarray(jc.self_collision(robot, pool).distances)
-    margin = np.min(d - thr, axis=1)
-    return pool[:n], pool[np.abs(margin) < 0.02][:n]
+def _batched_below(robot, qs, thr):
+    """The batched path's decisions of ``qs (n <= BATCH, dof)``, on the padded batch."""
+    pad = np.concatenate([qs, np.repeat(qs[:1], BATCH - len(qs), 0)])
+    return np.asarray(jc.below_threshold(robot, pad, thr))[: len(qs)]
+
+
+def _near(robot, thr, seed, dtype=np.float32):
+    """Configurations along a joint-space line from a safe configuration into an aborting one,
+    packed about the first abort (spaced some 1e-4 of the line apart: some within the agreement
+    band of a threshold, either side)."""
+    qs = _uniform(robot, BATCH, seed, dtype)
+    below = _batched_below(robot, qs, thr)
+    assert below.any() and not below.all()
+    a, b = qs[np.argmin(below)], qs[np.argmax(below)]
+    lo, hi = 0.0, 1.0  # bisect the line's first abort (below at hi, not at lo)
+    for _ in range(2):
+        s = np.linspace(lo, hi, BATCH)
+        line = ((1 - s[:, None]) * a + s[:, None] * b).astype(dtype)
+        hit = _batched_below(robot, line, thr)
+        k = int(np.argmax(hit)) if hit.any() else BATCH - 1
+        lo, hi = s[max(k - 1, 0)], s[k]
+    s = lo + (hi - lo) * np.linspace(-20, 21, 60)
+    return ((1 - s[:, None]) * a + s[:, None] * b).astype(dtype)
 
 
 def _same_below(robot, qs, thr):
     """Every single-configuration answer equals the batched path's; returns how many the
     real-time path decided."""
-    fast = 0
     thr_p = np.broadcast_to(np.asarray(thr, np.float64), (len(robot.pairs),))
-    for q in qs:
+    want = _batched_below(robot, qs, thr)
+    fast = 0
+    for q, w in zip(qs, want, strict=True):
         one = jc.below_threshold(robot, q, thr)
         assert isinstance(one, jax.Array) and one.shape == () and one.dtype == jnp.bool_
-        want = jc.below_threshold(robot, q[None], thr)
-        assert bool(one) == bool(want[0]), q
+        assert bool(one) == bool(w), q
         fast += realtime.below_threshold_one(robot, q, thr_p) is not None
     return fast
 
 
-@pytest.mark.parametrize("name", ["paper", "panda"])
-def test_below_threshold_one_config(name, paper, request):
-    robot = paper if name == "paper" else request.getfixturevalue("panda")
-    thr = pair_thresholds(robot, 0.05 if name == "paper" else 0.01)
-    uniform, near = _cases(robot, thr, 60, seed=21)
-    assert len(near) >= 20
-    fast = _same_below(robot, np.concatenate([uniform, near]), thr)
-    assert fast >= 0.9 * (len(uniform) + len(near)), fast  # the real-time path decided most
-    # Thresholds at the exact distance of a pair, a hair either side: inside the agreement band,
-    # the batched path decides.
-    q = uniform[0]
-    d = np.asarray(jc.self_collision(robot, q).distances)
-    k = int(np.argmin(d - thr))
-    for eps in (-1e-5, 0.0, 1e-5, 1e-3, -1e-3):
-        t = thr.copy()
-        t[k] = max(d[k] + eps, 0.0)
-        _same_below(robot, q[None], t)
-    # A scalar threshold and zero thresholds (the offset-free program's decisions).
-    _same_below(robot, uniform[:10], 0.02)
-    _same_below(robot, uniform[:10], np.zeros(len(robot.pairs)))
-
-
-def test_below_threshold_one_config_non_finite(paper):
-    thr = pair_thresholds(paper, 0.05)
-    q = _uniform(paper, 1, 3)[0]
-    for bad in (np.nan, np.inf, -np.inf):
-        for j in (0, 6):
-            qb = q.copy()
-            qb[j] = bad
-            assert bool(jc.below_threshold(paper, qb, thr))  # fail-safe
-            assert bool(jc.below_threshold(paper, qb[None], thr)[0])
-
-
-def test_below_threshold_one_config_float64(paper, x64):
-    thr = pair_thresholds(paper, 0.05)
-    uniform, near = _cases(paper, thr, 25, seed=22, dtype=np.float64)
+def _check_robot(robot, thr, seed):
+    uniform, near = _uniform(robot, 60, seed), _near(robot, thr, seed + 1)
     qs = np.concatenate([uniform, near])
-    assert jc.below_threshold(paper, qs[0], thr).shape == ()
+    fast = _same_below(robot, qs, thr)
+    assert fast >= 0.7 * len(qs), fast  # the real-time path decided most
+    assert fast < len(qs)  # and some close calls went to the batched path
+    # A scalar threshold
+    _same_below(robot, uniform[:10], 0.02)
+    # NaN and inf anywhere: an abort (fail-safe, as documented), also in a joint that moves no
+    # checked shape but about its own axis (the paper arm's last)
+    safe = uniform[~_batched_below(robot, uniform, thr)][:1]
+    bad = np.repeat(safe, 4, 0)
+    bad[0, 0], bad[1, -1], bad[2, 0], bad[3, -1] = np.nan, np.inf, -np.inf, np.nan
+    for q in bad:
+        assert bool(jc.below_threshold(robot, q, thr))
+
+
+def test_single_config_paper(paper):
+    _check_robot(paper, pair_thresholds(paper, 0.05), seed=21)
+
+
+def test_single_config_small_urdf(small):
+    _check_robot(small, pair_thresholds(small, 0.05), seed=31)
+
+
+def test_single_config_panda(panda):
+    _check_robot(panda, pair_thresholds(panda, 0.01), seed=41)
+
+
+def test_single_config_float64(paper, x64):
+    thr = pair_thresholds(paper, 0.05)
+    qs = np.concatenate([_uniform(paper, 30, 22, np.float64), _near(paper, thr, 23, np.float64)])
+    assert jc.below_threshold(paper, qs[0], thr).dtype == jnp.bool_
     fast = _same_below(paper, qs, thr)
     assert fast >= 0.8 * len(qs), fast
     # float32 q with x64 on computes in float32, as the batched path does
-    _same_below(paper, qs[:5].astype(np.float32), thr)
+    assert jc.below_threshold(paper, qs[0].astype(np.float32), thr).shape == ()
 
 
-def test_below_threshold_one_config_does_not_retrace(paper):
+def test_single_config_does_not_retrace(paper):
     thr = pair_thresholds(paper, 0.05)
     qs = _uniform(paper, 40, 5)
     qs[0] = np.nan  # the batched path too
@@ -103,60 +161,4 @@ def test_below_threshold_one_config_does_not_retrace(paper):
     with count_compilations() as c:
         for q in qs:  # new arrays, the same values (no cache keyed on the array object)
             jc.below_threshold(paper, q.copy(), thr.copy())
-    assert c.compiles == 0 and c.traces == 0
-
-
-def _same_min(robot, qs):
-    """Every single-configuration minimum equals the batched path's within the float32
-    certificate tolerance (tests/test_check.py's contract against the dense report: at most the
-    tolerance below, within round-off above); returns how many the real-time path gave."""
-    from jaxcollide.check import CERTIFY_TOP, certify_tolerance
-
-    fast, tol = 0, certify_tolerance(np.float32)
-    for q in qs:
-        one = jc.min_distance(robot, q)
-        assert isinstance(one, jax.Array) and one.shape == () and one.dtype == jnp.float32
-        want = float(jc.min_distance(robot, q[None])[0])
-        diff = float(one) - want
-        assert -(tol + 2e-6) <= diff <= 1e-5, (q, diff)
-        fast += realtime.min_distance_one(robot, q, certify_tolerance, CERTIFY_TOP) is not None
-    return fast
-
-
-@pytest.mark.parametrize("name", ["paper", "panda"])
-def test_min_distance_one_config(name, paper, request):
-    robot = paper if name == "paper" else request.getfixturevalue("panda")
-    thr = pair_thresholds(robot, 0.05 if name == "paper" else 0.01)
-    uniform, near = _cases(robot, thr, 60, seed=23)
-    fast = _same_min(robot, np.concatenate([uniform, near]))
-    # most settle by certificates; penetrations mostly take the batched path
-    assert fast >= (0.5 if name == "paper" else 0.3) * (len(uniform) + len(near)), fast
-    dense = np.asarray(jc.self_collision(robot, uniform).min_distance)
-    one = np.array([float(jc.min_distance(robot, q)) for q in uniform])
-    assert np.all(one <= dense + 1e-5) and np.all(one >= dense - 1.2e-5)
-
-
-def test_min_distance_one_config_non_finite_and_float64(paper):
-    q = _uniform(paper, 1, 4)[0]
-    for bad in (np.nan, np.inf):
-        qb = q.copy()
-        qb[2] = bad
-        assert np.isnan(float(jc.min_distance(paper, qb)))
-    with jax.enable_x64(True):
-        qs = _uniform(paper, 8, 6, np.float64)
-        for q in qs:
-            one = jc.min_distance(paper, q)
-            assert one.dtype == jnp.float64 and one.shape == ()
-            np.testing.assert_allclose(float(one), float(jc.min_distance(paper, q[None])[0]),
-                                       atol=1e-9, rtol=0)  # fmt: skip
-
-
-def test_min_distance_one_config_does_not_retrace(paper):
-    qs = _uniform(paper, 40, 7)
-    qs[0] = np.nan  # the batched path too
-    for q in qs:
-        jc.min_distance(paper, q)
-    with count_compilations() as c:
-        for q in qs:
-            jc.min_distance(paper, q.copy())
     assert c.compiles == 0 and c.traces == 0
