@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.primitives import safe_div, safe_norm, safe_normalize
 
 Array = jax.Array
@@ -242,42 +243,96 @@ def box_box(
 
 _GOLDEN = 0.6180339887498949
 _ARC_SAMPLES = 8  # coarse samples per quarter arc before the golden-section polish
-_ARC_ITERS = 30  # golden-section steps: the bracket shrinks by 0.618^30 ~ 5e-7
+# Golden-section steps per dtype: the bracket shrinks by 0.618 per step. float64: 0.618^30 ~ 5e-7
+# of a sample's spacing; float32: 16 steps leave the polished value within ~1e-7 m of 30 steps'
+# (the error shrinks with the square of the bracket), far below float32's own error here.
+_ARC_ITERS = {"float32": 16, "float64": 30}
 
 
-def _cyl_sym(a: Array, hl: Array, r: Array, n: Array) -> Array:
+def _stack(vs: list) -> v3.V3:
+    """Component-wise stack of a list of ``V3`` along a new leading (candidate) axis."""
+    return tuple(jnp.stack(jnp.broadcast_arrays(*(v[k] for v in vs))) for k in range(3))
+
+
+def _lead(v: v3.V3) -> v3.V3:
+    """A per-pair ``V3`` with a leading length-1 axis, to broadcast against a candidate set."""
+    return tuple(jnp.asarray(x)[None] for x in v)
+
+
+def _pick(vals: Array, cand: tuple, best=None, pick=None) -> tuple[Array, tuple]:
+    """The largest of ``vals (K, ...)`` and its entries of the ``(K, ...)`` arrays ``cand`` (the
+    first on ties, as ``argmax``; ``best, pick`` continue an earlier selection, whose candidates
+    come first). Plain reductions (the maximum, then the least index attaining it) and a one-hot
+    sum: an ``argmax`` is a variadic reduction that XLA's CPU backend runs several times slower,
+    and a running maximum over the rows multiplies the program's size."""
+    if best is not None:
+        vals = jnp.concatenate([best[None], vals])
+        cand = tuple(jnp.concatenate([p[None], x]) for p, x in zip(pick, cand, strict=True))
+    top = jnp.max(vals, axis=0)
+    iota = jnp.arange(vals.shape[0]).reshape((-1,) + (1,) * top.ndim)
+    k = jnp.min(jnp.where(vals == top[None], iota, vals.shape[0]), axis=0)
+    hot = iota == k[None]
+    return top, tuple(jnp.sum(jnp.where(hot, x, jnp.zeros_like(x)), axis=0) for x in cand)
+
+
+def _cyl_sym(a: v3.V3, hl: Array, r: Array, n: v3.V3) -> Array:
     """Symmetric part of the cylinder support function for unit ``n``: ``hl|a·n| + r|P_a n|``."""
-    an = n @ a
+    an = v3.dot(n, a)
     s2 = 1.0 - an * an
     ok = s2 > 0  # n = ±a exactly (end-face contacts): sqrt has an infinite slope at 0
     return hl * jnp.abs(an) + r * jnp.where(ok, jnp.sqrt(jnp.where(ok, s2, 1.0)), 0.0)
 
 
-def _rim_edge_arcs(D: Array, a: Array, hl: Array, r: Array, R: Array, e: Array):
+def _box_sym_v3(cols: list, e: v3.V3, n: v3.V3) -> Array:
+    """Symmetric part of the box support function: ``sum_i e_i |R_i·n|`` (``cols[i]`` = axis i)."""
+    return (
+        e[0] * jnp.abs(v3.dot(cols[0], n))
+        + e[1] * jnp.abs(v3.dot(cols[1], n))
+        + e[2] * jnp.abs(v3.dot(cols[2], n))
+    )
+
+
+def _arc_frames(cols: list, dt, nb: int):
+    """The 12 quarter arcs of :func:`_rim_edge_arcs`: signs ``s_i, s_j`` ``(12, 1...)`` and the axes
+    ``R_i, R_j`` (``V3`` of ``(12, ...)``) of the box edges parallel to each axis ``k``."""
+    ks = [(k, s1, s2) for k in range(3) for s1, s2 in _EDGE_SIGNS]
+    si = jnp.asarray(np.array([s for _, s, _ in ks]).reshape((12,) + (1,) * nb), dt)
+    sj = jnp.asarray(np.array([s for _, _, s in ks]).reshape((12,) + (1,) * nb), dt)
+    Ri = _stack([cols[(k + 1) % 3] for k, _, _ in ks])
+    Rj = _stack([cols[(k + 2) % 3] for k, _, _ in ks])
+    return ks, si, sj, Ri, Rj
+
+
+def _arc_directions(cols: list, tau: Array) -> v3.V3:
+    """The directions of the 12 quarter arcs at their parameters ``tau (12, ...)``."""
+    _, si, sj, Ri, Rj = _arc_frames(cols, tau.dtype, tau.ndim - 1)
+    inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
+    wc, ws = si * ((1.0 - tau) * inv), sj * (tau * inv)
+    return tuple(wc * Ri[k] + ws * Rj[k] for k in range(3))
+
+
+def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
     """Critical directions of the rim-against-box-edge pieces (1-D minimisations).
 
     For the box edges parallel to axis k (signs ``s_i, s_j`` of the two other axes) the normals of the
     rim ⊕ edge surface lie on the quarter arc ``n(φ) = s_i cos φ R_i + s_j sin φ R_j``, φ in [0, π/2],
     where ``h_K(n(φ)) = A cos φ + B sin φ + hl|α·n| + r sqrt(1 - (α·n)^2)``. Each arc is sampled, then
     the best sample's bracket is polished by golden-section search (robust to the |α·n| kink, whose
-    own minimum ``a x R_k`` is a separate candidate). Returns the 12 arc directions ``(12, 3)``.
+    own minimum ``a x R_k`` is a separate candidate). Returns the arcs' parameters ``tau (12, ...)``
+    (:func:`_arc_directions` gives the directions). Run on values only (the caller's derivative
+    holds them fixed: the envelope theorem, no dτ/dinput).
     """
-    ks, i_s, j_s, si, sj = [], [], [], [], []
-    for k in range(3):
-        for s1, s2 in _EDGE_SIGNS:
-            ks.append(k)
-            i_s.append((k + 1) % 3)
-            j_s.append((k + 2) % 3)
-            si.append(s1)
-            sj.append(s2)
-    i_s, j_s = np.array(i_s), np.array(j_s)
-    si, sj = jnp.asarray(np.array(si), D.dtype), jnp.asarray(np.array(sj), D.dtype)
-    Ri, Rj = R[:, i_s].T, R[:, j_s].T  # (12, 3)
+    dt = jnp.result_type(D[0])
+    ks, si, sj, Ri, Rj = _arc_frames(cols, dt, jnp.ndim(D[0]))
+    ei = jnp.stack(jnp.broadcast_arrays(*(e[(k + 1) % 3] for k, _, _ in ks)))
+    ej = jnp.stack(jnp.broadcast_arrays(*(e[(k + 2) % 3] for k, _, _ in ks)))
     # D = c_C - c_B here: h_K(n) = D·n + cylinder part + box part.
-    A = si * (Ri @ D) + e[i_s]
-    B = sj * (Rj @ D) + e[j_s]
-    al1 = si * (Ri @ a)
-    al2 = sj * (Rj @ a)
+    Dl, al = _lead(D), _lead(a)
+    A = si * v3.dot(Ri, Dl) + ei
+    B = sj * v3.dot(Rj, Dl) + ej
+    al1 = si * v3.dot(Ri, al)
+    al2 = sj * v3.dot(Rj, al)
+    hl1, r1 = hl[None], r[None]
 
     def f(tau):
         # Chord parametrisation n ∝ (1 - τ) e_i + τ e_j, τ in [0, 1]: monotone in φ, and a square
@@ -285,14 +340,23 @@ def _rim_edge_arcs(D: Array, a: Array, hl: Array, r: Array, R: Array, e: Array):
         inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
         c, s = (1.0 - tau) * inv, tau * inv
         an = al1 * c + al2 * s
-        return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+        return A * c + B * s + hl1 * jnp.abs(an) + r1 * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
 
     step = 1.0 / (_ARC_SAMPLES - 1)
-    grid = jnp.arange(_ARC_SAMPLES, dtype=D.dtype) * step  # (S,)
-    vals = jax.vmap(f)(grid)  # (S, 12)
-    best = jnp.argmin(vals, axis=0)
-    lo = jnp.maximum(grid[best] - step, 0.0)
-    hi = jnp.minimum(grid[best] + step, 1.0)
+
+    def sample(s, st):  # the first sample of least value, as argmin
+        best_v, best_t = st
+        t = s.astype(dt) * step
+        v = f(t)
+        better = v < best_v
+        return jnp.where(better, v, best_v), jnp.where(better, t, best_t)
+
+    # A loop, not unrolled: its result is then computed once, where XLA would fuse the samples
+    # into each of the four expressions below that read the best one.
+    zero = jnp.zeros_like(A)
+    _, best_t = jax.lax.fori_loop(1, _ARC_SAMPLES, sample, (f(zero), zero))
+    lo = jnp.maximum(best_t - step, 0.0)
+    hi = jnp.minimum(best_t + step, 1.0)
     x1 = hi - _GOLDEN * (hi - lo)
     x2 = lo + _GOLDEN * (hi - lo)
 
@@ -307,13 +371,122 @@ def _rim_edge_arcs(D: Array, a: Array, hl: Array, r: Array, R: Array, e: Array):
         f1, f2 = jnp.where(left, f_new, f2), jnp.where(left, f1, f_new)
         return lo, hi, x1, x2, f1, f2
 
-    lo, hi, *_ = jax.lax.fori_loop(0, _ARC_ITERS, body, (lo, hi, x1, x2, f(x1), f(x2)))
-    tau = jax.lax.stop_gradient(0.5 * (lo + hi))  # envelope theorem: no dτ/dinput needed
-    inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
-    phi_c, phi_s = (1.0 - tau) * inv, tau * inv
-    return (si * phi_c)[:, None] * Ri + (sj * phi_s)[:, None] * Rj
+    iters = _ARC_ITERS.get(jnp.dtype(dt).name, 30)
+    lo, hi, *_ = jax.lax.fori_loop(0, iters, body, (lo, hi, x1, x2, f(x1), f(x2)))
+    return 0.5 * (lo + hi)
 
 
+def _geometry(p0, p1, radius, c, R, e):
+    """The cylinder's and the box's coordinates, the axis ``a``, half length, centre and offset."""
+    P0, P1, C, E = v3.unpack(p0), v3.unpack(p1), v3.unpack(c), v3.unpack(e)
+    cols = [v3.unpack(col) for col in v3.unpack(R)]  # cols[k][i] = R[i, k]: box axis k
+    r = jnp.asarray(radius)
+    axis = v3.sub(P1, P0)
+    a = v3.safe_normalize(axis, cols[2])
+    hl = 0.5 * v3.safe_norm(axis)
+    cc = v3.scale(0.5, v3.add(P0, P1))
+    D = v3.sub(C, cc)  # centre offset, from the cylinder (A) to the box (B)
+    return C, E, cols, r, a, hl, cc, D
+
+
+def _support_sym(g, n: v3.V3) -> Array:
+    """Both shapes' symmetric support parts along the candidates ``n`` (``(K, ...)``)."""
+    _, E, cols, r, a, hl, _, _ = g
+    return _cyl_sym(_lead(a), hl[None], r[None], n) + _box_sym_v3(
+        [_lead(x) for x in cols], _lead(E), n
+    )
+
+
+def _symmetric(g) -> tuple[v3.V3, Array]:
+    """The symmetric candidates (both signs are tried; the better is kept): the box axes, the
+    cylinder axis, the cross directions ``a x R_k``; and their offsets ``D·u``."""
+    _, _, cols, _, a, _, _, D = g
+    crosses = [v3.safe_normalize(v3.cross(a, cols[k]), cols[k]) for k in range(3)]
+    U = _stack([*cols, a, *crosses])
+    return U, v3.dot(U, _lead(D))
+
+
+def _directed(g, tau: Array, n_sym: v3.V3) -> list:
+    """The directed candidate families, each a ``V3`` of ``(K, ...)``: side–vertex (8), rim–edge
+    arcs at ``tau`` (12), rim–vertex (8 per rim); ``n_sym`` replaces a direction that vanishes."""
+    C, E, cols, r, a, hl, cc, D = g
+    al, rl, Dl, n_syml = _lead(a), r[None], _lead(D), _lead(n_sym)
+
+    def perp(w):  # P_a w = w - (a·w) a, per candidate
+        return v3.axpy(w, -v3.dot(al, w), al)
+
+    corner = _stack(
+        [
+            v3.add(
+                v3.add(
+                    v3.scale(float(s[0]) * E[0], cols[0]), v3.scale(float(s[1]) * E[1], cols[1])
+                ),
+                v3.scale(float(s[2]) * E[2], cols[2]),
+            )
+            for s in np.asarray(_VERTEX_SIGNS)
+        ]
+    )  # R (s * e) for the 8 vertices
+    w = v3.sub(corner, Dl)  # c_C - c_B + R (s * e)
+    fams = [v3.safe_normalize(v3.neg(perp(w)), n_syml), _arc_directions(cols, tau)]
+    verts = v3.add(_lead(C), corner)
+    for rim in (_lead(v3.axpy(cc, -hl, a)), _lead(v3.axpy(cc, hl, a))):
+        radial = v3.safe_normalize(perp(v3.sub(verts, rim)), n_syml)
+        x_rim = v3.axpy(rim, rl, radial)
+        fams.append(v3.safe_normalize(v3.sub(verts, x_rim), n_syml))
+    return fams
+
+
+def _witness(g, n: v3.V3) -> v3.V3:
+    """The cylinder's support point along ``n``: end-face centre side, then out to the rim."""
+    _, _, _, r, a, hl, cc, _ = g
+    an = v3.dot(a, n)
+    zero = jnp.zeros_like(an)
+    radial = v3.safe_normalize(v3.axpy(n, -an, a), (zero, zero, zero))
+    return v3.axpy(v3.axpy(cc, hl * jnp.sign(an), a), r, radial)
+
+
+def _signed(x: Array) -> Array:
+    return jnp.where(x < 0, -1.0, 1.0).astype(x.dtype)
+
+
+def _cylinder_box_search(p0, p1, radius, c, R, e):
+    """``(sd, n, x)`` and what the derivative needs: the arcs' parameters, the index of the best
+    symmetric candidate and that of the winner among the directed ones (-1: the symmetric one)."""
+    g = _geometry(p0, p1, radius, c, R, e)
+    _, E, cols, r, a, hl, _, D = g
+    U, du = _symmetric(g)
+    ids = jnp.broadcast_to(jnp.arange(7).reshape((7,) + (1,) * hl.ndim), du.shape)
+    v_sym, (*u_best, du_best, i_sym) = _pick(jnp.abs(du) - _support_sym(g, U), (*U, du, ids))
+    n_sym = v3.scale(_signed(du_best), tuple(u_best))
+    tau = _rim_edge_arcs(v3.neg(D), a, hl, r, cols, E)
+    # The best directed candidate, family by family in this order (first on ties), without
+    # concatenating the families: XLA's fused concatenation evaluates every family's expression
+    # for each component, about twice the work.
+    v_dir = n_dir = None
+    start = 0
+    for fam in _directed(g, tau, n_sym):
+        k = fam[0].shape[0]
+        ids = jnp.broadcast_to(
+            jnp.arange(start, start + k).reshape((k,) + (1,) * hl.ndim), fam[0].shape
+        )
+        start += k
+        v_dir, n_dir = _pick(
+            v3.dot(fam, _lead(D)) - _support_sym(g, fam), (*fam, ids), v_dir, n_dir
+        )
+    better = v_dir > v_sym
+    sd = jnp.where(better, v_dir, v_sym)
+    n = v3.where(better, n_dir[:3], n_sym)
+    i_dir = jnp.where(better, n_dir[3], -1)
+    return sd, v3.pack(n), v3.pack(_witness(g, n)), (tau, i_sym, i_dir)
+
+
+def _one_hot(i: Array, cand: v3.V3) -> v3.V3:
+    """Candidate ``i`` of the ``(K, ...)`` set ``cand`` (exact: the others add zeros)."""
+    hot = jnp.arange(cand[0].shape[0]).reshape((-1,) + (1,) * i.ndim) == i[None]
+    return tuple(jnp.sum(jnp.where(hot, x, 0.0), axis=0) for x in cand)
+
+
+@jax.custom_jvp
 def cylinder_box(
     p0: Array, p1: Array, radius: Array, c: Array, R: Array, e: Array
 ) -> tuple[Array, Array, Array]:
@@ -332,45 +505,35 @@ def cylinder_box(
     * separated only, rim against a box vertex (an edge of K): the closest rim point ``x`` to the
       vertex ``v`` in closed form, ``n = (v - x)/|v - x|`` (2 rims x 8 vertices).
 
-    The witness returned is the cylinder's support point along ``n`` (the contact point when it is
-    unique; ``closest_points`` refines it).
+    Written on the coordinates (:mod:`jaxcollide.geometry.vec3`) for any batch shape of pairs, with
+    each family of candidates along a new leading axis: elementwise loops over the batch, without
+    the small matrix products that XLA's CPU backend runs one pair at a time (the distance API
+    calls it on the flat batch, not vmapped). The witness returned is the cylinder's support point
+    along ``n`` (the contact point when it is unique; ``closest_points`` refines it).
     """
-    axis = p1 - p0
-    length = safe_norm(axis)
-    a = safe_normalize(axis, R[:, 2])
-    hl = 0.5 * length
-    r = radius
-    cc = 0.5 * (p0 + p1)
-    D = c - cc  # centre offset, from the cylinder (A) to the box (B)
-
-    # Symmetric candidates (both signs of the axis are tried; the better one is kept).
-    U = jnp.concatenate(
-        [R.T, a[None, :], _unit_rows(jnp.cross(jnp.broadcast_to(a, (3, 3)), R.T), R.T)]
-    )
-    sym = jax.vmap(lambda u: _cyl_sym(a, hl, r, u) + _box_sym(R, e, u))(U)
-    v_sym, n_sym = _sat_best(D, U, sym)
-
-    # Directed candidates: side–vertex, rim–edge arcs, rim–vertex.
-    Pa = jnp.eye(3, dtype=a.dtype) - jnp.outer(a, a)
-    w = (
-        -D[None, :] + (jnp.asarray(_VERTEX_SIGNS, e.dtype) * e[None, :]) @ R.T
-    )  # (8, 3): c_C - c_B + R (s * e)
-    n_side = _unit_rows(-(w @ Pa), jnp.broadcast_to(n_sym, (8, 3)))
-    n_arc = _rim_edge_arcs(-D, a, hl, r, R, e)
-    verts = _box_vertices(c, R, e)  # (8, 3)
-    rims = jnp.stack([cc - hl * a, cc + hl * a])  # (2, 3)
-    rel = jnp.concatenate([verts - rims[0][None, :], verts - rims[1][None, :]])  # (16, 3)
-    radial = _unit_rows(rel @ Pa, jnp.broadcast_to(n_sym, (16, 3)))
-    x_rim = jnp.repeat(rims, 8, axis=0) + r * radial
-    n_rimv = _unit_rows(verts[jnp.tile(jnp.arange(8), 2)] - x_rim, jnp.broadcast_to(n_sym, (16, 3)))
-    N = jnp.concatenate([n_side, n_arc, n_rimv])
-    vals = N @ D - jax.vmap(lambda u: _cyl_sym(a, hl, r, u) + _box_sym(R, e, u))(N)
-    k = jnp.argmax(vals)
-    better = vals[k] > v_sym
-    sd = jnp.where(better, vals[k], v_sym)
-    n = jnp.where(better, N[k], n_sym)
-
-    # The cylinder's support point along n: end-face centre side, then out to the rim.
-    an = jnp.dot(a, n)
-    x = cc + hl * jnp.sign(an) * a + r * safe_normalize(n - an * a, jnp.zeros_like(n))
+    sd, n, x, _ = _cylinder_box_search(p0, p1, radius, c, R, e)
     return sd, n, x
+
+
+@cylinder_box.defjvp
+def _cylinder_box_jvp(primals, tangents):
+    # The search picks a candidate; the derivative is that of the winner's closed form (its
+    # direction and the value along it) with the arcs' parameters held fixed, as differentiating
+    # the whole search would give, without carrying tangents through every candidate and loop.
+    sd, n, x, (tau, i_sym, i_dir) = _cylinder_box_search(*primals)
+    tau, i_sym, i_dir = jax.lax.stop_gradient((tau, i_sym, i_dir))
+
+    def winner(*args):
+        g = _geometry(*args)
+        U, du = _symmetric(g)
+        n_sym = v3.scale(_signed(_one_hot(i_sym, (du,))[0]), _one_hot(i_sym, U))
+        nn, start = n_sym, 0
+        for fam in _directed(g, tau, n_sym):  # family by family: no concatenation (see above)
+            k = fam[0].shape[0]
+            nn = v3.where((i_dir >= start) & (i_dir < start + k), _one_hot(i_dir - start, fam), nn)
+            start += k
+        val = v3.dot(nn, g[7]) - _support_sym(g, _lead(nn))[0]
+        return val, v3.pack(nn), v3.pack(_witness(g, nn))
+
+    _, t_out = jax.jvp(winner, primals, tangents)
+    return (sd, n, x), t_out

@@ -79,8 +79,9 @@ _TABLE = _kernels()
 # Kernels called on the whole flat batch instead of vmapped over single pairs: the cylinder
 # kernels' search is tiered over a batch (jaxcollide.geometry.cylinder.tiers: most pairs of a large
 # batch are settled by a certificate or need only the kink candidates, and the others are gathered
-# into the whole search), which a vmapped single pair cannot do.
-_BATCHED = {("capsule", "cylinder"), ("cylinder", "cylinder")}
+# into the whole search), which a vmapped single pair cannot do. The cylinder-box kernel is written
+# on coordinates with its candidates along a leading axis, which vmap would move behind the batch.
+_BATCHED = {("capsule", "cylinder"), ("cylinder", "cylinder"), ("cylinder", "box")}
 
 
 def _check_shape(name: str, s: Any) -> str:
