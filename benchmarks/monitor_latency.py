@@ -153,7 +153,7 @@ def functional_rows(name: str, robot, thr: np.ndarray, cases: dict, n: int) -> l
     rows = []
     for case, qs in cases.items():
         qs = qs[:n]
-        for q in qs[:20]:
+        for q in qs:  # warm on the case itself: every path these take compiled before timing
             for fn in fns.values():
                 fn(q)
         t = {k: [] for k in fns}
