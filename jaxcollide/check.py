@@ -104,6 +104,7 @@ def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
 
 def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
     d = pair_distances(robot, q, base_pose)
+    d = jnp.where(non_finite(q, base_pose)[..., None], jnp.nan, d)
     if d.shape[-1] == 0:  # nothing to check: infinitely far from self-collision
         dmin = jnp.full(d.shape[:-1], jnp.inf, d.dtype)
         idx = jnp.full(d.shape[:-1], -1, jnp.int32)
@@ -118,6 +119,20 @@ def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
         within_limits=jnp.broadcast_to(within_limits(robot, q), dmin.shape),
         pair_names=tuple(robot.pair_names),
     )
+
+
+def non_finite(q: Any, base_pose: Any = None) -> Array:
+    """``(...,)`` bool: some joint value of ``q (..., dof)`` or some entry of the base pose is NaN
+    or infinite. A joint that moves no checked shape (e.g. a last joint turning a tool about its
+    own axis) would otherwise leave the distances finite; every check answers such a
+    configuration fail-safe (NaN distances, in collision, below threshold). Traceable."""
+    q = jnp.asarray(q)
+    bad = ~jnp.all(jnp.isfinite(q), axis=-1)
+    if base_pose is not None:
+        b = jnp.asarray(base_pose)
+        b = b.reshape((*b.shape[:-2], 16)) if b.shape[-2:] == (4, 4) else b
+        bad = bad | ~jnp.all(jnp.isfinite(b), axis=-1)
+    return bad
 
 
 def within_limits(robot: Robot, q: Any) -> Array:
@@ -568,7 +583,8 @@ def _min_distance(robot: Robot, q, base_pose) -> Array:
     if not robot.groups:
         q = jnp.asarray(q)
         return jnp.full(q.shape[:-1], jnp.inf, float_dtype(q))
-    return _min_fast(robot, *_prepare_select(robot, q, base_pose))
+    out = _min_fast(robot, *_prepare_select(robot, q, base_pose))
+    return jnp.where(non_finite(q, base_pose), jnp.nan, out)
 
 
 _min_distance_jit = jax.jit(_min_distance)
@@ -654,7 +670,7 @@ def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:
     sg = lax.stop_gradient  # a decision: nothing to differentiate (see _batched_select)
     thr = jnp.asarray(thresholds, q.dtype)
     margin = _batched_select(robot, stop=0.0)(sg(q), sg(T_base), sg(thr))[0]
-    return ~(margin >= 0)  # NaN anywhere: True (fail-safe)
+    return ~(margin >= 0) | non_finite(q, T_base)  # NaN anywhere: True (fail-safe)
 
 
 _below_threshold_jit = jax.jit(_below_threshold)
@@ -670,7 +686,7 @@ def _below_zero(robot: Robot, q, base_pose) -> Array:
     q, T_base = _prepare_select(robot, q, base_pose)
     sg = lax.stop_gradient
     margin = _batched_select(robot, stop=0.0)(sg(q), sg(T_base))[0]
-    return ~(margin >= 0)  # NaN anywhere: True (fail-safe)
+    return ~(margin >= 0) | non_finite(q, T_base)  # NaN anywhere: True (fail-safe)
 
 
 def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None) -> Array:
