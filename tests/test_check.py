@@ -644,24 +644,26 @@ def test_a_non_finite_base_pose_gives_nan_everywhere(snake, snake_qs):
         assert np.all(jc.below_threshold(snake, snake_qs[:8], 0.0, pose))
 
 
-def test_non_finite_in_a_joint_that_moves_no_checked_shape_is_fail_safe(paper):
+def test_non_finite_in_a_joint_that_moves_no_checked_shape_is_fail_safe(paper, paper_q):
     """The paper arm's last joint turns its cylinder about its own axis: no distance depends on
     it, yet NaN or inf there must give NaN distances and aborts."""
     from jaxcollide.monitor import pair_thresholds
 
-    qs = np.tile(np.radians([-97.0, -11, -137, 91, 9, 6, 20]), (4, 1))
+    qs = paper_q.copy()  # the shared batch's shape: its compiled programs
+    qs[:4] = np.radians([-97.0, -11, -137, 91, 9, 6, 20])
     qs[1, 6] += 1.0  # turned: the same distances
     qs[2, 6], qs[3, 6] = np.nan, -np.inf
     rep = jc.self_collision(paper, qs)
     np.testing.assert_array_equal(rep.distances[0], rep.distances[1])
     assert np.all(np.isfinite(rep.distances[:2])) and not np.any(rep.in_collision[:2])
-    assert np.all(np.isnan(rep.distances[2:])) and np.all(rep.in_collision[2:])
+    assert np.all(np.isnan(rep.distances[2:4])) and np.all(rep.in_collision[2:4])
     md = np.asarray(jc.min_distance(paper, qs))
-    assert np.all(np.isfinite(md[:2])) and np.all(np.isnan(md[2:]))
-    thr = pair_thresholds(paper, 0.05)
+    assert np.all(np.isfinite(md[:2])) and np.all(np.isnan(md[2:4]))
+    thr = np.asarray(pair_thresholds(paper, 0.1), np.float32)
     for t in (0.0, thr):
         ok = bool(np.any(rep.distances[0] < t))  # the finite configurations' answer
-        np.testing.assert_array_equal(jc.below_threshold(paper, qs, t), [ok, ok, True, True])
+        got = jc.below_threshold(paper, qs, t)[:4]
+        np.testing.assert_array_equal(got, [ok, ok, True, True])
     assert bool(jc.below_threshold(paper, qs[2], thr))  # one configuration (the real-time path)
 
 
