@@ -785,8 +785,8 @@ def fk(kin: Kinematics, q: Any, T_world_base: Any = None) -> Array:
 
     Returns:
       ``Ts_world_frame`` ``(..., F, 4, 4)`` in :attr:`Kinematics.frame_names` order, dtype of ``q``
-      (float32 by default). A large batch is computed in blocks of ``_FK_BLOCK`` configurations,
-      with the same values.
+      (float32 by default). A large batch is computed in blocks of a few thousand
+      configurations, with the same values.
 
     Example:
       >>> kin = from_dh([(0.0, 1.0, 0.0)])
