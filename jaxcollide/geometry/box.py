@@ -271,8 +271,13 @@ def _pick(vals: Array, cand: tuple, best=None, pick=None) -> tuple[Array, tuple]
     top = jnp.max(vals, axis=0)
     iota = jnp.arange(vals.shape[0]).reshape((-1,) + (1,) * top.ndim)
     k = jnp.min(jnp.where(vals == top[None], iota, vals.shape[0]), axis=0)
-    hot = iota == k[None]
-    return top, tuple(jnp.sum(jnp.where(hot, x, jnp.zeros_like(x)), axis=0) for x in cand)
+    return top, _one_hot(k, cand)
+
+
+def _one_hot(i: Array, cand: tuple) -> tuple:
+    """Entry ``i`` of each ``(K, ...)`` array of ``cand`` (exact: the others add zeros)."""
+    hot = jnp.arange(cand[0].shape[0]).reshape((-1,) + (1,) * i.ndim) == i[None]
+    return tuple(jnp.sum(jnp.where(hot, x, jnp.zeros_like(x)), axis=0) for x in cand)
 
 
 def _cyl_sym(a: v3.V3, hl: Array, r: Array, n: v3.V3) -> Array:
@@ -445,10 +450,6 @@ def _witness(g, n: v3.V3) -> v3.V3:
     return v3.axpy(v3.axpy(cc, hl * jnp.sign(an), a), r, radial)
 
 
-def _signed(x: Array) -> Array:
-    return jnp.where(x < 0, -1.0, 1.0).astype(x.dtype)
-
-
 def _cylinder_box_search(p0, p1, radius, c, R, e):
     """``(sd, n, x)`` and what the derivative needs: the arcs' parameters, the index of the best
     symmetric candidate and that of the winner among the directed ones (-1: the symmetric one)."""
@@ -457,7 +458,7 @@ def _cylinder_box_search(p0, p1, radius, c, R, e):
     U, du = _symmetric(g)
     ids = jnp.broadcast_to(jnp.arange(7).reshape((7,) + (1,) * hl.ndim), du.shape)
     v_sym, (*u_best, du_best, i_sym) = _pick(jnp.abs(du) - _support_sym(g, U), (*U, du, ids))
-    n_sym = v3.scale(_signed(du_best), tuple(u_best))
+    n_sym = v3.scale(_sign(du_best), tuple(u_best))
     tau = _rim_edge_arcs(v3.neg(D), a, hl, r, cols, E)
     # The best directed candidate, family by family in this order (first on ties), without
     # concatenating the families: XLA's fused concatenation evaluates every family's expression
@@ -478,12 +479,6 @@ def _cylinder_box_search(p0, p1, radius, c, R, e):
     n = v3.where(better, n_dir[:3], n_sym)
     i_dir = jnp.where(better, n_dir[3], -1)
     return sd, v3.pack(n), v3.pack(_witness(g, n)), (tau, i_sym, i_dir)
-
-
-def _one_hot(i: Array, cand: v3.V3) -> v3.V3:
-    """Candidate ``i`` of the ``(K, ...)`` set ``cand`` (exact: the others add zeros)."""
-    hot = jnp.arange(cand[0].shape[0]).reshape((-1,) + (1,) * i.ndim) == i[None]
-    return tuple(jnp.sum(jnp.where(hot, x, 0.0), axis=0) for x in cand)
 
 
 @jax.custom_jvp
@@ -526,7 +521,7 @@ def _cylinder_box_jvp(primals, tangents):
     def winner(*args):
         g = _geometry(*args)
         U, du = _symmetric(g)
-        n_sym = v3.scale(_signed(_one_hot(i_sym, (du,))[0]), _one_hot(i_sym, U))
+        n_sym = v3.scale(_sign(_one_hot(i_sym, (du,))[0]), _one_hot(i_sym, U))
         nn, start = n_sym, 0
         for fam in _directed(g, tau, n_sym):  # family by family: no concatenation (see above)
             k = fam[0].shape[0]
