@@ -560,14 +560,19 @@ def _step_jit(fn, robot):
 
 
 def _batch_fn(robot, qs, bases, thr):
-    """Exact decisions for ``qs (N, dof)`` with one base pose per row (``(N, 7)`` or ``(N, 4, 4)``)."""
-
-    def one(q, b):
-        d = pair_distances(robot, q, b)
-        abort, crit, _, _, dmin = _pack_decision(q, b, d, thr)
-        return abort, d, crit, dmin
-
-    return jax.vmap(one)(qs, bases)
+    """Exact decisions for ``qs (N, dof)`` with one base pose per row (``(N, 7)`` or ``(N, 4, 4)``):
+    :func:`_pack_decision` row by row, on the batched distances (the library's batched kernels, not
+    a ``vmap`` of one configuration's: a shorter trace and the same program shape as
+    :func:`jaxcollide.check.self_collision`'s)."""
+    d = pair_distances(robot, qs, bases)
+    pose_axes = tuple(range(1, bases.ndim))
+    finite = jnp.all(jnp.isfinite(qs), axis=-1) & jnp.all(jnp.isfinite(d), axis=-1)
+    finite = finite & jnp.all(jnp.isfinite(bases), axis=pose_axes)
+    margin = d - thr[None, :]
+    crit = jnp.argmin(jnp.where(jnp.isnan(margin), -jnp.inf, margin), axis=-1)
+    abort = jnp.logical_not(finite) | (jnp.take_along_axis(margin, crit[:, None], -1)[:, 0] < 0)
+    closest = jnp.argmin(jnp.where(jnp.isnan(d), -jnp.inf, d), axis=-1)
+    return abort, d, crit, jnp.take_along_axis(d, closest[:, None], -1)[:, 0]
 
 
 _batch_jit = jax.jit(_batch_fn)
