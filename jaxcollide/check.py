@@ -29,7 +29,12 @@ import numpy as np
 from jax import lax
 
 from jaxcollide import realtime
-from jaxcollide.bounds import CLOSED_FORM_KINDS, group_lower_bound, top_certificates
+from jaxcollide.bounds import (
+    CLOSED_FORM_KINDS,
+    cylinder_box_sat_lower_bound,
+    group_lower_bound,
+    top_certificates,
+)
 from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.kinematics import base_pose_matrix, float_dtype, prepare
@@ -150,68 +155,12 @@ _report_jit = jax.jit(_report)
 # ----------------------------------------------------------------------------------------------
 # The exact minimum, fast: lower bounds for every shape pair, exact kernels only where needed
 
-# Slack of the cylinder-box bound, in ulps of its coordinates' scale (see there).
-CYLINDER_BOX_SLACK = 4096
-
-
-def cylinder_box_sat_lower_bound(A, B) -> Array:
-    """Separating-axis lower bound of a cylinder's and a box's signed distance (SoA, ``(*batch,
-    G)``).
-
-    ``A = (p0 xyz, p1 xyz, radius)`` is the cylinder, ``B = (centre xyz, R, half_extents)`` the box
-    with ``R[i][k]`` the entries of its rotation (column ``k`` is box axis ``R_k``) and
-    ``half_extents (G, 3)``. As for two cylinders, ``-h(n) <= sd`` for any unit ``n`` (``h`` the
-    support function of ``A - B``); the candidates are the symmetric ones of
-    :func:`jaxcollide.geometry.box.cylinder_box`, in closed form: the box face normals ``R_k``, the
-    cylinder axis ``a`` and the cross directions ``a x R_k``, whose box term is ``e_i |a.R_j| +
-    e_j |a.R_i|`` (``R_i.(a x R_k) = ±a.R_j`` for the other two axes ``i, j``). Exact where a box
-    face or the cylinder's end face is the closest feature; the enclosing capsule of a box (its
-    bounding sphere) is loose for a long, thin box. Never differentiated."""
-    (p0, p1, r), (c, R, e) = A, B
-    e = [jnp.broadcast_to(e[..., k], jnp.shape(c[0])) for k in range(3)]
-    ua = [p1[k] - p0[k] for k in range(3)]
-    L = jnp.sqrt(ua[0] * ua[0] + ua[1] * ua[1] + ua[2] * ua[2])
-    inv = 1.0 / L
-    a = [ua[k] * inv for k in range(3)]
-    hl = 0.5 * L
-    D = [c[k] - 0.5 * (p0[k] + p1[k]) for k in range(3)]
-    col = [[R[i][k] for i in range(3)] for k in range(3)]  # box axis k in the frame
-
-    def dot(u, v):
-        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-    ak = [dot(a, col[k]) for k in range(3)]
-    abs_ak = [jnp.abs(x) for x in ak]
-    # Box face k: the box's own term is e_k; the cylinder's hl |a.R_k| + r sqrt(1 - (a.R_k)^2).
-    best = None
-    for k in range(3):
-        radial = jnp.sqrt(jnp.maximum(1.0 - ak[k] * ak[k], 0.0))
-        v = jnp.abs(dot(D, col[k])) - e[k] - hl * abs_ak[k] - r * radial
-        best = v if best is None else jnp.maximum(best, v)
-    # Cylinder end face: n = a.
-    v = jnp.abs(dot(D, a)) - hl - (e[0] * abs_ak[0] + e[1] * abs_ak[1] + e[2] * abs_ak[2])
-    best = jnp.maximum(best, v)
-    # Side against a box edge: n = (a x R_k) / |a x R_k| (a.n = 0: the cylinder's term is r).
-    for k in range(3):
-        i, j = (k + 1) % 3, (k + 2) % 3
-        u = col[k]
-        wk = [a[1] * u[2] - a[2] * u[1], a[2] * u[0] - a[0] * u[2], a[0] * u[1] - a[1] * u[0]]
-        ww = dot(wk, wk)
-        ok = ww > 1e-12
-        inv_w = lax.rsqrt(jnp.where(ok, ww, 1.0))
-        v = (jnp.abs(dot(D, wk)) - e[i] * abs_ak[j] - e[j] * abs_ak[i]) * inv_w - r
-        best = jnp.maximum(best, jnp.where(ok, v, -jnp.inf))
-    # Round-off slack of the same form as the other bounds', but wider: the bound must also stay
-    # below the exact kernel's own float32 value, which can lie a few hundred ulps of the scale
-    # below the true distance (its rim-edge arcs are polished by a search).
-    scale = L + jnp.sqrt(dot(D, D)) + r + e[0] + e[1] + e[2]
-    return best - CYLINDER_BOX_SLACK * jnp.finfo(best.dtype).eps * scale
-
 
 def group_bound(w: World, grp: KindGroup) -> Array:
     """``(B, G)`` the safe lower bound the bound-first loop starts from: ``bounds.group_lower_bound``,
-    and for cylinder-box pairs also :func:`cylinder_box_sat_lower_bound` (the box's enclosing
-    sphere leaves most pairs of a long finger box to its exact kernel, the slowest of all)."""
+    and for cylinder-box pairs also :func:`jaxcollide.bounds.cylinder_box_sat_lower_bound` (the
+    box's enclosing sphere leaves most pairs of a long finger box to its exact kernel, the slowest
+    of all)."""
     lb = group_lower_bound(w, grp)
     if (grp.kind_a, grp.kind_b) == ("cylinder", "box"):
         A = w.segments("cylinder", grp.ia)

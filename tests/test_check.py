@@ -739,7 +739,9 @@ def test_cylinder_box_bound_never_above_the_oracle(x64):
 
     A = (soa(p0), soa(p1), jnp.asarray(r))
     R = [[jnp.asarray(Rs[:, i, k]) for k in range(3)] for i in range(3)]
-    bound = np.asarray(jax.jit(check.cylinder_box_sat_lower_bound)(A, (soa(cb), R, jnp.asarray(e))))
+    bound = np.asarray(
+        jax.jit(bounds.cylinder_box_sat_lower_bound)(A, (soa(cb), R, jnp.asarray(e)))
+    )
     truth = np.array(
         [
             reference_signed_distance(jc.Cylinder(p0[i], p1[i], r[i]), jc.Box(cb[i], Rs[i], e[i]))
