@@ -66,6 +66,8 @@ class EdgeWalker:
             exact distances (None: bounds only; default: where a bound alone would stop a lane).
             Near contact the bound can be off by up to a radius; without it an end whose bound
             is below the margin could not be left at all.
+        exact_lanes: up to this many such lanes get the exact distances in a call of their own
+            size (the other lanes keep their bounds); more, and every lane gets them.
     """
 
     def __init__(
@@ -79,6 +81,7 @@ class EdgeWalker:
         min_step: float = 2e-3,
         node_slack: float = 0.01,
         exact_below: float | None = 0.0,
+        exact_lanes: int = 8,
     ):
         self.robot = robot
         self.margin = float(margin)
@@ -88,6 +91,7 @@ class EdgeWalker:
         self._dt = dt
         reach_j = jnp.asarray(reach, dt)
         slack = jnp.asarray(node_slack, dt)
+        n_exact = max(1, min(int(exact_lanes), self.lanes))
 
         def walk(qa, qb, m):
             m = m[:, None]  # (R, 1) each lane's required clearance
@@ -106,10 +110,28 @@ class EdgeWalker:
                 d = bounds.pair_lower_bounds(robot, q)  # (R, P) <= exact
                 if exact_below is not None:
                     # Where a walking lane's bound is within exact_below of its margin, the exact
-                    # distances (for all lanes at once): the larger of two values <= the truth.
-                    near = jnp.any(active & (jnp.min(d - m, axis=1) < exact_below))
+                    # distances: the larger of two values <= the truth. Up to exact_lanes such
+                    # lanes are gathered into a small call, more run all lanes at once (the exact
+                    # kernels' cost grows with the lanes: a Panda's 64 cost ~10x its 8).
+                    near = active & (jnp.min(d - m, axis=1) < exact_below)
+                    n_near = jnp.sum(near)
+
+                    def few(d):
+                        (idx,) = jnp.nonzero(near, size=n_exact, fill_value=0)
+                        # A filler index repeats lane 0: the maximum with its own exact
+                        # distances is still at most the truth.
+                        return d.at[idx].max(pair_distances(robot, q[idx]))
+
                     d = jax.lax.cond(
-                        near, lambda d: jnp.maximum(d, pair_distances(robot, q)), lambda d: d, d
+                        n_near == 0,
+                        lambda d: d,
+                        lambda d: jax.lax.cond(
+                            n_near <= n_exact,
+                            few,
+                            lambda d: jnp.maximum(d, pair_distances(robot, q)),
+                            d,
+                        ),
+                        d,
                     )
                 gap = d - m
                 gap = jnp.where(jnp.isnan(gap), -jnp.inf, gap)
