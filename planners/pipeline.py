@@ -14,8 +14,8 @@ For a batch of start-goal problems:
 4. **Timing and judgement.** Each optimised lane becomes a B-spline trajectory within the velocity
    and acceleration limits (:mod:`planners.timing`); the dense exact verification
    (:mod:`planners.verify`) of the samples, with the chord deviation added to the margin, decides.
-   When no smoothed lane verifies, the global stage's own path, run stop-and-go, is verified
-   instead. A result is a success only when the verification says so.
+   The best lane is verified first, then the global stage's own path run stop-and-go, then the
+   other lanes. A result is a success only when the verification says so.
 """
 
 from __future__ import annotations
@@ -115,29 +115,38 @@ def run(
             lanes[b] = [(q_opt[k, i], int(iters[k, i])) for i in order]
     stats["smooth_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    # 4. Timing and verification: the best lane of every problem per round, then the fallback.
+    # 4. Timing and verification, one candidate of every unsolved problem per round: the best
+    # lane, then the global stage's path run stop-and-go (certified already: it almost always
+    # verifies, where a problem's other lanes mostly fail with its best one), then the other lanes.
+    cands = {b: [*(lanes[b][:1] if b in lanes else []), None, *lanes.get(b, [])[1:]] for b in todo}
     chosen: dict = {}
+    fallback: dict = {}
     for r in range(n_lanes + 1):
         batch = []
         for b in todo:
-            if b in chosen:
+            if b in chosen or r >= len(cands[b]):
                 continue
-            if r < n_lanes:
-                q, it = lanes[b][r]
+            if cands[b][r] is not None:
+                q, it = cands[b][r]
                 tr = timing.bspline_trajectory(q, pl.velocity_limits, pl.acceleration_limits, ROWS)
             else:
                 it = 0
                 tr = timing.stop_and_go(paths[b], pl.velocity_limits, pl.acceleration_limits, ROWS)
-            batch.append((b, tr, it, r == n_lanes))
+            batch.append((b, tr, it, cands[b][r] is None))
         if not batch:
             break
         vers = pl.verify_many(
             [tr.q for _, tr, _, _ in batch],
             [pl.margin + timing.chord_deviation(pl.reach, tr.deviation) for _, tr, _, _ in batch],
         )
-        for (b, tr, it, last), v in zip(batch, vers, strict=True):
-            if bool(v.ok) or last:
+        for (b, tr, it, stop_and_go), v in zip(batch, vers, strict=True):
+            if bool(v.ok):
                 chosen[b] = (tr, it, v)
+            elif stop_and_go:
+                fallback[b] = (tr, it, v)
+    for b in todo:
+        if b not in chosen:  # nothing verified: the global stage's own path is reported
+            chosen[b] = fallback[b]
     stats["verify_s"] = time.perf_counter() - t1
     stats["fallback"] = sum(int(chosen[b][1] == 0) for b in chosen)
     elapsed = time.perf_counter() - t0

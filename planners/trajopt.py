@@ -58,6 +58,8 @@ class TrajOptOptions(NamedTuple):
         stop_no_worse: also stop (after min_iterations) once the surrogate clearance is at least
             the initial trajectory's: for smoothing a path that is certified already, whose
             surrogate (a lower bound) may never reach ``margin + buffer / 2``.
+        run_iterations: when > 0, the loop ends after this many updates, the step schedule
+            still spanning max_iterations (a lane that has not stopped by then rarely does).
     """
 
     n_waypoints: int = 16
@@ -72,6 +74,7 @@ class TrajOptOptions(NamedTuple):
     limit_weight: float = 1.0e3
     curve: str = "polyline"
     stop_no_worse: bool = False
+    run_iterations: int = 0
 
 
 class TrajOptState(NamedTuple):
@@ -150,6 +153,7 @@ def make_optimizer(
     q_upper: Array,
     options: TrajOptOptions | None = None,
     joint_scale: Array | None = None,
+    group: bool = False,
 ) -> Callable[[Array, Array, Array, Array], tuple[Array, Array, Array]]:
     """Build the jittable ``optimise(start, goal, q_init, margin) -> (q, iterations, feasible)``.
 
@@ -163,6 +167,11 @@ def make_optimizer(
     distance of any body from each joint's axis as the scale, one step moves no point of the arm by
     much more than the learning rate whichever joint moves (a 0.03 rad step of a base joint swings
     a 12 m boom tip by 0.36 m, the same step of a wrist joint moves 0.2 m of end effector by 6 mm).
+
+    ``group=True``: ``q_init`` ``(S, N, dof)`` holds S lanes of one problem (the outputs gain a
+    leading S axis), optimised together in one loop that ends as soon as one lane stops: a caller
+    that wants one trajectory per problem has it then, and the other lanes' remaining iterations
+    would cost as much as the first's (a vmapped loop runs every lane until all stop).
     """
     options = TrajOptOptions() if options is None else options
     if options.curve not in ("polyline", "bspline"):
@@ -179,52 +188,72 @@ def make_optimizer(
 
     value_and_grad = jax.value_and_grad(scaled_cost, has_aux=True)
 
-    def optimise(start, goal, q_init, margin):
+    last = options.max_iterations
+    if options.run_iterations > 0:
+        last = min(last, options.run_iterations)
+
+    def feasible_of(z_inner, dmin, stop_at):
+        q_inner = z_inner / scale[None, :]
+        inside = jnp.all((q_inner >= q_lower[None, :]) & (q_inner <= q_upper[None, :]))
+        return (dmin >= stop_at) & inside
+
+    def init(start, goal, q_init, margin):
+        """The loop's first state and the lane's stopping clearance."""
         q_inner0 = q_init[1:-1] * scale[None, :]  # the optimiser's variable z = q * scale
         (c0, d0), _ = value_and_grad(q_inner0, start, goal, margin)
         stop_at = margin + 0.5 * options.buffer
         if options.stop_no_worse:
             stop_at = jnp.minimum(stop_at, d0)
-
-        def feasible_of(z_inner, dmin):
-            q_inner = z_inner / scale[None, :]
-            inside = jnp.all((q_inner >= q_lower[None, :]) & (q_inner <= q_upper[None, :]))
-            return (dmin >= stop_at) & inside
-
         state = TrajOptState(
             q_inner=q_inner0,
             opt_state=tx.init(q_inner0),
             iteration=jnp.zeros((), jnp.int32),
-            feasible=feasible_of(q_inner0, d0),
+            feasible=feasible_of(q_inner0, d0, stop_at),
             cost=c0,
         )
+        return state, stop_at
 
-        def cond(s: TrajOptState):
-            done = s.feasible & (s.iteration >= options.min_iterations)
-            return (s.iteration < options.max_iterations) & ~done
+    def running(s: TrajOptState):
+        done = s.feasible & (s.iteration >= options.min_iterations)
+        return (s.iteration < last) & ~done
 
-        def body(s: TrajOptState):
-            (c, dmin), g = value_and_grad(s.q_inner, start, goal, margin)
-            # The feasibility test refers to the point the gradient was taken at: if it already
-            # passes (after min_iterations) the loop stops before moving away from it.
-            ok = feasible_of(s.q_inner, dmin)
-            updates, opt_state = tx.update(g, s.opt_state, s.q_inner)
-            stop = ok & (s.iteration >= options.min_iterations)
-            q_inner = jnp.where(stop, s.q_inner, optax.apply_updates(s.q_inner, updates))
-            return TrajOptState(
-                q_inner=q_inner,
-                opt_state=opt_state,
-                iteration=s.iteration + jnp.where(stop, 0, 1).astype(jnp.int32),
-                feasible=ok,
-                cost=c,
-            )
+    def step(s: TrajOptState, start, goal, margin, stop_at):
+        (c, dmin), g = value_and_grad(s.q_inner, start, goal, margin)
+        # The feasibility test refers to the point the gradient was taken at: if it already
+        # passes (after min_iterations) the loop stops before moving away from it.
+        ok = feasible_of(s.q_inner, dmin, stop_at)
+        updates, opt_state = tx.update(g, s.opt_state, s.q_inner)
+        stop = ok & (s.iteration >= options.min_iterations)
+        q_inner = jnp.where(stop, s.q_inner, optax.apply_updates(s.q_inner, updates))
+        return TrajOptState(
+            q_inner=q_inner,
+            opt_state=opt_state,
+            iteration=s.iteration + jnp.where(stop, 0, 1).astype(jnp.int32),
+            feasible=ok,
+            cost=c,
+        )
 
-        final = jax.lax.while_loop(cond, body, state)
+    def optimise_one(start, goal, q_init, margin):
+        state, stop_at = init(start, goal, q_init, margin)
+        final = jax.lax.while_loop(running, lambda s: step(s, start, goal, margin, stop_at), state)
         q_inner = final.q_inner / scale[None, :]
         q = jnp.concatenate([start[None], q_inner, goal[None]], axis=0)
         return q, final.iteration, final.feasible
 
-    return optimise
+    def optimise_group(start, goal, q_init, margin):
+        # One problem's lanes, each with its own loop body (vmapped), while no lane has stopped.
+        state, stop_at = jax.vmap(lambda q0: init(start, goal, q0, margin))(q_init)
+        lanes_step = jax.vmap(lambda s, m: step(s, start, goal, margin, m))
+        final = jax.lax.while_loop(
+            lambda s: jnp.all(jax.vmap(running)(s)), lambda s: lanes_step(s, stop_at), state
+        )
+        q_inner = final.q_inner / scale[None, None, :]
+        S = q_init.shape[0]
+        ends = lambda x: jnp.broadcast_to(x[None, None], (S, 1, x.shape[0]))  # noqa: E731
+        q = jnp.concatenate([ends(start), q_inner, ends(goal)], axis=1)
+        return q, final.iteration, final.feasible
+
+    return optimise_group if group else optimise_one
 
 
 # ----------------------------------------------------------------------------------------------
@@ -427,13 +456,19 @@ class Planner:
             # joints that barely affect the clearance included, and the path is feasible already.
             learning_rate=0.25 * options.learning_rate,
             stop_no_worse=True,
+            # A problem's lanes stop once one of them stops, within about 30 iterations where
+            # they stop at all: the rest of the 100 would only delay the stop-and-go fallback.
+            run_iterations=40,
         )
-        optimise_curve = make_optimizer(
+        # A problem's lanes stop together once one of them stops: the pipeline returns one
+        # trajectory per problem (the first lane that verifies).
+        optimise_lanes = make_optimizer(
             lambda q: bounds.pair_lower_bounds(robot, q),
             q_lower,
             q_upper,
             self.smooth_options,
             joint_scale=jnp.asarray(self.joint_scale, dt),
+            group=True,
         )
 
         def solve_lane(start, goal, q_init, fn=optimise):
@@ -442,9 +477,6 @@ class Planner:
             # start and goal are inside already.
             q = q.at[1:-1].set(jnp.clip(q[1:-1], q_lower[None, :], q_upper[None, :]))
             return q, iters, feasible
-
-        def smooth_lane(start, goal, q_init):
-            return solve_lane(start, goal, q_init, optimise_curve)
 
         def solve(starts, goals, keys):
             # starts, goals (B, dof); keys (B, 2) -> lanes (B, n_seeds).
@@ -470,17 +502,14 @@ class Planner:
         self._check_batch = jax.jit(lambda qs: jax.lax.map(check, qs))
         self._dtype = dt
 
-        def smooth(starts, goals, inits):
-            # starts, goals (B, dof); inits (B, S, N, dof): optimise every lane from its guess.
-            B, S = inits.shape[:2]
-            flat = inits.reshape(B * S, *inits.shape[2:])
-            rep = lambda x: jnp.repeat(x, S, axis=0)  # noqa: E731
-            q, iters, feasible = jax.vmap(smooth_lane)(rep(starts), rep(goals), flat)
-            length = jax.vmap(costs.path_length)(q)
-            unflat = lambda x: x.reshape(B, S, *x.shape[1:])  # noqa: E731
-            return jax.tree.map(unflat, (q, iters, feasible, length))
+        def smooth_problem(start, goal, inits):
+            # inits (S, N, dof): the problem's lanes, each from its guess.
+            q, iters, feasible = optimise_lanes(start, goal, inits, margin)
+            # The interior projected into the limits, as in solve_lane.
+            q = q.at[:, 1:-1].set(jnp.clip(q[:, 1:-1], q_lower[None, None], q_upper[None, None]))
+            return q, iters, feasible, jax.vmap(costs.path_length)(q)
 
-        self._smooth = jax.jit(smooth)
+        self._smooth = jax.jit(jax.vmap(smooth_problem))
 
         n_verify = self.verify_samples
 
@@ -618,32 +647,33 @@ class Planner:
     def verify_many(self, qs: list, margins: list) -> list:
         """Verify trajectories (each ``(K, dof)``) at their own margins; host results."""
 
-        out: list = [None] * len(qs)
-        groups: dict = {}
-        for i, q in enumerate(qs):
-            q = pipeline.pad_rows(np.asarray(q, np.float64))
-            groups.setdefault(q.shape[0], []).append((i, q))
-        for items in groups.values():
-            q = np.stack([q for _, q in items])
-            qs, S, d = jax.device_get(self._dense(jnp.asarray(q, self._dtype)))
-            for k, (i, _) in enumerate(items):
-                m = float(margins[i])
-                dk = np.array(d[k])
-                exact = np.zeros(dk.shape[0], bool)
-                for _ in range(EXACT_ROUNDS):
-                    # Exact distances at the ends of the intervals the bounds do not certify,
-                    # smallest bound first, a chunk at a time; the larger of two values that are
-                    # both at most the truth is kept.
-                    bad = _uncertified(dk, S[k], m)
-                    cand = np.flatnonzero((np.r_[bad, False] | np.r_[False, bad]) & ~exact)
-                    if len(cand) == 0:
-                        break
-                    idx = cand[np.argsort(np.min(dk[cand], axis=1))][: self.exact_samples]
-                    dk[idx] = np.maximum(dk[idx], self.pair_clearances(qs[k][idx]))
-                    exact[idx] = True
-                out[i] = jax.device_get(
-                    self._certify(*(jnp.asarray(x, self._dtype) for x in (dk, S[k], q[k], m)))
+        # One trajectory per call: one compiled shape whatever the number of trajectories (a
+        # call's cost grows with its trajectories anyway: lax.map runs them one after another).
+        # Every call is dispatched before the host work on the first result starts.
+        padded = [pipeline.pad_rows(np.asarray(q, np.float64)) for q in qs]
+        pending = [self._dense(jnp.asarray(q[None], self._dtype)) for q in padded]
+        out: list = []
+        for q, m, dense in zip(padded, margins, pending, strict=True):
+            qs_k, S_k, d_k = (np.asarray(x[0]) for x in jax.device_get(dense))
+            m = float(m)
+            dk = np.array(d_k)
+            exact = np.zeros(dk.shape[0], bool)
+            for _ in range(EXACT_ROUNDS):
+                # Exact distances at the ends of the intervals the bounds do not certify,
+                # smallest bound first, a chunk at a time; the larger of two values that are
+                # both at most the truth is kept.
+                bad = _uncertified(dk, S_k, m)
+                cand = np.flatnonzero((np.r_[bad, False] | np.r_[False, bad]) & ~exact)
+                if len(cand) == 0:
+                    break
+                idx = cand[np.argsort(np.min(dk[cand], axis=1))][: self.exact_samples]
+                dk[idx] = np.maximum(dk[idx], self.pair_clearances(qs_k[idx]))
+                exact[idx] = True
+            out.append(
+                jax.device_get(
+                    self._certify(*(jnp.asarray(x, self._dtype) for x in (dk, S_k, q, m)))
                 )
+            )
         return out
 
     def stay(self, q) -> PlanResult:

@@ -126,6 +126,33 @@ def test_optimizer_repairs_a_colliding_line_and_does_not_recompile(point_optimiz
     assert point_optimizer._cache_size() == size
 
 
+def test_grouped_lanes_stop_with_the_first_and_run_iterations_caps_the_loop(point_optimizer):
+    start, goal = jnp.array([-1.0, 0.01]), jnp.array([1.0, 0.0])
+    line = trajopt.straight_line(start, goal, POINT_OPTIONS.n_waypoints)
+    # A lane already around the disc (stops at min_iterations) beside the colliding line.
+    around = line.at[1:-1, 1].add(jnp.sin(jnp.linspace(0.0, jnp.pi, 24))[1:-1] * 1.2)
+    q_one, it_one, ok_one = point_optimizer(start, goal, around, 0.05)
+    group = jax.jit(trajopt.make_optimizer(point_distance, LOWER, UPPER, POINT_OPTIONS, group=True))
+    q, iters, feasible = group(start, goal, jnp.stack([around, line]), 0.05)
+    assert q.shape == (2, *line.shape)
+    assert bool(ok_one) and int(it_one) == POINT_OPTIONS.min_iterations
+    # The loop ended when the first lane stopped: both lanes ran its iterations, and that lane
+    # is the one its own loop gives.
+    np.testing.assert_array_equal(np.asarray(iters), [int(it_one)] * 2)
+    assert bool(feasible[0]) and not bool(feasible[1])
+    np.testing.assert_allclose(q[0], q_one, atol=1e-6)
+    for k in range(2):
+        np.testing.assert_allclose(q[k, 0], start)
+        np.testing.assert_allclose(q[k, -1], goal)
+    capped = jax.jit(
+        trajopt.make_optimizer(
+            point_distance, LOWER, UPPER, POINT_OPTIONS._replace(run_iterations=7, min_iterations=0)
+        )
+    )
+    # The line through the disc cannot stop in 7 updates: the cap ends it.
+    assert int(capped(start, goal, line, 0.05)[1]) == 7
+
+
 _qp = jax.jit(avoid.barrier_qp, static_argnames="sweeps")
 
 
