@@ -23,7 +23,8 @@ with exact distances on 16 samples per interval of the returned trajectory: a su
 counts as a false success), time per problem (median and p95; compilation excluded: a warm-up
 problem first), path length, largest joint acceleration and jerk (the trajectory's own bounds), and
 the smallest certified clearance. Problems the pipeline reports infeasible fast (walls, ends
-closer than the margin) are counted separately.
+closer than the margin) are counted separately; a feasible problem a row does not solve, or a
+false success, is named by its index in the suite.
 
 Sizing: ``make bench`` (limit: ``run_all.LIMITS``) runs what fits its ``--budget``
 (``DEFAULT_BUDGET`` seconds from the process start); rows that would end past it say not run. The
@@ -133,7 +134,13 @@ def independent_min(robot, q: np.ndarray) -> float:
 def summarise_ours(robot, name, results, feasible) -> dict:
     fe = [r for r, f in zip(results, feasible, strict=True) if f]
     ok = [r for r in fe if r.success]
-    false = sum(independent_min(robot, r.q) < MARGIN for r in results if r.success)
+    false_idx = [
+        i for i, r in enumerate(results) if r.success and independent_min(robot, r.q) < MARGIN
+    ]
+    false = len(false_idx)
+    missed = [
+        i for i, (r, f) in enumerate(zip(results, feasible, strict=True)) if f and not r.success
+    ]
     times = [r.time_s for r in fe] or [float("nan")]
     return {
         "name": name,
@@ -146,7 +153,24 @@ def summarise_ours(robot, name, results, feasible) -> dict:
         "acc": statistics.median([r.max_acceleration for r in ok]) if ok else float("nan"),
         "jerk": statistics.median([r.max_jerk for r in ok]) if ok else float("nan"),
         "clear": min((r.clearance for r in ok), default=float("nan")),
+        "missed": missed,
+        "false_idx": false_idx,
+        "messages": [results[i].message for i in missed],
     }
+
+
+def failures_note(robot_name, r) -> str | None:
+    """A note naming the feasible problems a pipeline row did not solve and its false successes
+    (indices into the suite)."""
+    if not r["missed"] and not r["false_idx"]:
+        return None
+    parts = [f"{robot_name}, {r['name']}:"]
+    if r["missed"]:
+        why = "; ".join(f"#{i}: {m}" for i, m in zip(r["missed"], r["messages"], strict=True))
+        parts.append(f"feasible problems not solved {why}.")
+    if r["false_idx"]:
+        parts.append(f"false successes at problems {r['false_idx']}.")
+    return " ".join(parts)
 
 
 def summarise_ompl(name, results) -> dict:
@@ -299,6 +323,8 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
                 single.plan(s, g, key=k) for k, (s, g) in enumerate(zip(starts, goals, strict=True))
             ]
             rows.append((name, summarise_ours(robot, "pipeline, single problem", res_s, feasible)))
+            if note := failures_note(name, rows[-1][1]):
+                notes.append(note)
             fast = [r for r, w in zip(res_s, walls, strict=True) if w]
             if fast:
                 notes.append(
@@ -321,6 +347,8 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
             rows.append(
                 (name, summarise_ours(robot, f"pipeline, batched ({chunk})", res_b, feasible))
             )
+            if note := failures_note(name, rows[-1][1]):
+                notes.append(note)
         else:
             rows.append((name, ["pipeline, batched", budget.why(est)]))
         log(rows[-1])
