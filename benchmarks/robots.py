@@ -13,6 +13,8 @@ joint limits (continuous joints: [-π, π]):
 * the first call of ``min_distance``, ``below_threshold`` and ``self_collision`` at ``--first-n``
   configurations in a fresh process with an empty compilation cache, then in a second fresh process
   with the cache the first one left (the robot's loading, mesh fitting included, is timed apart);
+* the README's ``jaxcollide check --robot paper …`` command as a user runs it (the whole process:
+  interpreter, imports, compilation or cache, output), with an empty cache, then twice with it;
 * pinocchio ``computeCollisions`` (stop at the first collision) and ``computeDistances`` from a
   Python loop over ``--pin-configs`` configurations, on the original meshes and on our fitted
   shapes (the same cylinders and boxes as coal objects).
@@ -184,12 +186,30 @@ def first_calls(name: str, n: int) -> dict:
 # ----------------------------------------------------------------------------------------------
 
 
+CHECK_COMMAND = ["check", "--robot", "paper", "--deg", "-97,-11,-137,91,9,6,20"]
+
+
+def check_command() -> dict:
+    """Wall seconds of ``jaxcollide CHECK_COMMAND`` in fresh processes sharing one new cache:
+    ``{"cold": s, "cached": [s, s]}``."""
+    cache = tempfile.mkdtemp(prefix="jaxcollide-check-")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXCOLLIDE_", "JAX_COMP"))}
+    env["JAXCOLLIDE_CACHE_DIR"] = cache
+    exe = os.path.join(os.path.dirname(sys.executable), "jaxcollide")
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run([exe, *CHECK_COMMAND], env=env, capture_output=True, check=True)
+        times.append(time.perf_counter() - t0)
+    return {"cold": times[0], "cached": times[1:]}
+
+
 def run(args):
     rows = []  # (robot, function, n, first_s, timing)
-    pins, firsts, info = {}, {}, {}
+    pins, firsts, info, cmd = {}, {}, {}, {}
 
     def flush(final=False):
-        text = markdown(args, rows, pins, firsts, info, final)
+        text = markdown(args, rows, pins, firsts, info, final, cmd)
         if not args.no_write:
             C.write_section(TITLE, text)
         if final:
@@ -223,6 +243,9 @@ def run(args):
         if name in args.first_robots:
             firsts[name] = first_calls(name, args.first_n)
             flush()
+    if args.first_robots:
+        cmd.update(check_command())
+        print(f"[robots] jaxcollide check: {cmd}", flush=True)
     flush(final=True)
 
 
@@ -230,7 +253,7 @@ def _us(t, n):
     return t["median"] / n * 1e6
 
 
-def markdown(args, rows, pins, firsts, info, final: bool) -> str:
+def markdown(args, rows, pins, firsts, info, final: bool, cmd=None) -> str:
     lines = [f"Command: `{C.command_line()}`", ""]
     if not final:
         lines += [C.PARTIAL_NOTE, ""]
@@ -299,6 +322,14 @@ def markdown(args, rows, pins, firsts, info, final: bool) -> str:
                 x = r[label]
                 cells = " | ".join(f"{x[k]:.1f}" for k in FIRST)
                 lines.append(f"| {LABEL.get(name, name)} | {label} | {x['load_s']:.1f} | {cells} |")
+    if cmd:
+        cached = ", ".join(f"{t:.1f}" for t in cmd["cached"])
+        lines += [
+            "",
+            f"`jaxcollide {' '.join(CHECK_COMMAND)}` (the README's command), the whole process as a "
+            f"user runs it: {cmd['cold']:.1f} s with an empty cache, then {cached} s with the cache "
+            "it left (floor: 3 s with the cache).",
+        ]
     lines += ["", VAMP]
     floors = []
     big = {(r, k): _us(t, n) for r, k, n, _, t in rows if n == max(args.sizes)}
