@@ -19,13 +19,20 @@ refined by Nelder-Mead in a local 2-D chart around each. The volume is a non-smo
 so the result is a very good local optimum, not a certified global one (the tests compare it with
 trimesh's independent ``minimum_cylinder``).
 
-Everything here is NumPy (build time, not traced): fits are computed once when a robot is built.
+Everything here is NumPy (build time, not traced): fits are computed once when a robot is built,
+and :func:`fit_mesh` keeps each mesh's fit, in the process and on disk (:func:`fit_cache_dir`), so
+that loading the same URDF again does not fit its meshes again.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import itertools
+import os
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +42,7 @@ __all__ = [
     "MeshFit",
     "capsule_like_pyroki",
     "contains",
+    "fit_cache_dir",
     "fit_capsule",
     "fit_cylinder",
     "fit_cylinders",
@@ -542,22 +550,121 @@ def fit_mesh(
         ``"pyroki_capsule"`` (:func:`capsule_like_pyroki`, for comparison).
       margin: safety margin added around the mesh (m, >= 0).
       segments: number of pieces for ``kind="cylinders"``.
+
+    A fit already computed for the same points and arguments (in this process, or in another one
+    through :func:`fit_cache_dir`) is returned without fitting again: the same values.
     """
     if kind not in _MESH_FITS:
         raise ValueError(f"fit_mesh: unknown kind {kind!r}; expected one of {_MESH_FITS}")
     P = _check_points("fit_mesh", vertices)
     m = _check_margin("fit_mesh", margin)
-    if kind == "cylinder":
-        fits, shape_kind = [fit_cylinder(P, m)], "cylinder"
-    elif kind == "capsule":
-        fits, shape_kind = [fit_capsule(P, m)], "capsule"
-    elif kind == "cylinders":
-        fits, shape_kind = fit_cylinders(P, segments, m), "cylinder"
-    else:
-        fits, shape_kind = [_grow(capsule_like_pyroki(P), m, capsule=True)], "capsule"
+    shape_kind = "capsule" if kind in ("capsule", "pyroki_capsule") else "cylinder"
+    key = _fit_key(P, kind, m, segments)
+    fit = _FIT_MEMO.get(key)
+    if fit is None:
+        fit = _read_fit(key)
+    if fit is None:
+        if kind == "cylinder":
+            fits = [fit_cylinder(P, m)]
+        elif kind == "capsule":
+            fits = [fit_capsule(P, m)]
+        elif kind == "cylinders":
+            fits = fit_cylinders(P, segments, m)
+        else:
+            fits = [_grow(capsule_like_pyroki(P), m, capsule=True)]
+        fit = {
+            "p0": np.array([f.p0 for f in fits], np.float64).reshape(-1, 3),
+            "p1": np.array([f.p1 for f in fits], np.float64).reshape(-1, 3),
+            "radius": np.array([f.radius for f in fits], np.float64),
+            "volume": np.float64(sum(f.volume for f in fits)),
+            "hull_volume": np.float64(_hull_volume(hull_points(P))),
+        }
+        _write_fit(key, fit)
+    if len(_FIT_MEMO) >= 4096:
+        _FIT_MEMO.clear()
+    _FIT_MEMO[key] = fit
     from jaxcollide.robot import (
         make_shape,
     )  # float64 NumPy fields (the shape classes store float32)
 
-    shapes = tuple(make_shape(shape_kind, p0=f.p0, p1=f.p1, radius=f.radius) for f in fits)
-    return MeshFit(kind, shapes, float(sum(f.volume for f in fits)), _hull_volume(hull_points(P)))
+    shapes = tuple(
+        make_shape(shape_kind, p0=fit["p0"][i], p1=fit["p1"][i], radius=float(fit["radius"][i]))
+        for i in range(len(fit["radius"]))
+    )
+    return MeshFit(kind, shapes, float(fit["volume"]), float(fit["hull_volume"]))
+
+
+# Fits already computed, in this process and on disk (a mesh's fit takes a few hundred milliseconds;
+# a URDF robot has one per link). The key covers everything the result depends on: the points'
+# bytes, the fit's arguments, this module's source and the NumPy and SciPy versions.
+_FIT_MEMO: dict[str, dict] = {}
+_FIT_FIELDS = ("p0", "p1", "radius", "volume", "hull_volume")
+
+
+def fit_cache_dir() -> Path | None:
+    """Where :func:`fit_mesh` keeps its fits between processes: beside the compiled programs,
+    ``jaxcollide.xla.default_cache_dir()`` with ``-fits`` appended (for example
+    ``~/.cache/jaxcollide/xla-fits``); None when ``JAXCOLLIDE_NO_CACHE`` is set (then fits are kept
+    in the process only)."""
+    if os.environ.get("JAXCOLLIDE_NO_CACHE"):
+        return None
+    from jaxcollide.xla import default_cache_dir
+
+    try:
+        d = default_cache_dir()
+    except RuntimeError:  # no home directory
+        return None
+    return d.with_name(d.name + "-fits")
+
+
+@functools.cache
+def _source_digest() -> bytes:
+    return hashlib.sha256(Path(__file__).read_bytes()).digest()
+
+
+def _fit_key(P: np.ndarray, kind: str, margin: float, segments: int) -> str:
+    import scipy
+
+    h = hashlib.sha256(_source_digest())
+    args = (np.__version__, scipy.__version__, kind, repr(float(margin)), int(segments), P.shape)
+    h.update(repr(args).encode())
+    h.update(np.ascontiguousarray(P, np.float64).tobytes())
+    return h.hexdigest()
+
+
+def _read_fit(key: str) -> dict | None:
+    d = fit_cache_dir()
+    if d is None:
+        return None
+    try:
+        with np.load(d / f"{key}.npz", allow_pickle=False) as z:
+            fit = {k: np.array(z[k], np.float64) for k in _FIT_FIELDS}
+    except (OSError, KeyError, ValueError, EOFError):  # missing, unreadable or not ours
+        return None
+    n = fit["radius"].shape
+    if (
+        len(n) != 1
+        or fit["p0"].shape != (*n, 3)
+        or fit["p1"].shape != (*n, 3)
+        or fit["volume"].shape != ()
+        or fit["hull_volume"].shape != ()
+        or not all(np.all(np.isfinite(v)) for v in fit.values())
+    ):
+        return None
+    return fit
+
+
+def _write_fit(key: str, fit: dict) -> None:
+    d = fit_cache_dir()
+    if d is None:
+        return
+    tmp = None
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=d, suffix=".tmp", delete=False) as f:
+            tmp = f.name
+            np.savez(f, **fit)
+        os.replace(tmp, d / f"{key}.npz")  # atomic: a reader sees the whole file or none
+    except OSError:  # an unwritable cache: the fit is simply not kept
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)

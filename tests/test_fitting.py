@@ -180,3 +180,67 @@ def test_stepped_cylinders_beat_one_cylinder_on_a_tapered_link():
         for s in four.shapes
     ]
     assert np.all(np.any([fitting.contains(x, P, tol=1e-6) for x in f], axis=0))
+
+
+def _fit_values(mf):
+    return [(s.p0, s.p1, s.radius) for s in mf.shapes], mf.volume, mf.hull_volume
+
+
+def _same_fit(a, b):
+    (sa, va, ha), (sb, vb, hb) = _fit_values(a), _fit_values(b)
+    return (
+        a.kind == b.kind
+        and len(sa) == len(sb)
+        and all(
+            np.array_equal(np.asarray(x), np.asarray(y))
+            for s, t in zip(sa, sb, strict=True)
+            for x, y in zip(s, t, strict=True)
+        )
+        and va == vb
+        and ha == hb
+    )
+
+
+def test_fit_mesh_cache_gives_the_same_fit(tmp_path, monkeypatch):
+    """A fit is kept in the process and on disk, keyed on the points and the arguments: a second
+    process (here: an empty in-process memo) reads the same values without fitting; another margin
+    or another point set fits anew; an unreadable file is ignored; JAXCOLLIDE_NO_CACHE keeps
+    nothing on disk."""
+    monkeypatch.delenv("JAXCOLLIDE_NO_CACHE", raising=False)
+    monkeypatch.setenv("JAXCOLLIDE_CACHE_DIR", str(tmp_path / "xla"))
+    monkeypatch.setattr(fitting, "_FIT_MEMO", {})
+    d = fitting.fit_cache_dir()
+    assert d == tmp_path / "xla-fits"
+    P = np.random.default_rng(4).normal(size=(200, 3)) * [0.05, 0.05, 0.3]
+    first = fitting.fit_mesh(P, "cylinders", margin=0.01, segments=2)
+    files = sorted(d.glob("*.npz"))
+    assert len(files) == 1
+
+    calls = []
+    real = fitting.fit_cylinders
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(fitting, "fit_cylinders", counting)
+    fitting._FIT_MEMO.clear()
+    again = fitting.fit_mesh(P, "cylinders", margin=0.01, segments=2)
+    assert calls == [] and _same_fit(first, again)
+    assert fitting.fit_mesh(P.copy(), "cylinders", margin=0.01, segments=2) is not None
+    assert calls == []  # the same points in another array: the same key
+    fitting.fit_mesh(P, "cylinders", margin=0.02, segments=2)
+    fitting.fit_mesh(P + [0.0, 0.0, 1e-9], "cylinders", margin=0.01, segments=2)
+    assert len(calls) == 2 and len(list(d.glob("*.npz"))) == 3
+
+    files[0].write_bytes(b"not a fit")  # unreadable: fitted again, the same values
+    fitting._FIT_MEMO.clear()
+    redone = fitting.fit_mesh(P, "cylinders", margin=0.01, segments=2)
+    assert len(calls) == 3 and _same_fit(first, redone)
+    assert not list(d.glob("*.tmp"))
+
+    monkeypatch.setenv("JAXCOLLIDE_NO_CACHE", "1")
+    assert fitting.fit_cache_dir() is None
+    fitting._FIT_MEMO.clear()
+    fitting.fit_mesh(P, "capsule")
+    assert len(list(d.glob("*.npz"))) == 3  # nothing written
