@@ -334,7 +334,8 @@ class Planner:
         seed_spread: half-width (radians) of the random via-point offsets of :meth:`optimise_lines`.
         verify_samples: samples of the dense verification per trajectory.
         exact_samples: exact distances per chunk where the lower bounds alone do not certify an
-            interval (at most 4 chunks); elsewhere the bound of
+            interval (chunk after chunk, until every interval is certified or one whose two
+            ends are exact is not); elsewhere the bound of
             :func:`jaxcollide.bounds.pair_lower_bounds`, never above the exact distance, so the
             certificate stays a proven lower bound.
         batch: problems per compiled call (``plan`` pads to it, ``plan_many`` chunks by it); on
@@ -658,13 +659,16 @@ class Planner:
             m = float(m)
             dk = np.array(d_k)
             exact = np.zeros(dk.shape[0], bool)
-            for _ in range(EXACT_ROUNDS):
+            while True:
                 # Exact distances at the ends of the intervals the bounds do not certify,
                 # smallest bound first, a chunk at a time; the larger of two values that are
-                # both at most the truth is kept.
+                # both at most the truth is kept. An interval whose two ends are exact already
+                # and that still fails (by more than the device's round-off) decides the verdict.
                 bad = _uncertified(dk, S_k, m)
                 cand = np.flatnonzero((np.r_[bad, False] | np.r_[False, bad]) & ~exact)
                 if len(cand) == 0:
+                    break
+                if np.any(_uncertified(dk, S_k, m - 1e-5) & exact[:-1] & exact[1:]):
                     break
                 idx = cand[np.argsort(np.min(dk[cand], axis=1))][: self.exact_samples]
                 dk[idx] = np.maximum(dk[idx], self.pair_clearances(qs_k[idx]))
@@ -778,9 +782,6 @@ def _pad_to(a: np.ndarray, n: int) -> np.ndarray:
 
 
 EXACT_CHUNK = 256  # rows per exact evaluation (the size other paper-arm callers use)
-
-
-EXACT_ROUNDS = 4  # at most this many chunks of exact distances per verified trajectory
 
 
 def _uncertified(d: np.ndarray, S: np.ndarray, margin: float) -> np.ndarray:
