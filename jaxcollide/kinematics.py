@@ -716,10 +716,10 @@ def fk_entries(kin: Kinematics, q: Array, T_world_base: Array | None) -> list:
     return Ts
 
 
-def _joint_entries(j: Joint, x, barrier: bool = False):
+def _joint_entries(j: Joint, x, barrier: bool = False, sincos=None):
     """``T_parent_child`` of joint ``j`` at the joint value ``x`` (``q + offset``; None for a fixed
     joint) as ``(R, t)`` entries. With ``barrier`` the ``sin`` terms are materialised once (see
-    :func:`fk_frames`)."""
+    :func:`fk_frames`); ``sincos``: a revolute joint's ``(sin x, 1 - cos x)``, computed already."""
     O = j.origin
     if not j.movable:
         return constant_entries(O)
@@ -732,10 +732,12 @@ def _joint_entries(j: Joint, x, barrier: bool = False):
     u = j.axis
     K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
     B, C = OR @ K, OR @ K @ K
-    s = jnp.sin(x)
-    c1 = 2.0 * jnp.sin(0.5 * x) ** 2  # 1 - cos(x) without cancellation near 0
-    if barrier:
-        s, c1 = lax.optimization_barrier((s, c1))
+    if sincos is not None:
+        s, c1 = sincos
+    else:
+        s, c1 = _sin_terms(x)
+        if barrier:
+            s, c1 = lax.optimization_barrier((s, c1))
     # Rodrigues: origin_R @ (I + sin K + (1 - cos) K²)
     R = [
         [_lin([(_snap(OR[a, b]), 1.0), (_snap(B[a, b]), s), (_snap(C[a, b]), c1)])
@@ -743,6 +745,35 @@ def _joint_entries(j: Joint, x, barrier: bool = False):
         for a in range(3)
     ]  # fmt: skip
     return R, [_snap(Ot[a]) for a in range(3)]
+
+
+def _sin_terms(x):
+    """``(sin x, 1 - cos x)``, the second as ``2 sin^2(x / 2)`` (no cancellation near 0)."""
+    return jnp.sin(x), 2.0 * jnp.sin(0.5 * x) ** 2
+
+
+def _sin_rows(kin: Kinematics, qT: Array) -> dict:
+    """``{joint index: (sin x, 1 - cos x)}`` of every revolute joint, each a row of ``qT``'s
+    length (``x = q + offset``), computed in a loop over the joints: a loop's results are stored,
+    so each is evaluated once per configuration (XLA's CPU backend evaluated an inline ``sin``
+    again in the loop of every entry that reads it; FK times: benchmarks/RESULTS.md, "Robots: URDF
+    arms")."""
+    rev = [k for k, j in enumerate(kin.joints) if j.movable and j.type != "prismatic"]
+    if not rev:
+        return {}
+    X = qT[np.asarray([int(kin.joint_q_index[k]) for k in rev], np.int64)]
+    off = np.asarray([kin.joints[k].offset for k in rev], np.float64)
+    if np.any(off != 0.0):
+        X = X + jnp.asarray(off, X.dtype)[:, None]
+
+    def body(i, sc):
+        s, c1 = _sin_terms(lax.dynamic_index_in_dim(X, i, 0, keepdims=False))
+        return tuple(
+            lax.dynamic_update_index_in_dim(a, v, i, 0) for a, v in zip(sc, (s, c1), strict=True)
+        )
+
+    S, C1 = lax.fori_loop(0, len(rev), body, (jnp.zeros_like(X), jnp.zeros_like(X)))
+    return {k: (S[i], C1[i]) for i, k in enumerate(rev)}
 
 
 def materialise_entry(e, batch, dtype) -> Array:
@@ -853,11 +884,11 @@ def fk_frames(kin: Kinematics, q: Array, T_world_base: Array | None = None) -> A
     ``q (B, dof)`` and ``T_world_base (B, 4, 4)`` or None: the core of :func:`fk`.
 
     Each frame is materialised as it is computed (``lax.optimization_barrier``), from its parent's
-    array and its joint's ``sin`` and ``1 - cos`` (which XLA's CPU backend evaluates again in the
-    loop of each entry that reads them): written as one expression, XLA's CPU backend evaluated the whole chain of ancestors again for every entry it
-    wrote out, several times the arithmetic (FK times: benchmarks/RESULTS.md, "Robots: URDF
-    arms"). Static zeros and ones of the joint transforms still cost nothing (see
-    :func:`compose_entries`)."""
+    array and its joint's ``sin`` and ``1 - cos``, which are computed first, once per
+    configuration (:func:`_sin_rows`): written as one expression, XLA's CPU backend evaluated the
+    whole chain of ancestors again for every entry it wrote out, several times the arithmetic (FK
+    times: benchmarks/RESULTS.md, "Robots: URDF arms"). Static zeros and ones of the joint
+    transforms still cost nothing (see :func:`compose_entries`)."""
     return _frames_columns(kin, q.T, T_world_base)
 
 
@@ -875,6 +906,7 @@ def _frames_columns(kin: Kinematics, qT: Array, T_world_base: Array | None) -> A
         )
         arrays = [_frame_array(base, (B,), dtype)]
     entries = [base]
+    sines = _sin_rows(kin, qT)
     for k, j in enumerate(kin.joints):
         p = int(kin.frame_parent[k + 1])
         if arrays[p] is None:
@@ -890,7 +922,7 @@ def _frames_columns(kin: Kinematics, qT: Array, T_world_base: Array | None) -> A
             x = qT[int(kin.joint_q_index[k])]
             if j.offset != 0.0:
                 x = x + j.offset
-        local = _joint_entries(j, x, barrier=True)
+        local = _joint_entries(j, x, barrier=True, sincos=sines.get(k))
         T = compose_entries(parent, local)
         entries.append(T)
         arrays.append(lax.optimization_barrier(_frame_array(T, (B,), dtype)))
