@@ -587,8 +587,13 @@ def fit_mesh(
         make_shape,
     )  # float64 NumPy fields (the shape classes store float32)
 
-    shapes = tuple(
-        make_shape(shape_kind, p0=fit["p0"][i], p1=fit["p1"][i], radius=float(fit["radius"][i]))
+    shapes = tuple(  # copies: a shape never shares memory with the kept fit
+        make_shape(
+            shape_kind,
+            p0=fit["p0"][i].copy(),
+            p1=fit["p1"][i].copy(),
+            radius=float(fit["radius"][i]),
+        )
         for i in range(len(fit["radius"]))
     )
     return MeshFit(kind, shapes, float(fit["volume"]), float(fit["hull_volume"]))

@@ -227,10 +227,11 @@ def test_fit_mesh_cache_gives_the_same_fit(tmp_path, monkeypatch):
     fitting._FIT_MEMO.clear()
     again = fitting.fit_mesh(P, "cylinders", margin=0.01, segments=2)
     assert calls == [] and _same_fit(first, again)
+    assert not np.shares_memory(first.shapes[0].p0, again.shapes[0].p0)  # copies, not views
     assert fitting.fit_mesh(P.copy(), "cylinders", margin=0.01, segments=2) is not None
     assert calls == []  # the same points in another array: the same key
     fitting.fit_mesh(P, "cylinders", margin=0.02, segments=2)
-    fitting.fit_mesh(P + [0.0, 0.0, 1e-9], "cylinders", margin=0.01, segments=2)
+    fitting.fit_mesh(P + np.array([0.0, 0.0, 1e-9]), "cylinders", margin=0.01, segments=2)
     assert len(calls) == 2 and len(list(d.glob("*.npz"))) == 3
 
     files[0].write_bytes(b"not a fit")  # unreadable: fitted again, the same values
