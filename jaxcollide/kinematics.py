@@ -716,10 +716,10 @@ def fk_entries(kin: Kinematics, q: Array, T_world_base: Array | None) -> list:
     return Ts
 
 
-def _joint_entries(j: Joint, x, barrier: bool = False, sincos=None):
+def _joint_entries(j: Joint, x, sincos=None):
     """``T_parent_child`` of joint ``j`` at the joint value ``x`` (``q + offset``; None for a fixed
-    joint) as ``(R, t)`` entries. With ``barrier`` the ``sin`` terms are materialised once (see
-    :func:`fk_frames`); ``sincos``: a revolute joint's ``(sin x, 1 - cos x)``, computed already."""
+    joint) as ``(R, t)`` entries; ``sincos``: a revolute joint's ``(sin x, 1 - cos x)``, computed
+    already (see :func:`fk_frames`)."""
     O = j.origin
     if not j.movable:
         return constant_entries(O)
@@ -732,12 +732,7 @@ def _joint_entries(j: Joint, x, barrier: bool = False, sincos=None):
     u = j.axis
     K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
     B, C = OR @ K, OR @ K @ K
-    if sincos is not None:
-        s, c1 = sincos
-    else:
-        s, c1 = _sin_terms(x)
-        if barrier:
-            s, c1 = lax.optimization_barrier((s, c1))
+    s, c1 = sincos if sincos is not None else _sin_terms(x)
     # Rodrigues: origin_R @ (I + sin K + (1 - cos) K²)
     R = [
         [_lin([(_snap(OR[a, b]), 1.0), (_snap(B[a, b]), s), (_snap(C[a, b]), c1)])
@@ -922,7 +917,7 @@ def _frames_columns(kin: Kinematics, qT: Array, T_world_base: Array | None) -> A
             x = qT[int(kin.joint_q_index[k])]
             if j.offset != 0.0:
                 x = x + j.offset
-        local = _joint_entries(j, x, barrier=True, sincos=sines.get(k))
+        local = _joint_entries(j, x, sincos=sines.get(k))
         T = compose_entries(parent, local)
         entries.append(T)
         arrays.append(lax.optimization_barrier(_frame_array(T, (B,), dtype)))
