@@ -86,7 +86,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollide import realtime
-from jaxcollide.check import as_numbers, bound_first_minimum, pair_distances, within_limits
+from jaxcollide.check import (
+    as_numbers,
+    bound_first_minimum,
+    non_finite,
+    pair_distances,
+    within_limits,
+)
 from jaxcollide.kinematics import Kinematics
 from jaxcollide.xla import forward_options
 
@@ -489,17 +495,21 @@ def _validate_base_np(base: np.ndarray, where: str) -> str:
 
 
 def _pack_decision(q, base, d, thr):
-    """In-graph decision for one configuration: abort, the deciding pair and its distance, the
-    closest pair and its distance. NaN distances count as the smallest (so a NaN pair is the one
-    reported), and NaN/inf in q, the base pose or any distance aborts."""
-    finite = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(d))
-    if base is not None:
-        finite = finite & jnp.all(jnp.isfinite(base))
-    margin = d - thr
-    crit = jnp.argmin(jnp.where(jnp.isnan(margin), -jnp.inf, margin))
-    abort = jnp.logical_not(finite) | (margin[crit] < 0)
-    closest = jnp.argmin(jnp.where(jnp.isnan(d), -jnp.inf, d))
-    return abort, crit, d[crit], closest, d[closest]
+    """In-graph decision for configurations ``q (..., dof)`` with base poses ``base`` (None, ``(...,
+    7)`` or ``(..., 4, 4)``) and distances ``d (..., P)``: abort, the deciding pair and its
+    distance, the closest pair and its distance, each ``(...)``. NaN distances count as the
+    smallest (so a NaN pair is the one reported), and NaN/inf in q, the base pose or any distance
+    aborts."""
+    finite = ~non_finite(q, base) & jnp.all(jnp.isfinite(d), axis=-1)
+    margin = d - jnp.broadcast_to(thr, d.shape)
+
+    def at(x, i):
+        return jnp.take_along_axis(x, i[..., None], -1)[..., 0]
+
+    crit = jnp.argmin(jnp.where(jnp.isnan(margin), -jnp.inf, margin), axis=-1)
+    abort = jnp.logical_not(finite) | (at(margin, crit) < 0)
+    closest = jnp.argmin(jnp.where(jnp.isnan(d), -jnp.inf, d), axis=-1)
+    return abort, crit, at(d, crit), closest, at(d, closest)
 
 
 def _packed(robot, q, base, d, thr, flag):
@@ -561,18 +571,12 @@ def _step_jit(fn, robot):
 
 def _batch_fn(robot, qs, bases, thr):
     """Exact decisions for ``qs (N, dof)`` with one base pose per row (``(N, 7)`` or ``(N, 4, 4)``):
-    :func:`_pack_decision` row by row, on the batched distances (the library's batched kernels, not
-    a ``vmap`` of one configuration's: a shorter trace and the same program shape as
+    :func:`_pack_decision` on the batched distances (the library's batched kernels, not a ``vmap``
+    of one configuration's: a shorter trace and the same program shape as
     :func:`jaxcollide.check.self_collision`'s)."""
     d = pair_distances(robot, qs, bases)
-    pose_axes = tuple(range(1, bases.ndim))
-    finite = jnp.all(jnp.isfinite(qs), axis=-1) & jnp.all(jnp.isfinite(d), axis=-1)
-    finite = finite & jnp.all(jnp.isfinite(bases), axis=pose_axes)
-    margin = d - thr[None, :]
-    crit = jnp.argmin(jnp.where(jnp.isnan(margin), -jnp.inf, margin), axis=-1)
-    abort = jnp.logical_not(finite) | (jnp.take_along_axis(margin, crit[:, None], -1)[:, 0] < 0)
-    closest = jnp.argmin(jnp.where(jnp.isnan(d), -jnp.inf, d), axis=-1)
-    return abort, d, crit, jnp.take_along_axis(d, closest[:, None], -1)[:, 0]
+    abort, crit, _, _, dmin = _pack_decision(qs, bases, d, thr)
+    return abort, d, crit, dmin
 
 
 _batch_jit = jax.jit(_batch_fn)
