@@ -164,11 +164,17 @@ def first_calls_child(name: str, n: int) -> None:
     print("FIRST " + json.dumps(out), flush=True)
 
 
+def _fresh_cache_env(prefix: str) -> dict:
+    """This process's environment for a child with a new, empty cache of its own (no other
+    jaxcollide or JAX cache setting carried over)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXCOLLIDE_", "JAX_COMP"))}
+    env["JAXCOLLIDE_CACHE_DIR"] = tempfile.mkdtemp(prefix=prefix)
+    return env
+
+
 def first_calls(name: str, n: int) -> dict:
     """``{"cold": {...}, "cached": {...}}`` from two fresh processes sharing one new cache."""
-    cache = tempfile.mkdtemp(prefix="jaxcollide-first-")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXCOLLIDE_", "JAX_COMP"))}
-    env["JAXCOLLIDE_CACHE_DIR"] = cache
+    env = _fresh_cache_env("jaxcollide-first-")
     res = {}
     for label in ("cold", "cached"):
         p = subprocess.run(
@@ -192,9 +198,7 @@ CHECK_COMMAND = ["check", "--robot", "paper", "--deg", "-97,-11,-137,91,9,6,20"]
 def check_command() -> dict:
     """Wall seconds of ``jaxcollide CHECK_COMMAND`` in fresh processes sharing one new cache:
     ``{"cold": s, "cached": [s, s]}``."""
-    cache = tempfile.mkdtemp(prefix="jaxcollide-check-")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXCOLLIDE_", "JAX_COMP"))}
-    env["JAXCOLLIDE_CACHE_DIR"] = cache
+    env = _fresh_cache_env("jaxcollide-check-")
     exe = os.path.join(os.path.dirname(sys.executable), "jaxcollide")
     times = []
     for _ in range(3):
