@@ -115,8 +115,12 @@ def test_run_all_limits_fit_the_budget_and_script_budgets_fit_the_limits():
 def test_budget_and_sized_timing():
     import time
 
+    # A budget counts from the process start: a test worker may be older than any fixed budget.
     b = C.Budget(100.0)
-    assert 0 < b.spent() < 100 and b.fits(1.0) and not b.fits(1e9)
+    assert 0 < b.spent() and abs(b.spent() - C.process_age()) < 1.0
+    assert b.fits(1.0) == (b.left() >= 1.0) and not b.fits(1e9)
+    young = C.Budget(C.process_age() + 100.0)
+    assert young.spent() < young.seconds and young.fits(1.0) and not young.fits(1e9)
     assert "not run" in b.why(5.0) and "100 s budget" in b.why(5.0)
     assert C.Budget(0).fits(1e9) and C.Budget(None).left() == float("inf")
     one = C.time_sized(lambda: time.sleep(0.02), single_above=0.01)
