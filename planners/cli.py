@@ -1,7 +1,7 @@
 """``jaxcollide plan``: plan a verified trajectory from the command line.
 
     jaxcollide plan --robot paper --start-deg 0,30,120,0,0,0,0 --goal-deg 0,30,-120,0,0,0,0 \\
-                    --out traj.npz [--plot traj.png] [--margin 0.05] [--seeds 4] \\
+                    --out traj.npz [--plot traj.png] [--margin 0.05] [--seeds 1] \\
                     [--time-limit 5] [--rrt]
 
 Runs the planning pipeline (:mod:`planners.pipeline`: the global stage, the optax smoothing, the
@@ -60,7 +60,7 @@ def add_cli(subparsers) -> None:
                    help="optional picture (.png/.pdf/.svg): joint angles and clearance vs time")  # fmt: skip
     p.add_argument("--margin", type=positive_float, default=0.05,
                    help="required clearance in metres (0.05)")  # fmt: skip
-    p.add_argument("--seeds", type=int_at_least(1), default=4, help="parallel seeds (4)")
+    p.add_argument("--seeds", type=int_at_least(1), default=1, help="parallel seeds (1)")
     p.add_argument("--seed", type=int, default=0, help="random seed (0)")
     p.add_argument("--time-limit", type=positive_float, default=5.0,
                    help="seconds for the global stage's search (5)")  # fmt: skip

@@ -331,6 +331,8 @@ class Planner:
         options: :class:`TrajOptOptions`.
         n_seeds: trajectories optimised in parallel per problem (seed 0 starts from the global
             stage's path, the others from bent copies of it); the first that verifies is returned.
+            Each lane costs about as much as the first on a CPU, and the bent copies seldom verify
+            where seed 0 does not (the stop-and-go path is tried before them): one by default.
         seed_spread: half-width (radians) of the random via-point offsets of :meth:`optimise_lines`.
         verify_samples: samples of the dense verification per trajectory.
         exact_samples: exact distances per chunk where the lower bounds alone do not certify an
@@ -362,7 +364,7 @@ class Planner:
         *,
         margin: float = 0.05,
         options: TrajOptOptions | None = None,
-        n_seeds: int = 4,
+        n_seeds: int = 1,
         seed_spread: float = 1.5,
         verify_samples: int = 16384,
         exact_samples: int = 256,

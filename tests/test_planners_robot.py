@@ -37,7 +37,7 @@ def robot(paper):
 
 @pytest.fixture(scope="module")
 def planner(robot):
-    return get_planner(robot, margin=MARGIN, n_seeds=4)  # the CLI's defaults
+    return get_planner(robot, margin=MARGIN, n_seeds=1)  # the CLI's defaults
 
 
 @pytest.fixture(scope="module")
