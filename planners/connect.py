@@ -12,8 +12,8 @@ whole prefix ``[0, s]`` when it stops. It stops at ``s = 1``, when a step would 
 ``min_step`` metres of motion (an obstacle ahead: the edge is blocked), or after ``max_steps``
 steps. Far from obstacles the steps are long, so an edge costs a few bound evaluations.
 
-:class:`EdgeWalker` runs ``lanes`` such walks in lockstep in one compiled call (fixed shapes: no
-recompilation whatever the problem). :func:`rrt_connect` grows two trees per problem, for many
+:class:`EdgeWalker` runs ``lanes`` such walks in lockstep in one compiled call (two fixed shapes,
+``narrow`` lanes for a call of few edges: no recompilation whatever the problem). :func:`rrt_connect` grows two trees per problem, for many
 problems at once: each round draws random targets, extends the nearest nodes towards them and tries
 to connect every new node to the other tree, all edges of all problems in the same call. A path is
 then shortened by :func:`shortcut` (random shortcuts, checked in batches). The result is a
@@ -68,6 +68,8 @@ class EdgeWalker:
             is below the margin could not be left at all.
         exact_lanes: up to this many such lanes get the exact distances in a call of their own
             size (the other lanes keep their bounds); more, and every lane gets them.
+        narrow: a call of at most this many edges runs in a program of this many lanes (0: every
+            call has ``lanes``): on a CPU a step's cost grows with its lanes, padding included.
     """
 
     def __init__(
@@ -82,18 +84,21 @@ class EdgeWalker:
         node_slack: float = 0.01,
         exact_below: float | None = 0.0,
         exact_lanes: int = 8,
+        narrow: int = 16,
     ):
         self.robot = robot
         self.margin = float(margin)
         self.lanes = int(lanes)
+        self.narrow = min(max(int(narrow), 0), self.lanes)
         self.dof = robot.dof
         dt = jnp.result_type(float)
         self._dt = dt
         reach_j = jnp.asarray(reach, dt)
         slack = jnp.asarray(node_slack, dt)
-        n_exact = max(1, min(int(exact_lanes), self.lanes))
+        exact_max = max(1, int(exact_lanes))
 
         def walk(qa, qb, m):
+            n_exact = min(exact_max, qa.shape[0])
             m = m[:, None]  # (R, 1) each lane's required clearance
             dq = qb - qa  # (R, dof)
             L = jnp.abs(dq) @ reach_j.T  # (R, P) metres of pair motion per unit of s
@@ -167,10 +172,11 @@ class EdgeWalker:
         s_all, n_all = np.zeros(n), np.zeros(n)
         for lo in range(0, n, self.lanes):
             hi = min(lo + self.lanes, n)
-            a = np.zeros((self.lanes, self.dof))
-            b = np.zeros((self.lanes, self.dof))
+            R = self.narrow if hi - lo <= self.narrow else self.lanes
+            a = np.zeros((R, self.dof))
+            b = np.zeros((R, self.dof))
             a[: hi - lo], b[: hi - lo] = qa[lo:hi], qb[lo:hi]
-            m = np.full(self.lanes, self.margin)
+            m = np.full(R, self.margin)
             m[: hi - lo] = m_all[lo:hi]
             s, sn = jax.device_get(self._walk(*(jnp.asarray(x, self._dt) for x in (a, b, m))))
             s_all[lo:hi], n_all[lo:hi] = s[: hi - lo], sn[: hi - lo]

@@ -595,8 +595,10 @@ class Planner:
             # 64 lanes per call, shared by a batch's problems: on a CPU a call's cost grows with
             # its lanes, so wider calls buy nothing there (RESULTS.md, Planning).
             self._walker = EdgeWalker(self.robot, self.margin, self.reach, lanes=64)
-            q = np.zeros((1, self.robot.dof))
-            self._walker.walk(q, q)  # compile now, not inside a search's time limit
+            q = np.zeros((self._walker.lanes, self.robot.dof))
+            # Compile both widths now, not inside a search's time limit.
+            self._walker.walk(q[:1], q[:1])
+            self._walker.walk(q, q)
         return self._walker
 
     def walls(self) -> list:
