@@ -516,13 +516,35 @@ class Planner:
 
         n_verify = self.verify_samples
 
-        def dense(q):
-            # The verification's samples, their motion bounds and safe lower bounds of their
-            # distances (capsules and separating axes); the exact distances come on the host.
-            qs, S = verify.dense_samples(q, reach, n_verify)
-            return qs, S, bounds.pair_lower_bounds(robot, qs)
+        # Every COARSE-th sample (and the last) of the dense samples, and each sample's coarse
+        # interval.
+        ci = np.r_[np.arange(0, n_verify - 1, COARSE), n_verify - 1]
+        self._coarse_k = np.clip(
+            np.searchsorted(ci, np.arange(n_verify), side="right") - 1, 0, len(ci) - 2
+        )
+        self._inner = np.ones(n_verify, bool)
+        self._inner[ci] = False
+        k_j, a_j, b_j = (
+            jnp.asarray(x) for x in (self._coarse_k, ci[self._coarse_k], ci[self._coarse_k + 1])
+        )
 
-        self._dense = jax.jit(lambda qs: jax.lax.map(dense, qs))
+        def dense(q, m):
+            # The verification's samples, their motion bounds and lower bounds of the exact
+            # distances: pair_lower_bounds (capsules and separating axes) at the coarse samples;
+            # at the others, where the coarse interval's certified bound is at least m +
+            # COARSE_SLACK, the bound its two ends prove, max(d_a - (S - S_a), d_b - (S_b - S))
+            # per pair (a pair's distance is 1-Lipschitz in its motion metric S: planners.verify),
+            # whose intervals certify what the coarse one does. The other samples (ok_c False
+            # for their coarse interval) get pair_lower_bounds on the host's request.
+            qs, S = verify.dense_samples(q, reach, n_verify)
+            d_c = bounds.pair_lower_bounds(robot, qs[ci])
+            ok_c = jnp.min(verify.certified_lower_bound(d_c, S[ci]), axis=1) >= m + COARSE_SLACK
+            d = jnp.maximum(d_c[k_j] - (S - S[a_j]), d_c[k_j + 1] - (S[b_j] - S))
+            d = d.at[ci].set(d_c)
+            return qs, S, d, ok_c
+
+        self._dense = jax.jit(dense)
+        self._lower = jax.jit(lambda qs: bounds.pair_lower_bounds(robot, qs))
         self._certify = jax.jit(
             lambda d, S, q, m: verify.certify(d, S, q, q_lower, q_upper, m, jnp.asarray(margin, dt))
         )
@@ -536,9 +558,11 @@ class Planner:
 
         Trajectories are padded to a multiple of 128 rows by repeating the last row (a
         zero-length segment changes nothing), so few lengths are ever compiled; the samples
-        are ``verify_samples`` and the capsule / separating-axis bounds of
-        :func:`jaxcollide.bounds.pair_lower_bounds` with the exact distances where they are
-        smallest.
+        are ``verify_samples``, with the capsule / separating-axis bounds of
+        :func:`jaxcollide.bounds.pair_lower_bounds` at every ``COARSE``-th one and at the others
+        of each coarse interval that does not certify ``COARSE_SLACK`` above the margin (the
+        other samples get the bound their coarse interval's ends prove), and the exact
+        distances where the bounds are smallest.
         """
         q = np.asarray(q, np.float64)
         if q.ndim != 2 or q.shape[1] != self.robot.dof or q.shape[0] < 2:
@@ -652,16 +676,25 @@ class Planner:
     def verify_many(self, qs: list, margins: list) -> list:
         """Verify trajectories (each ``(K, dof)``) at their own margins; host results."""
 
-        # One trajectory per call: one compiled shape whatever the number of trajectories (a
-        # call's cost grows with its trajectories anyway: lax.map runs them one after another).
+        # One trajectory per call: one compiled shape whatever the number of trajectories.
         # Every call is dispatched before the host work on the first result starts.
         padded = [pipeline.pad_rows(np.asarray(q, np.float64)) for q in qs]
-        pending = [self._dense(jnp.asarray(q[None], self._dtype)) for q in padded]
+        pending = [
+            self._dense(jnp.asarray(q, self._dtype), jnp.asarray(m, self._dtype))
+            for q, m in zip(padded, margins, strict=True)
+        ]
         out: list = []
         for q, m, dense in zip(padded, margins, pending, strict=True):
-            qs_k, S_k, d_k = (np.asarray(x[0]) for x in jax.device_get(dense))
+            qs_k, S_k, dk, ok_c = (np.asarray(x) for x in jax.device_get(dense))
             m = float(m)
-            dk = np.array(d_k)
+            # The samples of the coarse intervals that do not certify with room to spare.
+            dk = np.array(dk)
+            fine = np.flatnonzero(self._inner & ~ok_c[self._coarse_k])
+            for lo in range(0, len(fine), FINE_CHUNK):
+                idx = fine[lo : lo + FINE_CHUNK]
+                part = qs_k[idx]
+                pad = np.concatenate([part, np.repeat(part[:1], FINE_CHUNK - len(part), axis=0)])
+                dk[idx] = np.asarray(self._lower(jnp.asarray(pad, self._dtype)))[: len(idx)]
             exact = np.zeros(dk.shape[0], bool)
             while True:
                 # Exact distances at the ends of the intervals the bounds do not certify,
@@ -786,6 +819,9 @@ def _pad_to(a: np.ndarray, n: int) -> np.ndarray:
 
 
 EXACT_CHUNK = 256  # rows per exact evaluation (the size other paper-arm callers use)
+COARSE = 8  # the verification's lower bounds first at every COARSE-th dense sample
+COARSE_SLACK = 0.02  # metres above the margin a coarse interval's bound must be to stand
+FINE_CHUNK = 512  # rows per evaluation of the finer samples' lower bounds
 
 
 def _uncertified(d: np.ndarray, S: np.ndarray, margin: float) -> np.ndarray:

@@ -129,7 +129,7 @@ def test_certificate_is_below_the_dense_truth_on_the_arm(robot, planner, planned
 
 
 def test_second_plan_does_not_recompile(planner, planned):
-    fns = (planner._smooth, planner._dense, planner.walker._walk)
+    fns = (planner._smooth, planner._dense, planner._lower, planner.walker._walk)
     sizes = [f._cache_size() for f in fns]
     res = planner.plan(GOAL, START, key=3, time_limit=LIMIT)
     assert [f._cache_size() for f in fns] == sizes
