@@ -11,7 +11,7 @@ median, p99 and max per case and over the whole mixed run, the compilations and 
 timing (must be 0), the monitor's build (compile) time, and pinocchio + coal's
 ``computeDistances`` / ``computeCollisions`` per configuration on the same shape pairs. Then the
 functional API on one configuration per case (``below_threshold``, beside its batched path on the
-same configurations, with their disagreements; ``min_distance``).
+same configurations, with their disagreements; ``min_distance`` and ``self_collision`` likewise).
 
     .venv/bin/python benchmarks/monitor_latency.py [--n 1000] [--n-func 200] [--no-write]
 
@@ -126,64 +126,84 @@ def pin_coal_times(robot, monitor: Monitor, qs: np.ndarray) -> dict[str, np.ndar
 
 
 def functional_rows(name: str, robot, thr: np.ndarray, cases: dict, n: int) -> list[list[str]]:
-    """``below_threshold(robot, q, thr)`` and ``min_distance(robot, q)`` of one configuration per
-    case, and ``below_threshold`` with its single-configuration path switched off (the batched
-    path, as the call runs it then), each over the case's configurations in turn, twice (an A/B
-    under the same load): median, p99, max; how many configurations the single-configuration path
-    answered itself (the rest it passed to the batched path); decisions that differ between the
-    two; compiles."""
+    """``below_threshold(robot, q, thr)``, ``min_distance(robot, q)`` and
+    ``self_collision(robot, q)`` of one configuration per case, each beside itself with its
+    single-configuration path switched off (the batched path, as the call runs it then), over the
+    case's configurations in turn, twice (an A/B under the same load): median, p99, max; how many
+    configurations the single-configuration path answered itself (the rest it passed to the
+    batched path); how far its answers are from the batched path's (decisions that differ;
+    distances: the largest difference); compiles."""
     import jaxcollide as jc
     from jaxcollide import realtime
 
-    single = realtime.below_threshold_one
     thr_p = np.asarray(thr, np.float64)
-
-    def batched_below(q):
-        realtime.below_threshold_one = lambda *a: None  # the caller's own path for every q
-        try:
-            return bool(jc.below_threshold(robot, q, thr))
-        finally:
-            realtime.below_threshold_one = single
-
-    fns = {
-        "below_threshold(robot, q, thresholds)": lambda q: bool(jc.below_threshold(robot, q, thr)),
-        "below_threshold, the batched path": batched_below,
-        "min_distance(robot, q)": lambda q: float(jc.min_distance(robot, q)),
+    calls = {
+        "below_threshold(robot, q, thresholds)": (
+            "below_threshold_one",
+            lambda q: bool(jc.below_threshold(robot, q, thr)),
+            lambda q: realtime.below_threshold_one(robot, q, thr_p),
+        ),
+        "min_distance(robot, q)": (
+            "min_distance_one",
+            lambda q: float(jc.min_distance(robot, q)),
+            lambda q: realtime.min_distance_one(robot, q),
+        ),
+        "self_collision(robot, q)": (
+            "pair_distances_one",
+            lambda q: np.asarray(jc.self_collision(robot, q).distances),
+            lambda q: realtime.pair_distances_one(robot, q),
+        ),
     }
+
+    def batched(attr, fn):
+        def run(q):
+            single = getattr(realtime, attr)
+            setattr(realtime, attr, lambda *a: None)  # the caller's own path for every q
+            try:
+                return fn(q)
+            finally:
+                setattr(realtime, attr, single)
+
+        return run
+
     rows = []
     for case, qs in cases.items():
         qs = qs[:n]
-        for q in qs:  # warm on the case itself: every path these take compiled before timing
-            for fn in fns.values():
-                fn(q)
-        t = {k: [] for k in fns}
-        out = {k: [] for k in fns}
-        with count_compilations() as c:
-            for rep in range(2):  # blocks in turn: A, B, C, A, B, C (the same load on each)
-                for k, fn in fns.items():
-                    for q in qs:
-                        t0 = time.perf_counter()
-                        v = fn(q)
-                        t[k].append(time.perf_counter() - t0)
-                        if rep == 0:
-                            out[k].append(v)
-        own = sum(single(robot, q, thr_p) is not None for q in qs)
-        keys = list(fns)
-        wrong = int(np.sum(np.array(out[keys[0]]) != np.array(out[keys[1]])))
-        for k in keys:
-            extra = ["", ""]
-            if k == keys[0]:
-                extra = [f"{own} / {len(qs) - own} batched", str(wrong)]
-            rows.append(
-                [
-                    f"{name}: {k}, {case}",
-                    str(len(qs)),
-                    *stats(np.asarray(t[k])),
-                    *extra,
-                    str(c.compiles + c.traces),
-                ]
-            )
-            print(rows[-1], flush=True)
+        for label, (attr, fn, own_fn) in calls.items():
+            fns = {label: fn, f"{label.split('(')[0]}, the batched path": batched(attr, fn)}
+            for q in qs:  # warm on the case itself: every path these take compiled before timing
+                for f in fns.values():
+                    f(q)
+            t = {k: [] for k in fns}
+            out = {k: [] for k in fns}
+            with count_compilations() as c:
+                for rep in range(2):  # blocks in turn: A, B, A, B (the same load on each)
+                    for k, f in fns.items():
+                        for q in qs:
+                            t0 = time.perf_counter()
+                            v = f(q)
+                            t[k].append(time.perf_counter() - t0)
+                            if rep == 0:
+                                out[k].append(v)
+            own = sum(own_fn(q) is not None for q in qs)
+            a, b = (np.asarray(out[k]) for k in fns)
+            if a.dtype == bool:
+                diff = str(int(np.sum(a != b)))
+            else:
+                fin = np.isfinite(b)
+                diff = f"{np.max(np.abs(a[fin] - b[fin]), initial=0.0):.1e} m"
+            for k in fns:
+                extra = [f"{own} / {len(qs) - own} batched", diff] if k == label else ["", ""]
+                rows.append(
+                    [
+                        f"{name}: {k}, {case}",
+                        str(len(qs)),
+                        *stats(np.asarray(t[k])),
+                        *extra,
+                        str(c.compiles + c.traces),
+                    ]
+                )
+                print(rows[-1], flush=True)
     return rows
 
 
@@ -302,7 +322,8 @@ def main() -> None:
         lines.append(
             f"- {name}: {f['pairs']} pairs ({f['shape_pairs']} shape pairs), control period "
             f"{f['T']} s (thresholds {f['thresholds'][0]:.4f} .. {f['thresholds'][1]:.4f} m); "
-            f"monitor built (3 executables compiled) in {f['build']:.1f} s; wrong decisions "
+            f"monitor built (2 executables and the host step compiled) in {f['build']:.1f} s; "
+            f"wrong decisions "
             f"{f['wrong']}; NaN in q aborts: {f['nan_aborts']}; recompilations while timed "
             f"{f['recompiles']}."
         )
@@ -310,12 +331,13 @@ def main() -> None:
         "",
         "Floors (issue #26): mixed run median ≤ 25 µs, p99 ≤ 60 µs, max ≤ 150 µs; 0 wrong "
         "decisions; a single configuration through `min_distance` or `below_threshold` median ≤ "
-        "100 µs. Functional API rows: the decided-by column says how many configurations "
-        "below_threshold's single-configuration path answered itself / passed on to the batched "
-        "path, and the wrong column how many decisions differ from the batched path's; its "
-        "batched-path rows time the same call with that path switched off, on the same "
-        "configurations, in turn with it (two blocks each); min_distance of one configuration "
-        "runs the batched path. "
+        "100 µs. Functional API rows: the decided-by column says how many configurations the "
+        "call's single-configuration path (the host step's certified bounds) answered itself / "
+        "passed on to the batched path, and the wrong column how far its answers are from the "
+        "batched path's (decisions that differ; for distances the largest difference, the "
+        "batched path's float32 kernels' error); its batched-path rows time the same call with "
+        "that path switched off, on the same configurations, in turn with it (two blocks "
+        "each). "
         "The p99 and max of a process on a shared, loaded 2-core machine include the "
         "scheduler's preemptions (see the load average); the first row is the cost of any "
         "jitted call here.",

@@ -579,6 +579,9 @@ def self_collision(robot: Robot, q: Any, base_pose: Any = None, margin: float = 
       the base pose gives NaN distances and ``in_collision = True`` for that configuration.
 
     Jitted (compiled once per robot, input shape and dtype); also callable inside ``jit``/``vmap``.
+    One concrete configuration ``q (dof,)`` without a base pose is answered by the real-time
+    path's certified bounds where they meet on every pair
+    (:func:`jaxcollide.realtime.pair_distances_one`: each within 1e-9 m, never above).
 
     Example:
       >>> import jaxcollide as jc, numpy as np
@@ -588,7 +591,33 @@ def self_collision(robot: Robot, q: Any, base_pose: Any = None, margin: float = 
       (('L0', 'L4'), 0.042)
     """
     q, base_pose = _validate(robot, q, base_pose)
+    if base_pose is None and np.ndim(q) == 1 and concrete(q, margin):
+        out = _report_one(robot, np.asarray(q), float(margin))
+        if out is not None:
+            return out
     return _report_jit(robot, q, base_pose, margin)
+
+
+def _report_one(robot: Robot, q: np.ndarray, margin: float) -> CollisionReport | None:
+    """:func:`self_collision` of one concrete configuration from the real-time path's refined
+    bounds (:func:`jaxcollide.realtime.pair_distances_one`), or None where they leave a pair
+    open."""
+    d = realtime.pair_distances_one(robot, q)
+    if d is None:
+        return None
+    dtype = q.dtype if q.dtype == np.float64 and jax.config.jax_enable_x64 else np.float32
+    d = d.astype(dtype)
+    i = int(np.argmin(d))
+    lo, hi = (np.asarray(x, dtype) for x in (robot.q_lower, robot.q_upper))
+    q = q.astype(dtype)
+    return CollisionReport(
+        distances=jnp.asarray(d),
+        min_distance=jnp.asarray(d[i]),
+        closest_pair=jnp.asarray(i, jnp.int32),
+        in_collision=jnp.asarray(not (d[i] > margin)),
+        within_limits=jnp.asarray(bool(np.all((q >= lo) & (q <= hi)))),
+        pair_names=tuple(robot.pair_names),
+    )
 
 
 def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
@@ -604,9 +633,19 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     direction turns with ``q`` (tests/test_check.py: off by 0.2 against central differences of
     the gradient at one configuration of a 3-link arm). Use first-order methods, or differences
     of the gradient.
+
+    One concrete configuration ``q (dof,)`` without a base pose is answered by the real-time
+    path's certified bounds where they meet (:func:`jaxcollide.realtime.min_distance_one`: within
+    1e-9 m of the distance, never above it).
     """
     q, base_pose = _validate(robot, q, base_pose)
     if concrete(q, base_pose):  # nothing to differentiate: the faster forward program
+        if base_pose is None and np.ndim(q) == 1:
+            # One configuration: the real-time path's bounds, refined, where they meet (a
+            # separated closest pair); what they leave open, the program below.
+            out = realtime.min_distance_one(robot, np.asarray(q))
+            if out is not None:
+                return out
         return forward_jit(_min_distance)(robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
 

@@ -61,15 +61,15 @@ traces or compiles, copies one small array device → host per executable it run
 the first aborting step (s4) or None. Fail-safe: a NaN or inf in q, in the base pose or in any
 bound aborts.
 
-Decided by certified bounds (:mod:`jaxcollide.realtime`): one executable computes, for every pair,
-a lower bound (enclosing capsules, separating axes) and an upper bound (the distance between two
-points that lie in the two bodies: inscribed capsules, alternating projection) of its distance.
-A pair whose upper bound is below its threshold aborts for certain; if every lower bound is at or
-above its threshold the step is safe for certain. Otherwise a second executable runs the exact
-kernels on the straddling shape pairs, at most :data:`jaxcollide.realtime.BUDGET` per kind group;
-only if more straddle than that does a third compute every pair's exact distance. Every decision
-is the one exact distances give; ``Decision.by`` says how it was reached, and the exact distances
-are computed only when read.
+Decided by certified bounds (:mod:`jaxcollide.realtime_host`, compiled CPU code): for every pair, a
+lower bound (enclosing capsules, separating axes) and an upper bound (the distance between two
+points that lie in the two bodies: inscribed capsules, alternating projection) of its distance. A
+pair whose upper bound is below its threshold aborts for certain; if every lower bound is at or
+above its threshold the step is safe for certain. Otherwise (bounds still straddling after the host
+step's projection rounds) an executable runs the exact kernels on the straddling shape pairs, at
+most :data:`jaxcollide.realtime.BUDGET` per kind group; only if more straddle than that does a
+third compute every pair's exact distance. Every decision is the one exact distances give;
+``Decision.by`` says how it was reached, and the exact distances are computed only when read.
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollide import realtime
+from jaxcollide import realtime, realtime_host
 from jaxcollide.check import (
     as_numbers,
     bound_first_minimum,
@@ -691,6 +691,7 @@ class Monitor:
                 raise ValueError("threshold: values must be finite and >= 0 metres")
         self.thresholds = base + margin
         self._thr_list = self.thresholds.tolist()
+        self._thr64 = np.ascontiguousarray(self.thresholds, np.float64)
         self.pair_names: tuple[tuple[str, str], ...] = robot.pair_names
         self.dtype = jnp.dtype(dtype if dtype is not None else jnp.result_type(float))
         self._np_dtype = np.dtype(self.dtype)
@@ -717,20 +718,20 @@ class Monitor:
     # --- compiled single-configuration check ------------------------------------------
 
     def _compiled(self, form: str):
-        """``(bounds, budget, every_pair)`` jitted steps for a base-pose form (the first two None
-        without prefilter), compiled on first use by calls with the argument kinds :meth:`step`
-        passes (NumPy ``q``; the base pose as the persistent device identity or as NumPy), so that
-        no later call traces or compiles."""
+        """``(host, budget, every_pair)`` steps for a base-pose form (the first two None without
+        prefilter): the compiled host step of the certified bounds
+        (:mod:`jaxcollide.realtime_host`) and two jitted steps, each called once here with the
+        argument kinds :meth:`step` passes (NumPy ``q``; the base pose as the persistent device
+        identity or as NumPy), so that no later call traces or compiles."""
         exe = self._exe.get(form)
         if exe is None:
             every = _step_jit(_exact_step_fn, self.robot)
             steps = [every]
+            host = budget = None
             if self.prefilter:
-                bounds = realtime.step_function(self.robot, 0)
+                host = realtime_host.host_step(self.robot)
                 budget = realtime.step_function(self.robot, realtime.BUDGET)
-                steps += [bounds, budget]
-            else:
-                bounds = budget = None
+                steps.append(budget)
             q = np.zeros(self._qshape, self._np_dtype)
             # q as step passes it: the aliased device array (a committed array: a program of
             # its own, distinct from the one a NumPy q gets), else NumPy
@@ -746,23 +747,25 @@ class Monitor:
                     for qq in qs:
                         for b in bases:
                             jax.block_until_ready(f(qq, b, self._thr_device))
-            exe = self._exe[form] = (bounds, budget, every)
+                if host is not None:
+                    host.decide(q, bases[-1], self._thr64)
+            exe = self._exe[form] = (host, budget, every)
             if form == "pose7":
                 self._fast = exe
         return exe
 
-    def _decide(self, exe, q, base) -> Decision:
-        bounds, budget, every = exe
+    def _decide(self, exe, q, base, base_host) -> Decision:
+        host, budget, every = exe
         src = (self, q, base)
         with self._lock:
             qa = q
-            if self._qbuf is not None:
-                self._qbuf[...] = q
-                qa = self._qdev
-            if bounds is not None:
-                v = realtime.read(np.asarray(bounds(qa, base, self._thr_device)).tolist(), self._P)
+            if host is not None:
+                v = realtime.read(host.decide(q, base_host, self._thr64), self._P)
                 by = "bound"
                 if v.how == realtime.OPEN:
+                    if self._qbuf is not None:
+                        self._qbuf[...] = q
+                        qa = self._qdev
                     v = realtime.read(
                         np.asarray(budget(qa, base, self._thr_device)).tolist(), self._P
                     )
@@ -774,6 +777,9 @@ class Monitor:
                     return Decision(v.abort, by, v.pair, v.lower + t, v.upper + t,
                                     v.within_limits, src)  # fmt: skip
             # Every pair exactly: more shape pairs straddled their thresholds than the budget holds.
+            if self._qbuf is not None:
+                self._qbuf[...] = q
+                qa = self._qdev
             out = np.asarray(every(qa, base, self._thr_device)).tolist()
         abort, crit, dcrit, _, _, _, within = out
         crit = int(crit)
@@ -809,12 +815,12 @@ class Monitor:
             if q.shape != self._qshape:
                 raise ValueError(f"q: expected shape ({self.dof},), got {q.shape}")
         if base_pose is None:
-            return self._decide(self._fast or self._compiled("pose7"), q, self._identity)
+            return self._decide(self._fast or self._compiled("pose7"), q, self._identity, None)
         b = as_numbers(base_pose, "base_pose").astype(self._np_dtype, copy=False)
         form = _validate_base_np(b, "base_pose")
         if b.ndim != (1 if form == "pose7" else 2):
             raise ValueError(f"base_pose: expected one pose, got shape {b.shape}")
-        return self._decide(self._compiled(form), q, b)
+        return self._decide(self._compiled(form), q, b, b)
 
     # --- batched trajectory check -----------------------------------------------------
 

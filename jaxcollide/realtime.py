@@ -24,7 +24,10 @@ Each bound carries a slack of a few ulps of its coordinates' scale on its safe s
 round-off cannot move it across the distance.
 
 :func:`decide_fn` is one step as a traceable function, :func:`step_function` its jitted form per
-robot, :func:`read` the decision from its output vector.
+robot, :func:`read` the decision from its output vector. The monitor and the single-configuration
+calls (:func:`below_threshold_one`, :func:`min_distance_one`, :func:`pair_distances_one`) compute
+the same bounds first with the compiled host step (:mod:`jaxcollide.realtime_host`, the same
+vector); the jitted step with a budget serves what that leaves open.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxcollide import realtime_host
 from jaxcollide.bounds import CLOSED_FORM_KINDS, cylinder_sat_lower_bound
 from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.distance import signed_distance
@@ -495,26 +499,30 @@ def _device_thresholds(thr, dtype):
 
 def below_threshold_one(robot: Robot, q: np.ndarray, thr) -> Array | None:
     """:func:`jaxcollide.check.below_threshold` of one concrete configuration ``q (dof,)`` (base
-    pose at the identity) against ``thr (P,)`` by the monitor's path: the bounds' executable, then
-    the exact kernels on the budget. None (the caller then runs its own path) where more shape
-    pairs straddle than the budget holds, where the deciding margin is within
-    :data:`AGREEMENT_BAND` of its threshold, and for a ``q`` that is not float32 or float64.
-    Non-finite input: True (fail-safe). Returns a 0-d device bool (one of two kept on the device:
-    no transfer)."""
+    pose at the identity) against ``thr (P,)`` by the monitor's path: the compiled host step's
+    certified bounds (:mod:`jaxcollide.realtime_host`), then the exact kernels on the budget. None
+    (the caller then runs its own path) where more shape pairs straddle than the budget holds,
+    where the deciding margin is within :data:`AGREEMENT_BAND` of its threshold, and for a ``q``
+    that is not float32 or float64. Non-finite input: True (fail-safe). Returns a 0-d device bool
+    (one of two kept on the device: no transfer)."""
     dtype = _single_dtype(q)
     if dtype is None or not robot.groups:
         return None
     q = np.asarray(q, dtype)
-    base = _IDENTITY.get(dtype)
-    if base is None:
-        base = _IDENTITY[dtype] = jnp.asarray([0, 0, 0, 1, 0, 0, 0], dtype)
     if not _BOOLS:
         _BOOLS.update({True: jnp.asarray(True), False: jnp.asarray(False)})
-    thr = _device_thresholds(thr, dtype)
     band = AGREEMENT_BAND[dtype]
     P = len(robot.pairs)
     for budget in (0, BUDGET):
-        v = read(np.asarray(step_function(robot, budget)(q, base, thr)).tolist(), P)
+        if budget == 0:
+            thr64 = np.asarray(thr, np.float64)
+            v = read(realtime_host.host_step(robot).decide(q, None, thr64), P)
+        else:
+            base = _IDENTITY.get(dtype)
+            if base is None:
+                base = _IDENTITY[dtype] = jnp.asarray([0, 0, 0, 1, 0, 0, 0], dtype)
+            thr_dev = _device_thresholds(thr, dtype)
+            v = read(np.asarray(step_function(robot, budget)(q, base, thr_dev)).tolist(), P)
         if v.how == NON_FINITE:  # fail-safe, as the monitor (NaN or inf anywhere in q)
             return _BOOLS[True]
         if v.how == ABORT:
@@ -522,3 +530,47 @@ def below_threshold_one(robot: Robot, q: np.ndarray, thr) -> Array | None:
         if v.how == SAFE:
             return _BOOLS[False] if v.lower >= band else None
     return None
+
+
+REFINE_TOL = 1e-9
+"""Metres: how close the host step's bounds must come for a single configuration's distance."""
+
+
+def _separated_distances(robot: Robot, q: np.ndarray, minimum: bool):
+    """The host step's bounds of one finite ``q (dof,)`` refined to :data:`REFINE_TOL`
+    (``minimum``: only the shape pairs that may be the closest) as body-pair ``(lower, upper)``
+    ``(P,)``, or None for a ``q`` that is not float32/float64 or not finite."""
+    if _single_dtype(q) is None or not robot.groups or not np.isfinite(q).all():
+        return None
+    lo, up, _ = realtime_host.host_step(robot).pair_bounds(q, tol=REFINE_TOL, minimum=minimum)
+    return lo, up
+
+
+def min_distance_one(robot: Robot, q: np.ndarray) -> Array | None:
+    """:func:`jaxcollide.check.min_distance` of one concrete configuration ``q (dof,)`` (base pose
+    at the identity) from the host step's bounds: the certified lower bound of the closest pair,
+    within :data:`REFINE_TOL` of its distance. None (the caller runs its own path) where the
+    bounds do not meet (a penetrating cylinder or box pair closest, or too slow a convergence),
+    for a non-finite ``q`` and for one not float32 or float64."""
+    b = _separated_distances(robot, q, minimum=True)
+    if b is None:
+        return None
+    lo, up = b
+    if up.min() - lo.min() > REFINE_TOL:
+        return None
+    return jnp.asarray(lo.min(), _single_dtype(q))
+
+
+def pair_distances_one(robot: Robot, q: np.ndarray) -> np.ndarray | None:
+    """Every checked body pair's signed distance ``(P,)`` (float64 NumPy) at one concrete
+    configuration ``q (dof,)`` (base pose at the identity) from the host step's bounds refined on
+    every shape pair: each the certified lower bound, within :data:`REFINE_TOL` of the distance.
+    None where some pair's bounds do not meet (penetrating cylinders or boxes, or too slow a
+    convergence), for a non-finite ``q`` and for one not float32 or float64."""
+    b = _separated_distances(robot, q, minimum=False)
+    if b is None:
+        return None
+    lo, up = b
+    if np.max(up - lo) > REFINE_TOL:
+        return None
+    return lo

@@ -606,7 +606,17 @@ def test_mixed_run_decisions_paper(paper_run):
     mon, cases = paper_run
     assert np.any(mon.evaluate(cases["motion"]).min_distance < 0)  # it does reach contact
     by = _check_run(mon, cases)
-    assert by["bound"] > 0.9 * sum(by.values()) and by.get("exact", 0) > 0, by
+    assert by["bound"] > 0.9 * sum(by.values()), by
+
+
+def test_open_steps_run_the_exact_kernels(paper, paper_run, monkeypatch):
+    # Without projection rounds the cheap bounds leave steps open: the exact kernels decide those.
+    from jaxcollide import realtime_host
+
+    monkeypatch.setattr(realtime_host, "MAX_ROUNDS", 0)
+    mon = Monitor(paper, control_period=0.05)
+    by = _check_run(mon, {"near": paper_run[1]["near"]})
+    assert by.get("exact", 0) > 0 and by.get("bound", 0) > 0, by
 
 
 def test_mixed_run_decisions_panda(panda):
@@ -621,10 +631,12 @@ def test_mixed_run_decisions_panda(panda):
 
 
 def test_over_budget_falls_back_to_every_pair(paper, paper_run, monkeypatch):
-    # With no exact evaluations allowed, every straddling step computes every pair's distance.
-    from jaxcollide import realtime
+    # With no projection rounds and no exact evaluations allowed, the steps that the jitted
+    # step's bounds leave open compute every pair's distance.
+    from jaxcollide import realtime, realtime_host
 
     monkeypatch.setattr(realtime, "BUDGET", 0)
+    monkeypatch.setattr(realtime_host, "MAX_ROUNDS", 0)
     mon = Monitor(paper, control_period=0.05)
     by = _check_run(mon, {"near": paper_run[1]["near"]})
-    assert by.get("every pair", 0) > 0 and "exact" not in by, by
+    assert by.get("every pair", 0) > 0, by
