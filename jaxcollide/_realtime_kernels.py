@@ -49,12 +49,11 @@ def pose_matrix(b, T):
 
 
 @jit
-def _fk(q, jtype, jparent, jO, jOt, jB, jC, jOu, jq, joff, R, t):
+def _fk(q, jtype, jparent, jO, jOt, jB, jC, jOu, jq, joff, R, t, A, At):
     """Every kinematics frame's rotation ``R (J + 1, 3, 3)`` and translation ``t (J + 1, 3)`` in
     the base frame (frame 0 the base): ``A = O (I + sin x K + (1 - cos x) K^2)`` per revolute
-    joint, with ``1 - cos x = 2 sin^2(x / 2)`` (no cancellation near 0)."""
-    A = np.empty((3, 3))
-    At = np.empty(3)
+    joint, with ``1 - cos x = 2 sin^2(x / 2)`` (no cancellation near 0); ``A (3, 3)``, ``At (3,)``
+    scratch."""
     for a in range(3):
         for b in range(3):
             R[0, a, b] = 1.0 if a == b else 0.0
@@ -255,13 +254,14 @@ def _refine(ka, wa, kb, wb, x0, y0, z0, lo, up, slack, thr, tol, mode, rounds):
 
 @jit
 def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB, jC, jOu, jq, joff,
-           kinds, frames, geom, owner, q_lower, q_upper, lo_s, up_s, out):  # fmt: skip
+           kinds, frames, geom, owner, q_lower, q_upper, lo_s, up_s, out, work):  # fmt: skip
     """Fill ``out`` as ``realtime.decide_fn`` lays out its vector (``lo_s``, ``up_s``: every shape
     pair's bounds). Pass 2 refines, by ``mode``: ``DECIDE`` the shape pairs whose bounds straddle
     their threshold, until they decide (none once an abort is certain); ``REFINE`` every shape
     pair until its bounds are within ``tol``; ``MINIMUM`` the shape pairs that may be the closest
     (lower bound below every upper bound so far), until within ``tol`` or out of the running.
-    ``out[8]``: how many shape pairs pass 2 left undecided (not within ``tol``)."""
+    ``out[8]``: how many shape pairs pass 2 left undecided (not within ``tol``). ``work``: scratch
+    of ``12 (J + 2) + 72`` floats for ``J`` joints (no allocation per call)."""
     P = thr.shape[0]
     S = kinds.shape[0]
     inf = np.inf
@@ -291,9 +291,17 @@ def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB,
             lo_s[s] = up_s[s] = -inf
         return
     J = jtype.shape[0]
-    R = np.empty((J + 2, 3, 3))
-    t = np.empty((J + 2, 3))
-    _fk(q, jtype, jparent, jO, jOt, jB, jC, jOu, jq, joff, R, t)
+    F = J + 2  # the kinematics frames and the world
+    R = work[: 9 * F].reshape((F, 3, 3))
+    t = work[9 * F : 12 * F].reshape((F, 3))
+    o = 12 * F
+    A = work[o : o + 9].reshape((3, 3))
+    At = work[o + 9 : o + 12]
+    wa = work[o + 12 : o + 28]
+    wb = work[o + 28 : o + 44]
+    ca = work[o + 44 : o + 58]
+    cb = work[o + 58 : o + 72]
+    _fk(q, jtype, jparent, jO, jOt, jB, jC, jOu, jq, joff, R, t, A, At)
     extra = 0.0
     W = J + 1  # the world frame in the base frame: the inverse of T_world_base
     if has_world:
@@ -303,10 +311,6 @@ def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB,
         for a in range(3):
             t[W, a] = -(T[0, a] * T[0, 3] + T[1, a] * T[1, 3] + T[2, a] * T[2, 3])
         extra = math.sqrt(T[0, 3] ** 2 + T[1, 3] ** 2 + T[2, 3] ** 2)
-    wa = np.empty(16)
-    wb = np.empty(16)
-    ca = np.empty(14)
-    cb = np.empty(14)
     aborting = False
     n_open = 0
     # pass 1: the cheap bounds of every shape pair (pass 2 refines only where they straddle)

@@ -38,7 +38,7 @@ CYLINDER, CAPSULE, SPHERE, BOX = range(4)
 DECIDE, REFINE, MINIMUM = range(3)  # the kernel's modes
 KIND_CODE = {"cylinder": CYLINDER, "capsule": CAPSULE, "sphere": SPHERE, "box": BOX}
 
-MAX_ROUNDS = 64
+MAX_ROUNDS = 256
 """Alternating-projection rounds per shape pair and step, at most (the step's work bound)."""
 
 REFINE_ROUNDS = 256
@@ -135,6 +135,7 @@ class HostStep:
         self._up = np.empty(S)
         self._out = np.empty(9 + 2 * self.P)
         self._zeros = np.zeros(self.P)
+        self._work = np.empty(12 * (J + 2) + 72)  # the kernel's scratch (see its decide)
         self._T = np.eye(4)
 
     def base_matrix(self, base) -> np.ndarray:
@@ -159,7 +160,7 @@ class HostStep:
         rounds = MAX_ROUNDS if mode == DECIDE else REFINE_ROUNDS
         k.decide(q, T, thr, mode, tol, rounds, self.has_world, *self.joints, self.kinds,
                  self.frames, self.geom, self.owner, self.q_lower, self.q_upper,
-                 self._lo, self._up, self._out)  # fmt: skip
+                 self._lo, self._up, self._out, self._work)  # fmt: skip
 
     def decide(self, q, base, thr: np.ndarray) -> list:
         """The :func:`jaxcollide.realtime.read` vector (a list) of one configuration ``q (dof,)``
