@@ -598,6 +598,14 @@ def self_collision(robot: Robot, q: Any, base_pose: Any = None, margin: float = 
     return _report_jit(robot, q, base_pose, margin)
 
 
+@jax.jit
+def _report_arrays(d, flags):
+    """The arrays of a :class:`CollisionReport` of one configuration from host values: one call,
+    one transfer (five arrays put on the device one by one cost five times as much)."""
+    i = flags[0]
+    return d, d[i], i, flags[1] != 0, flags[2] != 0
+
+
 def _report_one(robot: Robot, q: np.ndarray, margin: float) -> CollisionReport | None:
     """:func:`self_collision` of one concrete configuration from the real-time path's refined
     bounds (:func:`jaxcollide.realtime.pair_distances_one`), or None where they leave a pair
@@ -610,12 +618,15 @@ def _report_one(robot: Robot, q: np.ndarray, margin: float) -> CollisionReport |
     i = int(np.argmin(d))
     lo, hi = (np.asarray(x, dtype) for x in (robot.q_lower, robot.q_upper))
     q = q.astype(dtype)
+    within = bool(np.all((q >= lo) & (q <= hi)))
+    flags = np.array([i, not (d[i] > margin), within], np.int32)
+    d, dmin, idx, hit, ok = _report_arrays(d, flags)
     return CollisionReport(
-        distances=jnp.asarray(d),
-        min_distance=jnp.asarray(d[i]),
-        closest_pair=jnp.asarray(i, jnp.int32),
-        in_collision=jnp.asarray(not (d[i] > margin)),
-        within_limits=jnp.asarray(bool(np.all((q >= lo) & (q <= hi)))),
+        distances=d,
+        min_distance=dmin,
+        closest_pair=idx,
+        in_collision=hit,
+        within_limits=ok,
         pair_names=tuple(robot.pair_names),
     )
 

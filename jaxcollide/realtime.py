@@ -558,7 +558,7 @@ def min_distance_one(robot: Robot, q: np.ndarray) -> Array | None:
     lo, up = b
     if up.min() - lo.min() > REFINE_TOL:
         return None
-    return jnp.asarray(lo.min(), _single_dtype(q))
+    return jnp.asarray(np.asarray(lo.min(), _single_dtype(q)))  # a NumPy scalar: the faster put
 
 
 def pair_distances_one(robot: Robot, q: np.ndarray) -> np.ndarray | None:

@@ -55,7 +55,7 @@ def _compile():
     """The numba kernel (compiled, or loaded from numba's cache, on first use)."""
     global _KERNEL
     if _KERNEL is None:
-        from jaxcollide import _realtime_kernels as k
+        from jaxcollide import realtime_kernels as k
 
         _KERNEL = k
     return _KERNEL

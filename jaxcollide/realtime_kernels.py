@@ -1,4 +1,4 @@
-"""numba kernels of :mod:`jaxcollide.realtime_host` (imported on first use: importing numba and
+"""numba kernels of :mod:`jaxcollide.realtime_host` (imported by it on first use: importing numba and
 loading the compiled code costs a fraction of a second, paid only by callers of the host step).
 
 Shapes are 16-float records (see ``realtime_host._REC``); 3-vectors are tuples of floats (no
