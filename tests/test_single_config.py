@@ -162,3 +162,41 @@ def test_single_config_does_not_retrace(paper):
         for q in qs:  # new arrays, the same values (no cache keyed on the array object)
             jc.below_threshold(paper, q.copy(), thr.copy())
     assert c.compiles == 0 and c.traces == 0
+
+
+def _check_distances(robot, qs, tol):
+    """min_distance and self_collision of one configuration against the batched self_collision
+    (one padded batch): the same values within ``tol`` (the batched float32 kernels' error; the
+    single path's certified bounds are within 1e-9 m), never above them by more, the same closest
+    pair where it is clear, the same verdicts and types. Returns how many the host path answered."""
+    pad = np.concatenate([qs, np.repeat(qs[:1], BATCH - len(qs), 0)])
+    ref = jc.self_collision(robot, pad)
+    d_ref = np.asarray(ref.distances)[: len(qs)]
+    own = 0
+    for k, q in enumerate(qs):
+        m = jc.min_distance(robot, q)
+        r = jc.self_collision(robot, q)
+        assert isinstance(m, jax.Array) and m.shape == () and m.dtype == ref.min_distance.dtype
+        assert r.distances.shape == d_ref[k].shape and r.distances.dtype == ref.distances.dtype
+        if not np.isfinite(q).all():
+            assert np.isnan(float(m)) and bool(r.in_collision)
+            continue
+        np.testing.assert_allclose(float(m), d_ref[k].min(), atol=tol)
+        np.testing.assert_allclose(np.asarray(r.distances), d_ref[k], atol=tol)
+        assert float(r.min_distance) == pytest.approx(float(np.min(r.distances)))
+        assert bool(r.in_collision) == bool(ref.in_collision[k]) or abs(d_ref[k].min()) < tol
+        assert bool(r.within_limits) == bool(ref.within_limits[k])
+        gap = np.sort(d_ref[k])[:2]
+        if gap[1] - gap[0] > 2 * tol:
+            assert int(r.closest_pair) == int(ref.closest_pair[k])
+        own += realtime.min_distance_one(robot, q) is not None
+    return own
+
+
+@pytest.mark.parametrize("name", ["paper", "panda"])
+def test_single_config_distances(name, paper, panda):
+    robot = paper if name == "paper" else panda
+    qs = _uniform(robot, 40, 51)
+    qs[-1, 0] = np.nan  # NaN in: NaN out, in collision (the batched path answers)
+    own = _check_distances(robot, qs, 1e-4)
+    assert own >= 0.6 * len(qs), own  # the host path answered most (penetrating ones: batched)
