@@ -137,15 +137,15 @@ class HostStep:
         self._zeros = np.zeros(self.P)
         self._work = np.empty(12 * (J + 2) + 72)  # the kernel's scratch (see its decide)
         self._T = np.eye(4)
+        self._eye = np.eye(4)
 
     def base_matrix(self, base) -> np.ndarray:
         """``T_world_base (4, 4)`` float64 of a base pose (None, ``(7,)`` or ``(4, 4)``), in the
         reused scratch matrix; the quaternion is normalised as
         :func:`jaxcollide.kinematics.pose_to_matrix` does."""
-        T = self._T
         if base is None:
-            T[...] = np.eye(4)
-            return T
+            return self._eye  # never written: the kernel only reads T
+        T = self._T
         b = np.asarray(base, np.float64)
         if b.shape == (4, 4):
             T[...] = b
