@@ -59,3 +59,13 @@ def paper():
     from jaxcollide.model_file import load_preset
 
     return load_preset("paper")
+
+
+@pytest.fixture(scope="session")
+def panda():
+    """example-robot-data's Panda (URDF + SRDF, mimic joints independent), one object for the
+    session: the modules that use it share its compiled programs (jit caches are keyed on the
+    robot object)."""
+    from tests.test_realtime import load_panda
+
+    return load_panda()

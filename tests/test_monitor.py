@@ -543,13 +543,6 @@ def test_monitor_constructor_errors(paper):
 # The real-time path over a long mixed run: every decision against the exact distances
 
 
-@pytest.fixture(scope="module")
-def panda():
-    from test_realtime import load_panda
-
-    return load_panda()
-
-
 def _mixed_run(robot, monitor, n, seed):
     """Far from every threshold, uniform random, within 2 cm of a threshold (either side), and a
     motion into contact (the paper arm: Fig. 13's; others: a joint-space line into collision)."""

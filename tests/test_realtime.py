@@ -7,7 +7,6 @@ from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from jaxcollide import realtime
 from jaxcollide.check import pair_distances
@@ -56,11 +55,6 @@ def _random(robot, n, seed):
     lo = np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.pi)
     hi = np.where(np.isfinite(robot.q_upper), robot.q_upper, np.pi)
     return np.random.default_rng(seed).uniform(lo, hi, (n, robot.dof)).astype(np.float32)
-
-
-@pytest.fixture(scope="module")
-def panda():
-    return load_panda()
 
 
 def test_bounds_hold_on_the_paper_arm(paper):

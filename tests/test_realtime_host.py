@@ -1,7 +1,7 @@
 """The compiled host step (jaxcollide.realtime_host): its certified bounds hold against the exact
 kernels in float64 on the paper arm, the Panda (cylinders and boxes) and a prismatic arm with world
 bodies and a moving base; refined to a tolerance they meet the exact distance; its decisions are
-those of the jitted step wherever both decide; non-finite input aborts."""
+those of the exact distances; non-finite input aborts."""
 
 import jax
 import jax.numpy as jnp
@@ -11,12 +11,7 @@ import pytest
 from jaxcollide import realtime, realtime_host
 from jaxcollide.check import pair_distances
 from jaxcollide.world import World
-from tests.test_realtime import _random, _slider, load_panda
-
-
-@pytest.fixture(scope="module")
-def panda():
-    return load_panda()
+from tests.test_realtime import _random, _slider
 
 
 def _exact_shape_pairs(robot, qs, bases=None):
@@ -100,27 +95,26 @@ def test_bounds_with_world_bodies_and_a_moving_base(x64):
     assert up[0, owner == k].min() == pytest.approx(0.85, abs=1e-9)
 
 
-def test_decisions_match_the_jitted_step(paper, panda):
+def test_decisions_against_the_exact_distances(paper, panda):
+    import jaxcollide as jc
+
     for robot, seed in ((paper, 21), (panda, 22)):
-        qs = _random(robot, 200, seed)
+        # 128 configurations: the batched program tests/test_single_config.py compiles too
+        qs = _random(robot, 128, seed)
         P = len(robot.pairs)
-        thr_np = np.linspace(0.005, 0.15, P)
-        thr = jnp.asarray(thr_np, jnp.float32)
-        base = jnp.asarray([0, 0, 0, 1, 0, 0, 0], jnp.float32)
-        f = realtime.step_function(robot, realtime.BUDGET)
+        thr = np.linspace(0.005, 0.15, P)
         hs = realtime_host.host_step(robot)
-        d = np.asarray(pair_distances(robot, jnp.asarray(qs)), np.float64)
+        d = np.asarray(jc.self_collision(robot, qs).distances, np.float64)
         decided = 0
         for q, dq in zip(qs, d, strict=True):
-            h = realtime.read(hs.decide(q, None, thr_np), P)
-            x = realtime.read(np.asarray(f(q, base, thr)).tolist(), P)
-            truth = bool(np.any(dq < thr_np))
-            margin = np.min(np.abs(dq - thr_np))
-            if h.how != realtime.OPEN and margin > 1e-4:  # float32 kernels: 1e-4 m at most
-                assert h.abort == truth
-                decided += 1
-                if x.how != realtime.OPEN:
-                    assert h.abort == x.abort
+            v = realtime.read(hs.decide(q, None, thr), P)
+            if v.how == realtime.OPEN:
+                continue
+            decided += 1
+            lo, up = v.lower + thr[v.pair], v.upper + thr[v.pair]
+            assert lo <= dq[v.pair] + 1e-4 and dq[v.pair] <= up + 1e-4  # float32 kernels: 1e-4 m
+            if np.min(np.abs(dq - thr)) > 1e-4:
+                assert v.abort == bool(np.any(dq < thr))
         assert decided >= 0.97 * len(qs)
 
 

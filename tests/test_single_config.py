@@ -61,13 +61,6 @@ def small(tmp_path_factory):
     return robot
 
 
-@pytest.fixture(scope="module")
-def panda():
-    from test_realtime import load_panda
-
-    return load_panda()
-
-
 def _uniform(robot, n, seed, dtype=np.float32):
     lo = np.where(np.isfinite(robot.q_lower), robot.q_lower, -np.pi)
     hi = np.where(np.isfinite(robot.q_upper), robot.q_upper, np.pi)
