@@ -613,7 +613,7 @@ def _report_one(robot: Robot, q: np.ndarray, margin: float) -> CollisionReport |
     d = realtime.pair_distances_one(robot, q)
     if d is None:
         return None
-    dtype = q.dtype if q.dtype == np.float64 and jax.config.jax_enable_x64 else np.float32
+    dtype = realtime.call_dtype(q)
     d = d.astype(dtype)
     i = int(np.argmin(d))
     lo, hi = (np.asarray(x, dtype) for x in (robot.q_lower, robot.q_upper))

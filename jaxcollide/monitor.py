@@ -754,18 +754,23 @@ class Monitor:
                 self._fast = exe
         return exe
 
+    def _device_q(self, q):
+        """``q`` as the jitted steps take it: copied into the aliased host buffer (its device
+        array returned), or ``q`` itself where there is none. Under the lock."""
+        if self._qbuf is None:
+            return q
+        self._qbuf[...] = q
+        return self._qdev
+
     def _decide(self, exe, q, base, base_host) -> Decision:
         host, budget, every = exe
         src = (self, q, base)
         with self._lock:
-            qa = q
             if host is not None:
                 v = realtime.read(host.decide(q, base_host, self._thr64), self._P)
                 by = "bound"
                 if v.how == realtime.OPEN:
-                    if self._qbuf is not None:
-                        self._qbuf[...] = q
-                        qa = self._qdev
+                    qa = self._device_q(q)
                     v = realtime.read(
                         np.asarray(budget(qa, base, self._thr_device)).tolist(), self._P
                     )
@@ -777,10 +782,7 @@ class Monitor:
                     return Decision(v.abort, by, v.pair, v.lower + t, v.upper + t,
                                     v.within_limits, src)  # fmt: skip
             # Every pair exactly: more shape pairs straddled their thresholds than the budget holds.
-            if self._qbuf is not None:
-                self._qbuf[...] = q
-                qa = self._qdev
-            out = np.asarray(every(qa, base, self._thr_device)).tolist()
+            out = np.asarray(every(self._device_q(q), base, self._thr_device)).tolist()
         abort, crit, dcrit, _, _, _, within = out
         crit = int(crit)
         finite = (

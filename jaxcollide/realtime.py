@@ -474,7 +474,7 @@ _THRESHOLDS: dict = {}  # (dtype, bytes) -> the thresholds on the device (a few,
 _F32, _F64 = np.dtype(np.float32), np.dtype(np.float64)
 
 
-def _single_dtype(q: np.ndarray):
+def call_dtype(q: np.ndarray):
     """The float dtype a jitted call computes ``q`` in (float64 only with x64 on), or None for
     another dtype (not this path's)."""
     if q.dtype == _F32:
@@ -505,7 +505,7 @@ def below_threshold_one(robot: Robot, q: np.ndarray, thr) -> Array | None:
     where the deciding margin is within :data:`AGREEMENT_BAND` of its threshold, and for a ``q``
     that is not float32 or float64. Non-finite input: True (fail-safe). Returns a 0-d device bool
     (one of two kept on the device: no transfer)."""
-    dtype = _single_dtype(q)
+    dtype = call_dtype(q)
     if dtype is None or not robot.groups:
         return None
     q = np.asarray(q, dtype)
@@ -513,22 +513,19 @@ def below_threshold_one(robot: Robot, q: np.ndarray, thr) -> Array | None:
         _BOOLS.update({True: jnp.asarray(True), False: jnp.asarray(False)})
     band = AGREEMENT_BAND[dtype]
     P = len(robot.pairs)
-    for budget in (0, BUDGET):
-        if budget == 0:
-            thr64 = np.asarray(thr, np.float64)
-            v = read(realtime_host.host_step(robot).decide(q, None, thr64), P)
-        else:
-            base = _IDENTITY.get(dtype)
-            if base is None:
-                base = _IDENTITY[dtype] = jnp.asarray([0, 0, 0, 1, 0, 0, 0], dtype)
-            thr_dev = _device_thresholds(thr, dtype)
-            v = read(np.asarray(step_function(robot, budget)(q, base, thr_dev)).tolist(), P)
-        if v.how == NON_FINITE:  # fail-safe, as the monitor (NaN or inf anywhere in q)
-            return _BOOLS[True]
-        if v.how == ABORT:
-            return _BOOLS[True] if v.upper <= -band else None
-        if v.how == SAFE:
-            return _BOOLS[False] if v.lower >= band else None
+    v = read(realtime_host.host_step(robot).decide(q, None, np.asarray(thr, np.float64)), P)
+    if v.how == OPEN:  # the exact kernels on the straddling shape pairs
+        base = _IDENTITY.get(dtype)
+        if base is None:
+            base = _IDENTITY[dtype] = jnp.asarray([0, 0, 0, 1, 0, 0, 0], dtype)
+        thr_dev = _device_thresholds(thr, dtype)
+        v = read(np.asarray(step_function(robot, BUDGET)(q, base, thr_dev)).tolist(), P)
+    if v.how == NON_FINITE:  # fail-safe, as the monitor (NaN or inf anywhere in q)
+        return _BOOLS[True]
+    if v.how == ABORT:
+        return _BOOLS[True] if v.upper <= -band else None
+    if v.how == SAFE:
+        return _BOOLS[False] if v.lower >= band else None
     return None
 
 
@@ -540,7 +537,7 @@ def _separated_distances(robot: Robot, q: np.ndarray, minimum: bool):
     """The host step's bounds of one finite ``q (dof,)`` refined to :data:`REFINE_TOL`
     (``minimum``: only the shape pairs that may be the closest) as body-pair ``(lower, upper)``
     ``(P,)``, or None for a ``q`` that is not float32/float64 or not finite."""
-    if _single_dtype(q) is None or not robot.groups or not np.isfinite(q).all():
+    if call_dtype(q) is None or not robot.groups or not np.isfinite(q).all():
         return None
     lo, up, _ = realtime_host.host_step(robot).pair_bounds(q, tol=REFINE_TOL, minimum=minimum)
     return lo, up
@@ -558,7 +555,7 @@ def min_distance_one(robot: Robot, q: np.ndarray) -> Array | None:
     lo, up = b
     if up.min() - lo.min() > REFINE_TOL:
         return None
-    return jnp.asarray(np.asarray(lo.min(), _single_dtype(q)))  # a NumPy scalar: the faster put
+    return jnp.asarray(np.asarray(lo.min(), call_dtype(q)))  # a NumPy scalar: the faster put
 
 
 def pair_distances_one(robot: Robot, q: np.ndarray) -> np.ndarray | None:

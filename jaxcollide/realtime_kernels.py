@@ -226,12 +226,28 @@ DECIDE, REFINE, MINIMUM = 0, 1, 2  # what pass 2 refines (see decide)
 
 
 @jit
+def _setup(s, kinds, frames, geom, R, t, W, extra, wa, wb, ca, cb):
+    """Shape pair ``s`` placed (``wa``, ``wb``: world records; ``ca``, ``cb``: their capsules):
+    ``(outer capsule distance, its closest point's parameter on A's axis, round-off slack)``.
+    Robot frame 0 is the world (frame ``W`` of ``R``, ``t``), frame ``f >= 1`` kinematics frame
+    ``f - 1``."""
+    ka, kb = kinds[s, 0], kinds[s, 1]
+    fa, fb = frames[s, 0], frames[s, 1]
+    _place(ka, geom[s, 0], R[W if fa == 0 else fa - 1], t[W if fa == 0 else fa - 1], wa)
+    _place(kb, geom[s, 1], R[W if fb == 0 else fb - 1], t[W if fb == 0 else fb - 1], wb)
+    _capsules(ka, wa, ca)
+    _capsules(kb, wb, cb)
+    cap, sa = _capsule_distance(ca, 0, cb, 0)
+    return cap, sa, SLACK_ULPS * EPS * (_scale(ka, wa) + _scale(kb, wb) + extra)
+
+
+@jit
 def _refine(ka, wa, kb, wb, x0, y0, z0, lo, up, slack, thr, tol, mode, rounds):
     """Alternating projection from ``(x0, y0, z0)`` (a point of A's axis): each round's two points
     lie in A and B (their distance bounds the signed distance from above) and the direction
     between them gives a support lower bound. Stops when the bounds decide against ``thr``
-    (``DECIDE``), are within ``tol`` (``REFINE``), or either or the lower bound reaches ``thr``
-    (``MINIMUM``: the pair is not the closest). Returns ``(lo, up, rounds run)``."""
+    (``DECIDE``), when they are within ``tol`` (``REFINE``), and also when the lower bound reaches
+    ``thr`` (``MINIMUM``: the pair is not the closest). Returns ``(lo, up, rounds run)``."""
     bx, by, bz = _project(kb, wb, x0, y0, z0)
     for i in range(rounds):
         ax, ay, az = _project(ka, wa, bx, by, bz)
@@ -316,19 +332,12 @@ def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB,
     # pass 1: the cheap bounds of every shape pair (pass 2 refines only where they straddle)
     for s in range(S):
         ka, kb = kinds[s, 0], kinds[s, 1]
-        fa, fb = frames[s, 0], frames[s, 1]
-        _place(ka, geom[s, 0], R[W if fa == 0 else fa - 1], t[W if fa == 0 else fa - 1], wa)
-        _place(kb, geom[s, 1], R[W if fb == 0 else fb - 1], t[W if fb == 0 else fb - 1], wb)
-        _capsules(ka, wa, ca)
-        _capsules(kb, wb, cb)
-        cap, sa = _capsule_distance(ca, 0, cb, 0)
+        cap, _, slack = _setup(s, kinds, frames, geom, R, t, W, extra, wa, wb, ca, cb)
         if ka != CYLINDER and ka != BOX and kb != CYLINDER and kb != BOX:
             lo_s[s] = up_s[s] = cap  # the exact distance, as the pair kernel computes it
         else:
-            lo = cap
             inner, _ = _capsule_distance(ca, 7, cb, 7)
-            slack = SLACK_ULPS * EPS * (_scale(ka, wa) + _scale(kb, wb) + extra)
-            lo_s[s], up_s[s] = lo - slack, inner + slack
+            lo_s[s], up_s[s] = cap - slack, inner + slack
             th = thr[owner[s]]
             if up_s[s] < th:
                 aborting = True
@@ -347,16 +356,10 @@ def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB,
                 continue
         elif up_s[s] - lo_s[s] <= tol or (mode == MINIMUM and lo_s[s] >= best):
             continue
-        fa, fb = frames[s, 0], frames[s, 1]
-        _place(ka, geom[s, 0], R[W if fa == 0 else fa - 1], t[W if fa == 0 else fa - 1], wa)
-        _place(kb, geom[s, 1], R[W if fb == 0 else fb - 1], t[W if fb == 0 else fb - 1], wb)
-        _capsules(ka, wa, ca)
-        _capsules(kb, wb, cb)
-        _, sa = _capsule_distance(ca, 0, cb, 0)
+        _, sa, slack = _setup(s, kinds, frames, geom, R, t, W, extra, wa, wb, ca, cb)
         x0 = ca[0] + sa * (ca[3] - ca[0])
         y0 = ca[1] + sa * (ca[4] - ca[1])
         z0 = ca[2] + sa * (ca[5] - ca[2])
-        slack = SLACK_ULPS * EPS * (_scale(ka, wa) + _scale(kb, wb) + extra)
         lo, up, _ = _refine(ka, wa, kb, wb, x0, y0, z0, lo_s[s], up_s[s], slack, th, tol, mode,
                             rounds)  # fmt: skip
         lo_s[s], up_s[s] = lo, up
