@@ -5,10 +5,9 @@ The same bounds as :mod:`jaxcollide.realtime`, in float64 whatever the robot's d
 at a time and with the work adapted to the pair:
 
 * **lower bounds** of a pair's signed distance: its enclosing capsules' distance, and ``-h_A(n) -
-  h_B(-n)`` (``h`` a support function) for unit directions ``n``: the cylinders' axes, their cross
-  product, the part of the centre offset across an axis, and the direction between the
-  alternating-projection points below. Any unit ``n`` bounds the signed distance from below,
-  separated or penetrating;
+  h_B(-n)`` (``h`` a support function) along the direction ``n`` between the
+  alternating-projection points below (any unit ``n`` bounds the signed distance from below,
+  separated or penetrating);
 * **upper bounds**: the distance of inscribed capsules, and the distance between two points that
   lie in the two shapes, reached by alternating projection.
 
@@ -32,6 +31,7 @@ import weakref
 
 import numpy as np
 
+from jaxcollide.bounds import CLOSED_FORM_KINDS
 from jaxcollide.robot import Robot
 
 CYLINDER, CAPSULE, SPHERE, BOX = range(4)
@@ -45,7 +45,6 @@ REFINE_ROUNDS = 256
 """Rounds per shape pair, at most, when refining to a tolerance (a distance, not a decision)."""
 
 _REC = 16  # a shape's record: p0 | centre (0:3), p1 | box axes (3:12), radius (6), half extents
-_EPS = float(np.finfo(np.float64).eps)
 
 
 _KERNEL = None
@@ -71,7 +70,6 @@ class HostStep:
         if any(int(parent[k + 1]) > k for k in range(J)):
             raise ValueError("realtime_host: joints are not in tree order (internal error)")
         self.P = len(robot.pairs)
-        self.dof = robot.dof
         jtype = np.zeros(J, np.int64)
         jO = np.zeros((J, 3, 3))
         jOt = np.zeros((J, 3))
@@ -121,10 +119,14 @@ class HostStep:
                 frames.append(row_f)
                 geom.append(row_g)
         S = len(kinds)
-        self.S = S
         self.kinds = np.asarray(kinds, np.int64).reshape(S, 2)
         self.frames = np.asarray(frames, np.int64).reshape(S, 2)
         self.geom = np.asarray(geom, np.float64).reshape(S, 2, _REC)
+        self.closed = np.asarray(
+            [a in CLOSED_FORM_KINDS and b in CLOSED_FORM_KINDS
+             for grp in robot.groups for a, b in [(grp.kind_a, grp.kind_b)] * len(grp)],
+            np.bool_,
+        ).reshape(S)  # fmt: skip
         self.has_world = bool((self.frames == 0).any())
         self.owner = np.asarray(robot.shape_pair_owner, np.int64)
         self.q_lower = np.asarray(robot.q_lower, np.float64)
@@ -159,7 +161,7 @@ class HostStep:
         T = self.base_matrix(base)
         rounds = MAX_ROUNDS if mode == DECIDE else REFINE_ROUNDS
         k.decide(q, T, thr, mode, tol, rounds, self.has_world, *self.joints, self.kinds,
-                 self.frames, self.geom, self.owner, self.q_lower, self.q_upper,
+                 self.frames, self.geom, self.closed, self.owner, self.q_lower, self.q_upper,
                  self._lo, self._up, self._out, self._work)  # fmt: skip
 
     def decide(self, q, base, thr: np.ndarray) -> list:

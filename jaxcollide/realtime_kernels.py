@@ -270,9 +270,10 @@ def _refine(ka, wa, kb, wb, x0, y0, z0, lo, up, slack, thr, tol, mode, rounds):
 
 @jit
 def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB, jC, jOu, jq, joff,
-           kinds, frames, geom, owner, q_lower, q_upper, lo_s, up_s, out, work):  # fmt: skip
+           kinds, frames, geom, closed, owner, q_lower, q_upper, lo_s, up_s, out, work):  # fmt: skip
     """Fill ``out`` as ``realtime.decide_fn`` lays out its vector (``lo_s``, ``up_s``: every shape
-    pair's bounds). Pass 2 refines, by ``mode``: ``DECIDE`` the shape pairs whose bounds straddle
+    pair's bounds; ``closed``: the pairs of two closed-form kinds, whose capsule distance is
+    exact). Pass 2 refines, by ``mode``: ``DECIDE`` the shape pairs whose bounds straddle
     their threshold, until they decide (none once an abort is certain); ``REFINE`` every shape
     pair until its bounds are within ``tol``; ``MINIMUM`` the shape pairs that may be the closest
     (lower bound below every upper bound so far), until within ``tol`` or out of the running.
@@ -331,9 +332,8 @@ def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB,
     n_open = 0
     # pass 1: the cheap bounds of every shape pair (pass 2 refines only where they straddle)
     for s in range(S):
-        ka, kb = kinds[s, 0], kinds[s, 1]
         cap, _, slack = _setup(s, kinds, frames, geom, R, t, W, extra, wa, wb, ca, cb)
-        if ka != CYLINDER and ka != BOX and kb != CYLINDER and kb != BOX:
+        if closed[s]:
             lo_s[s] = up_s[s] = cap  # the exact distance, as the pair kernel computes it
         else:
             inner, _ = _capsule_distance(ca, 7, cb, 7)
@@ -347,9 +347,9 @@ def decide(q, T, thr, mode, tol, rounds, has_world, jtype, jparent, jO, jOt, jB,
         for s in range(S):
             best = min(best, up_s[s])
     for s in range(S):
-        ka, kb = kinds[s, 0], kinds[s, 1]
-        if not (ka == CYLINDER or ka == BOX or kb == CYLINDER or kb == BOX):
+        if closed[s]:
             continue
+        ka, kb = kinds[s, 0], kinds[s, 1]
         th = thr[owner[s]] if mode == DECIDE else best
         if mode == DECIDE:
             if aborting or lo_s[s] >= th or up_s[s] < th:
