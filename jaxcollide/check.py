@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxcollide import realtime
+from jaxcollide import program_cache, realtime
 from jaxcollide.bounds import (
     CLOSED_FORM_KINDS,
     cylinder_box_sat_lower_bound,
@@ -595,7 +595,7 @@ def self_collision(robot: Robot, q: Any, base_pose: Any = None, margin: float = 
         out = _report_one(robot, np.asarray(q), float(margin))
         if out is not None:
             return out
-    return _report_jit(robot, q, base_pose, margin)
+    return program_cache.run(_report_jit, robot, q, base_pose, margin)
 
 
 @jax.jit
@@ -657,7 +657,7 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
             out = realtime.min_distance_one(robot, np.asarray(q))
             if out is not None:
                 return out
-        return forward_jit(_min_distance)(robot, q, base_pose)
+        return program_cache.run(forward_jit(_min_distance), robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
 
 
@@ -727,8 +727,8 @@ def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None
             if out is not None:
                 return out
         if zero:  # the offset-free program: the same decisions (see _below_zero)
-            return forward_jit(_below_zero)(robot, q, base_pose)
-        return forward_jit(_below_threshold)(robot, q, base_pose, thr)
+            return program_cache.run(forward_jit(_below_zero), robot, q, base_pose)
+        return program_cache.run(forward_jit(_below_threshold), robot, q, base_pose, thr)
     return _below_threshold_jit(robot, q, base_pose, thr)
 
 
@@ -775,6 +775,6 @@ def min_distance_chunked(robot: Robot, qs: Any, base_pose: Any = None, chunk: in
     for lo in range(0, n, chunk):
         hi = min(lo + chunk, n)
         bp = take(base_pose, lo, hi) if per_config else base_pose
-        d = forward_jit(_min_distance)(robot, jnp.asarray(take(qs, lo, hi)), bp)
+        d = program_cache.run(forward_jit(_min_distance), robot, jnp.asarray(take(qs, lo, hi)), bp)
         out.append(d[: hi - lo])
     return out[0] if len(out) == 1 else jnp.concatenate(out)

@@ -1,0 +1,257 @@
+"""Compiled programs of the public checks kept on disk, so that a later process skips tracing,
+lowering and the compilation cache's lookup (RESULTS.md, "Robots: URDF arms": the first call).
+
+JAX's persistent compilation cache (:mod:`jaxcollide.xla`) is keyed on the lowered program, so a
+process still traces and lowers a check before it can load it: about as long as the load itself
+for a URDF arm. :func:`run` keys the executable on what the program is made from instead (the
+robot's data, the argument shapes and dtypes, the library's source, jax/jaxlib, the backend, the
+CPU and the XLA flags) and loads it with ``jax.experimental.serialize_executable``: the same
+executable, so the same values.
+
+Used for concrete arguments when the compilation cache is on (not with ``JAXCOLLIDE_NO_CACHE``,
+nor with ``jax_enable_compilation_cache`` off or no cache directory); the files sit beside the
+compilation cache, in its directory with ``-programs`` appended. A file that is unreadable,
+truncated, altered or made for another program is ignored (and replaced): the call traces and
+compiles as without it.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import io
+import os
+import pickle
+import platform
+import tempfile
+import weakref
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jaxcollide.xla import concrete, forward_jit
+
+MAGIC = b"jaxcollide-program-1\n"
+
+# Per robot: its fingerprint and the executables this process holds, by call signature.
+_LIVE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+class Unkeyable(TypeError):
+    """A robot holds something :func:`fingerprint` cannot digest (its program is not kept)."""
+
+
+def programs_dir() -> Path | None:
+    """Where :func:`run` keeps executables: the compilation cache's directory with ``-programs``
+    appended (``~/.cache/jaxcollide/xla-programs`` by default); None when the compilation cache
+    is off, ``JAXCOLLIDE_NO_CACHE`` is set, or the cache directory is not a local one."""
+    if os.environ.get("JAXCOLLIDE_NO_CACHE") or not jax.config.jax_enable_compilation_cache:
+        return None
+    d = jax.config.jax_compilation_cache_dir
+    if not d or "://" in str(d):
+        return None
+    d = Path(d)
+    return d.with_name(d.name + "-programs")
+
+
+def _digest(h, x, seen: set) -> None:
+    if x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
+        h.update(f"{type(x).__name__}:{x!r};".encode())
+        return
+    if isinstance(x, np.generic):
+        h.update(f"{x.dtype.str}:{x.item()!r};".encode())
+        return
+    if isinstance(x, np.ndarray):
+        if x.dtype.hasobject:
+            h.update(f"objects{x.shape};".encode())
+            for v in x.ravel():
+                _digest(h, v, seen)
+            return
+        h.update(f"array{x.dtype.str}{x.shape};".encode())
+        h.update(np.ascontiguousarray(x).tobytes())
+        return
+    if id(x) in seen:  # a shared (or cyclic) reference: its content is digested once
+        h.update(b"seen;")
+        return
+    seen.add(id(x))
+    if isinstance(x, (list, tuple, frozenset, set)):
+        items = sorted(x, key=repr) if isinstance(x, (set, frozenset)) else x
+        h.update(f"{type(x).__name__}{len(x)}(".encode())
+        for v in items:
+            _digest(h, v, seen)
+        h.update(b")")
+        return
+    if hasattr(x, "keys") and hasattr(x, "items"):  # dict, MappingProxyType
+        h.update(f"map{len(x)}(".encode())
+        for k, v in x.items():
+            _digest(h, k, seen)
+            _digest(h, v, seen)
+        h.update(b")")
+        return
+    if callable(x) or not hasattr(x, "__dict__"):
+        raise Unkeyable(f"cannot fingerprint a {type(x).__qualname__}")
+    h.update(f"{type(x).__module__}.{type(x).__qualname__}(".encode())
+    for k, v in vars(x).items():
+        h.update(f"{k}=".encode())
+        _digest(h, v, seen)
+    h.update(b")")
+
+
+def fingerprint(robot) -> str:
+    """A digest of everything ``robot`` holds (arrays, names, numbers, nested objects): two robots
+    built from the same data have the same one. Raises :class:`Unkeyable` for content it cannot
+    digest (a function, an object without attributes)."""
+    h = hashlib.sha256()
+    _digest(h, robot, set())
+    return h.hexdigest()
+
+
+@functools.cache
+def _source_digest() -> str:
+    """The library's source (every ``.py`` file of the package), jax, jaxlib and the machine."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    import jaxlib
+
+    backend = jax.devices()[0].client
+    h.update(
+        repr(
+            (
+                jax.__version__,
+                jaxlib.__version__,
+                backend.platform,
+                backend.platform_version,
+                jax.devices()[0].device_kind,
+                platform.machine(),
+                _cpu_identity(),
+                os.environ.get("XLA_FLAGS", ""),
+                os.environ.get("JAXCOLLIDE_KEEP_XLA_FLAGS", ""),
+            )
+        ).encode()
+    )
+    return h.hexdigest()
+
+
+def _cpu_identity() -> str:
+    """The host CPU's model and feature flags (an XLA CPU executable is compiled for them)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor()
+    keep = [ln for ln in text.splitlines() if ln.startswith(("model name", "flags"))]
+    return "\n".join(dict.fromkeys(keep))
+
+
+def _signature(jitted, args) -> tuple:
+    """What, beside the robot and the source, a compiled program depends on: the function, its
+    compiler options, the arguments' tree, shapes, dtypes and weak types, and the JAX settings
+    that change a trace."""
+    fn = getattr(jitted, "__wrapped__", jitted)
+    name = f"{fn.__module__}.{fn.__qualname__}"
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    avals = []
+    for x in leaves:
+        a = jax.typeof(x)
+        avals.append((tuple(a.shape), str(a.dtype), bool(getattr(a, "weak_type", False))))
+    return (
+        name,
+        jitted is forward_jit(fn),
+        str(tree),
+        tuple(avals),
+        bool(jax.config.jax_enable_x64),
+        str(jax.config.jax_default_matmul_precision),
+    )
+
+
+def _key(robot_fp: str, sig: tuple) -> tuple[str, str]:
+    text = repr((robot_fp, _source_digest(), sig))
+    return hashlib.sha256(text.encode()).hexdigest(), text
+
+
+def _read(path: Path, text: str):
+    """``(payload, out_tree)`` of the file at ``path`` if it is whole and made for ``text``."""
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    head = len(MAGIC) + 32
+    if len(blob) < head or not blob.startswith(MAGIC):
+        return None
+    body = blob[head:]
+    if hashlib.sha256(body).digest() != blob[len(MAGIC) : head]:
+        return None  # truncated or altered
+    try:
+        stored, payload, out_tree = pickle.loads(body)
+    except Exception:  # (a file of another version: any unpickling error)
+        return None
+    return (payload, out_tree) if stored == text else None
+
+
+def _write(path: Path, text: str, compiled) -> None:
+    from jax.experimental import serialize_executable
+
+    try:
+        payload, _, out_tree = serialize_executable.serialize(compiled)
+        with io.BytesIO() as f:
+            pickle.dump((text, payload, out_tree), f, protocol=pickle.HIGHEST_PROTOCOL)
+            body = f.getvalue()
+    except Exception:  # (a backend or program that cannot be serialised: not kept)
+        return
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".tmp", delete=False) as f:
+            tmp = f.name
+            f.write(MAGIC + hashlib.sha256(body).digest() + body)
+        os.replace(tmp, path)  # atomic: a reader sees the whole file or none
+    except OSError:  # an unwritable directory: the program is simply not kept
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+
+
+def _load(path: Path, text: str, robot, args):
+    from jax.experimental import serialize_executable
+
+    found = _read(path, text)
+    if found is None:
+        return None
+    payload, out_tree = found
+    in_tree = jax.tree_util.tree_structure(((robot, *args), {}))
+    try:
+        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+    except Exception:  # (stale for this jaxlib or machine: compiled afresh)
+        return None
+
+
+def run(jitted, robot, *args):
+    """``jitted(robot, *args)``: with concrete ``args`` and a program directory
+    (:func:`programs_dir`), the executable comes from this process's memory, else from the file
+    an earlier process left, else it is compiled (as ``jitted`` would) and written there.
+    ``jitted`` is a ``jax.jit`` of a function whose first argument is the (static) robot."""
+    d = programs_dir()
+    if d is None or not concrete(args):
+        return jitted(robot, *args)
+    live = _LIVE.get(robot)
+    if live is None:
+        try:
+            live = {"fingerprint": fingerprint(robot)}
+        except Unkeyable:
+            live = {"fingerprint": None}
+        _LIVE[robot] = live
+    if live["fingerprint"] is None:
+        return jitted(robot, *args)
+    sig = _signature(jitted, args)
+    compiled = live.get(sig)
+    if compiled is None:
+        key, text = _key(live["fingerprint"], sig)
+        path = d / f"{key}.bin"
+        compiled = _load(path, text, robot, args)
+        if compiled is None:
+            compiled = jitted.trace(robot, *args).lower().compile()
+            _write(path, text, compiled)
+        live[sig] = compiled
+    return compiled(robot, *args)

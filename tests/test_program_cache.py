@@ -1,0 +1,128 @@
+"""jaxcollide.program_cache: the checks' executables kept on disk between processes.
+
+A second fresh process answers from the files the first left, without tracing or compiling, with
+the same values; a file that is damaged or made for another program is ignored; the robot's
+fingerprint follows its content, not its identity.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from test_collision_matrix import synthetic_arm
+
+import jaxcollide as jc
+from jaxcollide import check, program_cache
+from jaxcollide.geometry import Sphere
+from jaxcollide.robot import Body, Robot
+
+CHILD = """
+import json, sys
+import numpy as np
+import jaxcollide as jc
+from jaxcollide import program_cache
+
+writes = []
+write = program_cache._write
+program_cache._write = lambda *a: (writes.append(1), write(*a))
+robot = jc.load_robot(sys.argv[1])
+q = np.random.default_rng(0).uniform(-3, 3, (8, robot.dof)).astype(np.float32)
+out = {
+    "min_distance": np.asarray(jc.min_distance(robot, q)).tolist(),
+    "below_threshold": np.asarray(jc.below_threshold(robot, q, 0.0)).tolist(),
+    "below_threshold_0.05": np.asarray(jc.below_threshold(robot, q, 0.05)).tolist(),
+    "self_collision": np.asarray(jc.self_collision(robot, q).distances).tolist(),
+}
+print(json.dumps({"values": out, "compiled": len(writes)}))
+"""
+
+
+def _child(model: Path, cache: Path) -> dict:
+    drop = ("JAXCOLLIDE_NO_CACHE", "JAX_COMPILATION_CACHE_DIR")
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    env.update(JAXCOLLIDE_CACHE_DIR=str(cache), PYTHONWARNINGS="ignore")
+    p = subprocess.run(
+        [sys.executable, "-c", CHILD, str(model)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_a_second_process_loads_the_programs(tmp_path):
+    model = tmp_path / "arm.toml"
+    jc.save_robot(synthetic_arm(), model)
+    cache = tmp_path / "xla"
+    first = _child(model, cache)
+    assert first["compiled"] == 4  # min_distance, the two below_threshold programs, the report
+    files = sorted((tmp_path / "xla-programs").glob("*.bin"))
+    assert len(files) == 4
+    second = _child(model, cache)
+    assert second["compiled"] == 0
+    assert second["values"] == first["values"]
+    # A damaged file is ignored: that program is compiled again, with the same values.
+    blob = bytearray(files[0].read_bytes())
+    blob[len(blob) // 2] ^= 0xFF
+    files[0].write_bytes(bytes(blob))
+    third = _child(model, cache)
+    assert third["compiled"] == 1
+    assert third["values"] == first["values"]
+
+
+def test_fingerprint_follows_content():
+    a, b = synthetic_arm(), synthetic_arm()
+    assert a is not b
+    assert program_cache.fingerprint(a) == program_cache.fingerprint(b)
+    tip = a.bodies[-1]
+    larger = Body(tip.name, tip.frame, Sphere(tip.shapes[0].center, 0.06))
+    c = Robot(a.kinematics, [*a.bodies[:-1], larger], name=a.name)
+    assert program_cache.fingerprint(c) != program_cache.fingerprint(a)
+
+
+@pytest.fixture
+def programs(monkeypatch, tmp_path):
+    """The program cache on, in a directory of the test's own."""
+    d = tmp_path / "programs"
+    monkeypatch.setattr(program_cache, "programs_dir", lambda: d)
+    return d
+
+
+def test_damaged_or_foreign_files_are_ignored(programs):
+    q = np.random.default_rng(1).uniform(-3, 3, (8, 3)).astype(np.float32)
+    want = np.asarray(check.forward_jit(check._min_distance)(synthetic_arm(), q, None))
+    got = np.asarray(jc.min_distance(synthetic_arm(), q))
+    np.testing.assert_array_equal(got, want)
+    (path,) = programs.glob("*.bin")
+    good = path.read_bytes()
+    for bad in (
+        b"",  # empty
+        good[: len(good) // 2],  # truncated
+        good[:-1] + bytes([good[-1] ^ 1]),  # altered
+        b"something else entirely",
+    ):
+        path.write_bytes(bad)
+        np.testing.assert_array_equal(np.asarray(jc.min_distance(synthetic_arm(), q)), want)
+        assert path.read_bytes() != bad  # replaced by a whole file
+    # A whole file written for another program (another key's text) is not loaded.
+    assert program_cache._read(path, "another program") is None
+
+
+def test_off_without_the_cache(monkeypatch):
+    monkeypatch.setenv("JAXCOLLIDE_NO_CACHE", "1")
+    assert program_cache.programs_dir() is None
+    monkeypatch.delenv("JAXCOLLIDE_NO_CACHE")
+    assert program_cache.programs_dir() is not None
+    prev = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        assert program_cache.programs_dir() is None
+    finally:
+        jax.config.update("jax_enable_compilation_cache", prev)
