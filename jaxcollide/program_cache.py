@@ -46,12 +46,18 @@ def programs_dir() -> Path | None:
     """Where :func:`run` keeps executables: the compilation cache's directory with ``-programs``
     appended (``~/.cache/jaxcollide/xla-programs`` by default); None when the compilation cache
     is off, ``JAXCOLLIDE_NO_CACHE`` is set, or the cache directory is not a local one."""
-    if os.environ.get("JAXCOLLIDE_NO_CACHE") or not jax.config.jax_enable_compilation_cache:
+    return _programs_dir(
+        bool(os.environ.get("JAXCOLLIDE_NO_CACHE")),
+        bool(jax.config.jax_enable_compilation_cache),
+        jax.config.jax_compilation_cache_dir,
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _programs_dir(off: bool, enabled: bool, cache_dir) -> Path | None:
+    if off or not enabled or not cache_dir or "://" in str(cache_dir):
         return None
-    d = jax.config.jax_compilation_cache_dir
-    if not d or "://" in str(d):
-        return None
-    d = Path(d)
+    d = Path(cache_dir)
     return d.with_name(d.name + "-programs")
 
 
@@ -146,29 +152,34 @@ def _cpu_identity() -> str:
     return "\n".join(dict.fromkeys(keep))
 
 
+def _aval(x) -> tuple:
+    if isinstance(x, (jax.Array, np.ndarray)):
+        return (x.shape, x.dtype, bool(getattr(x, "weak_type", False)))
+    a = jax.typeof(x)
+    return (tuple(a.shape), a.dtype, bool(getattr(a, "weak_type", False)))
+
+
 def _signature(jitted, args) -> tuple:
-    """What, beside the robot and the source, a compiled program depends on: the function, its
-    compiler options, the arguments' tree, shapes, dtypes and weak types, and the JAX settings
-    that change a trace."""
-    fn = getattr(jitted, "__wrapped__", jitted)
-    name = f"{fn.__module__}.{fn.__qualname__}"
+    """What, beside the robot and the source, a compiled program depends on: the function (and
+    its compiler options), the arguments' tree, shapes, dtypes and weak types, and the JAX
+    settings that change a trace. Cheap: every concrete call computes it."""
     leaves, tree = jax.tree_util.tree_flatten(args)
-    avals = []
-    for x in leaves:
-        a = jax.typeof(x)
-        avals.append((tuple(a.shape), str(a.dtype), bool(getattr(a, "weak_type", False))))
     return (
-        name,
-        jitted is forward_jit(fn),
-        str(tree),
-        tuple(avals),
+        jitted,
+        tree,
+        tuple([_aval(x) for x in leaves]),
         bool(jax.config.jax_enable_x64),
         str(jax.config.jax_default_matmul_precision),
     )
 
 
 def _key(robot_fp: str, sig: tuple) -> tuple[str, str]:
-    text = repr((robot_fp, _source_digest(), sig))
+    """The file name (a digest) and the full text of the key of a program."""
+    jitted, tree, avals, *settings = sig
+    fn = getattr(jitted, "__wrapped__", jitted)
+    name = (f"{fn.__module__}.{fn.__qualname__}", jitted is forward_jit(fn))
+    avals = [(tuple(shape), str(np.dtype(dtype)), weak) for shape, dtype, weak in avals]
+    text = repr((robot_fp, _source_digest(), name, str(tree), avals, settings))
     return hashlib.sha256(text.encode()).hexdigest(), text
 
 
