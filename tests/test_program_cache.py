@@ -126,3 +126,16 @@ def test_off_without_the_cache(monkeypatch):
         assert program_cache.programs_dir() is None
     finally:
         jax.config.update("jax_enable_compilation_cache", prev)
+
+
+def test_later_calls_reuse_the_program(programs, monkeypatch):
+    robot = synthetic_arm()
+    rng = np.random.default_rng(2)
+    q1, q2 = (rng.uniform(-3, 3, (8, 3)).astype(np.float32) for _ in range(2))
+    jc.min_distance(robot, q1)
+    # A second call with the same shapes neither reads the file nor compiles.
+    monkeypatch.setattr(program_cache, "_load", lambda *a: pytest.fail("read the file again"))
+    fwd = check.forward_jit(check._min_distance)
+    monkeypatch.setattr(fwd, "trace", lambda *a: pytest.fail("traced again"), raising=False)
+    want = np.asarray(check.forward_jit(check._min_distance)(synthetic_arm(), q2, None))
+    np.testing.assert_array_equal(np.asarray(jc.min_distance(robot, q2)), want)
