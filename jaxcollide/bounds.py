@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxcollide.geometry import box as box_kernels
 from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry import vec3 as v3
 from jaxcollide.geometry.primitives import segment_params_v3
@@ -417,3 +418,35 @@ def top_certificates(w: World, grp: KindGroup, top: Array, iters: int, witness: 
     return cylinder_kernels.certificate(
         u(sa.p0), u(sa.p1), sa.radius, u(sb.p0), u(sb.p1), sb.radius, iters, witness
     )
+
+
+def group_certificates(w: World, grp: KindGroup, iters: int) -> tuple[Array, Array]:
+    """``(lower, upper)``, each ``(B, G)``: two-sided bounds of every shape pair of a cylinder
+    group in every configuration (the batch flattened), after ``iters`` rounds of alternating
+    projection: :func:`group_lower_bound` raised by the pair's certificate
+    (``cylinder.certificate`` for two cylinders, :func:`jaxcollide.geometry.box.
+    cylinder_box_certificate` with the separating-axis bound for a cylinder and a box). Other kind
+    pairs get their lower bound and an infinite upper bound."""
+    lower = group_lower_bound(w, grp)
+    kinds = (grp.kind_a, grp.kind_b)
+    if kinds == ("cylinder", "cylinder"):
+        (p0a, p1a, ra), (p0b, p1b, rb) = (
+            w.segments("cylinder", grp.ia),
+            w.segments("cylinder", grp.ib),
+        )
+        lo, up = cylinder_kernels.certificate(
+            tuple(p0a), tuple(p1a), ra, tuple(p0b), tuple(p1b), rb, iters
+        )
+    elif kinds == ("cylinder", "box"):
+        A = w.segments("cylinder", grp.ia)
+        c, R, e = w.box_soa(grp.ib)
+        lower = jnp.maximum(lower, w.flat(cylinder_box_sat_lower_bound(A, (c, R, e))))
+        p0, p1, r = A
+        cols = [(R[0][k], R[1][k], R[2][k]) for k in range(3)]
+        ext = tuple(jnp.broadcast_to(e[..., k], jnp.shape(c[0])) for k in range(3))
+        lo, up = box_kernels.cylinder_box_certificate(
+            tuple(p0), tuple(p1), r, tuple(c), cols, ext, iters
+        )
+    else:
+        return lower, jnp.full_like(lower, jnp.inf)
+    return jnp.maximum(lower, w.flat(lo)), w.flat(up)

@@ -28,10 +28,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxcollide import program_cache, realtime
+from jaxcollide import compact, program_cache, realtime
 from jaxcollide.bounds import (
     CLOSED_FORM_KINDS,
     cylinder_box_sat_lower_bound,
+    group_certificates,
     group_lower_bound,
     top_certificates,
 )
@@ -107,8 +108,122 @@ def pair_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     return jnp.min(body_pair_values(d, robot), axis=-1)
 
 
+# Alternating-projection rounds of the report's certificates (:func:`report_distances`).
+REPORT_ITERS = 8
+# From this many configurations the report runs :func:`report_distances`' bounds first; a smaller
+# batch evaluates every shape pair exactly (:func:`pair_distances`), a program that compiles in
+# half the time (Panda, 100 configurations: 7 s against 13 s), where run time matters less.
+REPORT_FROM = 256
+# Configurations per chunk of the report's bounds (:func:`_report_bounds`), computed in a loop so
+# that each chunk's intermediate arrays stay in cache.
+REPORT_CHUNK = 256
+
+
+def report_distances(robot: Robot, q: Any, base_pose: Any = None) -> Array:
+    """``(..., P)`` every checked body pair's signed distance, as :func:`pair_distances` gives it,
+    with exact kernels only where the bounds leave a body pair open (no validation; traceable,
+    not differentiable: the report's core).
+
+    Every shape pair gets a lower and an upper bound (``bounds.group_certificates``; the exact
+    value for spheres and capsules), :data:`REPORT_CHUNK` configurations at a time. A body pair's
+    distance is at most ``U``, the least upper bound of its shape pairs, so a shape pair whose
+    lower bound is at least ``U`` cannot be its minimum and is skipped; in float32
+    (:data:`CERTIFY_TOLERANCE`) a shape pair whose bounds agree within the tolerance is settled at
+    its lower bound. The shape pairs left open (mostly penetrating ones) get their exact kernel in
+    compacted passes (:func:`_exact_where`). The result is the exact distance in float64, and in
+    float32 within the tolerance below it (the safe side). Batches of fewer than
+    :data:`REPORT_FROM` configurations: :func:`pair_distances` itself."""
+    q, T_base, batch = prepare(robot.kinematics, q, base_pose)
+    B = math.prod(batch)
+    if not robot.groups or B < REPORT_FROM:
+        return pair_distances(robot, q, base_pose)
+    qf = q.reshape(B, robot.dof)
+    Tf = None if T_base is None else T_base.reshape(B, 4, 4)
+    lo, need = _in_chunks(partial(_report_bounds, robot), (qf, Tf), REPORT_CHUNK)
+    w = World(robot, qf, Tf, materialise=B >= MATERIALISE_FROM)
+    vals = []
+    for g, grp in enumerate(robot.groups):
+        cols = slice(int(robot.group_start[g]), int(robot.group_start[g]) + len(grp))
+        closed = grp.kind_a in CLOSED_FORM_KINDS and grp.kind_b in CLOSED_FORM_KINDS
+        vals.append(lo[:, cols] if closed else _exact_where(w, grp, need[:, cols], lo[:, cols]))
+    pad = jnp.full((B, 1), jnp.inf, w.dtype)  # the padding slot of the gather
+    d = jnp.min(body_pair_values(jnp.concatenate([*vals, pad], axis=-1), robot), axis=-1)
+    return d.reshape((*batch, -1))
+
+
+def _report_bounds(robot: Robot, q, T_base):
+    """``(lower, need)``, each ``(B, S)`` for ``q (B, dof)``: every shape pair's lower bound (its
+    exact value for two closed-form kinds) and whether it needs its exact kernel (see
+    :func:`report_distances`)."""
+    w = World(robot, q, T_base, materialise=q.shape[0] >= MATERIALISE_FROM)
+    tol = certify_tolerance(w.dtype)
+    lows, ups, closed = [], [], []
+    for grp in robot.groups:
+        if grp.kind_a in CLOSED_FORM_KINDS and grp.kind_b in CLOSED_FORM_KINDS:
+            lo = up = w.flat(w.group_distances(grp))
+        else:
+            lo, up = group_certificates(w, grp, REPORT_ITERS)
+        lows.append(lo)
+        ups.append(up)
+        closed.append(np.full(len(grp), lo is up))
+    lo, up = jnp.concatenate(lows, axis=-1), jnp.concatenate(ups, axis=-1)
+    pad = jnp.full((w.size, 1), jnp.inf, w.dtype)  # the padding slot of the gather
+    least_up = jnp.min(body_pair_values(jnp.concatenate([up, pad], axis=-1), robot), axis=-1)
+    need = lo < jnp.take(least_up, i32(robot.shape_pair_owner), axis=-1)
+    need = need & ~jnp.asarray(np.concatenate(closed))[None, :]
+    if tol is not None:
+        need = need & ~(up - lo <= tol)
+    return lo, need
+
+
+def _in_chunks(f, args, chunk: int):
+    """``f(*args)`` for ``f`` row-wise in the leading axis of its arguments (``None`` allowed),
+    computed ``chunk`` rows at a time in a loop (:func:`jax.lax.map`), the last chunk padded with
+    copies of the last row."""
+    m = jax.tree.leaves(args)[0].shape[0]
+    if m <= chunk:
+        return f(*args)
+    count = -(-m // chunk)
+    pad = count * chunk - m
+
+    def split(x):
+        if pad:
+            x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad, *x.shape[1:]))])
+        return x.reshape(count, chunk, *x.shape[1:])
+
+    out = lax.map(lambda a: f(*a), jax.tree.map(split, args))
+    return jax.tree.map(lambda x: x.reshape(count * chunk, *x.shape[2:])[:m], out)
+
+
+def _exact_where(w: World, grp: KindGroup, need: Array, vals: Array) -> Array:
+    """``vals (B, G)`` with the exact distance of the group's shape pair in each configuration
+    where ``need (B, G)``: the wanted items listed once (:func:`jaxcollide.compact.nonzero`), then
+    a loop over passes of :func:`_capacity` ``(B)`` items side by side, one kernel call each."""
+    B, G = need.shape
+    n = B * G
+    cap = min(_capacity(B), n)
+    flat = need.reshape(-1)
+    items = compact.nonzero(flat, size=n, fill_value=n)
+    items = jnp.concatenate([items, jnp.full((cap,), n, jnp.int32)])  # slice pad
+    passes = (jnp.sum(flat.astype(jnp.int32)) + cap - 1) // cap
+    ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
+    fa, fb = w.gather_fields(grp.kind_a), w.gather_fields(grp.kind_b)
+
+    def body(k, out):
+        it = lax.dynamic_slice(items, (k * cap,), (cap,))
+        cfg = jnp.minimum(it // G, B - 1)
+        pair = it % G
+        d = signed_distance(
+            w.gather_shapes(grp.kind_a, fa, cfg, ia[pair]),
+            w.gather_shapes(grp.kind_b, fb, cfg, ib[pair]),
+        )
+        return out.at[it].set(d, mode="drop")  # the padding (n) is dropped
+
+    return lax.fori_loop(0, passes, body, vals.reshape(-1)).reshape(B, G)
+
+
 def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
-    d = pair_distances(robot, q, base_pose)
+    d = report_distances(robot, q, base_pose)
     d = jnp.where(non_finite(q, base_pose)[..., None], jnp.nan, d)
     if d.shape[-1] == 0:  # nothing to check: infinitely far from self-collision
         dmin = jnp.full(d.shape[:-1], jnp.inf, d.dtype)

@@ -393,3 +393,54 @@ def test_closest_points_capsule_box_depth():
         ai, bi = (jax.tree.map(lambda x, i=i: np.asarray(x[i], np.float64), s) for s in (a, b))
         want = reference_signed_distance(ai, bi)
         assert abs(float(cp.distance[i]) - want) < 1e-4, (i, float(cp.distance[i]), want)
+
+
+def test_cylinder_box_certificate_brackets_the_oracle():
+    """The cylinder-box certificate on float32 coordinates of random arm-scale pairs (separated
+    and penetrating, some far from the origin) against the support-function oracle on the same
+    coordinates in float64: lower <= sd <= upper always, and the bounds of most separated pairs
+    agree within 1e-5 m (what lets the report settle them without the kernel)."""
+    from jaxcollide.geometry.box import cylinder_box_certificate
+
+    rng = np.random.default_rng(23)
+    n = 300
+    shift = np.where(rng.uniform(size=(n, 1)) < 0.3, rng.uniform(-3, 3, (n, 3)), 0.0)
+    c = rng.uniform(-0.3, 0.3, (n, 3)) + shift
+    u = rng.standard_normal((n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    h = rng.uniform(0.02, 0.4, (n, 1))
+    p0, p1 = (c - h * u).astype(np.float32), (c + h * u).astype(np.float32)
+    r = rng.uniform(0.02, 0.1, n).astype(np.float32)
+    Rs = np.linalg.qr(rng.standard_normal((n, 3, 3)))[0]
+    Rs[:, :, 2] *= np.sign(np.linalg.det(Rs))[:, None]
+    Rs = Rs.astype(np.float32)
+    cb = (rng.uniform(-0.4, 0.4, (n, 3)) + shift).astype(np.float32)
+    e = rng.uniform(0.005, 0.1, (n, 3)).astype(np.float32)
+    # Hand-made: a cylinder standing on a box face (an end face against a face, 0.05 m apart).
+    p0[0], p1[0], r[0], Rs[0], cb[0], e[0] = [0, 0, 0.15], [0, 0, 0.5], 0.05, np.eye(3), 0, 0.1
+
+    def t(x):
+        return tuple(jnp.asarray(x[:, k]) for k in range(3))
+
+    cols = [tuple(jnp.asarray(Rs[:, i, k]) for i in range(3)) for k in range(3)]
+    lo, up = jax.jit(cylinder_box_certificate, static_argnums=6)(
+        t(p0), t(p1), jnp.asarray(r), t(cb), cols, t(e), 8
+    )
+    assert lo.dtype == jnp.float32
+    lo, up = np.asarray(lo, np.float64), np.asarray(up, np.float64)
+    f = np.float64
+    truth = np.array(
+        [
+            reference_signed_distance(
+                jc.Cylinder(p0[i].astype(f), p1[i].astype(f), float(r[i])),
+                jc.Box(cb[i].astype(f), Rs[i].astype(f), e[i].astype(f)),
+            )
+            for i in range(n)
+        ]
+    )
+    sep = truth > 1e-4
+    assert sep.sum() > n // 2 and (truth < 0).sum() > 10
+    assert np.all(lo <= truth + 1e-7), (lo - truth).max()
+    assert np.all(up >= truth - 1e-7), (truth - up).max()
+    assert np.mean((up - lo)[sep] <= 1e-5) > 0.9
+    assert abs(lo[0] - 0.05) <= 1e-5 and abs(up[0] - 0.05) <= 1e-5

@@ -775,3 +775,54 @@ def test_mixed_kinds_fast_paths_match_the_dense_report(boxed_arm):
         clear = np.abs(margin).min(axis=-1) > 1e-5
         assert want[clear].any() and not want[clear].all()
         np.testing.assert_array_equal(got[clear], want[clear])
+
+
+# --- the report's bounds-first path against the dense exact distances ---------------------------
+
+
+@pytest.mark.parametrize("name", ["panda", "paper"])
+def test_report_bounds_first_against_dense_float64(name, panda, paper):
+    """self_collision's distances (certificates and pruning per body pair, exact kernels only on
+    the shape pairs left open) against the dense exact pair_distances in float64, on uniform
+    random configurations (some penetrating), with random base poses and a NaN configuration:
+    float32 within the float32 floor (1e-4 m) of the truth and within the certificate tolerance
+    below the dense float32 report, never above it by more than the kernel's own round-off;
+    float64 equal to the dense values."""
+    robot = panda if name == "panda" else paper
+    n = 512
+    rng = np.random.default_rng(17)
+    lo, hi = (robot.q_lower, robot.q_upper) if name == "panda" else (-math.pi, math.pi)
+    q = rng.uniform(lo, hi, (n, robot.dof))
+    quat = rng.standard_normal((n, 4))
+    poses = np.concatenate(
+        [rng.uniform(-2, 2, (n, 3)), quat / np.linalg.norm(quat, axis=1)[:, None]], 1
+    )
+    q[5, 2] = np.nan
+    assert n >= check.REPORT_FROM
+    rep = jc.self_collision(robot, q.astype(np.float32), poses.astype(np.float32))
+    got = np.asarray(rep.distances, np.float64)
+    dense32 = np.asarray(
+        jax.jit(check.pair_distances)(robot, q.astype(np.float32), poses.astype(np.float32)),
+        np.float64,
+    )
+    with jax.enable_x64(True):
+        q64, p64 = jnp.asarray(q), jnp.asarray(poses)
+        ref = np.asarray(jax.jit(check.pair_distances)(robot, q64, p64))
+        got64 = np.asarray(jax.jit(check.report_distances)(robot, q64, p64))
+    assert got.shape == ref.shape == (n, len(robot.pairs))
+    assert np.all(np.isnan(got[5])) and bool(rep.in_collision[5])
+    ok = np.ones(n, bool)
+    ok[5] = False
+    got, ref, dense32, got64 = got[ok], ref[ok], dense32[ok], got64[ok]
+    assert np.any(ref < 0) and np.any(ref > 0.05)
+    # Never above the truth by more than the float32 kernels' own round-off (on the pairs the
+    # exact kernels evaluate), never below it by more than the certificate tolerance and that.
+    tol = check.certify_tolerance(np.float32)
+    assert np.all(got <= ref + 1e-5), (got - ref).max()
+    assert np.all(got >= ref - (tol + 1e-5)), (got - ref).min()
+    # At least as close to the truth as the dense float32 values, up to the tolerance.
+    assert np.all(np.abs(got - ref) <= np.abs(dense32 - ref) + tol)
+    np.testing.assert_allclose(got64, ref, rtol=0, atol=1e-8)
+    # The closest pair and the verdict follow the distances.
+    np.testing.assert_array_equal(np.asarray(rep.closest_pair)[ok], np.argmin(got, -1))
+    np.testing.assert_array_equal(np.asarray(rep.in_collision)[ok], ~(got.min(-1) > 0))

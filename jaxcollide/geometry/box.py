@@ -532,3 +532,88 @@ def _cylinder_box_jvp(primals, tangents):
 
     _, t_out = jax.jvp(winner, primals, tangents)
     return (sd, n, x), t_out
+
+
+# --------------------------------------------------------------------------------------------------
+# cylinder–box certificate: two-sided bounds without the search
+
+# Round-off slack of the certificate's bounds, in ulps of the coordinates' scale.
+CERTIFICATE_SLACK = 16
+
+
+def _project_cylinder(x: v3.V3, cc: v3.V3, a: v3.V3, hl, r) -> v3.V3:
+    """The point of the cylinder (centre ``cc``, unit axis ``a``, half length ``hl``, radius ``r``)
+    closest to ``x``: the axial coordinate clamped to the length, the radial offset to the radius."""
+    rel = v3.sub(x, cc)
+    t = v3.dot(rel, a)
+    rad = v3.axpy(rel, -t, a)
+    rl2 = v3.dot(rad, rad)
+    f = jnp.where(rl2 > r * r, r * jax.lax.rsqrt(jnp.maximum(rl2, 1e-30)), 1.0)
+    return v3.add(v3.axpy(cc, jnp.clip(t, -hl, hl), a), v3.scale(f, rad))
+
+
+def _project_box(x: v3.V3, c: v3.V3, cols: list, e: v3.V3) -> v3.V3:
+    """The point of the box closest to ``x``: each local coordinate clamped to its half extent."""
+    rel = v3.sub(x, c)
+    out = c
+    for k in range(3):
+        out = v3.axpy(out, jnp.clip(v3.dot(rel, cols[k]), -e[k], e[k]), cols[k])
+    return out
+
+
+def cylinder_box_certificate(p0: v3.V3, p1: v3.V3, r, c: v3.V3, cols: list, e: v3.V3, iters: int):
+    """Cheap two-sided bounds ``(lower, upper)`` of a cylinder's and a box's signed distance,
+    elementwise over any batch shape (3-vectors as tuples of arrays, ``cols[k]`` box axis ``k``,
+    ``e`` the half extents; never differentiated), with ``lower <= sd <= upper``.
+
+    * ``upper``: the distance between a point of the cylinder and a point of the box after
+      ``iters`` rounds of alternating projection, started from the cylinder's axis point closest
+      to the box centre (both points lie in their shapes, so their distance bounds ``sd`` from
+      above, also when the shapes overlap).
+    * ``lower``: ``-h(n)`` (``h`` the support function of cylinder minus box: a separating-axis
+      bound for ANY unit ``n``) at the projection's direction and at it with the component along
+      the cylinder's axis or along one box axis removed (the normals of side and box-edge
+      contacts, where ``h`` has a kink and a direction off by ``eps`` costs ``eps`` instead of
+      ``eps^2``).
+
+    For separated shapes the projection converges to the closest points and the bounds meet: the
+    robot checks settle such a pair at ``lower`` where ``upper - lower`` is within their
+    tolerance. Overlapping shapes get ``upper`` about 0 and are left to :func:`cylinder_box`.
+    Computed about the cylinder's centre (the offset to the box is formed once, as the kernel
+    forms it), so that the round-off slack scales with the pair's extent, not its distance from
+    the origin."""
+    u = v3.sub(p1, p0)
+    L = jnp.sqrt(v3.dot(u, u))
+    a = v3.scale(1.0 / L, u)
+    hl = 0.5 * L
+    D = v3.sub(c, v3.scale(0.5, v3.add(p0, p1)))  # the box centre, the cylinder's at the origin
+    zero = jnp.zeros_like(L)
+    origin = (zero, zero, zero)
+    xa = v3.scale(jnp.clip(v3.dot(D, a), -hl, hl), a)
+    xb = _project_box(xa, D, cols, e)
+
+    def body(_, w):  # a loop, not unrolled: the rounds would multiply the compile time
+        xa = _project_cylinder(w[1], origin, a, hl, r)
+        return xa, _project_box(xa, D, cols, e)
+
+    xa, xb = jax.lax.fori_loop(0, iters, body, (xa, xb))
+    g = v3.sub(xb, xa)
+    upper = jnp.sqrt(v3.dot(g, g))
+
+    def sep(w):  # -h(w / |w|) for a direction w from the cylinder towards the box
+        ww = v3.dot(w, w)
+        ok = ww > 1e-24
+        n = v3.scale(jax.lax.rsqrt(jnp.where(ok, ww, 1.0)), w)
+        # |a x n|, not sqrt(1 - (a.n)^2): near an end-face contact (a.n ~ 1) the latter loses
+        # half the digits, and a radial term rounded low lifts the bound above the distance.
+        cyl = hl * jnp.abs(v3.dot(a, n)) + r * v3.safe_norm(v3.cross(a, n))
+        box = e[0] * jnp.abs(v3.dot(cols[0], n))
+        box = box + e[1] * jnp.abs(v3.dot(cols[1], n)) + e[2] * jnp.abs(v3.dot(cols[2], n))
+        return jnp.where(ok, v3.dot(D, n) - cyl - box, -jnp.inf)
+
+    lower = sep(g)
+    for axis in (a, *cols):
+        lower = jnp.maximum(lower, sep(v3.axpy(g, -v3.dot(g, axis), axis)))
+    scale = v3.safe_norm(D) + L + r + e[0] + e[1] + e[2]
+    slack = CERTIFICATE_SLACK * jnp.finfo(lower.dtype).eps * scale
+    return lower - slack, upper + slack
