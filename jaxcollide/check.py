@@ -6,7 +6,9 @@ in the world (s1), then every checked body pair's signed distance is the minimum
 (s2). Shape pairs are grouped by kind pair when the :class:`~jaxcollide.robot.Robot` is built; each
 group is evaluated by one call of :func:`jaxcollide.geometry.distance.signed_distance` (one kernel
 per kind pair, vmapped over the group and the batch), and the per-body-pair minimum is one static
-gather. No N x N matrix is formed and nothing leaves the device.
+gather. No N x N matrix is formed and nothing leaves the device. The report of a large batch
+(:func:`report_distances`) bounds every shape pair first and runs the exact kernels only on the
+shape pairs its bounds leave open.
 
 Sign convention: metres, positive = clearance, negative = penetration depth.
 
@@ -694,6 +696,8 @@ def self_collision(robot: Robot, q: Any, base_pose: Any = None, margin: float = 
       the base pose gives NaN distances and ``in_collision = True`` for that configuration.
 
     Jitted (compiled once per robot, input shape and dtype); also callable inside ``jit``/``vmap``.
+    From :data:`REPORT_FROM` configurations the distances are :func:`report_distances`': exact in
+    float64, within :data:`CERTIFY_TOLERANCE` below the exact ones (never above) in float32.
     One concrete configuration ``q (dof,)`` without a base pose is answered by the real-time
     path's certified bounds where they meet on every pair
     (:func:`jaxcollide.realtime.pair_distances_one`: each within 1e-9 m, never above).
