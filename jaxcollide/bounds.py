@@ -16,10 +16,11 @@ in closed form; :mod:`jaxcollide.check`, :mod:`jaxcollide.monitor`,
   (:func:`cylinder_sat_lower_bound`), and for a cylinder and a box that of the face normals, the
   cylinder's axis and their cross directions (:func:`cylinder_box_sat_lower_bound`), on
   structure-of-arrays coordinates.
-* **Certificates** (:func:`top_certificates`): for the cylinder pairs of smallest bound, a lower
-  and an upper bound from a few rounds of alternating projection
-  (:func:`jaxcollide.geometry.cylinder.certificate`); where they agree within a tolerance the
-  pair's distance is known without the exact search.
+* **Certificates** (:func:`top_certificates`): for the cylinder-cylinder and cylinder-box pairs
+  of smallest bound, a lower and an upper bound from a few rounds of alternating projection
+  (:func:`jaxcollide.geometry.cylinder.certificate`,
+  :func:`jaxcollide.geometry.box.cylinder_box_certificate`); where they agree within a tolerance
+  the pair's distance is known without the exact search.
 
 Each lower bound subtracts a slack of a few ulps of its coordinates' scale, so that round-off
 cannot lift it above the exact value.
@@ -402,19 +403,29 @@ def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
 
 
 # ----------------------------------------------------------------------------------------------
-# Certificates: two-sided bounds of single cylinder pairs
+# Certificates: two-sided bounds of single cylinder-cylinder and cylinder-box pairs
 
 
 def top_certificates(w: World, grp: KindGroup, top: Array, iters: int, witness: bool = False):
-    """``cylinder.certificate`` ``(lower, upper[, witness])``, each ``(B, K)``, of the cylinder
-    pairs ``top (B, K)`` (indices into the group) of each configuration, after ``iters`` rounds
-    of alternating projection."""
-    fields = w.gather_fields("cylinder")
+    """``(lower, upper[, witness])``, each ``(B, K)``: the certificate of the shape pairs ``top (B,
+    K)`` (indices into the group) of each configuration after ``iters`` rounds of alternating
+    projection: ``cylinder.certificate`` for two cylinders (with ``witness``, its candidate),
+    :func:`jaxcollide.geometry.box.cylinder_box_certificate` for a cylinder and a box (no
+    witness)."""
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cfg = jnp.broadcast_to(jnp.arange(top.shape[0])[:, None], top.shape)
-    sa = w.gather_shapes("cylinder", fields, cfg, ia[top])
-    sb = w.gather_shapes("cylinder", fields, cfg, ib[top])
+    fa, fb = w.gather_fields(grp.kind_a), w.gather_fields(grp.kind_b)
+    sa = w.gather_shapes(grp.kind_a, fa, cfg, ia[top])
+    sb = w.gather_shapes(grp.kind_b, fb, cfg, ib[top])
     u = v3.unpack
+    if (grp.kind_a, grp.kind_b) == ("cylinder", "box"):
+        if witness:
+            raise ValueError("top_certificates: no witness for a cylinder-box pair")
+        R = sb.rotation
+        cols = [(R[..., 0, k], R[..., 1, k], R[..., 2, k]) for k in range(3)]
+        return box_kernels.cylinder_box_certificate(
+            u(sa.p0), u(sa.p1), sa.radius, u(sb.center), cols, u(sb.half_extents), iters
+        )
     return cylinder_kernels.certificate(
         u(sa.p0), u(sa.p1), sa.radius, u(sb.p0), u(sb.p1), sb.radius, iters, witness
     )

@@ -304,18 +304,24 @@ def group_order(robot: Robot) -> list[int]:
 CAPACITY_FRACTION = 0.0625
 
 
-# Certificates (``cylinder.certificate``): a cylinder pair whose lower and upper bounds agree
-# within the tolerance of its float dtype is settled at the lower bound, without the exact kernel.
+# Certificates (``bounds.top_certificates``): a cylinder-cylinder or cylinder-box pair whose lower
+# and upper bounds agree within the tolerance of its float dtype is settled at the lower bound,
+# without the exact kernel.
 # float32 only (its kernel is itself within 1e-4 m); float64 evaluates every needed pair exactly.
 CERTIFY_TOLERANCE = {"float32": 1e-5}
 # Alternating-projection rounds of the certificate's upper bound.
 CERTIFY_ITERS = 4
-# Certificates per configuration: for its pairs of smallest lower bound.
-CERTIFY_TOP = 2
-# Rounds on the gradient's path (``bound_first_minimum(witness=True)``), where the settled pair's
-# candidate direction is also the direction the gradient is taken at: the projection's direction
-# must have converged, not only its value (16 rounds keep the float32 gradient within
-# tests/test_check.py::test_float32_certificates_against_float64's bounds; 4 and 8 do not).
+# Certificates per configuration and kind pair: for its pairs of smallest lower bound.
+CERTIFY_TOP = {("cylinder", "cylinder"): 2, ("cylinder", "box"): 2}
+# The same for a decision (``bound_first_minimum(stop=...)``): a cylinder-box certificate's upper
+# bound is a distance, never below zero, so it cannot decide a contact, and the lower bounds it
+# raises saved less than it cost (Panda, below_threshold(q, 0)).
+CERTIFY_TOP_DECISION = {("cylinder", "cylinder"): 2}
+# Rounds on the gradient's path (``bound_first_minimum(witness=True)``) for cylinder pairs, where
+# the settled pair's candidate direction is also the direction the gradient is taken at: the
+# projection's direction must have converged, not only its value (16 rounds keep the float32
+# gradient within tests/test_check.py::test_float32_certificates_against_float64's bounds; 4 and
+# 8 do not).
 CERTIFY_ITERS_WITNESS = 16
 
 
@@ -354,12 +360,17 @@ def bound_first_minimum(
     has a lower bound >= it. Groups of spheres and capsules only are evaluated densely (closed
     forms).
 
-    In float32 (:data:`CERTIFY_TOLERANCE`) the :data:`CERTIFY_TOP` cylinder pairs of smallest bound
-    in each configuration (the ones bound-first would evaluate first) first get a certificate
-    (``cylinder.certificate``: a lower and an upper bound from an alternating projection); a pair
-    whose bounds agree within the tolerance is settled at its lower bound, with no exact kernel
-    call. The minimum is then within the tolerance below the exact one (the safe side). Not with
-    ``certify=False`` (the Monitor's exact step: see there).
+    In float32 (:data:`CERTIFY_TOLERANCE`) the :data:`CERTIFY_TOP` (with ``stop``:
+    :data:`CERTIFY_TOP_DECISION`) cylinder-cylinder and cylinder-box pairs of smallest bound in
+    each configuration (the ones bound-first would evaluate first) first get a certificate
+    (``bounds.top_certificates``: a lower and an upper bound from an alternating projection);
+    a pair whose bounds agree within the tolerance is
+    settled at its lower bound, with no exact kernel call. The minimum is then within the
+    tolerance below the exact one (the safe side). The least upper bound of the certified pairs
+    bounds the minimum from above, so every group's loop skips the pairs whose lower bound is at
+    least it (it prunes; the value returned is always an exact distance or a settled pair's lower
+    bound). The certificates of every group come before the first loop, so that each loop prunes
+    with all of them. Not with ``certify=False`` (the Monitor's exact step: see there).
 
     With ``witness`` a fourth result: the winning candidate of the cylinder-cylinder kernel's
     search for each configuration's argmin pair (``cylinder.cylinder_cylinder_search``; meaningful
@@ -373,9 +384,15 @@ def bound_first_minimum(
     best = jnp.full((B,), jnp.inf, w.dtype)
     best_grp = jnp.zeros((B,), jnp.int32)
     best_idx = jnp.zeros((B,), jnp.int32)
+    # The least upper bound of the certified pairs: the minimum is at most this, so a pair whose
+    # lower bound is at least it is never evaluated (it prunes; it is never returned).
+    ceiling = jnp.full((B,), jnp.inf, w.dtype)
     nan = jnp.zeros((B,), bool)
     zero = jnp.zeros((B,), w.dtype)
     wit = (jnp.zeros((B,), jnp.int32), (zero, zero, zero), (zero, zero))
+    # First every group's bounds and certificates (so that the ceiling is known to all groups),
+    # then the bound-first loops.
+    pending = []
     for gi in group_order(robot):
         grp = robot.groups[gi]
         off = 0.0
@@ -392,15 +409,17 @@ def bound_first_minimum(
             continue
         lb = group_bound(w, grp) - off
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
-        cyl = grp.kind_a == grp.kind_b == "cylinder"
-        cyl_wit = witness and cyl
+        kinds = (grp.kind_a, grp.kind_b)
+        cyl_wit = witness and kinds == ("cylinder", "cylinder")
         # Where asked (the Monitor's exact step), the exact search only.
-        tol = certify_tolerance(w.dtype) if cyl and certify else None
+        tops = CERTIFY_TOP if stop is None else CERTIFY_TOP_DECISION
+        k_top = min(tops.get(kinds, 0), len(grp)) if certify else 0
+        tol = certify_tolerance(w.dtype) if k_top else None
         settled = None
         if tol is not None:
             # The pairs of smallest bound (those bound-first would evaluate first) get a
             # certificate; those whose bounds agree within tol are settled at the lower one.
-            top = _smallest(lb, min(CERTIFY_TOP, len(grp)))  # (B, K)
+            top = _smallest(lb, k_top)  # (B, K)
             iters = CERTIFY_ITERS_WITNESS if cyl_wit else CERTIFY_ITERS
             lo, up, *cert_wit = top_certificates(w, grp, top, iters, cyl_wit)
             if jnp.ndim(off):
@@ -410,6 +429,7 @@ def bound_first_minimum(
             lb = lb.at[rows, top].max(lo)
             ok = up - lo <= tol
             settled = jnp.zeros(lb.shape, bool).at[rows, top].set(ok)
+            ceiling = jnp.minimum(ceiling, jnp.min(up, axis=-1))
             val = jnp.where(ok, lo, jnp.inf)
             if stop is not None:  # a pair certainly below stop decides (value: an upper bound)
                 val = jnp.minimum(val, jnp.where(up < stop, up, jnp.inf))
@@ -427,8 +447,12 @@ def bound_first_minimum(
                     wit,
                     cert_wit[0],
                 )
+        pending.append((gi, grp, lb, off, settled, cyl_wit))
+    for gi, grp, lb, off, settled, cyl_wit in pending:
         state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
-        best, best_idx, best_grp, *rest = _bound_first(w, grp, gi, lb, state, off, stop, settled)
+        best, best_idx, best_grp, *rest = _bound_first(
+            w, grp, gi, lb, state, off, stop, settled, ceiling
+        )
         if cyl_wit:
             (wit,) = rest
     best = jnp.where(nan, jnp.nan, best)
@@ -452,7 +476,7 @@ def _smallest(x: Array, k: int) -> Array:
     return jnp.stack(out, -1)
 
 
-def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=None):
+def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=None, ceiling=None):
     """Lower ``(best, best_idx, best_grp)`` (each ``(B,)``) to the exact minimum over the group's
     pairs, given their lower bounds ``lb (B, G)``.
 
@@ -470,9 +494,11 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
        instead of taking one pass each.
 
     On the paper arm the first round holds about a third of the configurations and the second a
-    few per cent, so a batch takes a handful of passes. The result is exact: the loop stops when every unevaluated pair's bound is >= the best. ``off`` ``(1, G)``
-    is subtracted from the exact values (``lb`` is already offset) and ``stop`` ends a
-    configuration's evaluations once its best is below it (see :func:`bound_first_minimum`)."""
+    few per cent, so a batch takes a handful of passes. The result is exact: the loop stops when
+    every unevaluated pair's bound is >= the best, or >= ``ceiling (B,)`` (an upper bound of the
+    configuration's minimum, from certificates; None: none). ``off`` ``(1, G)`` is subtracted from
+    the exact values (``lb`` is already offset) and ``stop`` ends a configuration's evaluations
+    once its best is below it (see :func:`bound_first_minimum`)."""
     B, G = lb.shape
     ia, ib = jnp.asarray(grp.ia, jnp.int32), jnp.asarray(grp.ib, jnp.int32)
     cap = _capacity(B)
@@ -480,7 +506,11 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
     pending0 = jnp.ones((B, G), bool) if settled is None else ~settled
     masked = jnp.where(pending0, lb, jnp.inf)
     first_pair = jnp.argmin(masked, axis=-1).astype(jnp.int32)
-    need = jnp.min(masked, axis=-1) < state[0]
+
+    def limit(best):  # a pair is wanted while its bound is below this
+        return best if ceiling is None else jnp.minimum(best, ceiling)
+
+    need = jnp.min(masked, axis=-1) < limit(state[0])
     if stop is not None:
         need = need & (jnp.min(masked, axis=-1) < stop) & (state[0] >= stop)
     (first_cfg,) = jnp.nonzero(need, size=B, fill_value=B)
@@ -490,7 +520,7 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
 
     # With ``stop``, a pair whose bound is >= stop cannot bring the minimum below it: never wanted.
     def wanted(pending, best):
-        want = pending & (lb < best[:, None])
+        want = pending & (lb < limit(best)[:, None])
         return want if stop is None else want & (lb < stop) & (best >= stop)[:, None]
 
     def first_items(k, pending, best):

@@ -826,3 +826,76 @@ def test_report_bounds_first_against_dense_float64(name, panda, paper):
     # The closest pair and the verdict follow the distances.
     np.testing.assert_array_equal(np.asarray(rep.closest_pair)[ok], np.argmin(got, -1))
     np.testing.assert_array_equal(np.asarray(rep.in_collision)[ok], ~(got.min(-1) > 0))
+
+
+# --- the bound-first minimum against the dense exact distances -----------------------------------
+
+
+@pytest.mark.parametrize("name", ["panda", "paper"])
+def test_fast_min_against_dense_float64(name, panda, paper, monkeypatch):
+    """min_distance and below_threshold (certificates for the cylinder-cylinder and cylinder-box
+    pairs of smallest bound, pruning by their least upper bound) against the minimum of the dense
+    exact pair_distances in float64, on uniform random configurations (some penetrating) with
+    random base poses and a NaN configuration: float32 never above the truth by more than the
+    kernels' round-off and never further below it than the dense float32 minimum plus the
+    certificate tolerance; float64 equal to the truth; the decisions those of the truth. The
+    certificates settle configurations (the result differs from the uncertified float32 one)."""
+    robot = panda if name == "panda" else paper
+    n = 512
+    rng = np.random.default_rng(23)
+    lo, hi = (robot.q_lower, robot.q_upper) if name == "panda" else (-math.pi, math.pi)
+    q = rng.uniform(lo, hi, (n, robot.dof))
+    quat = rng.standard_normal((n, 4))
+    poses = np.concatenate(
+        [rng.uniform(-2, 2, (n, 3)), quat / np.linalg.norm(quat, axis=1)[:, None]], 1
+    )
+    q[7, 1] = np.nan
+    q32, p32 = q.astype(np.float32), poses.astype(np.float32)
+    got = np.asarray(jc.min_distance(robot, q32, p32), np.float64)
+    dense32 = np.asarray(jax.jit(check.pair_distances)(robot, q32, p32), np.float64).min(-1)
+    with jax.enable_x64(True):
+        q64, p64 = jnp.asarray(q), jnp.asarray(poses)
+        ref = np.asarray(jax.jit(check.pair_distances)(robot, q64, p64)).min(-1)
+        got64 = np.asarray(jc.min_distance(robot, q64, p64))
+        bt64 = np.asarray(jc.below_threshold(robot, q64, 0.0, p64))
+    bt = np.asarray(jc.below_threshold(robot, q32, 0.0, p32))
+    assert np.isnan(got[7]) and np.isnan(got64[7]) and bt[7] and bt64[7]
+    ok = np.ones(n, bool)
+    ok[7] = False
+    got, ref, dense32, got64, bt, bt64 = (x[ok] for x in (got, ref, dense32, got64, bt, bt64))
+    assert np.any(ref < 0) and np.any(ref > 0.05)
+    tol = check.certify_tolerance(np.float32)
+    assert np.all(got <= ref + 1e-5), (got - ref).max()
+    assert np.all(got >= ref - np.abs(dense32 - ref) - tol), (got - ref).min()
+    np.testing.assert_allclose(got64, ref, rtol=0, atol=1e-8)  # the kernels' own arc search
+    np.testing.assert_array_equal(bt64, ref < 0)
+    clear = np.abs(ref) > 1e-4
+    np.testing.assert_array_equal(bt[clear], ref[clear] < 0)
+    # Without certificates the float32 minimum is that of the exact kernels: the certified one
+    # differs from it in some configurations.
+    monkeypatch.setattr(check, "CERTIFY_TOP", {})
+    plain = np.asarray(
+        jax.jit(lambda q, p: check._min_distance(robot, q, p))(q32, p32), np.float64
+    )[ok]
+    assert np.any(plain != got)
+    assert np.all(plain <= ref + 1e-5) and np.all(plain >= ref - np.abs(dense32 - ref) - 1e-5)
+
+
+def test_fast_min_gradient_on_the_panda_against_float64(panda):
+    """The value and gradient of the summed float32 min_distance on the Panda (a cylinder-box
+    pair is the closest in most configurations; certificates settle its value, its kernel gives
+    the gradient) against float64's, at separated configurations with one closest pair."""
+    rng = np.random.default_rng(29)
+    q = rng.uniform(panda.q_lower, panda.q_upper, (256, panda.dof))
+    v32 = np.asarray(jc.min_distance(panda, q.astype(np.float32)), np.float64)
+    g32 = np.asarray(_grad_sum_min_distance(panda, jnp.asarray(q, jnp.float32)), np.float64)
+    with jax.enable_x64(True):
+        q64 = jnp.asarray(q)
+        d = np.sort(np.asarray(jax.jit(check.pair_distances)(panda, q64)), -1)
+        g64 = np.asarray(_grad_sum_min_distance(panda, q64))
+    assert np.all(np.abs(v32 - d[:, 0]) <= 1e-4)
+    ok = (d[:, 0] > 1e-3) & (d[:, 1] > d[:, 0] + 1e-3)
+    assert ok.sum() > 0.5 * len(q)
+    err = np.linalg.norm(g32 - g64, axis=-1)
+    rel = (err / np.maximum(np.linalg.norm(g64, axis=-1), 1e-2))[ok]
+    assert np.percentile(rel, 90) < 1e-3 and rel.max() < 5e-2, np.percentile(rel, [90, 100])
