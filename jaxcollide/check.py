@@ -447,7 +447,15 @@ def bound_first_minimum(
                     wit,
                     cert_wit[0],
                 )
-        pending.append((gi, grp, lb, off, settled, cyl_wit))
+        if stop is None:
+            pending.append((gi, grp, lb, off, settled, cyl_wit))
+        else:  # a decision: each group's loop right after its bounds, without a ceiling
+            state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
+            best, best_idx, best_grp, *rest = _bound_first(
+                w, grp, gi, lb, state, off, stop, settled
+            )
+            if cyl_wit:
+                (wit,) = rest
     for gi, grp, lb, off, settled, cyl_wit in pending:
         state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
         best, best_idx, best_grp, *rest = _bound_first(
