@@ -85,7 +85,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollide import realtime, realtime_host
+from jaxcollide import program_cache, realtime, realtime_host
 from jaxcollide.check import (
     as_numbers,
     bound_first_minimum,
@@ -866,7 +866,13 @@ class Monitor:
             bases = np.concatenate([bases, np.repeat(bases[-1:], total - n, axis=0)])
         parts = [
             jax.device_get(
-                _batch_jit(self.robot, qs[lo : lo + size], bases[lo : lo + size], self._thr_device)
+                program_cache.run(
+                    _batch_jit,
+                    self.robot,
+                    qs[lo : lo + size],
+                    bases[lo : lo + size],
+                    self._thr_device,
+                )
             )
             for lo in range(0, total, size)
         ]

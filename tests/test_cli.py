@@ -445,21 +445,26 @@ def test_installed_script_fills_the_cache_and_reads_it_back(tmp_path):
     )
     assert first.returncode == 0, first.stderr
     assert any(cache.iterdir()), "nothing written to the cache"
+    # The check's batched program is kept whole (jaxcollide.program_cache) beside the cache.
+    assert any((tmp_path / "xla-programs").glob("*.bin")), "no program kept"
     probe = (
         "import sys, jax; hits = []\n"
         "jax.monitoring.register_event_listener(\n"
         "    lambda e, **k: hits.append(e) if e == '/jax/compilation_cache/cache_hits' else None)\n"
-        "from jaxcollide import cli\n"
+        "from jaxcollide import cli, program_cache\n"
+        "writes = []; write = program_cache._write\n"
+        "program_cache._write = lambda *a: (writes.append(1), write(*a))\n"
         f"rc = cli.main({args!r})\n"
-        "print('hits', len(hits), file=sys.stderr); sys.exit(rc)\n"
+        "print('hits', len(hits), len(writes), file=sys.stderr); sys.exit(rc)\n"
     )
     second = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, env=env
     )
     assert second.returncode == 0, second.stderr
     assert json.loads(second.stdout) == json.loads(first.stdout)
-    hits = int(second.stderr.strip().splitlines()[-1].split()[1])
-    assert hits >= 1, second.stderr[-2000:]
+    _, hits, writes = second.stderr.strip().splitlines()[-1].split()
+    assert int(hits) >= 1, second.stderr[-2000:]
+    assert int(writes) == 0, "the second process compiled the check's program again"
 
 
 def test_unwritable_cache_directory_is_not_fatal(monkeypatch, tmp_path, capsys):
