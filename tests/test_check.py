@@ -780,6 +780,20 @@ def test_mixed_kinds_fast_paths_match_the_dense_report(boxed_arm):
 # --- the report's bounds-first path against the dense exact distances ---------------------------
 
 
+def _uniform_with_poses(robot, name, n, seed):
+    """``(q (n, dof), poses (n, 7))`` float64: configurations uniform within the Panda's limits
+    (the paper arm's joints over [-pi, pi]) and base poses within 2 m of the origin, uniformly
+    oriented."""
+    rng = np.random.default_rng(seed)
+    lo, hi = (robot.q_lower, robot.q_upper) if name == "panda" else (-math.pi, math.pi)
+    q = rng.uniform(lo, hi, (n, robot.dof))
+    quat = rng.standard_normal((n, 4))
+    poses = np.concatenate(
+        [rng.uniform(-2, 2, (n, 3)), quat / np.linalg.norm(quat, axis=1)[:, None]], 1
+    )
+    return q, poses
+
+
 @pytest.mark.parametrize("name", ["panda", "paper"])
 def test_report_bounds_first_against_dense_float64(name, panda, paper):
     """self_collision's distances (certificates and pruning per body pair, exact kernels only on
@@ -790,13 +804,7 @@ def test_report_bounds_first_against_dense_float64(name, panda, paper):
     float64 equal to the dense values."""
     robot = panda if name == "panda" else paper
     n = 512
-    rng = np.random.default_rng(17)
-    lo, hi = (robot.q_lower, robot.q_upper) if name == "panda" else (-math.pi, math.pi)
-    q = rng.uniform(lo, hi, (n, robot.dof))
-    quat = rng.standard_normal((n, 4))
-    poses = np.concatenate(
-        [rng.uniform(-2, 2, (n, 3)), quat / np.linalg.norm(quat, axis=1)[:, None]], 1
-    )
+    q, poses = _uniform_with_poses(robot, name, n, seed=17)
     q[5, 2] = np.nan
     assert n >= check.REPORT_FROM
     rep = jc.self_collision(robot, q.astype(np.float32), poses.astype(np.float32))
@@ -842,13 +850,7 @@ def test_fast_min_against_dense_float64(name, panda, paper, monkeypatch):
     certificates settle configurations (the result differs from the uncertified float32 one)."""
     robot = panda if name == "panda" else paper
     n = 512
-    rng = np.random.default_rng(23)
-    lo, hi = (robot.q_lower, robot.q_upper) if name == "panda" else (-math.pi, math.pi)
-    q = rng.uniform(lo, hi, (n, robot.dof))
-    quat = rng.standard_normal((n, 4))
-    poses = np.concatenate(
-        [rng.uniform(-2, 2, (n, 3)), quat / np.linalg.norm(quat, axis=1)[:, None]], 1
-    )
+    q, poses = _uniform_with_poses(robot, name, n, seed=23)
     q[7, 1] = np.nan
     q32, p32 = q.astype(np.float32), poses.astype(np.float32)
     got = np.asarray(jc.min_distance(robot, q32, p32), np.float64)
