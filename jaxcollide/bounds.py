@@ -402,6 +402,18 @@ def pair_lower_bounds(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     return jnp.min(body_pair_values(d, robot), axis=-1).reshape((*w.batch, -1))
 
 
+def group_bound(w: World, grp: KindGroup) -> Array:
+    """``(B, G)`` the safe lower bound of every shape pair of a group that the bound-first loops
+    and the certificates start from: :func:`group_lower_bound`, and for cylinder-box pairs also
+    :func:`cylinder_box_sat_lower_bound` (the box's enclosing sphere leaves most pairs of a long
+    finger box to its exact kernel, the slowest of all)."""
+    lb = group_lower_bound(w, grp)
+    if (grp.kind_a, grp.kind_b) == ("cylinder", "box"):
+        A = w.segments("cylinder", grp.ia)
+        lb = jnp.maximum(lb, w.flat(cylinder_box_sat_lower_bound(A, w.box_soa(grp.ib))))
+    return lb
+
+
 # ----------------------------------------------------------------------------------------------
 # Certificates: two-sided bounds of single cylinder-cylinder and cylinder-box pairs
 
@@ -434,11 +446,10 @@ def top_certificates(w: World, grp: KindGroup, top: Array, iters: int, witness: 
 def group_certificates(w: World, grp: KindGroup, iters: int) -> tuple[Array, Array]:
     """``(lower, upper)``, each ``(B, G)``: two-sided bounds of every shape pair of a cylinder
     group in every configuration (the batch flattened), after ``iters`` rounds of alternating
-    projection: :func:`group_lower_bound` raised by the pair's certificate
-    (``cylinder.certificate`` for two cylinders, :func:`jaxcollide.geometry.box.
-    cylinder_box_certificate` with the separating-axis bound for a cylinder and a box). Other kind
-    pairs get their lower bound and an infinite upper bound."""
-    lower = group_lower_bound(w, grp)
+    projection: :func:`group_bound` raised by the pair's certificate (``cylinder.certificate``
+    for two cylinders, :func:`jaxcollide.geometry.box.cylinder_box_certificate` for a cylinder and
+    a box). Other kind pairs get their lower bound and an infinite upper bound."""
+    lower = group_bound(w, grp)
     kinds = (grp.kind_a, grp.kind_b)
     if kinds == ("cylinder", "cylinder"):
         (p0a, p1a, ra), (p0b, p1b, rb) = (
@@ -449,10 +460,8 @@ def group_certificates(w: World, grp: KindGroup, iters: int) -> tuple[Array, Arr
             tuple(p0a), tuple(p1a), ra, tuple(p0b), tuple(p1b), rb, iters
         )
     elif kinds == ("cylinder", "box"):
-        A = w.segments("cylinder", grp.ia)
+        p0, p1, r = w.segments("cylinder", grp.ia)
         c, R, e = w.box_soa(grp.ib)
-        lower = jnp.maximum(lower, w.flat(cylinder_box_sat_lower_bound(A, (c, R, e))))
-        p0, p1, r = A
         cols = [(R[0][k], R[1][k], R[2][k]) for k in range(3)]
         ext = tuple(jnp.broadcast_to(e[..., k], jnp.shape(c[0])) for k in range(3))
         lo, up = box_kernels.cylinder_box_certificate(

@@ -33,9 +33,8 @@ from jax import lax
 from jaxcollide import compact, program_cache, realtime
 from jaxcollide.bounds import (
     CLOSED_FORM_KINDS,
-    cylinder_box_sat_lower_bound,
+    group_bound,
     group_certificates,
-    group_lower_bound,
     top_certificates,
 )
 from jaxcollide.geometry import cylinder as cylinder_kernels
@@ -273,18 +272,6 @@ _report_jit = jax.jit(_report)
 # The exact minimum, fast: lower bounds for every shape pair, exact kernels only where needed
 
 
-def group_bound(w: World, grp: KindGroup) -> Array:
-    """``(B, G)`` the safe lower bound the bound-first loop starts from: ``bounds.group_lower_bound``,
-    and for cylinder-box pairs also :func:`jaxcollide.bounds.cylinder_box_sat_lower_bound` (the
-    box's enclosing sphere leaves most pairs of a long finger box to its exact kernel, the slowest
-    of all)."""
-    lb = group_lower_bound(w, grp)
-    if (grp.kind_a, grp.kind_b) == ("cylinder", "box"):
-        A = w.segments("cylinder", grp.ia)
-        lb = jnp.maximum(lb, w.flat(cylinder_box_sat_lower_bound(A, w.box_soa(grp.ib))))
-    return lb
-
-
 def group_order(robot: Robot) -> list[int]:
     """The order in which :func:`bound_first_minimum` visits ``robot.groups``: the closed forms,
     then the cylinder pairs, then the groups with a box (whose exact kernels are the slowest), so
@@ -390,6 +377,13 @@ def bound_first_minimum(
     nan = jnp.zeros((B,), bool)
     zero = jnp.zeros((B,), w.dtype)
     wit = (jnp.zeros((B,), jnp.int32), (zero, zero, zero), (zero, zero))
+
+    def loop(gi, grp, lb, off, settled, cyl_wit, ceil):
+        # One group's bound-first loop from the current (best, best_idx, best_grp, wit).
+        state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
+        out = _bound_first(w, grp, gi, lb, state, off, stop, settled, ceil)
+        return (*out[:3], out[3] if cyl_wit else wit)
+
     # First every group's bounds and certificates (so that the ceiling is known to all groups),
     # then the bound-first loops.
     pending = []
@@ -447,22 +441,13 @@ def bound_first_minimum(
                     wit,
                     cert_wit[0],
                 )
+        item = (gi, grp, lb, off, settled, cyl_wit)
         if stop is None:
-            pending.append((gi, grp, lb, off, settled, cyl_wit))
+            pending.append(item)
         else:  # a decision: each group's loop right after its bounds, without a ceiling
-            state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
-            best, best_idx, best_grp, *rest = _bound_first(
-                w, grp, gi, lb, state, off, stop, settled
-            )
-            if cyl_wit:
-                (wit,) = rest
-    for gi, grp, lb, off, settled, cyl_wit in pending:
-        state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
-        best, best_idx, best_grp, *rest = _bound_first(
-            w, grp, gi, lb, state, off, stop, settled, ceiling
-        )
-        if cyl_wit:
-            (wit,) = rest
+            best, best_idx, best_grp, wit = loop(*item, None)
+    for item in pending:
+        best, best_idx, best_grp, wit = loop(*item, ceiling)
     best = jnp.where(nan, jnp.nan, best)
     out = (
         best.reshape(w.batch),
