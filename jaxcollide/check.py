@@ -319,9 +319,14 @@ def certify_tolerance(dtype) -> float | None:
 
 # From this many configurations :func:`bound_first_minimum` places its shapes from one array per
 # frame (``World(materialise=True)``): on the Panda at 1e4 configurations min_distance and
-# below_threshold ran 2.2-2.5x faster and compiled in half the time. A single configuration (the
-# Monitor's exact step) keeps the fused program.
-MATERIALISE_FROM = 256
+# below_threshold ran 2.2-2.5x faster and compiled in half the time, and from 2 to 100
+# configurations they ran as fast or faster and compiled 1-1.5 s sooner. A single configuration
+# (the Monitor's exact step) keeps the fused program.
+MATERIALISE_FROM = 2
+# From this many configurations the certificates run (float32, see CERTIFY_TOLERANCE): they pay
+# for themselves on large batches; a smaller batch evaluates every needed pair exactly, in a
+# program that compiles ~2 s sooner on the Panda (its first call).
+CERTIFY_FROM = 256
 
 
 def _capacity(batch_size: int) -> int:
@@ -347,7 +352,8 @@ def bound_first_minimum(
     has a lower bound >= it. Groups of spheres and capsules only are evaluated densely (closed
     forms).
 
-    In float32 (:data:`CERTIFY_TOLERANCE`) the :data:`CERTIFY_TOP` (with ``stop``:
+    In float32 (:data:`CERTIFY_TOLERANCE`), on batches of at least :data:`CERTIFY_FROM`
+    configurations, the :data:`CERTIFY_TOP` (with ``stop``:
     :data:`CERTIFY_TOP_DECISION`) cylinder-cylinder and cylinder-box pairs of smallest bound in
     each configuration (the ones bound-first would evaluate first) first get a certificate
     (``bounds.top_certificates``: a lower and an upper bound from an alternating projection);
@@ -368,6 +374,7 @@ def bound_first_minimum(
     compile."""
     w = World(robot, q, base_pose, materialise=math.prod(np.shape(q)[:-1]) >= MATERIALISE_FROM)
     B = w.size
+    certify = certify and B >= CERTIFY_FROM
     best = jnp.full((B,), jnp.inf, w.dtype)
     best_grp = jnp.zeros((B,), jnp.int32)
     best_idx = jnp.zeros((B,), jnp.int32)
