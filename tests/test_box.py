@@ -349,6 +349,58 @@ def test_gradients_match_finite_differences(kind, x64):
     np.testing.assert_allclose(ad, fd, rtol=1e-4, atol=1e-6)
 
 
+def test_winner_directions_and_their_derivatives(x64):
+    """The cylinder-box derivative rebuilds the winning direction alone (box._directed_at): on
+    random pairs, for every candidate index (-1: the symmetric winner), it equals that entry of
+    the whole directed family (box._directed), and the derivative of the pairs won by each
+    directed family (side-vertex, rim-edge arcs, the two rims' vertices) matches central
+    differences along the pairs' coordinates and the box's rotation manifold."""
+    from jaxcollide.geometry import box
+    from jaxcollide.geometry import vec3 as v3
+
+    rng = np.random.default_rng(31)
+    n = 1500
+    A = _random_batch("cylinder", rng, n, 0.5)
+    B = _random_batch("box", rng, n, 0.5)
+    args = (A.p0, A.p1, A.radius, B.center, B.rotation, B.half_extents)
+    args = tuple(jnp.asarray(x, jnp.float64) for x in args)
+    _, _, _, (tau, i_sym, i_dir) = jax.jit(box._cylinder_box_search)(*args)
+
+    @jax.jit
+    def both(i):
+        g = box._geometry(*args)
+        U, du = box._symmetric(g)
+        n_sym = v3.scale(box._sign(box._one_hot(i_sym, (du,))[0]), box._one_hot(i_sym, U))
+        fams = box._directed(g, tau, n_sym)
+        whole = tuple(jnp.concatenate([f[c] for f in fams]) for c in range(3))
+        pick = tuple(jnp.take_along_axis(x, jnp.maximum(i, 0)[None], 0)[0] for x in whole)
+        want = v3.where(i >= 0, pick, n_sym)
+        return jnp.stack(want), jnp.stack(box._directed_at(g, tau, n_sym, i))
+
+    for k in range(-1, 36):
+        want, got = both(jnp.full_like(i_dir, k))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=f"candidate {k}")
+    family = np.searchsorted([8, 20, 28, 36], np.asarray(i_dir), side="right")  # 4: symmetric
+    family[np.asarray(i_dir) < 0] = 4
+    assert set(range(5)) <= set(family.tolist()), np.bincount(family)
+
+    tangents = [_tangent(np.asarray(x), rng) for x in args]
+    tangents[2] = np.zeros(n)  # radii and half extents held: the positions and rotation move
+    tangents[5] = np.zeros((n, 3))
+    f = jax.jit(lambda *a: box.cylinder_box(*a)[0])
+    _, ad = jax.jit(lambda *t: jax.jvp(f, args, t))(*(jnp.asarray(t) for t in tangents))
+    h = 1e-6
+    fd = (
+        f(*(x + h * t for x, t in zip(args, tangents, strict=True)))
+        - f(*(x - h * t for x, t in zip(args, tangents, strict=True)))
+    ) / (2 * h)
+    for fam in range(4):
+        sel = family == fam
+        np.testing.assert_allclose(
+            np.asarray(ad)[sel], np.asarray(fd)[sel], rtol=1e-4, atol=1e-6, err_msg=f"{fam}"
+        )
+
+
 def _arm_scale_draw(n, seed):
     """benchmarks/geometry.py's random capsules (at the origin) and boxes (spread 0.6), float32."""
     rng = np.random.default_rng(seed)

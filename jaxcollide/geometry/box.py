@@ -441,6 +441,50 @@ def _directed(g, tau: Array, n_sym: v3.V3) -> list:
     return fams
 
 
+def _directed_at(g, tau: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
+    """The directed candidate ``i_dir`` of :func:`_directed` (numbered family after family: 8
+    side-vertex, 12 arcs, 8 per rim), ``n_sym`` where ``i_dir < 0``: its formula on its own
+    vertex, edge or rim, picked before the arithmetic, so that one direction per family is computed
+    instead of 36 (the same operations on the same values as :func:`_directed`'s entry)."""
+    C, E, cols, r, a, hl, cc, D = g
+    dt = jnp.result_type(D[0])
+
+    def perp(w):
+        return v3.axpy(w, -v3.dot(a, w), a)
+
+    def corner(j):  # R (s * e) for vertex j of _VERTEX_SIGNS (j: int array)
+        s = [jnp.asarray(_VERTEX_SIGNS[:, c], dt)[j] for c in range(3)]
+        return v3.add(
+            v3.add(v3.scale(s[0] * E[0], cols[0]), v3.scale(s[1] * E[1], cols[1])),
+            v3.scale(s[2] * E[2], cols[2]),
+        )
+
+    # Side against vertex (0..7).
+    sv = v3.safe_normalize(v3.neg(perp(v3.sub(corner(jnp.clip(i_dir, 0, 7)), D))), n_sym)
+    # Rim against edge (8..19): the arc's edge axis k, signs and parameter.
+    j = jnp.clip(i_dir - 8, 0, 11)
+    k = j // 4
+    col = lambda m: tuple(  # noqa: E731
+        jnp.where(m == 0, cols[0][c], jnp.where(m == 1, cols[1][c], cols[2][c])) for c in range(3)
+    )
+    Ri, Rj = col((k + 1) % 3), col((k + 2) % 3)
+    si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
+    sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
+    t = jnp.take_along_axis(tau, j[None], axis=0)[0]
+    inv = jax.lax.rsqrt((1.0 - t) ** 2 + t * t)
+    wc, ws = si * ((1.0 - t) * inv), sj * (t * inv)
+    arc = tuple(wc * Ri[c] + ws * Rj[c] for c in range(3))
+    # Rim against vertex (20..35): rim 0 at cc - hl a, rim 1 at cc + hl a.
+    m = jnp.clip(i_dir - 20, 0, 15)
+    rim_sign = jnp.where(m >= 8, 1.0, -1.0).astype(dt)
+    verts = v3.add(C, corner(m % 8))
+    rim = v3.axpy(cc, rim_sign * hl, a)
+    radial = v3.safe_normalize(perp(v3.sub(verts, rim)), n_sym)
+    rv = v3.safe_normalize(v3.sub(verts, v3.axpy(rim, r, radial)), n_sym)
+    nn = v3.where(i_dir >= 20, rv, v3.where(i_dir >= 8, arc, sv))
+    return v3.where(i_dir >= 0, nn, n_sym)
+
+
 def _witness(g, n: v3.V3) -> v3.V3:
     """The cylinder's support point along ``n``: end-face centre side, then out to the rim."""
     _, _, _, r, a, hl, cc, _ = g
@@ -514,7 +558,8 @@ def cylinder_box(
 def _cylinder_box_jvp(primals, tangents):
     # The search picks a candidate; the derivative is that of the winner's closed form (its
     # direction and the value along it) with the arcs' parameters held fixed, as differentiating
-    # the whole search would give, without carrying tangents through every candidate and loop.
+    # the whole search would give, without carrying tangents through every candidate and loop;
+    # only the winning direction is rebuilt (_directed_at), not its whole family.
     sd, n, x, (tau, i_sym, i_dir) = _cylinder_box_search(*primals)
     tau, i_sym, i_dir = jax.lax.stop_gradient((tau, i_sym, i_dir))
 
@@ -522,11 +567,7 @@ def _cylinder_box_jvp(primals, tangents):
         g = _geometry(*args)
         U, du = _symmetric(g)
         n_sym = v3.scale(_sign(_one_hot(i_sym, (du,))[0]), _one_hot(i_sym, U))
-        nn, start = n_sym, 0
-        for fam in _directed(g, tau, n_sym):  # family by family: no concatenation (see above)
-            k = fam[0].shape[0]
-            nn = v3.where((i_dir >= start) & (i_dir < start + k), _one_hot(i_dir - start, fam), nn)
-            start += k
+        nn = _directed_at(g, tau, n_sym, i_dir)
         val = v3.dot(nn, g[7]) - _support_sym(g, _lead(nn))[0]
         return val, v3.pack(nn), v3.pack(_witness(g, nn))
 
