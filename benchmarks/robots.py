@@ -10,8 +10,8 @@ joint limits (continuous joints: [-π, π]):
   ``min_distance``, at ``--sizes`` (``--report-sizes`` for the two slow ones): the first call in
   this process (tracing and compiling, with an empty cache of its own) and the median of warm calls
   (``benchmarks/_common.time_sized``);
-* the first call of ``min_distance``, ``below_threshold`` and ``self_collision`` at ``--first-n``
-  configurations in a fresh process with an empty compilation cache, then in a second fresh process
+* the first call of ``min_distance``, ``below_threshold``, ``self_collision`` and the value and
+  gradient at ``--first-n`` configurations in a fresh process with an empty compilation cache, then in a second fresh process
   with the cache the first one left (the robot's loading, mesh fitting included, is timed apart);
 * the README's ``jaxcollide check --robot paper …`` command as a user runs it (the whole process:
   interpreter, imports, compilation or cache, output), with an empty cache, then twice with it;
@@ -54,7 +54,7 @@ TITLE = "Robots: URDF arms"
 LABEL = {"panda": "Panda", "ur5": "UR5", "kinova": "Kinova j2s6s200"}
 FUNCS = ("fk", "min_distance", "below_threshold(q, 0)", "self_collision", "value_and_grad")
 SLOW = ("self_collision", "value_and_grad")  # timed at --report-sizes only
-FIRST = ("min_distance", "below_threshold(q, 0)", "self_collision")
+FIRST = ("min_distance", "below_threshold(q, 0)", "self_collision", "value_and_grad")
 # VAMP, quoted as benchmarks/peers.py quotes it (not measured by us).
 VAMP = (
     "VAMP's Panda (quoted in the Peers section, not measured by us): a C++ boolean check of 59 "
