@@ -311,6 +311,11 @@ def _arc_frames(cols: list, dt, nb: int):
 def _arc_directions(cols: list, tau: Array) -> v3.V3:
     """The directions of the 12 quarter arcs at their parameters ``tau (12, ...)``."""
     _, si, sj, Ri, Rj = _arc_frames(cols, tau.dtype, tau.ndim - 1)
+    return _on_arc(si, sj, Ri, Rj, tau)
+
+
+def _on_arc(si, sj, Ri: v3.V3, Rj: v3.V3, tau) -> v3.V3:
+    """The direction at chord parameter ``tau`` of the arc from ``si R_i`` to ``sj R_j``."""
     inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
     wc, ws = si * ((1.0 - tau) * inv), sj * (tau * inv)
     return tuple(wc * Ri[k] + ws * Rj[k] for k in range(3))
@@ -416,29 +421,39 @@ def _directed(g, tau: Array, n_sym: v3.V3) -> list:
     arcs at ``tau`` (12), rim–vertex (8 per rim); ``n_sym`` replaces a direction that vanishes."""
     C, E, cols, r, a, hl, cc, D = g
     al, rl, Dl, n_syml = _lead(a), r[None], _lead(D), _lead(n_sym)
-
-    def perp(w):  # P_a w = w - (a·w) a, per candidate
-        return v3.axpy(w, -v3.dot(al, w), al)
-
-    corner = _stack(
-        [
-            v3.add(
-                v3.add(
-                    v3.scale(float(s[0]) * E[0], cols[0]), v3.scale(float(s[1]) * E[1], cols[1])
-                ),
-                v3.scale(float(s[2]) * E[2], cols[2]),
-            )
-            for s in np.asarray(_VERTEX_SIGNS)
-        ]
-    )  # R (s * e) for the 8 vertices
-    w = v3.sub(corner, Dl)  # c_C - c_B + R (s * e)
-    fams = [v3.safe_normalize(v3.neg(perp(w)), n_syml), _arc_directions(cols, tau)]
+    # R (s * e) for the 8 vertices
+    corner = _stack([_corner([float(x) for x in s], E, cols) for s in np.asarray(_VERTEX_SIGNS)])
+    fams = [_side_vertex(corner, Dl, al, n_syml), _arc_directions(cols, tau)]
     verts = v3.add(_lead(C), corner)
     for rim in (_lead(v3.axpy(cc, -hl, a)), _lead(v3.axpy(cc, hl, a))):
-        radial = v3.safe_normalize(perp(v3.sub(verts, rim)), n_syml)
-        x_rim = v3.axpy(rim, rl, radial)
-        fams.append(v3.safe_normalize(v3.sub(verts, x_rim), n_syml))
+        fams.append(_rim_vertex(verts, rim, al, rl, n_syml))
     return fams
+
+
+def _perp(w: v3.V3, a: v3.V3) -> v3.V3:
+    """``P_a w = w - (a·w) a``."""
+    return v3.axpy(w, -v3.dot(a, w), a)
+
+
+def _corner(s, E: v3.V3, cols: list) -> v3.V3:
+    """``R (s * e)``: the box vertex of signs ``s`` (three numbers or arrays of +-1), from its
+    centre."""
+    return v3.add(
+        v3.add(v3.scale(s[0] * E[0], cols[0]), v3.scale(s[1] * E[1], cols[1])),
+        v3.scale(s[2] * E[2], cols[2]),
+    )
+
+
+def _side_vertex(corner: v3.V3, D: v3.V3, a: v3.V3, n_sym: v3.V3) -> v3.V3:
+    """The cylinder's side against the box vertex at ``corner``: ``-P_a (corner - D)``, unit."""
+    return v3.safe_normalize(v3.neg(_perp(v3.sub(corner, D), a)), n_sym)
+
+
+def _rim_vertex(verts: v3.V3, rim: v3.V3, a: v3.V3, r, n_sym: v3.V3) -> v3.V3:
+    """From the point of the rim (centre ``rim``) nearest to the vertex ``verts`` to the vertex,
+    unit."""
+    radial = v3.safe_normalize(_perp(v3.sub(verts, rim), a), n_sym)
+    return v3.safe_normalize(v3.sub(verts, v3.axpy(rim, r, radial)), n_sym)
 
 
 def _directed_at(g, tau: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
@@ -449,38 +464,27 @@ def _directed_at(g, tau: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
     C, E, cols, r, a, hl, cc, D = g
     dt = jnp.result_type(D[0])
 
-    def perp(w):
-        return v3.axpy(w, -v3.dot(a, w), a)
+    def corner(j):  # the vertex j of _VERTEX_SIGNS (j: an int array)
+        return _corner([jnp.asarray(_VERTEX_SIGNS[:, c], dt)[j] for c in range(3)], E, cols)
 
-    def corner(j):  # R (s * e) for vertex j of _VERTEX_SIGNS (j: int array)
-        s = [jnp.asarray(_VERTEX_SIGNS[:, c], dt)[j] for c in range(3)]
-        return v3.add(
-            v3.add(v3.scale(s[0] * E[0], cols[0]), v3.scale(s[1] * E[1], cols[1])),
-            v3.scale(s[2] * E[2], cols[2]),
+    def col(m):  # the box axis m (an int array)
+        return tuple(
+            jnp.where(m == 0, cols[0][c], jnp.where(m == 1, cols[1][c], cols[2][c]))
+            for c in range(3)
         )
 
-    # Side against vertex (0..7).
-    sv = v3.safe_normalize(v3.neg(perp(v3.sub(corner(jnp.clip(i_dir, 0, 7)), D))), n_sym)
-    # Rim against edge (8..19): the arc's edge axis k, signs and parameter.
+    sv = _side_vertex(corner(jnp.clip(i_dir, 0, 7)), D, a, n_sym)  # 0..7
+    # Rim against edge (8..19): the arc's edge axis k, its signs and parameter.
     j = jnp.clip(i_dir - 8, 0, 11)
     k = j // 4
-    col = lambda m: tuple(  # noqa: E731
-        jnp.where(m == 0, cols[0][c], jnp.where(m == 1, cols[1][c], cols[2][c])) for c in range(3)
-    )
-    Ri, Rj = col((k + 1) % 3), col((k + 2) % 3)
     si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
     sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
     t = jnp.take_along_axis(tau, j[None], axis=0)[0]
-    inv = jax.lax.rsqrt((1.0 - t) ** 2 + t * t)
-    wc, ws = si * ((1.0 - t) * inv), sj * (t * inv)
-    arc = tuple(wc * Ri[c] + ws * Rj[c] for c in range(3))
+    arc = _on_arc(si, sj, col((k + 1) % 3), col((k + 2) % 3), t)
     # Rim against vertex (20..35): rim 0 at cc - hl a, rim 1 at cc + hl a.
     m = jnp.clip(i_dir - 20, 0, 15)
-    rim_sign = jnp.where(m >= 8, 1.0, -1.0).astype(dt)
-    verts = v3.add(C, corner(m % 8))
-    rim = v3.axpy(cc, rim_sign * hl, a)
-    radial = v3.safe_normalize(perp(v3.sub(verts, rim)), n_sym)
-    rv = v3.safe_normalize(v3.sub(verts, v3.axpy(rim, r, radial)), n_sym)
+    rim = v3.axpy(cc, jnp.where(m >= 8, 1.0, -1.0).astype(dt) * hl, a)
+    rv = _rim_vertex(v3.add(C, corner(m % 8)), rim, a, r, n_sym)
     nn = v3.where(i_dir >= 20, rv, v3.where(i_dir >= 8, arc, sv))
     return v3.where(i_dir >= 0, nn, n_sym)
 
