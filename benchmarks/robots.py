@@ -11,8 +11,9 @@ joint limits (continuous joints: [-π, π]):
   this process (tracing and compiling, with an empty cache of its own) and the median of warm calls
   (``benchmarks/_common.time_sized``);
 * the first call of ``min_distance``, ``below_threshold``, ``self_collision`` and the value and
-  gradient at ``--first-n`` configurations in a fresh process with an empty compilation cache, then in a second fresh process
-  with the cache the first one left (the robot's loading, mesh fitting included, is timed apart);
+  gradient at ``--first-n`` configurations in a fresh process with an empty compilation cache,
+  then in a second fresh process with the cache the first one left (the robot's loading, mesh
+  fitting included, is timed apart);
 * the README's ``jaxcollide check --robot paper …`` command as a user runs it (the whole process:
   interpreter, imports, compilation or cache, output), with an empty cache, then twice with it;
 * pinocchio ``computeCollisions`` (stop at the first collision) and ``computeDistances`` from a
