@@ -6,12 +6,13 @@ Per robot (loaded with ``urdf_validation.load``: the default minimal-cylinder fi
 joint limits (continuous joints: [-π, π]):
 
 * ``fk`` (jitted with ``forward_options()``), ``min_distance``, ``below_threshold(q, 0)``,
-  ``self_collision`` (every pair's exact distance) and the value and gradient of the summed
-  ``min_distance``, at ``--sizes`` (``--report-sizes`` for the two slow ones): the first call in
-  this process (tracing and compiling, with an empty cache of its own) and the median of warm calls
-  (``benchmarks/_common.time_sized``);
-* the first call of ``min_distance``, ``below_threshold``, ``self_collision`` and the value and
-  gradient at ``--first-n`` configurations in a fresh process with an empty compilation cache,
+  ``self_collision`` (every pair's exact distance), ``min_distance_and_grad`` (the library's value
+  and gradient per configuration) and ``value_and_grad`` (a user's ``jax.jit`` of
+  ``jax.value_and_grad`` of the summed ``min_distance``), at ``--sizes`` (``--report-sizes`` for
+  the three slow ones): the first call in this process (tracing and compiling, with an empty cache
+  of its own) and the median of warm calls (``benchmarks/_common.time_sized``);
+* the first call of each of these but ``fk`` at ``--first-n`` configurations in a fresh process
+  with an empty compilation cache,
   then in a second fresh process with the cache the first one left (the robot's loading, mesh
   fitting included, is timed apart);
 * the README's ``jaxcollide check --robot paper …`` command as a user runs it (the whole process:
@@ -53,9 +54,16 @@ from jaxcollide.xla import forward_options
 
 TITLE = "Robots: URDF arms"
 LABEL = {"panda": "Panda", "ur5": "UR5", "kinova": "Kinova j2s6s200"}
-FUNCS = ("fk", "min_distance", "below_threshold(q, 0)", "self_collision", "value_and_grad")
-SLOW = ("self_collision", "value_and_grad")  # timed at --report-sizes only
-FIRST = ("min_distance", "below_threshold(q, 0)", "self_collision", "value_and_grad")
+FUNCS = (
+    "fk",
+    "min_distance",
+    "below_threshold(q, 0)",
+    "self_collision",
+    "min_distance_and_grad",
+    "value_and_grad",
+)
+SLOW = ("self_collision", "min_distance_and_grad", "value_and_grad")  # at --report-sizes only
+FIRST = FUNCS[1:]
 # VAMP, quoted as benchmarks/peers.py quotes it (not measured by us).
 VAMP = (
     "VAMP's Panda (quoted in the Peers section, not measured by us): a C++ boolean check of 59 "
@@ -76,6 +84,7 @@ def functions(robot):
         "min_distance": lambda q: jc.min_distance(robot, q),
         "below_threshold(q, 0)": lambda q: jc.below_threshold(robot, q, 0.0),
         "self_collision": lambda q: jc.self_collision(robot, q).distances,
+        "min_distance_and_grad": lambda q: jc.min_distance_and_grad(robot, q),
         "value_and_grad": vg,
     }
 

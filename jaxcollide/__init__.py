@@ -18,6 +18,7 @@ from jaxcollide.check import (  # noqa: E402
     CollisionReport,
     below_threshold,
     min_distance,
+    min_distance_and_grad,
     min_distance_chunked,
     self_collision,
 )
@@ -85,6 +86,7 @@ __all__ = [
     "load_map",
     "load_robot",
     "min_distance",
+    "min_distance_and_grad",
     "min_distance_chunked",
     "pair_thresholds",
     "retain_freed_memory",

@@ -37,6 +37,7 @@ from jaxcollide.bounds import (
     group_certificates,
     top_certificates,
 )
+from jaxcollide.geometry import box as box_kernels
 from jaxcollide.geometry import cylinder as cylinder_kernels
 from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.kinematics import base_pose_matrix, float_dtype, prepare
@@ -300,6 +301,9 @@ CERTIFY_TOLERANCE = {"float32": 1e-5}
 CERTIFY_ITERS = 4
 # Certificates per configuration and kind pair: for its pairs of smallest lower bound.
 CERTIFY_TOP = {("cylinder", "cylinder"): 2, ("cylinder", "box"): 2}
+# The kind groups whose winning candidate the gradient's path can record (``witness=True``), so
+# that the gradient differentiates the winner's closed form instead of searching again.
+WITNESS = (("cylinder", "cylinder"), ("cylinder", "box"))
 # The same for a decision (``bound_first_minimum(stop=...)``): a cylinder-box certificate's upper
 # bound is a distance, never below zero, so it cannot decide a contact, and the lower bounds it
 # raises saved less than it cost (Panda, below_threshold(q, 0)).
@@ -334,7 +338,14 @@ def _capacity(batch_size: int) -> int:
 
 
 def bound_first_minimum(
-    robot: Robot, q, base_pose, offset=None, stop=None, witness=False, certify=True
+    robot: Robot,
+    q,
+    base_pose,
+    offset=None,
+    stop=None,
+    witness=False,
+    certify=True,
+    box_witness=None,
 ):
     """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
@@ -365,13 +376,16 @@ def bound_first_minimum(
     bound). The certificates of every group come before the first loop, so that each loop prunes
     with all of them. Not with ``certify=False`` (the Monitor's exact step: see there).
 
-    With ``witness`` a fourth result: the winning candidate of the cylinder-cylinder kernel's
-    search for each configuration's argmin pair (``cylinder.cylinder_cylinder_search``; meaningful
-    where that pair is in the cylinder-cylinder group), or, where a certificate settled that pair,
-    the certificate's own candidate, so that the gradient needs no second search
-    (:func:`_min_fast_jvp`). On that path the certificates run :data:`CERTIFY_ITERS_WITNESS`
-    projection rounds: they halve the cost of a value and gradient, for a few seconds more
-    compile."""
+    With ``witness`` a fourth result: the winning candidate of the exact kernel's search for each
+    configuration's argmin pair, ``(cylinder-cylinder, cylinder-box)``
+    (``cylinder.cylinder_cylinder_search``, ``box.cylinder_box_search``; each meaningful where
+    that pair is in its group), or, where a certificate settled a cylinder pair, the
+    certificate's own candidate, so that the gradient needs no second search
+    (:func:`_min_fast_jvp`). Where certificates run the cylinder-box part is None (a settled pair
+    has no candidate: the gradient searches that pair again; ``box_witness`` True records it
+    anyway, with no cylinder-box certificates, False never), and the cylinder certificates run
+    :data:`CERTIFY_ITERS_WITNESS` projection rounds (they halve the cost of a value and gradient,
+    for a few seconds more compile)."""
     w = World(robot, q, base_pose, materialise=math.prod(np.shape(q)[:-1]) >= MATERIALISE_FROM)
     B = w.size
     certify = certify and B >= CERTIFY_FROM
@@ -383,13 +397,17 @@ def bound_first_minimum(
     ceiling = jnp.full((B,), jnp.inf, w.dtype)
     nan = jnp.zeros((B,), bool)
     zero = jnp.zeros((B,), w.dtype)
-    wit = (jnp.zeros((B,), jnp.int32), (zero, zero, zero), (zero, zero))
+    izero = jnp.zeros((B,), jnp.int32)
+    # The winning candidate per configuration, by kind group (see witness above): two cylinders'
+    # (kind, n, coefficients), a cylinder and a box's (i_sym, i_dir, t) where no certificates run.
+    box_wit = witness and (not certify if box_witness is None else box_witness)
+    wit = ((izero, (zero, zero, zero), (zero, zero)), (izero, izero, zero) if box_wit else None)
 
-    def loop(gi, grp, lb, off, settled, cyl_wit, ceil):
+    def loop(gi, grp, lb, off, settled, wit_kind, ceil):
         # One group's bound-first loop from the current (best, best_idx, best_grp, wit).
-        state = (best, best_idx, best_grp, *((wit,) if cyl_wit else ()))
+        state = (best, best_idx, best_grp, *((wit,) if wit_kind else ()))
         out = _bound_first(w, grp, gi, lb, state, off, stop, settled, ceil)
-        return (*out[:3], out[3] if cyl_wit else wit)
+        return (*out[:3], out[3] if wit_kind else wit)
 
     # First every group's bounds and certificates (so that the ceiling is known to all groups),
     # then the bound-first loops.
@@ -412,9 +430,12 @@ def bound_first_minimum(
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
         kinds = (grp.kind_a, grp.kind_b)
         cyl_wit = witness and kinds == ("cylinder", "cylinder")
+        wit_kind = cyl_wit or (box_wit and kinds == ("cylinder", "box"))
         # Where asked (the Monitor's exact step), the exact search only.
         tops = CERTIFY_TOP if stop is None else CERTIFY_TOP_DECISION
-        k_top = min(tops.get(kinds, 0), len(grp)) if certify else 0
+        k_top = (
+            min(tops.get(kinds, 0), len(grp)) if certify and not (wit_kind and not cyl_wit) else 0
+        )
         tol = certify_tolerance(w.dtype) if k_top else None
         settled = None
         if tol is not None:
@@ -441,14 +462,15 @@ def bound_first_minimum(
             best_idx = jnp.where(better, jnp.take_along_axis(top, pick, -1)[:, 0], best_idx)
             best_grp = jnp.where(better, gi, best_grp)
             if cert_wit:  # the settled pair's candidate, for the gradient
-                wit = jax.tree.map(
+                wit_cyl = jax.tree.map(
                     lambda old, x, better=better, pick=pick: jnp.where(
                         better, jnp.take_along_axis(x, pick, -1)[:, 0], old
                     ),
-                    wit,
+                    wit[0],
                     cert_wit[0],
                 )
-        item = (gi, grp, lb, off, settled, cyl_wit)
+                wit = (wit_cyl, wit[1])
+        item = (gi, grp, lb, off, settled, wit_kind)
         if stop is None:
             pending.append(item)
         else:  # a decision: each group's loop right after its bounds, without a ceiling
@@ -548,7 +570,11 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
         c = jnp.minimum(cfg, B - 1)
         sa = w.gather_shapes(grp.kind_a, fa, c, ia[pair])
         sb = w.gather_shapes(grp.kind_b, fb, c, ib[pair])
-        if with_wit:
+        if with_wit and grp.kind_b == "box":
+            d, found = box_kernels.cylinder_box_search(
+                sa.p0, sa.p1, sa.radius, sb.center, sb.rotation, sb.half_extents
+            )
+        elif with_wit:
             # On the batch itself, not vmapped over single pairs: the kernel's leading-axis
             # stages (cylinder._rim_rim) run along the contiguous batch that way.
             d, found = cylinder_kernels.cylinder_cylinder_search(
@@ -563,11 +589,13 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
         new = best.at[cfg].min(jnp.where(valid, d, jnp.inf), mode="drop")
         tgt = jnp.where(valid & (d < best[c]) & (d == new[c]), cfg, B)
         if with_wit:
-            wit = [
-                jax.tree_util.tree_map(
-                    lambda old, x: old.at[tgt].set(x.astype(old.dtype), mode="drop"), wit[0], found
-                )
-            ]
+            cyl, cbox = wit[0]
+            upd = jax.tree_util.tree_map(
+                lambda old, x: old.at[tgt].set(x.astype(old.dtype), mode="drop"),
+                cbox if grp.kind_b == "box" else cyl,
+                found,
+            )
+            wit = [(cyl, upd) if grp.kind_b == "box" else (upd, cbox)]
         return (
             k + 1,
             pending.at[cfg, pair].set(False, mode="drop"),
@@ -589,8 +617,9 @@ def _bound_first(w, grp, gi: int, lb: Array, state, off=0.0, stop=None, settled=
 
 def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
     """Exact distance of the shape pair ``idx`` of group ``grp_id`` per configuration
-    (differentiable; one kernel call per kind group). With ``wit`` (from :func:`bound_first_minimum`) the
-    cylinder-cylinder group is evaluated at the candidate found there: a closed form, no search."""
+    (differentiable; one kernel call per kind group). With ``wit`` (from
+    :func:`bound_first_minimum`) the groups of :data:`WITNESS` whose candidate it recorded are
+    evaluated at that candidate: a closed form, no search."""
     w = World(robot, q, base_pose)
     out = jnp.full(w.batch, jnp.nan, w.dtype)
     for gi, grp in enumerate(robot.groups):
@@ -598,20 +627,26 @@ def _exact_at(robot: Robot, q, base_pose, grp_id, idx, wit=None):
         sel = jnp.minimum(idx, len(grp) - 1)[..., None]
         a = w.shapes(grp.kind_a, ia[sel], dynamic=True)
         b = w.shapes(grp.kind_b, ib[sel], dynamic=True)
-        if wit is not None and grp.kind_a == grp.kind_b == "cylinder":
-            # The kernels are written for one pair: vmap over the flattened batch.
+        kinds = (grp.kind_a, grp.kind_b)
+        part = None if wit is None else dict(zip(WITNESS, wit, strict=True)).get(kinds)
+        if part is not None:
             n = math.prod(w.batch)
-            fields = (a.p0, a.p1, a.radius, b.p0, b.p1, b.radius)
+            if kinds == ("cylinder", "box"):
+                fields = (a.p0, a.p1, a.radius, b.center, b.rotation, b.half_extents)
+                at = box_kernels.cylinder_box_at
+            else:  # written for one pair: vmapped over the flattened batch
+                fields = (a.p0, a.p1, a.radius, b.p0, b.p1, b.radius)
+                at = jax.vmap(cylinder_kernels.cylinder_cylinder_at)
             args = [x.reshape((n, *x.shape[len(w.batch) + 1 :])) for x in fields]
-            wflat = jax.tree_util.tree_map(lambda x, n=n: x.reshape(n), wit)
-            d = jax.vmap(cylinder_kernels.cylinder_cylinder_at)(*args, wflat).reshape(w.batch)
+            wflat = jax.tree_util.tree_map(lambda x, n=n: x.reshape(n), part)
+            d = at(*args, wflat).reshape(w.batch)
         else:
             d = signed_distance(a, b)[..., 0]
         out = jnp.where(grp_id == gi, d, out)
     return out
 
 
-def _batched_select(robot: Robot, witness: bool = False, stop=None):
+def _batched_select(robot: Robot, witness: bool = False, stop=None, box_witness=None):
     """:func:`bound_first_minimum` ``(q, T_base[, offset])`` as a ``custom_vmap`` function: under
     ``jax.vmap`` it runs once on the whole batch (the mapped axis becomes a leading batch axis)
     instead of being batched primitive by primitive, which would run its bound-first ``while``
@@ -622,10 +657,16 @@ def _batched_select(robot: Robot, witness: bool = False, stop=None):
 
     Built afresh per call (a cache keyed by the robot would keep every robot alive), and never
     differentiated: callers pass ``stop_gradient`` inputs (custom_vmap has no reverse mode, and
-    its forward mode re-entered the rule endlessly under second-order derivatives)."""
+    its forward mode re-entered the rule endlessly under second-order derivatives).
 
-    def run(q, T_base, *offset):
-        return bound_first_minimum(robot, q, T_base, *offset, stop=stop, witness=witness)
+    The batched rule records what the unbatched function's witness holds (whether the
+    cylinder-box candidates are there depends on the batch size: see
+    :func:`bound_first_minimum`), so that the two agree."""
+
+    def run(q, T_base, *offset, box=box_witness):
+        return bound_first_minimum(
+            robot, q, T_base, *offset, stop=stop, witness=witness, box_witness=box
+        )
 
     @jax.custom_batching.custom_vmap
     def sel(q, T_base, *offset):
@@ -643,7 +684,10 @@ def _batched_select(robot: Robot, witness: bool = False, stop=None):
             if not T_b:
                 T_base = jnp.broadcast_to(T_base, (axis_size, *T_base.shape))
             # Both carry the same batch axes (prepare broadcast them): one vmapped level adds one.
-            out = sel(q, T_base, *offset)
+            box = box_witness
+            if box is None:  # as the unbatched call decides: no certificates below CERTIFY_FROM
+                box = math.prod(q.shape[1:-1]) < CERTIFY_FROM
+            out = _batched_select(robot, witness, stop, box)(q, T_base, *offset)
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return sel
@@ -808,6 +852,48 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
                 return out
         return program_cache.run(forward_jit(_min_distance), robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
+
+
+def _min_distance_and_grad(robot: Robot, q, base_pose):
+    q = jnp.asarray(q)
+    if not robot.groups:
+        return jnp.full(q.shape[:-1], jnp.inf, float_dtype(q)), jnp.zeros_like(q, float_dtype(q))
+    qs, T_base = _prepare_select(robot, q, base_pose)
+    sg = lax.stop_gradient
+    val, grp_id, idx, wit = bound_first_minimum(robot, sg(qs), sg(T_base), witness=True)
+    # The minimum is the exact distance of its argmin pair: differentiate that pair's kernel
+    # alone (as min_distance's jvp does), one reverse pass for the whole batch (configurations
+    # are independent, so the gradient of the sum is each one's own).
+    e, pull = jax.vjp(lambda x: _exact_at(robot, x, T_base, grp_id, idx, wit), qs)
+    (g,) = pull(jnp.ones_like(e))
+    bad = non_finite(q, base_pose)
+    g = jnp.broadcast_to(g, (*val.shape, q.shape[-1]))
+    return jnp.where(bad, jnp.nan, val), jnp.where(bad[..., None], jnp.nan, g)
+
+
+_min_distance_and_grad_jit = jax.jit(_min_distance_and_grad)
+
+
+def min_distance_and_grad(robot: Robot, q: Any, base_pose: Any = None) -> tuple[Array, Array]:
+    """``(d, g)``: :func:`min_distance` ``(...,)`` and its gradient with respect to ``q``
+    ``(..., dof)``, per configuration, in one program.
+
+    The values and gradients of ``jax.vmap(jax.value_and_grad(min_distance))`` (the same selection
+    and the same differentiated kernel), as one jitted program that, like :func:`min_distance`,
+    is kept on disk between processes (:mod:`jaxcollide.program_cache`), so that a later process
+    loads it instead of tracing and compiling. NaN in ``q`` or the base pose gives NaN for that
+    configuration's value and gradient. For derivatives with respect to the base pose, or inside
+    a larger differentiated function, use ``jax.grad`` of :func:`min_distance`.
+
+    Example:
+      >>> import jaxcollide as jc, numpy as np
+      >>> robot = jc.load_robot("paper")
+      >>> d, g = jc.min_distance_and_grad(robot, np.radians([-97.0, -11, -137, 91, 9, 6, 20]))
+      >>> round(float(d), 3), g.shape
+      (0.042, (7,))
+    """
+    q, base_pose = _validate(robot, q, base_pose)
+    return program_cache.run(_min_distance_and_grad_jit, robot, q, base_pose)
 
 
 def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:

@@ -375,7 +375,8 @@ def test_winner_directions_and_their_derivatives(x64):
         whole = tuple(jnp.concatenate([f[c] for f in fams]) for c in range(3))
         pick = tuple(jnp.take_along_axis(x, jnp.maximum(i, 0)[None], 0)[0] for x in whole)
         want = v3.where(i >= 0, pick, n_sym)
-        return jnp.stack(want), jnp.stack(box._directed_at(g, tau, n_sym, i))
+        t = jnp.take_along_axis(tau, jnp.clip(i - 8, 0, 11)[None], 0)[0]
+        return jnp.stack(want), jnp.stack(box._directed_at(g, t, n_sym, i))
 
     for k in range(-1, 36):
         want, got = both(jnp.full_like(i_dir, k))
@@ -399,6 +400,36 @@ def test_winner_directions_and_their_derivatives(x64):
         np.testing.assert_allclose(
             np.asarray(ad)[sel], np.asarray(fd)[sel], rtol=1e-4, atol=1e-6, err_msg=f"{fam}"
         )
+
+
+def test_search_then_closed_form(x64):
+    """cylinder_box_search's candidate, turned back into a distance by cylinder_box_at: the
+    kernel's value, and its derivative (the one the robot checks' gradient takes), on random
+    pairs, separated and penetrating."""
+    from jaxcollide.geometry import box
+
+    rng = np.random.default_rng(37)
+    n = 400
+    A = _random_batch("cylinder", rng, n, 0.5)
+    B = _random_batch("box", rng, n, 0.5)
+    fields = (A.p0, A.p1, A.radius, B.center, B.rotation, B.half_extents)
+    args = tuple(jnp.asarray(x, jnp.float64) for x in fields)
+    sd, wit = jax.jit(box.cylinder_box_search)(*args)
+    want = jax.jit(lambda *a: box.cylinder_box(*a)[0])(*args)
+    assert np.any(np.asarray(want) < 0) and np.any(np.asarray(want) > 0)
+    tol = 1e-12
+    np.testing.assert_allclose(sd, want, rtol=0, atol=tol)
+    np.testing.assert_allclose(jax.jit(box.cylinder_box_at)(*args, wit), want, rtol=0, atol=tol)
+    # Derivatives along positions and rotations (SO(3) tangents: against a rotation's raw entries
+    # an arc winner sits on a kink of the box support, R_k.n = 0, whose side is round-off).
+    tangents = [jnp.asarray(_tangent(np.asarray(x), rng)) for x in args]
+    tangents[2] = jnp.zeros(n)  # radii and half extents held
+    tangents[5] = jnp.zeros((n, 3))
+    jvps = [
+        jax.jit(lambda t, f=f: jax.jvp(f, args, tuple(t))[1])(tangents)
+        for f in (lambda *a: box.cylinder_box(*a)[0], lambda *a: box.cylinder_box_at(*a, wit))
+    ]
+    np.testing.assert_allclose(jvps[1], jvps[0], rtol=0, atol=1e-10)
 
 
 def _arm_scale_draw(n, seed):

@@ -319,6 +319,19 @@ def test_gradients_paper_finite_and_match_fd(x64, paper, paper_q):
     fd = (d[:7] - d[7:14]) / (2 * h)
     np.testing.assert_allclose(g[0], fd, rtol=1e-4, atol=1e-6)
 
+    # min_distance_and_grad: the same values and gradients in one program, per configuration; a
+    # NaN configuration gets NaN and leaves the others alone.
+    q[2, 3] = np.nan
+    v2, g2 = jc.min_distance_and_grad(paper, q)
+    keep = np.arange(len(q)) != 2
+    want = np.asarray(jc.min_distance(paper, q))
+    tol = 1e-9 if x64 else 2e-5  # the two paths run different certificate rounds (float32)
+    np.testing.assert_allclose(np.asarray(v2)[keep], want[keep], rtol=0, atol=tol)
+    np.testing.assert_allclose(np.asarray(g2)[keep], g[keep], rtol=1e-5, atol=1e-6)
+    assert np.isnan(v2[2]) and np.all(np.isnan(g2[2])) and g2.shape == q.shape
+    with pytest.raises(ValueError, match="q: expected shape"):
+        jc.min_distance_and_grad(paper, q[:, :6])
+
 
 def test_chunked_matches_and_pads(snake, snake_qs):
     n = B + 44  # two chunks, the second padded with 212 copies of its first row
@@ -900,4 +913,12 @@ def test_fast_min_gradient_on_the_panda_against_float64(panda):
     assert ok.sum() > 0.5 * len(q)
     err = np.linalg.norm(g32 - g64, axis=-1)
     rel = (err / np.maximum(np.linalg.norm(g64, axis=-1), 1e-2))[ok]
+    assert np.percentile(rel, 90) < 1e-3 and rel.max() < 5e-2, np.percentile(rel, [90, 100])
+    # min_distance_and_grad below CERTIFY_FROM configurations (no certificates: every pair's
+    # candidate is recorded, cylinder-box ones included, and only the winner is differentiated).
+    n = check.CERTIFY_FROM // 2
+    v, g = jc.min_distance_and_grad(panda, q[:n].astype(np.float32))
+    assert np.all(np.abs(np.asarray(v, np.float64) - d[:n, 0]) <= 1e-4)
+    err = np.linalg.norm(np.asarray(g, np.float64) - g64[:n], axis=-1)
+    rel = (err / np.maximum(np.linalg.norm(g64[:n], axis=-1), 1e-2))[ok[:n]]
     assert np.percentile(rel, 90) < 1e-3 and rel.max() < 5e-2, np.percentile(rel, [90, 100])

@@ -456,9 +456,10 @@ def _rim_vertex(verts: v3.V3, rim: v3.V3, a: v3.V3, r, n_sym: v3.V3) -> v3.V3:
     return v3.safe_normalize(v3.sub(verts, v3.axpy(rim, r, radial)), n_sym)
 
 
-def _directed_at(g, tau: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
+def _directed_at(g, t: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
     """The directed candidate ``i_dir`` of :func:`_directed` (numbered family after family: 8
-    side-vertex, 12 arcs, 8 per rim), ``n_sym`` where ``i_dir < 0``: its formula on its own
+    side-vertex, 12 arcs at the parameter ``t`` of the arc ``i_dir - 8``, 8 per rim), ``n_sym``
+    where ``i_dir < 0``: its formula on its own
     vertex, edge or rim, picked before the arithmetic, so that one direction per family is computed
     instead of 36 (the same operations on the same values as :func:`_directed`'s entry)."""
     C, E, cols, r, a, hl, cc, D = g
@@ -479,7 +480,6 @@ def _directed_at(g, tau: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
     k = j // 4
     si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
     sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
-    t = jnp.take_along_axis(tau, j[None], axis=0)[0]
     arc = _on_arc(si, sj, col((k + 1) % 3), col((k + 2) % 3), t)
     # Rim against vertex (20..35): rim 0 at cc - hl a, rim 1 at cc + hl a.
     m = jnp.clip(i_dir - 20, 0, 15)
@@ -558,6 +558,37 @@ def cylinder_box(
     return sd, n, x
 
 
+def cylinder_box_search(p0, p1, radius, c, R, e):
+    """:func:`cylinder_box`'s value with its winning candidate, not differentiated: ``(sd,
+    (i_sym, i_dir, t))``, each shaped like ``sd``: the best symmetric candidate, the winner
+    among the directed ones (-1: the symmetric one) and, for a rim-edge arc, its parameter.
+    :func:`cylinder_box_at` turns the candidate back into the distance as a closed-form,
+    differentiable function of the shapes, so that a caller who searched once (the robot checks'
+    bound-first loop) differentiates without a second search."""
+    sd, _, _, (tau, i_sym, i_dir) = _cylinder_box_search(p0, p1, radius, c, R, e)
+    t = jnp.take_along_axis(tau, jnp.clip(i_dir - 8, 0, 11)[None], axis=0)[0]
+    return jax.lax.stop_gradient((sd, (i_sym, i_dir, t)))
+
+
+def cylinder_box_at(p0, p1, radius, c, R, e, witness):
+    """The signed distance along the candidate ``witness`` of :func:`cylinder_box_search` on the
+    same shapes (differentiable: the derivative is :func:`cylinder_box`'s, that of the winner's
+    closed form with the arc's parameter held fixed). At other shapes it is a lower bound."""
+    return _winner((p0, p1, radius, c, R, e), jax.lax.stop_gradient(witness))[0]
+
+
+def _winner(args, witness):
+    """``(sd, n, x)`` of the candidate ``witness = (i_sym, i_dir, t)``: its direction rebuilt from
+    its closed form (:func:`_directed_at`), the value along it and the cylinder's support point."""
+    i_sym, i_dir, t = witness
+    g = _geometry(*args)
+    U, du = _symmetric(g)
+    n_sym = v3.scale(_sign(_one_hot(i_sym, (du,))[0]), _one_hot(i_sym, U))
+    nn = _directed_at(g, t, n_sym, i_dir)
+    val = v3.dot(nn, g[7]) - _support_sym(g, _lead(nn))[0]
+    return val, v3.pack(nn), v3.pack(_witness(g, nn))
+
+
 @cylinder_box.defjvp
 def _cylinder_box_jvp(primals, tangents):
     # The search picks a candidate; the derivative is that of the winner's closed form (its
@@ -565,17 +596,9 @@ def _cylinder_box_jvp(primals, tangents):
     # the whole search would give, without carrying tangents through every candidate and loop;
     # only the winning direction is rebuilt (_directed_at), not its whole family.
     sd, n, x, (tau, i_sym, i_dir) = _cylinder_box_search(*primals)
-    tau, i_sym, i_dir = jax.lax.stop_gradient((tau, i_sym, i_dir))
-
-    def winner(*args):
-        g = _geometry(*args)
-        U, du = _symmetric(g)
-        n_sym = v3.scale(_sign(_one_hot(i_sym, (du,))[0]), _one_hot(i_sym, U))
-        nn = _directed_at(g, tau, n_sym, i_dir)
-        val = v3.dot(nn, g[7]) - _support_sym(g, _lead(nn))[0]
-        return val, v3.pack(nn), v3.pack(_witness(g, nn))
-
-    _, t_out = jax.jvp(winner, primals, tangents)
+    t = jnp.take_along_axis(tau, jnp.clip(i_dir - 8, 0, 11)[None], axis=0)[0]
+    wit = jax.lax.stop_gradient((i_sym, i_dir, t))
+    _, t_out = jax.jvp(lambda *args: _winner(args, wit), primals, tangents)
     return (sd, n, x), t_out
 
 
