@@ -11,8 +11,10 @@ executable, so the same values.
 Used for concrete arguments when the compilation cache is on (not with ``JAXCOLLIDE_NO_CACHE``,
 nor with ``jax_enable_compilation_cache`` off or no cache directory); the files sit beside the
 compilation cache, in its directory with ``-programs`` appended. A file that is unreadable,
-truncated, altered or made for another program is ignored (and replaced): the call traces and
-compiles as without it.
+truncated, altered or made for another program, or that loads but fails to run, is ignored (and
+replaced): the call traces and compiles as without it. A program that JAX's compilation cache
+answered is not written (such an executable does not serialise whole): with the compilation cache
+kept and this directory deleted, those programs come from JAX's cache from then on.
 """
 
 from __future__ import annotations
@@ -36,6 +38,19 @@ MAGIC = b"jaxcollide-program-1\n"
 
 # Per robot: its fingerprint and the executables this process holds, by call signature.
 _LIVE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+# Programs JAX has loaded from its persistent compilation cache in this process. Such an executable
+# does not serialise whole (a process that loads the file fails on its first call with "Function
+# ... not found"), so :func:`run` keeps only programs it compiled itself.
+_JAX_CACHE_HITS = [0]
+
+
+def _on_event(event: str, **_) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _JAX_CACHE_HITS[0] += 1
+
+
+jax.monitoring.register_event_listener(_on_event)
 
 
 class Unkeyable(TypeError):
@@ -257,12 +272,24 @@ def run(jitted, robot, *args):
         return jitted(robot, *args)
     sig = _signature(jitted, args)
     compiled = live.get(sig)
-    if compiled is None:
-        key, text = _key(live["fingerprint"], sig)
-        path = d / f"{key}.bin"
-        compiled = _load(path, text, robot, args)
-        if compiled is None:
-            compiled = jitted.trace(robot, *args).lower().compile()
-            _write(path, text, compiled)
-        live[sig] = compiled
+    if compiled is not None:
+        return compiled(robot, *args)
+    key, text = _key(live["fingerprint"], sig)
+    path = d / f"{key}.bin"
+    compiled = _load(path, text, robot, args)
+    if compiled is not None:
+        try:
+            out = compiled(robot, *args)
+        except jax.errors.JaxRuntimeError:  # a file that loads but does not run: compiled afresh
+            path.unlink(missing_ok=True)
+        else:
+            live[sig] = compiled
+            return out
+    hits = _JAX_CACHE_HITS[0]
+    compiled = jitted.trace(robot, *args).lower().compile()
+    if _JAX_CACHE_HITS[0] == hits:  # compiled here, not loaded from JAX's cache: kept
+        _write(path, text, compiled)
+    else:  # a file that was there is of no use
+        path.unlink(missing_ok=True)
+    live[sig] = compiled
     return compiled(robot, *args)

@@ -45,7 +45,12 @@ print(json.dumps({"values": out, "compiled": len(writes)}))
 def _child(model: Path, cache: Path) -> dict:
     drop = ("JAXCOLLIDE_NO_CACHE", "JAX_COMPILATION_CACHE_DIR")
     env = {k: v for k, v in os.environ.items() if k not in drop}
-    env.update(JAXCOLLIDE_CACHE_DIR=str(cache), PYTHONWARNINGS="ignore")
+    # Every program goes into JAX's cache too (however short its compile), as long ones do.
+    env.update(
+        JAXCOLLIDE_CACHE_DIR=str(cache),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+        PYTHONWARNINGS="ignore",
+    )
     p = subprocess.run(
         [sys.executable, "-c", CHILD, str(model)],
         capture_output=True,
@@ -68,13 +73,21 @@ def test_a_second_process_loads_the_programs(tmp_path):
     second = _child(model, cache)
     assert second["compiled"] == 0
     assert second["values"] == first["values"]
-    # A damaged file is ignored: that program is compiled again, with the same values.
+    # A damaged file is ignored (and removed): that program comes from JAX's cache, same values.
     blob = bytearray(files[0].read_bytes())
     blob[len(blob) // 2] ^= 0xFF
     files[0].write_bytes(bytes(blob))
     third = _child(model, cache)
-    assert third["compiled"] == 1
+    assert third["compiled"] == 0 and not files[0].exists()
     assert third["values"] == first["values"]
+    # The programs deleted, JAX's compilation cache kept: its executables are used, not written
+    # (one that JAX loaded does not serialise whole: a later process failed to run the file).
+    for f in files[1:]:
+        f.unlink()
+    fourth = _child(model, cache)
+    assert fourth["compiled"] == 0 and not list((tmp_path / "xla-programs").glob("*.bin"))
+    assert fourth["values"] == first["values"]
+    assert _child(model, cache)["values"] == first["values"]
 
 
 def test_fingerprint_follows_content():
@@ -96,11 +109,13 @@ def programs(monkeypatch, tmp_path):
 
 
 def test_damaged_or_foreign_files_are_ignored(programs):
-    q = np.random.default_rng(1).uniform(-3, 3, (8, 3)).astype(np.float32)
-    want = np.asarray(check.forward_jit(check._min_distance)(synthetic_arm(), q, None))
+    # A batch shape of this test's own: its program is compiled here, not found in JAX's cache
+    # (a program JAX's cache answers is not written; the damaged file is then removed instead).
+    q = np.random.default_rng(1).uniform(-3, 3, (9, 3)).astype(np.float32)
     got = np.asarray(jc.min_distance(synthetic_arm(), q))
-    np.testing.assert_array_equal(got, want)
     (path,) = programs.glob("*.bin")
+    want = np.asarray(check.forward_jit(check._min_distance)(synthetic_arm(), q, None))
+    np.testing.assert_array_equal(got, want)
     good = path.read_bytes()
     for bad in (
         b"",  # empty
@@ -110,7 +125,8 @@ def test_damaged_or_foreign_files_are_ignored(programs):
     ):
         path.write_bytes(bad)
         np.testing.assert_array_equal(np.asarray(jc.min_distance(synthetic_arm(), q)), want)
-        assert path.read_bytes() != bad  # replaced by a whole file
+        assert not path.exists() or path.read_bytes() != bad  # replaced or removed
+        path.write_bytes(good)
     # A whole file written for another program (another key's text) is not loaded.
     assert program_cache._read(path, "another program") is None
 
