@@ -430,12 +430,13 @@ def bound_first_minimum(
         nan = nan | jnp.any(jnp.isnan(lb), axis=-1)
         kinds = (grp.kind_a, grp.kind_b)
         cyl_wit = witness and kinds == ("cylinder", "cylinder")
-        wit_kind = cyl_wit or (box_wit and kinds == ("cylinder", "box"))
+        # A cylinder-box group whose candidates are recorded gets no certificates (a settled pair
+        # would have none).
+        box_rec = box_wit and kinds == ("cylinder", "box")
+        wit_kind = cyl_wit or box_rec
         # Where asked (the Monitor's exact step), the exact search only.
         tops = CERTIFY_TOP if stop is None else CERTIFY_TOP_DECISION
-        k_top = (
-            min(tops.get(kinds, 0), len(grp)) if certify and not (wit_kind and not cyl_wit) else 0
-        )
+        k_top = min(tops.get(kinds, 0), len(grp)) if certify and not box_rec else 0
         tol = certify_tolerance(w.dtype) if k_top else None
         settled = None
         if tol is not None:

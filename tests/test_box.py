@@ -349,6 +349,14 @@ def test_gradients_match_finite_differences(kind, x64):
     np.testing.assert_allclose(ad, fd, rtol=1e-4, atol=1e-6)
 
 
+def _cylinder_box_args(rng, n):
+    """``(p0, p1, radius, c, R, e)`` float64 of ``n`` random cylinder-box pairs (spread 0.5)."""
+    A = _random_batch("cylinder", rng, n, 0.5)
+    B = _random_batch("box", rng, n, 0.5)
+    fields = (A.p0, A.p1, A.radius, B.center, B.rotation, B.half_extents)
+    return tuple(jnp.asarray(x, jnp.float64) for x in fields)
+
+
 def test_winner_directions_and_their_derivatives(x64):
     """The cylinder-box derivative rebuilds the winning direction alone (box._directed_at): on
     random pairs, for every candidate index (-1: the symmetric winner), it equals that entry of
@@ -360,10 +368,7 @@ def test_winner_directions_and_their_derivatives(x64):
 
     rng = np.random.default_rng(31)
     n = 1500
-    A = _random_batch("cylinder", rng, n, 0.5)
-    B = _random_batch("box", rng, n, 0.5)
-    args = (A.p0, A.p1, A.radius, B.center, B.rotation, B.half_extents)
-    args = tuple(jnp.asarray(x, jnp.float64) for x in args)
+    args = _cylinder_box_args(rng, n)
     _, _, _, (tau, i_sym, i_dir) = jax.jit(box._cylinder_box_search)(*args)
 
     @jax.jit
@@ -410,10 +415,7 @@ def test_search_then_closed_form(x64):
 
     rng = np.random.default_rng(37)
     n = 400
-    A = _random_batch("cylinder", rng, n, 0.5)
-    B = _random_batch("box", rng, n, 0.5)
-    fields = (A.p0, A.p1, A.radius, B.center, B.rotation, B.half_extents)
-    args = tuple(jnp.asarray(x, jnp.float64) for x in fields)
+    args = _cylinder_box_args(rng, n)
     sd, wit = jax.jit(box.cylinder_box_search)(*args)
     want = jax.jit(lambda *a: box.cylinder_box(*a)[0])(*args)
     assert np.any(np.asarray(want) < 0) and np.any(np.asarray(want) > 0)
