@@ -11,10 +11,11 @@ executable, so the same values.
 Used for concrete arguments when the compilation cache is on (not with ``JAXCOLLIDE_NO_CACHE``,
 nor with ``jax_enable_compilation_cache`` off or no cache directory); the files sit beside the
 compilation cache, in its directory with ``-programs`` appended. A file that is unreadable,
-truncated, altered or made for another program, or that loads but fails to run, is ignored (and
-replaced): the call traces and compiles as without it. A program that JAX's compilation cache
-answered is not written (such an executable does not serialise whole): with the compilation cache
-kept and this directory deleted, those programs come from JAX's cache from then on.
+truncated, altered or made for another program, or that loads but fails to run, is ignored: the
+call traces and compiles as without it, and the file is replaced by the program compiled, or
+removed where JAX's compilation cache answered (such an executable does not serialise whole, so
+it is never written: with the compilation cache kept and this directory deleted, those programs
+come from JAX's cache from then on).
 """
 
 from __future__ import annotations

@@ -565,9 +565,15 @@ def cylinder_box_search(p0, p1, radius, c, R, e):
     :func:`cylinder_box_at` turns the candidate back into the distance as a closed-form,
     differentiable function of the shapes, so that a caller who searched once (the robot checks'
     bound-first loop) differentiates without a second search."""
-    sd, _, _, (tau, i_sym, i_dir) = _cylinder_box_search(p0, p1, radius, c, R, e)
+    sd, _, _, found = _cylinder_box_search(p0, p1, radius, c, R, e)
+    return jax.lax.stop_gradient(sd), _candidate(*found)
+
+
+def _candidate(tau, i_sym, i_dir):
+    """``(i_sym, i_dir, t)`` from the search's ``(tau, i_sym, i_dir)``: the winning arc's parameter
+    alone (any arc's where the winner is not one), held fixed."""
     t = jnp.take_along_axis(tau, jnp.clip(i_dir - 8, 0, 11)[None], axis=0)[0]
-    return jax.lax.stop_gradient((sd, (i_sym, i_dir, t)))
+    return jax.lax.stop_gradient((i_sym, i_dir, t))
 
 
 def cylinder_box_at(p0, p1, radius, c, R, e, witness):
@@ -595,9 +601,8 @@ def _cylinder_box_jvp(primals, tangents):
     # direction and the value along it) with the arcs' parameters held fixed, as differentiating
     # the whole search would give, without carrying tangents through every candidate and loop;
     # only the winning direction is rebuilt (_directed_at), not its whole family.
-    sd, n, x, (tau, i_sym, i_dir) = _cylinder_box_search(*primals)
-    t = jnp.take_along_axis(tau, jnp.clip(i_dir - 8, 0, 11)[None], axis=0)[0]
-    wit = jax.lax.stop_gradient((i_sym, i_dir, t))
+    sd, n, x, found = _cylinder_box_search(*primals)
+    wit = _candidate(*found)
     _, t_out = jax.jvp(lambda *args: _winner(args, wit), primals, tangents)
     return (sd, n, x), t_out
 
