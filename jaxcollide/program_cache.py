@@ -15,7 +15,8 @@ truncated, altered or made for another program, or that loads but fails to run, 
 call traces and compiles as without it, and the file is replaced by the program compiled, or
 removed where JAX's compilation cache answered (such an executable does not serialise whole, so
 it is never written: with the compilation cache kept and this directory deleted, those programs
-come from JAX's cache from then on).
+come from JAX's cache from then on). The directory holds at most :data:`MAX_BYTES`: each write
+removes the least recently used files beyond it (:func:`prune`).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import os
 import pickle
 import platform
 import tempfile
+import time
 import weakref
 from pathlib import Path
 
@@ -36,6 +38,13 @@ import numpy as np
 from jaxcollide.xla import concrete, forward_jit
 
 MAGIC = b"jaxcollide-program-1\n"
+
+# The most the program directory holds, in bytes: after each write the least recently used files
+# (by modification time, which a load refreshes) are removed until the rest fit. A new library
+# version, robot or batch shape writes new files and leaves the old ones unused.
+MAX_BYTES = 1 << 30
+# A temporary file older than this (seconds) is the remains of an interrupted write.
+_STALE_TMP_S = 3600.0
 
 # Per robot: its fingerprint and the executables this process holds, by call signature.
 _LIVE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -238,6 +247,40 @@ def _write(path: Path, text: str, compiled) -> None:
     except OSError:  # an unwritable directory: the program is simply not kept
         if tmp is not None:
             Path(tmp).unlink(missing_ok=True)
+        return
+    prune(path.parent, MAX_BYTES, keep=path)
+
+
+def prune(d: Path, max_bytes: int, keep: Path | None = None) -> list[Path]:
+    """Remove the least recently used programs of directory ``d`` (oldest modification time
+    first) until the others total at most ``max_bytes``, and temporary files left by interrupted
+    writes; ``keep`` (the file just written) stays whatever its size. Returns what was removed.
+    Files another process removes meanwhile are skipped."""
+    now = time.time()
+    files, removed = [], []
+    for f in d.iterdir():
+        try:
+            st = f.stat()
+        except OSError:
+            continue
+        if f.suffix == ".bin":
+            files.append((st.st_mtime, st.st_size, f))
+        elif f.suffix == ".tmp" and now - st.st_mtime > _STALE_TMP_S:
+            f.unlink(missing_ok=True)
+            removed.append(f)
+    total = sum(size for _, size, _ in files)
+    for _, size, f in sorted(files, key=lambda x: x[0]):
+        if total <= max_bytes:
+            break
+        if f == keep:
+            continue
+        try:
+            f.unlink()
+        except OSError:
+            continue
+        total -= size
+        removed.append(f)
+    return removed
 
 
 def _load(path: Path, text: str, robot, args):
@@ -249,9 +292,14 @@ def _load(path: Path, text: str, robot, args):
     payload, out_tree = found
     in_tree = jax.tree_util.tree_structure(((robot, *args), {}))
     try:
-        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+        compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
     except Exception:  # (stale for this jaxlib or machine: compiled afresh)
         return None
+    try:
+        os.utime(path)  # used now: the last to be pruned
+    except OSError:
+        pass
+    return compiled
 
 
 def run(jitted, robot, *args):

@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -155,3 +156,44 @@ def test_later_calls_reuse_the_program(programs, monkeypatch):
     monkeypatch.setattr(fwd, "trace", lambda *a: pytest.fail("traced again"), raising=False)
     want = np.asarray(check.forward_jit(check._min_distance)(synthetic_arm(), q2, None))
     np.testing.assert_array_equal(np.asarray(jc.min_distance(robot, q2)), want)
+
+
+def test_the_directory_keeps_the_most_recently_used_programs_within_its_size(tmp_path):
+    d = tmp_path / "programs"
+    d.mkdir()
+    now = time.time()
+    files = []
+    for k in range(5):  # 100 bytes each, the oldest first
+        f = d / f"{k}.bin"
+        f.write_bytes(bytes(100))
+        os.utime(f, (now - 100 + k, now - 100 + k))
+        files.append(f)
+    stale, fresh = d / "a.tmp", d / "b.tmp"  # an interrupted write, and one in progress
+    for f, age in ((stale, 2 * program_cache._STALE_TMP_S), (fresh, 1.0)):
+        f.write_bytes(b"x")
+        os.utime(f, (now - age, now - age))
+    removed = program_cache.prune(d, 300, keep=files[0])
+    # The file just written stays whatever its age; the two oldest others go, then the sum fits.
+    assert sorted(removed) == sorted([files[1], files[2], stale])
+    assert sorted(d.iterdir()) == sorted([files[0], files[3], files[4], fresh])
+    assert program_cache.prune(d, 300) == []
+    # Larger than the limit on its own: kept when it is the one written.
+    assert program_cache.prune(d, 0, keep=files[4]) == [files[0], files[3]]
+    assert sorted(d.iterdir()) == sorted([files[4], fresh])
+
+
+def test_a_load_refreshes_the_file_and_a_write_prunes(programs, monkeypatch):
+    # Batch shapes of this test's own (see the test above): compiled here, so written.
+    q = np.random.default_rng(3).uniform(-3, 3, (13, 3)).astype(np.float32)
+    jc.min_distance(synthetic_arm(), q)
+    (path,) = programs.glob("*.bin")
+    old = time.time() - 1e5
+    os.utime(path, (old, old))
+    jc.min_distance(synthetic_arm(), q)  # a new robot object: the program is loaded from the file
+    assert path.stat().st_mtime > old + 1e4
+    # A write beyond the limit removes the older files (here the one loaded above).
+    monkeypatch.setattr(program_cache, "MAX_BYTES", path.stat().st_size)
+    os.utime(path, (old, old))
+    jc.min_distance(synthetic_arm(), q[:11])
+    (newer,) = programs.glob("*.bin")
+    assert newer != path
