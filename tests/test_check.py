@@ -297,10 +297,10 @@ def test_gradients_snake(x64, snake):
     np.testing.assert_allclose(g[2:], fd[2:], rtol=1e-4, atol=1e-6)  # smooth at the random ones
 
 
-def _grad_sum_min_distance(robot, q):
-    """``jax.grad`` of the summed ``min_distance``: one compiled derivative per robot, shape and
-    dtype, shared by the tests that take it."""
-    return jax.grad(lambda x: jc.min_distance(robot, x).sum())(q)
+def _grad_sum_min_distance(robot, q, base_pose=None):
+    """``jax.grad`` of the summed ``min_distance`` with respect to ``q``: one compiled derivative
+    per robot, shape and dtype, shared by the tests that take it."""
+    return jax.grad(lambda x: jc.min_distance(robot, x, base_pose).sum())(q)
 
 
 def test_gradients_paper_finite_and_match_fd(x64, paper, paper_q):
@@ -899,15 +899,17 @@ def test_fast_min_against_dense_float64(name, panda, paper, monkeypatch):
 def test_fast_min_gradient_on_the_panda_against_float64(panda):
     """The value and gradient of the summed float32 min_distance on the Panda (a cylinder-box
     pair is the closest in most configurations; certificates settle its value, its kernel gives
-    the gradient) against float64's, at separated configurations with one closest pair."""
-    rng = np.random.default_rng(29)
-    q = rng.uniform(panda.q_lower, panda.q_upper, (256, panda.dof))
-    v32 = np.asarray(jc.min_distance(panda, q.astype(np.float32)), np.float64)
-    g32 = np.asarray(_grad_sum_min_distance(panda, jnp.asarray(q, jnp.float32)), np.float64)
+    the gradient) against float64's, at separated configurations with one closest pair, under
+    random base poses (the batch shapes of the dense comparisons above, whose programs these
+    calls share)."""
+    q, poses = _uniform_with_poses(panda, "panda", 512, seed=29)
+    q32, p32 = q.astype(np.float32), poses.astype(np.float32)
+    v32 = np.asarray(jc.min_distance(panda, q32, p32), np.float64)
+    g32 = np.asarray(_grad_sum_min_distance(panda, jnp.asarray(q32), p32), np.float64)
     with jax.enable_x64(True):
-        q64 = jnp.asarray(q)
-        d = np.sort(np.asarray(jax.jit(check.pair_distances)(panda, q64)), -1)
-        g64 = np.asarray(_grad_sum_min_distance(panda, q64))
+        q64, p64 = jnp.asarray(q), jnp.asarray(poses)
+        d = np.sort(np.asarray(jax.jit(check.pair_distances)(panda, q64, p64)), -1)
+        g64 = np.asarray(_grad_sum_min_distance(panda, q64, p64))
     assert np.all(np.abs(v32 - d[:, 0]) <= 1e-4)
     ok = (d[:, 0] > 1e-3) & (d[:, 1] > d[:, 0] + 1e-3)
     assert ok.sum() > 0.5 * len(q)
@@ -917,7 +919,7 @@ def test_fast_min_gradient_on_the_panda_against_float64(panda):
     # min_distance_and_grad below CERTIFY_FROM configurations (no certificates: every pair's
     # candidate is recorded, cylinder-box ones included, and only the winner is differentiated).
     n = check.CERTIFY_FROM // 2
-    v, g = jc.min_distance_and_grad(panda, q[:n].astype(np.float32))
+    v, g = jc.min_distance_and_grad(panda, q32[:n], p32[:n])
     assert np.all(np.abs(np.asarray(v, np.float64) - d[:n, 0]) <= 1e-4)
     err = np.linalg.norm(np.asarray(g, np.float64) - g64[:n], axis=-1)
     rel = (err / np.maximum(np.linalg.norm(g64[:n], axis=-1), 1e-2))[ok[:n]]
