@@ -96,7 +96,9 @@ def _same_below(robot, qs, thr):
     """Every single-configuration answer equals the batched path's; returns how many the
     real-time path decided."""
     thr_p = np.broadcast_to(np.asarray(thr, np.float64), (len(robot.pairs),))
-    want = _batched_below(robot, qs, thr)
+    # The reference takes the thresholds per pair (a scalar broadcast): one batched program per
+    # robot and dtype serves every comparison.
+    want = _batched_below(robot, qs, thr_p)
     fast = 0
     for q, w in zip(qs, want, strict=True):
         one = jc.below_threshold(robot, q, thr)
