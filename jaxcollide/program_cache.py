@@ -258,29 +258,35 @@ def prune(d: Path, max_bytes: int, keep: Path | None = None) -> list[Path]:
     Files another process removes meanwhile are skipped."""
     now = time.time()
     files, removed = [], []
-    for f in d.iterdir():
+    try:
+        entries = list(d.iterdir())
+    except OSError:  # (gone, or unreadable: nothing to prune)
+        return removed
+    for f in entries:
         try:
             st = f.stat()
         except OSError:
             continue
         if f.suffix == ".bin":
             files.append((st.st_mtime, st.st_size, f))
-        elif f.suffix == ".tmp" and now - st.st_mtime > _STALE_TMP_S:
-            f.unlink(missing_ok=True)
+        elif f.suffix == ".tmp" and now - st.st_mtime > _STALE_TMP_S and _unlink(f):
             removed.append(f)
     total = sum(size for _, size, _ in files)
     for _, size, f in sorted(files, key=lambda x: x[0]):
         if total <= max_bytes:
             break
-        if f == keep:
-            continue
-        try:
-            f.unlink()
-        except OSError:
-            continue
-        total -= size
-        removed.append(f)
+        if f != keep and _unlink(f):
+            total -= size
+            removed.append(f)
     return removed
+
+
+def _unlink(f: Path) -> bool:
+    try:
+        f.unlink()
+    except OSError:
+        return False
+    return True
 
 
 def _load(path: Path, text: str, robot, args):

@@ -197,3 +197,4 @@ def test_a_load_refreshes_the_file_and_a_write_prunes(programs, monkeypatch):
     jc.min_distance(synthetic_arm(), q[:11])
     (newer,) = programs.glob("*.bin")
     assert newer != path
+    assert program_cache.prune(programs / "absent", 0) == []  # a directory that is not there
