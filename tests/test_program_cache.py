@@ -183,7 +183,8 @@ def test_the_directory_keeps_the_most_recently_used_programs_within_its_size(tmp
 
 
 def test_a_load_refreshes_the_file_and_a_write_prunes(programs, monkeypatch):
-    # Batch shapes of this test's own (see the test above): compiled here, so written.
+    # Batch shapes of this test's own (as in test_damaged_or_foreign_files_are_ignored): compiled
+    # here, so written.
     q = np.random.default_rng(3).uniform(-3, 3, (13, 3)).astype(np.float32)
     jc.min_distance(synthetic_arm(), q)
     (path,) = programs.glob("*.bin")
