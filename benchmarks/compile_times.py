@@ -52,12 +52,13 @@ VARIANTS = {
 FLAG = "--xla_cpu_use_fusion_emitters"
 # The variant each function is compiled with by the library itself: its cell runs first (a spent
 # budget then cuts the other variant's cells) and is bold in the table. ``min_distance`` on concrete
-# arrays compiles with ``forward_options()`` (emitters on for that program); the Monitor compiles
+# arrays compiles with ``forward_options()`` (emitters on) from ``check.EMITTERS_FROM``
+# configurations, so with the process default at this script's B = 1,000; the Monitor compiles
 # its executables with ``forward_options()`` in either variant.
 LIBRARY = {
     "sd_cyl": "off",
     "sd_cyl_grad": "off",
-    "min_distance": "on",
+    "min_distance": "off",
     "min_distance_grad": "off",
     "monitor": "off",
 }
@@ -231,7 +232,8 @@ def markdown(results: dict, sizes: dict, limit: float, command: str) -> str:
             "",
             f"Variants: off = {VARIANTS['off']}; on = {VARIANTS['on']}. Bold: the setting the "
             "library compiles that function with (a concrete call of `min_distance` compiles with "
-            "`jaxcollide.xla.forward_options()`, the emitters on for that one program; the "
+            "`jaxcollide.xla.forward_options()`, the emitters on for that one program, from "
+            "`jaxcollide.check.EMITTERS_FROM` = 1,024 configurations; the "
             "Monitor builds its executables that way in both variants); those cells run first, "
             "so a spent time budget cuts the other variant's. Target: every public jitted "
             "function compiles in ≤ 10 s.",

@@ -60,6 +60,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollide.check import EMITTERS_FROM
 from jaxcollide.xla import forward_options
 
 TITLE = "Peers side by side"
@@ -438,7 +439,8 @@ OPS = {  # --ops key -> row name
 }
 
 
-# Our operations that the library compiles with forward_options() when called on concrete arrays.
+# Our operations that the library compiles with forward_options() when called on concrete arrays
+# (batches of at least check.EMITTERS_FROM configurations).
 FORWARD_OPS = {"min distance", "abort (any pair < its threshold)"}
 
 
@@ -509,8 +511,10 @@ def jaxcollide_rows(
                     continue
             if m not in exe:
                 # The forward-only operations compile as the library compiles them for concrete
-                # inputs (jaxcollide.xla.forward_options: XLA's CPU fusion emitters on).
-                opts = {"compiler_options": forward_options()} if name in FORWARD_OPS else {}
+                # inputs (jaxcollide.xla.forward_options, XLA's CPU fusion emitters on, from
+                # check.EMITTERS_FROM configurations).
+                fwd = name in FORWARD_OPS and m >= EMITTERS_FROM
+                opts = {"compiler_options": forward_options()} if fwd else {}
                 exe[m], row["compile_s"] = C.compile_fn(fn, q_dev[:m], **opts)
                 EXECUTABLES[(name, m)] = exe[m]
                 row["xla_mib"] = C.xla_buffer_mib(exe[m])
@@ -720,7 +724,8 @@ def markdown(res: dict, command: str, partial: bool = False) -> str:
         ),
         "",
         "The min-distance and abort rows are compiled with `jaxcollide.xla.forward_options()` "
-        "(XLA's CPU fusion emitters on), as the library compiles them for concrete inputs; the "
+        f"(XLA's CPU fusion emitters on) from {EMITTERS_FROM:,} configurations, as the library "
+        "compiles them for concrete inputs; the "
         "pair-distance and gradient rows with the default settings (`jaxcollide/xla.py`).",
         "",
     ]

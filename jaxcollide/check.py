@@ -43,7 +43,7 @@ from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.kinematics import base_pose_matrix, float_dtype, prepare
 from jaxcollide.robot import KindGroup, Robot
 from jaxcollide.world import World, body_pair_values, i32
-from jaxcollide.xla import concrete, forward_jit
+from jaxcollide.xla import concrete, forward_jit, plain_jit
 
 Array = jax.Array
 
@@ -720,6 +720,31 @@ def _prepare_select(robot: Robot, q, base_pose):
     return q, T_base
 
 
+# Concrete calls of at least this many configurations compile with XLA's CPU fusion emitters
+# (:func:`jaxcollide.xla.forward_options`): on the Panda they run 1.5-2x faster from 1,000
+# configurations up, and compile 30-40% longer. A smaller batch, which runs in a few milliseconds
+# either way, compiles with the process-wide settings: a shorter first call.
+EMITTERS_FROM = 1024
+
+
+def batch_size(q: Any, base_pose: Any = None) -> int:
+    """The number of configurations of a call: ``q (..., dof)`` broadcast against the batch of
+    ``base_pose`` (``(..., 7)`` or ``(..., 4, 4)``, or None)."""
+    shape = np.shape(q)[:-1]
+    if base_pose is not None:
+        b = np.shape(base_pose)
+        shape = np.broadcast_shapes(shape, b[:-1] if b[-1:] == (7,) else b[:-2])
+    return math.prod(shape)
+
+
+def concrete_program(fn, q: Any, base_pose: Any = None):
+    """The jitted ``fn(robot, q, base_pose, ...)`` that a call on concrete arrays runs (through
+    :mod:`jaxcollide.program_cache`): :func:`jaxcollide.xla.forward_jit` ``(fn)`` for a batch of
+    at least :data:`EMITTERS_FROM` configurations, else :func:`jaxcollide.xla.plain_jit`
+    ``(fn)``, the program a traced call runs."""
+    return forward_jit(fn) if batch_size(q, base_pose) >= EMITTERS_FROM else plain_jit(fn)
+
+
 def _min_distance(robot: Robot, q, base_pose) -> Array:
     if not robot.groups:
         q = jnp.asarray(q)
@@ -728,7 +753,7 @@ def _min_distance(robot: Robot, q, base_pose) -> Array:
     return jnp.where(non_finite(q, base_pose), jnp.nan, out)
 
 
-_min_distance_jit = jax.jit(_min_distance)
+_min_distance_jit = plain_jit(_min_distance)
 
 
 def as_numbers(x: Any, name: str = "q") -> np.ndarray:
@@ -844,14 +869,14 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     1e-9 m of the distance, never above it).
     """
     q, base_pose = _validate(robot, q, base_pose)
-    if concrete(q, base_pose):  # nothing to differentiate: the faster forward program
+    if concrete(q, base_pose):  # nothing to differentiate: the forward program (concrete_program)
         if base_pose is None and np.ndim(q) == 1:
             # One configuration: the real-time path's bounds, refined, where they meet (a
             # separated closest pair); what they leave open, the program below.
             out = realtime.min_distance_one(robot, np.asarray(q))
             if out is not None:
                 return out
-        return program_cache.run(forward_jit(_min_distance), robot, q, base_pose)
+        return program_cache.run(concrete_program(_min_distance, q, base_pose), robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
 
 
@@ -908,7 +933,7 @@ def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:
     return ~(margin >= 0) | non_finite(q, T_base)  # NaN anywhere: True (fail-safe)
 
 
-_below_threshold_jit = jax.jit(_below_threshold)
+_below_threshold_jit = plain_jit(_below_threshold)
 
 
 def _below_zero(robot: Robot, q, base_pose) -> Array:
@@ -963,8 +988,10 @@ def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None
             if out is not None:
                 return out
         if zero:  # the offset-free program: the same decisions (see _below_zero)
-            return program_cache.run(forward_jit(_below_zero), robot, q, base_pose)
-        return program_cache.run(forward_jit(_below_threshold), robot, q, base_pose, thr)
+            prog = concrete_program(_below_zero, q, base_pose)
+            return program_cache.run(prog, robot, q, base_pose)
+        prog = concrete_program(_below_threshold, q, base_pose)
+        return program_cache.run(prog, robot, q, base_pose, thr)
     return _below_threshold_jit(robot, q, base_pose, thr)
 
 
@@ -1011,6 +1038,7 @@ def min_distance_chunked(robot: Robot, qs: Any, base_pose: Any = None, chunk: in
     for lo in range(0, n, chunk):
         hi = min(lo + chunk, n)
         bp = take(base_pose, lo, hi) if per_config else base_pose
-        d = program_cache.run(forward_jit(_min_distance), robot, jnp.asarray(take(qs, lo, hi)), bp)
+        part = jnp.asarray(take(qs, lo, hi))
+        d = program_cache.run(concrete_program(_min_distance, part, bp), robot, part, bp)
         out.append(d[: hi - lo])
     return out[0] if len(out) == 1 else jnp.concatenate(out)

@@ -246,7 +246,7 @@ def _write(path: Path, text: str, compiled) -> None:
         os.replace(tmp, path)  # atomic: a reader sees the whole file or none
     except OSError:  # an unwritable directory: the program is simply not kept
         if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
+            _unlink(Path(tmp))
         return
     prune(path.parent, MAX_BYTES, keep=path)
 
@@ -336,7 +336,7 @@ def run(jitted, robot, *args):
         try:
             out = compiled(robot, *args)
         except jax.errors.JaxRuntimeError:  # a file that loads but does not run: compiled afresh
-            path.unlink(missing_ok=True)
+            _unlink(path)
         else:
             live[sig] = compiled
             return out
@@ -344,7 +344,7 @@ def run(jitted, robot, *args):
     compiled = jitted.trace(robot, *args).lower().compile()
     if _JAX_CACHE_HITS[0] == hits:  # compiled here, not loaded from JAX's cache: kept
         _write(path, text, compiled)
-    else:  # a file that was there is of no use
-        path.unlink(missing_ok=True)
+    else:  # a file that was there is of no use (a read-only directory keeps it)
+        _unlink(path)
     live[sig] = compiled
     return compiled(robot, *args)

@@ -5,7 +5,8 @@ What :func:`configure_xla_flags` sets, and why (figures: benchmarks/RESULTS.md, 
 * ``--xla_cpu_use_fusion_emitters=false``: the legacy CPU emitters compile every program of the
   library faster, and gradients of the geometry kernels run fast with them. Forward-only programs
   that run on concrete arrays turn the new emitters back on for themselves
-  (:func:`forward_options`, :func:`forward_jit`), where they run faster.
+  (:func:`forward_options`, :func:`forward_jit`), where they run faster (the robot checks on
+  large batches only: ``jaxcollide.check.EMITTERS_FROM``).
 * ``--xla_backend_optimization_level=1``: compiles faster than XLA's default level and runs these
   programs as fast.
 * ``--xla_cpu_experimental_ynn_fusion_type=…DOT,…CONVOLUTION`` (jaxlib 0.10 only; XLA aborts on
@@ -126,6 +127,15 @@ def forward_jit(fn):
     import jax
 
     return jax.jit(fn, compiler_options=forward_options())
+
+
+@functools.cache
+def plain_jit(fn):
+    """``jax.jit(fn)``, one per ``fn``, with the process-wide settings: :func:`forward_jit`'s
+    counterpart for the same function (the two are different programs)."""
+    import jax
+
+    return jax.jit(fn)
 
 
 def concrete(*xs) -> bool:

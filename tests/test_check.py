@@ -357,7 +357,7 @@ def test_no_recompile_and_report_through_jit(snake, snake_qs):
     n = check._report_jit._cache_size()
     jc.self_collision(snake, snake_qs + 0.5)
     jc.min_distance(snake, snake_qs)
-    fwd = check.forward_jit(check._min_distance)
+    fwd = check.concrete_program(check._min_distance, snake_qs)
     m = fwd._cache_size()
     jc.min_distance(snake, snake_qs - 0.5)
     assert check._report_jit._cache_size() == n and fwd._cache_size() == m
@@ -366,11 +366,23 @@ def test_no_recompile_and_report_through_jit(snake, snake_qs):
 
 
 def test_forward_program_matches_the_traced_one(snake, snake_qs):
-    """Concrete calls run a program compiled with the CPU fusion emitters on (forward only); traced
-    calls (jit, grad, vmap) the default one. Both give the same minimum and abort decisions."""
+    """Concrete calls of EMITTERS_FROM configurations or more run a program compiled with the CPU
+    fusion emitters on (forward only); smaller ones, and traced calls (jit, grad, vmap), the
+    default one. Both give the same minimum and abort decisions."""
     fast = np.asarray(jc.min_distance(snake, snake_qs))
     traced = np.asarray(jax.jit(lambda q: jc.min_distance(snake, q))(snake_qs))
     np.testing.assert_allclose(fast, traced, atol=1e-6)
+    # A batch of EMITTERS_FROM configurations runs the program compiled with the emitters on.
+    big = np.resize(snake_qs, (check.EMITTERS_FROM, snake_qs.shape[-1]))
+    assert check.concrete_program(check._min_distance, big) is check.forward_jit(
+        check._min_distance
+    )
+    assert check.concrete_program(check._min_distance, snake_qs) is check._min_distance_jit
+    np.testing.assert_allclose(
+        np.asarray(jc.min_distance(snake, big)),
+        np.asarray(jax.jit(lambda q: jc.min_distance(snake, q))(big)),
+        atol=1e-6,
+    )
     thr = np.full(len(snake.pairs), float(np.median(fast)))
     batched = np.asarray(jc.below_threshold(snake, snake_qs, thr))
     np.testing.assert_array_equal(

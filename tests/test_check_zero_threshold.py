@@ -11,7 +11,6 @@ import jaxcollide as jc
 from jaxcollide import check
 from jaxcollide.kinematics import from_dh
 from jaxcollide.robot import Body, Robot
-from jaxcollide.xla import forward_jit
 from tests import small_robots
 
 
@@ -25,9 +24,9 @@ def test_zero_thresholds_decide_as_the_thresholds_program(arm):
     q = np.random.default_rng(3).uniform(-3, 3, (256, 3)).astype(np.float32)
     q[0] = np.nan
     zero = np.zeros(len(arm.pairs), np.float32)
-    want = np.asarray(forward_jit(check._below_threshold)(arm, q, None, zero))
+    want = np.asarray(check.concrete_program(check._below_threshold, q)(arm, q, None, zero))
     assert want[0] and want.any() and not want.all()
-    fast = forward_jit(check._below_zero)
+    fast = check.concrete_program(check._below_zero, q)
     n = fast._cache_size()
     for thr in (0.0, -0.0, zero, jnp.asarray(zero)):
         np.testing.assert_array_equal(np.asarray(jc.below_threshold(arm, q, thr)), want)

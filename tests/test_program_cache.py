@@ -115,7 +115,7 @@ def test_damaged_or_foreign_files_are_ignored(programs):
     q = np.random.default_rng(1).uniform(-3, 3, (9, 3)).astype(np.float32)
     got = np.asarray(jc.min_distance(synthetic_arm(), q))
     (path,) = programs.glob("*.bin")
-    want = np.asarray(check.forward_jit(check._min_distance)(synthetic_arm(), q, None))
+    want = np.asarray(check.concrete_program(check._min_distance, q)(synthetic_arm(), q, None))
     np.testing.assert_array_equal(got, want)
     good = path.read_bytes()
     for bad in (
@@ -152,9 +152,9 @@ def test_later_calls_reuse_the_program(programs, monkeypatch):
     jc.min_distance(robot, q1)
     # A second call with the same shapes neither reads the file nor compiles.
     monkeypatch.setattr(program_cache, "_load", lambda *a: pytest.fail("read the file again"))
-    fwd = check.forward_jit(check._min_distance)
+    fwd = check.concrete_program(check._min_distance, q2)
     monkeypatch.setattr(fwd, "trace", lambda *a: pytest.fail("traced again"), raising=False)
-    want = np.asarray(check.forward_jit(check._min_distance)(synthetic_arm(), q2, None))
+    want = np.asarray(fwd(synthetic_arm(), q2, None))
     np.testing.assert_array_equal(np.asarray(jc.min_distance(robot, q2)), want)
 
 
@@ -199,3 +199,36 @@ def test_a_load_refreshes_the_file_and_a_write_prunes(programs, monkeypatch):
     (newer,) = programs.glob("*.bin")
     assert newer != path
     assert program_cache.prune(programs / "absent", 0) == []  # a directory that is not there
+
+
+def test_a_file_that_cannot_be_removed_is_left_in_place(programs, monkeypatch):
+    # A read-only programs directory: a stale file cannot be removed, and the check still answers.
+    q = np.random.default_rng(4).uniform(-3, 3, (10, 3)).astype(np.float32)
+    want = np.asarray(jc.min_distance(synthetic_arm(), q))
+    (path,) = programs.glob("*.bin")
+
+    def refuse(self, missing_ok=False):
+        raise PermissionError(f"read-only: {self}")
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    monkeypatch.setattr(program_cache, "_write", lambda *a: None)
+
+    # A file that loads but does not run.
+    def broken(*a):
+        raise jax.errors.JaxRuntimeError("stale executable")
+
+    monkeypatch.setattr(program_cache, "_load", lambda *a: broken)
+    np.testing.assert_array_equal(np.asarray(jc.min_distance(synthetic_arm(), q)), want)
+    assert path.exists()
+    # A file JAX's own cache made useless (its compile counted as a JAX cache hit).
+    monkeypatch.setattr(program_cache, "_load", lambda *a: None)
+    fwd = check.concrete_program(check._min_distance, q)
+    trace = fwd.trace
+
+    def answered_by_jax_cache(*a):
+        program_cache._JAX_CACHE_HITS[0] += 1
+        return trace(*a)
+
+    monkeypatch.setattr(fwd, "trace", answered_by_jax_cache, raising=False)
+    np.testing.assert_array_equal(np.asarray(jc.min_distance(synthetic_arm(), q)), want)
+    assert path.exists()
