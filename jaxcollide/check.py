@@ -880,34 +880,52 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
     return _min_distance_jit(robot, q, base_pose)
 
 
-def _min_distance_and_grad(robot: Robot, q, base_pose):
+def _select_with_witness(robot: Robot, q, base_pose):
+    """:func:`min_distance_and_grad`'s first program: the minimum (NaN where the input is not
+    finite), its argmin pair and the search's witness (:func:`bound_first_minimum`)."""
     q = jnp.asarray(q)
-    if not robot.groups:
-        return jnp.full(q.shape[:-1], jnp.inf, float_dtype(q)), jnp.zeros_like(q, float_dtype(q))
     qs, T_base = _prepare_select(robot, q, base_pose)
     sg = lax.stop_gradient
     val, grp_id, idx, wit = bound_first_minimum(robot, sg(qs), sg(T_base), witness=True)
+    return jnp.where(non_finite(q, base_pose), jnp.nan, val), grp_id, idx, wit
+
+
+def _gradient_at(robot: Robot, q, base_pose, val, grp_id, idx, wit):
+    """:func:`min_distance_and_grad`'s second program: the gradient of the argmin pair's exact
+    distance (``val`` is not used: the first program's results are passed whole)."""
+    q = jnp.asarray(q)
+    qs, T_base = _prepare_select(robot, q, base_pose)
     # The minimum is the exact distance of its argmin pair: differentiate that pair's kernel
     # alone (as min_distance's jvp does), one reverse pass for the whole batch (configurations
     # are independent, so the gradient of the sum is each one's own).
     e, pull = jax.vjp(lambda x: _exact_at(robot, x, T_base, grp_id, idx, wit), qs)
     (g,) = pull(jnp.ones_like(e))
-    bad = non_finite(q, base_pose)
-    g = jnp.broadcast_to(g, (*val.shape, q.shape[-1]))
-    return jnp.where(bad, jnp.nan, val), jnp.where(bad[..., None], jnp.nan, g)
+    g = jnp.broadcast_to(g, (*grp_id.shape, q.shape[-1]))
+    return jnp.where(non_finite(q, base_pose)[..., None], jnp.nan, g)
+
+
+def _min_distance_and_grad(robot: Robot, q, base_pose):
+    q = jnp.asarray(q)
+    if not robot.groups:
+        return jnp.full(q.shape[:-1], jnp.inf, float_dtype(q)), jnp.zeros_like(q, float_dtype(q))
+    first = _select_with_witness(robot, q, base_pose)
+    return first[0], _gradient_at(robot, q, base_pose, *first)
 
 
 _min_distance_and_grad_jit = jax.jit(_min_distance_and_grad)
+_select_with_witness_jit = jax.jit(_select_with_witness)
+_gradient_at_jit = jax.jit(_gradient_at)
 
 
 def min_distance_and_grad(robot: Robot, q: Any, base_pose: Any = None) -> tuple[Array, Array]:
     """``(d, g)``: :func:`min_distance` ``(...,)`` and its gradient with respect to ``q``
-    ``(..., dof)``, per configuration, in one program.
+    ``(..., dof)``, per configuration.
 
     The values and gradients of ``jax.vmap(jax.value_and_grad(min_distance))`` (the same selection
-    and the same differentiated kernel), as one jitted program that, like :func:`min_distance`,
-    is kept on disk between processes (:mod:`jaxcollide.program_cache`), so that a later process
-    loads it instead of tracing and compiling. NaN in ``q`` or the base pose gives NaN for that
+    and the same differentiated kernel). On concrete arrays: two jitted programs, the search and
+    the gradient at its witness, compiled side by side on their first call
+    (:func:`jaxcollide.program_cache.run_chain`) and, like :func:`min_distance`'s, kept on disk
+    between processes, so that a later process loads them instead of tracing and compiling. NaN in ``q`` or the base pose gives NaN for that
     configuration's value and gradient. For derivatives with respect to the base pose, or inside
     a larger differentiated function, use ``jax.grad`` of :func:`min_distance`.
 
@@ -919,7 +937,14 @@ def min_distance_and_grad(robot: Robot, q: Any, base_pose: Any = None) -> tuple[
       (0.042, (7,))
     """
     q, base_pose = _validate(robot, q, base_pose)
-    return program_cache.run(_min_distance_and_grad_jit, robot, q, base_pose)
+    if not robot.groups or not concrete(q, base_pose):
+        return _min_distance_and_grad_jit(robot, q, base_pose)
+    # Two programs (the search, then the gradient at its witness), compiled side by side: their
+    # first call takes half as long as one program of both, and they run as fast.
+    first, g = program_cache.run_chain(
+        _select_with_witness_jit, _gradient_at_jit, robot, q, base_pose
+    )
+    return first[0], g
 
 
 def _below_threshold(robot: Robot, q, base_pose, thresholds) -> Array:

@@ -28,6 +28,7 @@ import os
 import pickle
 import platform
 import tempfile
+import threading
 import time
 import weakref
 from pathlib import Path
@@ -52,12 +53,16 @@ _LIVE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 # Programs JAX has loaded from its persistent compilation cache in this process. Such an executable
 # does not serialise whole (a process that loads the file fails on its first call with "Function
 # ... not found"), so :func:`run` keeps only programs it compiled itself.
-_JAX_CACHE_HITS = [0]
+_JAX_CACHE_HITS = threading.local()  # per thread: .n
+
+
+def _hits() -> int:
+    return getattr(_JAX_CACHE_HITS, "n", 0)
 
 
 def _on_event(event: str, **_) -> None:
     if event == "/jax/compilation_cache/cache_hits":
-        _JAX_CACHE_HITS[0] += 1
+        _JAX_CACHE_HITS.n = _hits() + 1
 
 
 jax.monitoring.register_event_listener(_on_event)
@@ -308,14 +313,12 @@ def _load(path: Path, text: str, robot, args):
     return compiled
 
 
-def run(jitted, robot, *args):
-    """``jitted(robot, *args)``: with concrete ``args`` and a program directory
-    (:func:`programs_dir`), the executable comes from this process's memory, else from the file
-    an earlier process left, else it is compiled (as ``jitted`` would) and written there.
-    ``jitted`` is a ``jax.jit`` of a function whose first argument is the (static) robot."""
+def _entry(jitted, robot, args):
+    """``(directory, live, signature)`` of a call :func:`run` keeps, or None where it calls
+    ``jitted`` itself (no program directory, traced arguments, a robot without fingerprint)."""
     d = programs_dir()
     if d is None or not concrete(args):
-        return jitted(robot, *args)
+        return None
     live = _LIVE.get(robot)
     if live is None:
         try:
@@ -324,27 +327,115 @@ def run(jitted, robot, *args):
             live = {"fingerprint": None}
         _LIVE[robot] = live
     if live["fingerprint"] is None:
-        return jitted(robot, *args)
-    sig = _signature(jitted, args)
-    compiled = live.get(sig)
-    if compiled is not None:
-        return compiled(robot, *args)
+        return None
+    return d, live, _signature(jitted, args)
+
+
+def _stored(entry, robot, args):
+    """``(compiled, path, text)``: the executable from this process's memory, else from its file
+    (None if neither has it), the file's path and its key text."""
+    d, live, sig = entry
     key, text = _key(live["fingerprint"], sig)
     path = d / f"{key}.bin"
-    compiled = _load(path, text, robot, args)
-    if compiled is not None:
-        try:
-            out = compiled(robot, *args)
-        except jax.errors.JaxRuntimeError:  # a file that loads but does not run: compiled afresh
-            _unlink(path)
-        else:
-            live[sig] = compiled
-            return out
-    hits = _JAX_CACHE_HITS[0]
-    compiled = jitted.trace(robot, *args).lower().compile()
-    if _JAX_CACHE_HITS[0] == hits:  # compiled here, not loaded from JAX's cache: kept
+    compiled = live.get(sig)
+    if compiled is None:
+        compiled = _load(path, text, robot, args)
+    return compiled, path, text
+
+
+def _compile(lowered, path: Path, text: str):
+    """Compile ``lowered`` and write it to ``path``, unless JAX's compilation cache answered (then
+    a file there is of no use: removed where it can be). Thread-safe: the hits are counted per
+    thread (JAX reports them on the thread that compiles)."""
+    hits = _hits()
+    compiled = lowered.compile()
+    if _hits() == hits:  # compiled here, not loaded from JAX's cache: kept
         _write(path, text, compiled)
     else:  # a file that was there is of no use (a read-only directory keeps it)
         _unlink(path)
+    return compiled
+
+
+def _call(entry, compiled, path, text, loaded: bool, jitted, robot, args):
+    """``compiled(robot, *args)``, the executable kept in memory. A ``loaded`` one (from its
+    file) that fails to run is removed and the program compiled afresh."""
+    _, live, sig = entry
+    try:
+        out = compiled(robot, *args)
+    except jax.errors.JaxRuntimeError:  # a file that loads but does not run: compiled afresh
+        if not loaded:
+            raise
+        _unlink(path)
+        compiled = _compile(jitted.trace(robot, *args).lower(), path, text)
+        out = compiled(robot, *args)
     live[sig] = compiled
-    return compiled(robot, *args)
+    return out
+
+
+def run(jitted, robot, *args):
+    """``jitted(robot, *args)``: with concrete ``args`` and a program directory
+    (:func:`programs_dir`), the executable comes from this process's memory, else from the file
+    an earlier process left, else it is compiled (as ``jitted`` would) and written there.
+    ``jitted`` is a ``jax.jit`` of a function whose first argument is the (static) robot."""
+    entry = _entry(jitted, robot, args)
+    if entry is None:
+        return jitted(robot, *args)
+    compiled = entry[1].get(entry[2])
+    if compiled is not None:
+        return compiled(robot, *args)
+    compiled, path, text = _stored(entry, robot, args)
+    loaded = compiled is not None
+    if not loaded:
+        compiled = _compile(jitted.trace(robot, *args).lower(), path, text)
+    return _call(entry, compiled, path, text, loaded, jitted, robot, args)
+
+
+def run_chain(first, second, robot, *args):
+    """``(out, second(robot, *args, *out))`` with ``out = first(robot, *args)``: two programs
+    where one would do, as :func:`run` runs each. Where both must be compiled, the first
+    compiles on a worker thread while this one traces and compiles the second (XLA releases
+    the GIL while it compiles; its result shapes come from the first's lowering): two programs
+    compile in much less time than the one program of both (RESULTS.md, "Robots: URDF arms":
+    the first call of ``min_distance_and_grad``)."""
+    e1 = _entry(first, robot, args)
+    if e1 is None:
+        out = first(robot, *args)
+        return out, second(robot, *args, *out)
+    c1, path1, text1 = _stored(e1, robot, args)
+    loaded1 = c1 is not None and e1[1].get(e1[2]) is not c1
+    worker = None
+    if c1 is None:
+        lowered = first.trace(robot, *args).lower()
+        info = lowered.out_info
+        box = {}
+
+        def work():
+            try:
+                box["compiled"] = _compile(lowered, path1, text1)
+            except BaseException as err:  # raised again on the calling thread
+                box["error"] = err
+
+        worker = threading.Thread(target=work, name="jaxcollide-compile", daemon=True)
+        worker.start()
+    else:
+        info = c1.out_info
+    try:
+        shapes = [
+            jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=getattr(x, "weak_type", False))
+            for x in jax.tree_util.tree_leaves(info)
+        ]
+        later = (*args, *jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(info), shapes))
+        e2 = _entry(second, robot, later)
+        c2, path2, text2 = _stored(e2, robot, later)
+        loaded2 = c2 is not None and e2[1].get(e2[2]) is not c2
+        if c2 is None:
+            c2 = _compile(second.trace(robot, *later).lower(), path2, text2)
+    finally:
+        if worker is not None:
+            worker.join()
+    if worker is not None:
+        if "error" in box:
+            raise box["error"]
+        c1 = box["compiled"]
+    out = _call(e1, c1, path1, text1, loaded1, first, robot, args)
+    return out, _call(e2, c2, path2, text2, loaded2, second, robot, (*args, *out))

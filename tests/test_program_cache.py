@@ -38,6 +38,7 @@ out = {
     "below_threshold": np.asarray(jc.below_threshold(robot, q, 0.0)).tolist(),
     "below_threshold_0.05": np.asarray(jc.below_threshold(robot, q, 0.05)).tolist(),
     "self_collision": np.asarray(jc.self_collision(robot, q).distances).tolist(),
+    "min_distance_and_grad": [np.asarray(x).tolist() for x in jc.min_distance_and_grad(robot, q)],
 }
 print(json.dumps({"values": out, "compiled": len(writes)}))
 """
@@ -68,9 +69,10 @@ def test_a_second_process_loads_the_programs(tmp_path):
     jc.save_robot(synthetic_arm(), model)
     cache = tmp_path / "xla"
     first = _child(model, cache)
-    assert first["compiled"] == 4  # min_distance, the two below_threshold programs, the report
+    # min_distance, the two below_threshold programs, the report, min_distance_and_grad's two
+    assert first["compiled"] == 6
     files = sorted((tmp_path / "xla-programs").glob("*.bin"))
-    assert len(files) == 4
+    assert len(files) == 6
     second = _child(model, cache)
     assert second["compiled"] == 0
     assert second["values"] == first["values"]
@@ -222,13 +224,52 @@ def test_a_file_that_cannot_be_removed_is_left_in_place(programs, monkeypatch):
     assert path.exists()
     # A file JAX's own cache made useless (its compile counted as a JAX cache hit).
     monkeypatch.setattr(program_cache, "_load", lambda *a: None)
-    fwd = check.concrete_program(check._min_distance, q)
-    trace = fwd.trace
+    lowered = []
+    compile_lowered = program_cache._compile
 
-    def answered_by_jax_cache(*a):
-        program_cache._JAX_CACHE_HITS[0] += 1
-        return trace(*a)
+    def answered_by_jax_cache(low, *rest):
+        lowered.append(low)
+        compile_lowered_low = low.compile
 
-    monkeypatch.setattr(fwd, "trace", answered_by_jax_cache, raising=False)
+        def counted():
+            program_cache._JAX_CACHE_HITS.n = program_cache._hits() + 1
+            return compile_lowered_low()
+
+        return compile_lowered(type("Lowered", (), {"compile": staticmethod(counted)}), *rest)
+
+    monkeypatch.setattr(program_cache, "_compile", answered_by_jax_cache)
     np.testing.assert_array_equal(np.asarray(jc.min_distance(synthetic_arm(), q)), want)
-    assert path.exists()
+    assert len(lowered) == 1 and path.exists()
+
+
+def test_min_distance_and_grad_runs_two_programs_compiled_side_by_side(programs, monkeypatch):
+    q = np.random.default_rng(5).uniform(-3, 3, (12, 3)).astype(np.float32)
+    q[3] = np.nan
+    d, g = jc.min_distance_and_grad(synthetic_arm(), q)
+    assert len(list(programs.glob("*.bin"))) == 2  # the search, the gradient at its witness
+    # The one program of both (what a traced call runs) gives the same values and gradients.
+    d1, g1 = check._min_distance_and_grad_jit(synthetic_arm(), q, None)
+    np.testing.assert_allclose(np.asarray(d), np.asarray(d1), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(g), np.asarray(g1), atol=1e-5)
+    assert np.isnan(np.asarray(d)[3]) and np.isnan(np.asarray(g)[3]).all()
+    assert np.isfinite(np.asarray(g)[[0, 1, 2, 4]]).all()
+    # A new robot object loads both from their files: nothing is compiled.
+    monkeypatch.setattr(program_cache, "_compile", lambda *a: pytest.fail("compiled again"))
+    d2, g2 = jc.min_distance_and_grad(synthetic_arm(), q)
+    np.testing.assert_array_equal(np.asarray(d2), np.asarray(d))
+    np.testing.assert_array_equal(np.asarray(g2), np.asarray(g))
+
+
+def test_run_chain_raises_the_first_programs_compile_error(programs, monkeypatch):
+    # The first program compiles on a worker thread: its error reaches the caller.
+    q = np.random.default_rng(6).uniform(-3, 3, (14, 3)).astype(np.float32)
+    compile_lowered = program_cache._compile
+
+    def fail_first(lowered, path, text):
+        if "select_with_witness" in text:
+            raise RuntimeError("compile failed")
+        return compile_lowered(lowered, path, text)
+
+    monkeypatch.setattr(program_cache, "_compile", fail_first)
+    with pytest.raises(RuntimeError, match="compile failed"):
+        jc.min_distance_and_grad(synthetic_arm(), q)
