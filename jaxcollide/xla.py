@@ -33,7 +33,9 @@ from __future__ import annotations
 import ctypes
 import functools
 import os
+import re
 import sys
+import warnings
 from pathlib import Path
 
 FUSION_FLAG = "--xla_cpu_use_fusion_emitters=false"
@@ -57,9 +59,33 @@ def _jaxlib_version() -> str:
     return __version__
 
 
+def warn_unsafe_flags(flags: str | None = None) -> bool:
+    """Warn (``RuntimeWarning``) where ``XLA_FLAGS`` (or ``flags``) holds a setting under which
+    the library's results are known to be wrong, and return whether it did.
+
+    ``--xla_backend_optimization_level=0``: on the CPU backend, float32 robot checks compiled at
+    that level have given cylinder-cylinder distances wrong by tenths of a metre, above the true
+    distance as well as below (float64, and levels 1 and up, agree with the exact reference).
+    Only a warning, since the flags are yours (:func:`configure_xla_flags` keeps them)."""
+    flags = os.environ.get("XLA_FLAGS", "") if flags is None else flags
+    if not re.search(r"--xla_backend_optimization_level=0(\s|$)", flags):
+        return False
+    warnings.warn(
+        "jaxcollide: XLA_FLAGS sets --xla_backend_optimization_level=0, at which the CPU "
+        "backend has computed wrong float32 cylinder distances in the robot checks (by tenths "
+        "of a metre, above the truth as well as below); remove it (the library sets level 1) "
+        "or work in float64.",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+    return True
+
+
 def configure_xla_flags() -> None:
     """Append the CPU fusion-emitter, optimisation-level and YNNPACK flags to ``XLA_FLAGS`` and
-    make CPU dispatch synchronous, unless the user chose otherwise."""
+    make CPU dispatch synchronous, unless the user chose otherwise; warn about a setting known to
+    give wrong results (:func:`warn_unsafe_flags`)."""
+    warn_unsafe_flags()
     if os.environ.get("JAXCOLLIDE_KEEP_XLA_FLAGS"):
         return
     flags = os.environ.get("XLA_FLAGS", "")

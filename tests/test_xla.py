@@ -107,3 +107,21 @@ def test_import_turns_the_cache_on_unless_told_not_to(tmp_path):
     assert run({"JAXCOLLIDE_NO_CACHE": "1"}) == ["None"]
     other = str(tmp_path / "other")
     assert run({}, other) == [default, other]
+
+
+def test_an_optimisation_level_known_to_give_wrong_distances_is_warned_about():
+    bad = "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0"
+    with pytest.warns(RuntimeWarning, match="optimization_level=0"):
+        assert xla.warn_unsafe_flags(bad)
+    for fine in ("", "--xla_backend_optimization_level=1", "--xla_backend_optimization_level=02"):
+        assert not xla.warn_unsafe_flags(fine)
+    # At import, from the environment, whatever JAXCOLLIDE_KEEP_XLA_FLAGS says.
+    env = dict(os.environ, XLA_FLAGS=bad, JAXCOLLIDE_KEEP_XLA_FLAGS="1")
+    out = subprocess.run(
+        [sys.executable, "-W", "always", "-c", "import jaxcollide"],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    assert "optimization_level=0" in out.stderr
