@@ -34,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxcollide.geometry import vec3 as v3
+
 Array = jax.Array
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
@@ -654,7 +656,7 @@ def _mul(a, b):
             return b
         if a == -1.0:
             return -b
-    return a * b
+    return v3.mul(a, b)
 
 
 def _add(a, b):
@@ -664,7 +666,7 @@ def _add(a, b):
         return b
     if _is_c(b) and b == 0.0:
         return a
-    return a + b
+    return v3.plus(a, b)
 
 
 def _lin(terms):

@@ -63,29 +63,62 @@ def pack(v: V3) -> Any:
     return jnp.stack([x, y, z], axis=-1)
 
 
+def _same(a: Any, b: Any) -> bool:
+    """Both operands arrays (tracers included) of one floating dtype and one shape: then
+    ``lax``'s operation is exactly what ``jnp``'s operator binds, without ``jnp``'s jitted
+    wrapper, whose tracing is most of the time a check's trace takes (the helpers here and in
+    :mod:`jaxcollide.kinematics` are called thousands of times per robot program)."""
+    return (
+        isinstance(a, jax.Array)
+        and isinstance(b, jax.Array)
+        and a.dtype == b.dtype
+        and a.shape == b.shape
+        and a.dtype.kind == "f"
+    )
+
+
+def mul(a: Any, b: Any) -> Any:
+    """``a * b``."""
+    return lax.mul(a, b) if _same(a, b) else a * b
+
+
+def plus(a: Any, b: Any) -> Any:
+    """``a + b``."""
+    return lax.add(a, b) if _same(a, b) else a + b
+
+
+def minus(a: Any, b: Any) -> Any:
+    """``a - b``."""
+    return lax.sub(a, b) if _same(a, b) else a - b
+
+
 def dot(u: V3, v: V3) -> Any:
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    return plus(plus(mul(u[0], v[0]), mul(u[1], v[1])), mul(u[2], v[2]))
 
 
 def cross(u: V3, v: V3) -> V3:
-    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+    return (
+        minus(mul(u[1], v[2]), mul(u[2], v[1])),
+        minus(mul(u[2], v[0]), mul(u[0], v[2])),
+        minus(mul(u[0], v[1]), mul(u[1], v[0])),
+    )
 
 
 def add(u: V3, v: V3) -> V3:
-    return (u[0] + v[0], u[1] + v[1], u[2] + v[2])
+    return (plus(u[0], v[0]), plus(u[1], v[1]), plus(u[2], v[2]))
 
 
 def sub(u: V3, v: V3) -> V3:
-    return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
+    return (minus(u[0], v[0]), minus(u[1], v[1]), minus(u[2], v[2]))
 
 
 def scale(s: Any, u: V3) -> V3:
-    return (s * u[0], s * u[1], s * u[2])
+    return (mul(s, u[0]), mul(s, u[1]), mul(s, u[2]))
 
 
 def axpy(u: V3, s: Any, v: V3) -> V3:
     """``u + s v``."""
-    return (u[0] + s * v[0], u[1] + s * v[1], u[2] + s * v[2])
+    return (plus(u[0], mul(s, v[0])), plus(u[1], mul(s, v[1])), plus(u[2], mul(s, v[2])))
 
 
 def neg(u: V3) -> V3:
