@@ -184,7 +184,8 @@ def test_compile_times_variants_reach_subprocesses():
     fake["on"]["monitor"] = {"case": "monitor", "timeout": 60.0}
     text = compile_times.markdown(fake, {"N": 8, "B": 2}, 60.0, "cmd")
     assert "> 60 s (killed)" in text and "N = 8" in text and "B = 2" in text
-    # The library's own setting is bold: emitters on for min_distance, off for the kernels.
+    # The library's own setting is bold: emitters off for the kernels, and for min_distance at
+    # the script's B (below check.EMITTERS_FROM configurations).
     cols = {
         line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:4]]
         for line in text.splitlines()
@@ -192,7 +193,10 @@ def test_compile_times_variants_reach_subprocesses():
     }
     md = next(v for k, v in cols.items() if k.startswith("`min_distance(paper"))
     sd = next(v for k, v in cols.items() if k.startswith("`signed_distance`"))
-    assert md[1].startswith("**") and not md[0].startswith("**"), md
+    assert md[0].startswith("**") and not md[1].startswith("**"), md
+    from jaxcollide.check import EMITTERS_FROM
+
+    assert compile_times.LIBRARY["min_distance"] == ("on" if 1000 >= EMITTERS_FROM else "off")
     assert sd[0].startswith("**") and not sd[1].startswith("**"), sd
 
 
