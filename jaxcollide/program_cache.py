@@ -331,16 +331,18 @@ def _entry(jitted, robot, args):
     return d, live, _signature(jitted, args)
 
 
-def _stored(entry, robot, args):
-    """``(compiled, path, text)``: the executable from this process's memory, else from its file
-    (None if neither has it), the file's path and its key text."""
+def _find(entry, robot, args):
+    """``(compiled, loaded, path, text)``: the executable from this process's memory, else from
+    its file (``loaded``), else None; with the file's path and its key text (both None for one
+    found in memory: the key is computed only on a miss)."""
     d, live, sig = entry
+    compiled = live.get(sig)
+    if compiled is not None:
+        return compiled, False, None, None
     key, text = _key(live["fingerprint"], sig)
     path = d / f"{key}.bin"
-    compiled = live.get(sig)
-    if compiled is None:
-        compiled = _load(path, text, robot, args)
-    return compiled, path, text
+    compiled = _load(path, text, robot, args)
+    return compiled, compiled is not None, path, text
 
 
 def _compile(lowered, path: Path, text: str):
@@ -380,12 +382,8 @@ def run(jitted, robot, *args):
     entry = _entry(jitted, robot, args)
     if entry is None:
         return jitted(robot, *args)
-    compiled = entry[1].get(entry[2])
-    if compiled is not None:
-        return compiled(robot, *args)
-    compiled, path, text = _stored(entry, robot, args)
-    loaded = compiled is not None
-    if not loaded:
+    compiled, loaded, path, text = _find(entry, robot, args)
+    if compiled is None:
         compiled = _compile(jitted.trace(robot, *args).lower(), path, text)
     return _call(entry, compiled, path, text, loaded, jitted, robot, args)
 
@@ -401,8 +399,7 @@ def run_chain(first, second, robot, *args):
     if e1 is None:
         out = first(robot, *args)
         return out, second(robot, *args, *out)
-    c1, path1, text1 = _stored(e1, robot, args)
-    loaded1 = c1 is not None and e1[1].get(e1[2]) is not c1
+    c1, loaded1, path1, text1 = _find(e1, robot, args)
     worker = None
     if c1 is None:
         lowered = first.trace(robot, *args).lower()
@@ -426,8 +423,7 @@ def run_chain(first, second, robot, *args):
         ]
         later = (*args, *jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(info), shapes))
         e2 = _entry(second, robot, later)
-        c2, path2, text2 = _stored(e2, robot, later)
-        loaded2 = c2 is not None and e2[1].get(e2[2]) is not c2
+        c2, loaded2, path2, text2 = _find(e2, robot, later)
         if c2 is None:
             c2 = _compile(second.trace(robot, *later).lower(), path2, text2)
     finally:
