@@ -43,6 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 import jaxcollide as jc  # first: sets the XLA CPU flag before JAX computes anything
+from jaxcollide.check import EMITTERS_FROM
 from jaxcollide.xla import forward_options
 
 TITLE = "Robot: batched checking"
@@ -137,9 +138,11 @@ def run(args):
 
     def measure(name, n):
         x = q_dev[:n]
-        # min_distance compiles as the library compiles it for concrete inputs (forward_options:
-        # XLA's CPU fusion emitters on); the report keeps the default.
-        opts = {"compiler_options": forward_options()} if name == MIN else {}
+        # min_distance compiles as the library compiles it for concrete inputs (forward_options,
+        # XLA's CPU fusion emitters on, from check.EMITTERS_FROM configurations); the report
+        # keeps the default.
+        fwd = name == MIN and n >= EMITTERS_FROM
+        opts = {"compiler_options": forward_options()} if fwd else {}
         exe[(name, n)], cs = C.compile_fn(fns[name], x, **opts)
         t = C.time_sized(exe[(name, n)], x, repeats=args.repeats, min_time=0.1, max_time=10.0)
         r = row(name, n)
@@ -237,8 +240,9 @@ def markdown(args, rows, notes, budget, final: bool) -> str:
         f"Paper arm (25 body pairs, 37 cylinder pairs), float32, q uniform in [-π, π]^7 (seed 0; "
         f"every batch is a prefix of the same configurations), {C.cpu_model()}, "
         f"{jax.devices()[0].device_kind}, jax {jax.__version__}; {C.load_note()}. Compile time "
-        "separate (`lower().compile()`; `min_distance` with `jaxcollide.xla.forward_options()`, "
-        "as the library compiles it for concrete inputs); run time = median of "
+        "separate (`lower().compile()`; `min_distance` with `jaxcollide.xla.forward_options()` "
+        f"from {EMITTERS_FROM:,} configurations, as the library compiles it for concrete "
+        "inputs); run time = median of "
         f"{args.repeats} warm calls with "
         "`block_until_ready`, or one warm call where a single call takes over 1 s "
         '(marked "1 run"). Batches above '

@@ -334,6 +334,12 @@ def test_core_commands_and_the_plan_entry_point():
     (ep,) = [e for e in entry_points(group=cli.ENTRY_POINT_GROUP) if e.name == "plan"]
     assert ep.value == "planners.cli:add_cli"
     assert sub.choices["plan"].prog == "jaxcollide plan"
+    # Parsing a core command does not look the entry points up; any other name does.
+    core = cli.build_parser("check")
+    sub = next(a for a in core._actions if a.dest == "command")
+    assert "check" in sub.choices and "plan" not in sub.choices
+    sub = next(a for a in cli.build_parser("plan")._actions if a.dest == "command")
+    assert "plan" in sub.choices
 
 
 # ----------------------------------------------------------------------------------------------

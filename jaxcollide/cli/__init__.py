@@ -53,8 +53,11 @@ COMMANDS = (
 ENTRY_POINT_GROUP = "jaxcollide.commands"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser: the core's subcommands, then those of the entry points."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The top-level parser: the core's subcommands, then those of the entry points. With
+    ``command`` one of the core's (the one about to run), the entry points are not looked up:
+    the core's command of a name wins anyway, and scanning every installed package's metadata
+    for them is a good part of a short command's time."""
     parser = CommandParser(
         prog="jaxcollide",
         description="Batched, differentiable self-collision checking of robot manipulators.",
@@ -63,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMANDS:
         importlib.import_module(name).add_cli(sub)
+    if command is not None and command in sub.choices:
+        return parser
     for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
         if ep.name in sub.choices:
             continue  # the core's own command of that name wins
@@ -80,7 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = None
     try:
         try:
-            args = build_parser().parse_args(argv)
+            args = build_parser(argv[0] if argv else None).parse_args(argv)
         except SystemExit as done:  # --help has been printed
             return int(done.code or 0)
         if not os.environ.get("JAXCOLLIDE_NO_CACHE"):
