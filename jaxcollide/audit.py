@@ -236,8 +236,9 @@ def audit_srdf(
 
     A pair "collides" when some sample certainly collides on our envelopes (its upper bound is
     negative, or, on exact distances, the adversarial search drove it into contact) or the meshes
-    collide somewhere; "may collide" when only the lower bounds of our envelopes do. ``name`` labels the SRDF in the summary (default: its path); ``mesh_note``
-    replaces the summary's line about the meshes.
+    collide somewhere; "may collide" when only the lower bounds of our envelopes do. ``name``
+    labels the SRDF in the summary (default: its path); ``mesh_note`` replaces the summary's line
+    about the meshes.
     """
     from jaxcollide.sampling import sample_bounds
 

@@ -43,7 +43,7 @@ from jaxcollide.geometry.distance import signed_distance
 from jaxcollide.kinematics import base_pose_matrix, float_dtype, prepare
 from jaxcollide.robot import KindGroup, Robot
 from jaxcollide.world import World, body_pair_values, i32
-from jaxcollide.xla import concrete, forward_jit, plain_jit
+from jaxcollide.xla import concrete, forward_jit, plain_jit, transformed_in_jit
 
 Array = jax.Array
 
@@ -713,7 +713,8 @@ def _min_fast_jvp(robot, primals, tangents):
 
 
 def _prepare_select(robot: Robot, q, base_pose):
-    """``(q, T_base)`` for :func:`bound_first_minimum`: the base pose as ``(..., 4, 4)``, identity if None."""
+    """``(q, T_base)`` for :func:`bound_first_minimum`: the base pose as ``(..., 4, 4)``, the
+    identity if None."""
     q, T_base, _ = prepare(robot.kinematics, q, base_pose)
     if T_base is None:
         T_base = jnp.broadcast_to(jnp.eye(4, dtype=q.dtype), (*q.shape[:-1], 4, 4))
@@ -877,6 +878,10 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
             if out is not None:
                 return out
         return program_cache.run(concrete_program(_min_distance, q, base_pose), robot, q, base_pose)
+    if transformed_in_jit(q, base_pose):
+        # Differentiated (or vmapped) inside jit: inline, so that linearising traces the search
+        # once (in the jvp rule), not also as the primal of a nested jit.
+        return _min_distance(robot, q, base_pose)
     return _min_distance_jit(robot, q, base_pose)
 
 
@@ -925,9 +930,10 @@ def min_distance_and_grad(robot: Robot, q: Any, base_pose: Any = None) -> tuple[
     and the same differentiated kernel). On concrete arrays: two jitted programs, the search and
     the gradient at its witness, compiled side by side on their first call
     (:func:`jaxcollide.program_cache.run_chain`) and, like :func:`min_distance`'s, kept on disk
-    between processes, so that a later process loads them instead of tracing and compiling. NaN in ``q`` or the base pose gives NaN for that
-    configuration's value and gradient. For derivatives with respect to the base pose, or inside
-    a larger differentiated function, use ``jax.grad`` of :func:`min_distance`.
+    between processes, so that a later process loads them instead of tracing and compiling. NaN
+    in ``q`` or the base pose gives NaN for that configuration's value and gradient. For
+    derivatives with respect to the base pose, or inside a larger differentiated function, use
+    ``jax.grad`` of :func:`min_distance`.
 
     Example:
       >>> import jaxcollide as jc, numpy as np

@@ -172,6 +172,28 @@ def concrete(*xs) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
 
 
+def transformed_in_jit(*xs) -> bool:
+    """Whether a JAX tracer among the leaves of ``xs`` belongs to a transformation (``grad``,
+    ``vmap``, ...) applied inside an enclosing ``jit``: where a library function is better traced
+    inline than as a nested ``jit``. Linearising a nested ``jit`` traces its body whole first (a
+    ``custom_jvp`` function's primal included) and only then its derivative; inline, only the
+    derivative rule is traced. False without an enclosing ``jit`` (the nested one is then the
+    compiled program) and directly under ``jit`` (where a nested one shares its trace with the
+    calls on concrete arrays)."""
+    import jax
+    from jax.interpreters.partial_eval import DynamicJaxprTracer
+
+    for x in jax.tree_util.tree_leaves(xs):
+        if not isinstance(x, jax.core.Tracer) or isinstance(x, DynamicJaxprTracer):
+            continue
+        trace = getattr(x, "_trace", None)
+        while trace is not None:  # the transformations' traces, outermost last
+            if type(trace).__name__ == "DynamicJaxprTrace":
+                return True
+            trace = getattr(trace, "parent_trace", None)
+    return False
+
+
 def default_cache_dir() -> Path:
     """Where :func:`enable_compilation_cache` puts compiled programs by default:
     ``$JAXCOLLIDE_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxcollide/xla``, else

@@ -492,6 +492,29 @@ def _while_carries(jaxpr) -> list:
     ]
 
 
+def test_a_gradient_inside_jit_traces_the_search_once(cyl_arm, monkeypatch):
+    """``jax.jit(jax.value_and_grad(...))`` of ``min_distance`` traces the bound-first search once
+    (its jvp rule's, with the witness), not also as the primal of a nested jit; eager ``jax.grad``
+    and a plain ``jax.jit`` keep the nested jitted program."""
+    calls = []
+    search = check.bound_first_minimum
+
+    def counted(*args, **kwargs):
+        calls.append(kwargs.get("witness", False))
+        return search(*args, **kwargs)
+
+    monkeypatch.setattr(check, "bound_first_minimum", counted)
+    q = jnp.zeros((5, 3), jnp.float32)
+    jax.jit(jax.value_and_grad(lambda x: jc.min_distance(cyl_arm, x).sum())).trace(q)
+    assert calls == [True]
+    calls.clear()
+    jax.jit(jax.vmap(jax.grad(lambda x: jc.min_distance(cyl_arm, x)))).trace(q)
+    assert calls == [True, True]  # custom_vmap traces the function, then its batched rule
+    calls.clear()
+    jax.jit(lambda x: jc.min_distance(cyl_arm, x)).trace(jnp.zeros((6, 3), jnp.float32))
+    assert calls == [False]
+
+
 def test_vmap_runs_the_batched_search(cyl_arm):
     """``jax.vmap`` of ``min_distance`` (and of its value and gradient) runs the batched
     bound-first search once on the whole batch (``check._batched_select``, a custom_vmap), not a

@@ -125,3 +125,25 @@ def test_an_optimisation_level_known_to_give_wrong_distances_is_warned_about():
         check=True,
     )
     assert "optimization_level=0" in out.stderr
+
+
+def test_transformed_in_jit_tells_where_a_nested_jit_costs_a_second_trace():
+    """True for a tracer of grad or vmap inside an enclosing jit; False for jit's own tracers, for
+    transformations without a jit around them, and for concrete arrays."""
+    import jax
+    import jax.numpy as jnp
+
+    seen = []
+
+    def f(x):
+        seen.append(xla.transformed_in_jit(x))
+        return jnp.sum(x**2)
+
+    x = jnp.ones(3)
+    jax.jit(f)(x)
+    jax.jit(jax.grad(f))(x)
+    jax.jit(jax.vmap(jax.grad(f)))(jnp.ones((2, 3)))
+    jax.grad(f)(x)
+    jax.vmap(f)(jnp.ones((2, 3)))
+    assert seen == [False, True, True, False, False]
+    assert not xla.transformed_in_jit(x, None, 1.0)
