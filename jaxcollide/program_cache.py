@@ -435,3 +435,41 @@ def run_chain(first, second, robot, *args):
         c1 = box["compiled"]
     out = _call(e1, c1, path1, text1, loaded1, first, robot, args)
     return out, _call(e2, c2, path2, text2, loaded2, second, robot, (*args, *out))
+
+
+def run_all(jitteds, robot, *args) -> list:
+    """``[j(robot, *args) for j in jitteds]``, as :func:`run` runs each, where the programs to be
+    compiled are traced one after another and compiled side by side, one per thread (XLA
+    releases the GIL while it compiles): independent parts of one answer, compiled in less time
+    than the one program of them all (``jaxcollide.check.SPLIT_BELOW``)."""
+    entries = [_entry(j, robot, args) for j in jitteds]
+    if any(e is None for e in entries):
+        return [j(robot, *args) for j in jitteds]
+    found = [_find(e, robot, args) for e in entries]
+    box: dict = {}
+    workers = []
+    for i, (j, (compiled, _, path, text)) in enumerate(zip(jitteds, found, strict=True)):
+        if compiled is not None:
+            continue
+        lowered = j.trace(robot, *args).lower()
+
+        def work(i=i, lowered=lowered, path=path, text=text):
+            try:
+                box[i] = _compile(lowered, path, text)
+            except BaseException as err:  # raised again on the calling thread
+                box[i] = err
+
+        workers.append(threading.Thread(target=work, name="jaxcollide-compile", daemon=True))
+        workers[-1].start()
+    for w in workers:
+        w.join()
+    outs = []
+    for i, (j, e, (compiled, loaded, path, text)) in enumerate(
+        zip(jitteds, entries, found, strict=True)
+    ):
+        if i in box:
+            if isinstance(box[i], BaseException):
+                raise box[i]
+            compiled = box[i]
+        outs.append(_call(e, compiled, path, text, loaded, j, robot, args))
+    return outs

@@ -273,3 +273,58 @@ def test_run_chain_raises_the_first_programs_compile_error(programs, monkeypatch
     monkeypatch.setattr(program_cache, "_compile", fail_first)
     with pytest.raises(RuntimeError, match="compile failed"):
         jc.min_distance_and_grad(synthetic_arm(), q)
+
+
+def test_a_small_batch_of_a_mixed_robot_runs_one_program_per_kind_group(programs, monkeypatch):
+    """Below check.SPLIT_BELOW configurations, a robot with several kind groups that need an
+    exact kernel runs min_distance and below_threshold as one program per group (compiled side
+    by side): the same bits as the one program of all groups, NaN rows included."""
+    from tests.small_robots import boxed_arm, cylinder_arm
+
+    arm = boxed_arm()  # without its box-box pairs: a cylinder-box group and a cylinder one
+    excl = [("finger0", "finger1"), ("plate", "finger0"), ("plate", "finger1")]
+    robot = Robot(arm.kinematics, arm.bodies, exclude=excl, name="boxed arm")
+    assert check.group_parts(robot) == ((1,), (0,))  # the cylinders, then cylinder-box
+    assert check.group_parts(cylinder_arm()) == ()  # one kind group: one program
+    q = np.random.default_rng(7).uniform(-3, 3, (24, 3)).astype(np.float32)
+    q[4] = np.nan
+    d = np.asarray(jc.min_distance(robot, q))
+    assert len(list(programs.glob("*.bin"))) == 2
+    np.testing.assert_array_equal(d, np.asarray(check._min_distance_jit(robot, q, None)))
+    assert np.isnan(d[4]) and np.isfinite(np.delete(d, 4)).all()
+    below = np.asarray(jc.below_threshold(robot, q, 0.0))
+    np.testing.assert_array_equal(
+        below, np.asarray(check.plain_jit(check._below_zero)(robot, q, None))
+    )
+    thr = np.full(len(robot.pairs), 0.05, np.float32)
+    near = np.asarray(jc.below_threshold(robot, q, thr))
+    np.testing.assert_array_equal(near, np.asarray(check._below_threshold_jit(robot, q, None, thr)))
+    assert below[4] and near[4] and not below.all() and (near & ~below).any()
+    assert len(list(programs.glob("*.bin"))) == 6
+
+
+def _twice(robot, q):
+    return 2.0 * q
+
+
+def _plus_one(robot, q):
+    return q + 1.0
+
+
+def test_run_all_compiles_side_by_side_and_raises_a_parts_compile_error(programs, monkeypatch):
+    progs = [jax.jit(_twice), jax.jit(_plus_one)]
+    q = np.arange(6.0, dtype=np.float32).reshape(2, 3)
+    a, b = program_cache.run_all(progs, synthetic_arm(), q)
+    np.testing.assert_array_equal(np.asarray(a), 2 * q)
+    np.testing.assert_array_equal(np.asarray(b), q + 1)
+    # The parts compile on worker threads: an error there reaches the caller.
+    compile_lowered = program_cache._compile
+
+    def fail_second(lowered, path, text):
+        if "_plus_one" in text:
+            raise RuntimeError("compile failed")
+        return compile_lowered(lowered, path, text)
+
+    monkeypatch.setattr(program_cache, "_compile", fail_second)
+    with pytest.raises(RuntimeError, match="compile failed"):
+        program_cache.run_all(progs, synthetic_arm(), q[:1])
