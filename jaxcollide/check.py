@@ -305,10 +305,10 @@ CERTIFY_TOP = {("cylinder", "cylinder"): 2, ("cylinder", "box"): 2}
 # The kind groups whose winning candidate the gradient's path can record (``witness=True``), so
 # that the gradient differentiates the winner's closed form instead of searching again.
 WITNESS = (("cylinder", "cylinder"), ("cylinder", "box"))
-# The same for a decision (``bound_first_minimum(stop=...)``): a cylinder-box certificate's upper
-# bound is a distance, never below zero, so it cannot decide a contact, and the lower bounds it
-# raises saved less than it cost (Panda, below_threshold(q, 0)).
-CERTIFY_TOP_DECISION = {("cylinder", "cylinder"): 2}
+# A decision (``bound_first_minimum(stop=...)``) runs no certificates: it evaluates a pair exactly
+# only where its lower bound is below the threshold, so the bounds a certificate raises save few
+# kernel calls, and below_threshold(q, 0) ran faster without them (the same decisions) on the
+# Panda, the Kinova arm and the paper arm at 1e4 and 1e5 configurations.
 # Rounds on the gradient's path (``bound_first_minimum(witness=True)``) for cylinder pairs, where
 # the settled pair's candidate direction is also the direction the gradient is taken at: the
 # projection's direction must have converged, not only its value (16 rounds keep the float32
@@ -366,9 +366,8 @@ def bound_first_minimum(
     forms).
 
     In float32 (:data:`CERTIFY_TOLERANCE`), on batches of at least :data:`CERTIFY_FROM`
-    configurations, the :data:`CERTIFY_TOP` (with ``stop``:
-    :data:`CERTIFY_TOP_DECISION`) cylinder-cylinder and cylinder-box pairs of smallest bound in
-    each configuration (the ones bound-first would evaluate first) first get a certificate
+    configurations and without ``stop``, the :data:`CERTIFY_TOP` cylinder-cylinder and
+    cylinder-box pairs of smallest bound in each configuration (the ones bound-first would evaluate first) first get a certificate
     (``bounds.top_certificates``: a lower and an upper bound from an alternating projection);
     a pair whose bounds agree within the tolerance is
     settled at its lower bound, with no exact kernel call. The minimum is then within the
@@ -441,9 +440,9 @@ def bound_first_minimum(
         # would have none).
         box_rec = box_wit and kinds == ("cylinder", "box")
         wit_kind = cyl_wit or box_rec
-        # Where asked (the Monitor's exact step), the exact search only.
-        tops = CERTIFY_TOP if stop is None else CERTIFY_TOP_DECISION
-        k_top = min(tops.get(kinds, 0), len(grp)) if certify and not box_rec else 0
+        # Where asked (the Monitor's exact step) and for a decision, the exact search only.
+        k_top = min(CERTIFY_TOP.get(kinds, 0), len(grp)) if certify and stop is None else 0
+        k_top = 0 if box_rec else k_top
         tol = certify_tolerance(w.dtype) if k_top else None
         settled = None
         if tol is not None:
@@ -461,8 +460,6 @@ def bound_first_minimum(
             settled = jnp.zeros(lb.shape, bool).at[rows, top].set(ok)
             ceiling = jnp.minimum(ceiling, jnp.min(up, axis=-1))
             val = jnp.where(ok, lo, jnp.inf)
-            if stop is not None:  # a pair certainly below stop decides (value: an upper bound)
-                val = jnp.minimum(val, jnp.where(up < stop, up, jnp.inf))
             dj = jnp.min(val, axis=-1)
             better = dj < best
             best = jnp.where(better, dj, best)
