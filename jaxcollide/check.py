@@ -20,7 +20,6 @@ a non-rigid base matrix → ValueError); inside ``jit`` only shapes can be check
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from functools import partial
@@ -347,7 +346,6 @@ def bound_first_minimum(
     witness=False,
     certify=True,
     box_witness=None,
-    groups=None,
 ):
     """Exact min over all shape pairs, and the argmin per configuration, computed with as few exact
     kernel calls as the lower bounds allow (not differentiable: see :func:`_min_fast`).
@@ -386,10 +384,7 @@ def bound_first_minimum(
     has no candidate: the gradient searches that pair again; ``box_witness`` True records it
     anyway, with no cylinder-box certificates, False never), and the cylinder certificates run
     :data:`CERTIFY_ITERS_WITNESS` projection rounds (they halve the cost of a value and gradient,
-    for a few seconds more compile).
-
-    With ``groups`` (indices into ``robot.groups``) only those kind groups' pairs are visited:
-    the minimum over them (see :func:`group_parts`)."""
+    for a few seconds more compile)."""
     w = World(robot, q, base_pose, materialise=math.prod(np.shape(q)[:-1]) >= MATERIALISE_FROM)
     B = w.size
     certify = certify and B >= CERTIFY_FROM
@@ -417,8 +412,6 @@ def bound_first_minimum(
     # then the bound-first loops.
     pending = []
     for gi in group_order(robot):
-        if groups is not None and gi not in groups:
-            continue
         grp = robot.groups[gi]
         off = 0.0
         if offset is not None:
@@ -750,76 +743,6 @@ def concrete_program(fn, q: Any, base_pose: Any = None):
     return forward_jit(fn) if batch_size(q, base_pose) >= EMITTERS_FROM else plain_jit(fn)
 
 
-# A concrete batch of fewer configurations than this, of a robot with more than one kind group
-# with an exact kernel (the Panda: cylinder-box and cylinder-cylinder), runs one program per such
-# group (:func:`group_parts`), compiled side by side on its first call
-# (:func:`jaxcollide.program_cache.run_all`): the first call is shorter (RESULTS.md, "Robots: URDF
-# arms"), the values the same (each pair's exact distance; below CERTIFY_FROM no certificate
-# settles a pair), and a small batch runs in a few milliseconds either way.
-SPLIT_BELOW = CERTIFY_FROM
-
-
-def group_parts(robot: Robot) -> tuple[tuple[int, ...], ...]:
-    """The kind groups of ``robot`` split into the parts a small concrete batch runs as separate
-    programs (:data:`SPLIT_BELOW`): one per group with an exact kernel, the closed-form groups
-    (spheres, capsules) with the first; ``()`` where there is only one such group."""
-    order = group_order(robot)
-    closed = [
-        gi
-        for gi in order
-        if {robot.groups[gi].kind_a, robot.groups[gi].kind_b} <= CLOSED_FORM_KINDS
-    ]
-    kernels = [gi for gi in order if gi not in closed]
-    if len(kernels) < 2:
-        return ()
-    return (tuple(closed + kernels[:1]), *((gi,) for gi in kernels[1:]))
-
-
-def _min_distance_part(robot: Robot, q, base_pose, groups) -> Array:
-    """:func:`_min_distance` over the pairs of ``groups`` only (forward only, concrete calls)."""
-    qs, T_base = _prepare_select(robot, q, base_pose)
-    out = bound_first_minimum(robot, qs, T_base, groups=groups)[0]
-    return jnp.where(non_finite(q, base_pose), jnp.nan, out)
-
-
-def _below_zero_part(robot: Robot, q, base_pose, groups) -> Array:
-    """:func:`_below_zero` over the pairs of ``groups`` only."""
-    qs, T_base = _prepare_select(robot, q, base_pose)
-    margin = bound_first_minimum(robot, qs, T_base, stop=0.0, groups=groups)[0]
-    return ~(margin >= 0) | non_finite(qs, T_base)
-
-
-def _below_threshold_part(robot: Robot, q, base_pose, thresholds, groups) -> Array:
-    """:func:`_below_threshold` over the pairs of ``groups`` only."""
-    qs, T_base = _prepare_select(robot, q, base_pose)
-    thr = jnp.asarray(thresholds, qs.dtype)
-    margin = bound_first_minimum(robot, qs, T_base, thr, stop=0.0, groups=groups)[0]
-    return ~(margin >= 0) | non_finite(qs, T_base)
-
-
-@functools.cache
-def _part_program(fn, groups: tuple[int, ...]):
-    """The jitted ``fn(robot, ..., groups)`` of one part, named after it (the program cache keys
-    a program on its function's name)."""
-
-    def part(robot, *args):
-        return fn(robot, *args, groups)
-
-    part.__module__ = fn.__module__
-    part.__qualname__ = f"{fn.__qualname__}[{','.join(map(str, groups))}]"
-    return plain_jit(part)
-
-
-def _run_parts(fn, combine, robot: Robot, *args):
-    """``fn`` over each of :func:`group_parts`, combined with ``combine`` (``jnp.minimum``,
-    ``jnp.logical_or``); None where the batch runs one program (see :data:`SPLIT_BELOW`)."""
-    parts = group_parts(robot)
-    if not parts or batch_size(*args[:2]) >= SPLIT_BELOW or program_cache.programs_dir() is None:
-        return None
-    outs = program_cache.run_all([_part_program(fn, g) for g in parts], robot, *args)
-    return functools.reduce(combine, outs)
-
-
 def _min_distance(robot: Robot, q, base_pose) -> Array:
     if not robot.groups:
         q = jnp.asarray(q)
@@ -951,9 +874,6 @@ def min_distance(robot: Robot, q: Any, base_pose: Any = None) -> Array:
             out = realtime.min_distance_one(robot, np.asarray(q))
             if out is not None:
                 return out
-        out = _run_parts(_min_distance_part, jnp.minimum, robot, q, base_pose)
-        if out is not None:
-            return out
         return program_cache.run(concrete_program(_min_distance, q, base_pose), robot, q, base_pose)
     if transformed_in_jit(q, base_pose):
         # Differentiated (or vmapped) inside jit: inline, so that linearising traces the search
@@ -1096,14 +1016,8 @@ def below_threshold(robot: Robot, q: Any, thresholds: Any, base_pose: Any = None
             if out is not None:
                 return out
         if zero:  # the offset-free program: the same decisions (see _below_zero)
-            out = _run_parts(_below_zero_part, jnp.logical_or, robot, q, base_pose)
-            if out is not None:
-                return out
             prog = concrete_program(_below_zero, q, base_pose)
             return program_cache.run(prog, robot, q, base_pose)
-        out = _run_parts(_below_threshold_part, jnp.logical_or, robot, q, base_pose, thr)
-        if out is not None:
-            return out
         prog = concrete_program(_below_threshold, q, base_pose)
         return program_cache.run(prog, robot, q, base_pose, thr)
     return _below_threshold_jit(robot, q, base_pose, thr)

@@ -39,26 +39,3 @@ def box_hand_arm() -> Robot:
         Body("hand", "O2", jc.Box([-0.1, 0, 0], np.eye(3), [0.05, 0.04, 0.03])),
     ]
     return Robot(kin, bodies, name="boxed")
-
-
-@functools.cache
-def boxed_arm() -> Robot:
-    """Three cylinder links with two box fingers at the tip and a box on the base: a cylinder-box
-    group beside the cylinder-cylinder one, as a URDF gripper gives (and a box-box group)."""
-    rows = [(0.2, 0.5, math.pi / 2), (0.0, 0.5, 0.0), (0.0, 0.4, -math.pi / 2)]
-    kin = from_dh(rows, lower=[-3] * 3, upper=[3] * 3, velocity=[1] * 3)
-    bodies = [
-        Body("base", "O0", [jc.Cylinder([0, 0, -0.3], [0, 0, 0], 0.12)]),
-        Body("plate", "O0", [jc.Box([0.0, 0.0, -0.35], np.eye(3), [0.3, 0.3, 0.02])]),
-    ]
-    for i in range(1, 4):
-        length = rows[i - 1][1]
-        bodies.append(Body(f"link{i}", f"O{i}", jc.Cylinder([-length, 0, 0], [0, 0, 0], 0.06)))
-    turn = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
-    for k, y in enumerate((-0.05, 0.05)):
-        boxes = [
-            jc.Box([0.06, y, 0.0], np.eye(3), [0.06, 0.01, 0.02]),
-            jc.Box([0.12, y, 0.0], turn, [0.01, 0.02, 0.015]),
-        ]
-        bodies.append(Body(f"finger{k}", "O3", boxes))
-    return Robot(kin, bodies, exclude=[("finger0", "finger1")], name="boxed arm")

@@ -740,9 +740,25 @@ def test_non_numbers_are_refused(snake, q):
 
 @pytest.fixture(scope="module")
 def boxed_arm():
-    """Three cylinder links with two box fingers at the tip and a box on the base (see
-    small_robots.boxed_arm)."""
-    return small_robots.boxed_arm()
+    """Three cylinder links with two box fingers at the tip and a box on the base: a cylinder-box
+    group beside the cylinder-cylinder one, as a URDF gripper gives."""
+    rows = [(0.2, 0.5, math.pi / 2), (0.0, 0.5, 0.0), (0.0, 0.4, -math.pi / 2)]
+    kin = from_dh(rows, lower=[-3] * 3, upper=[3] * 3, velocity=[1] * 3)
+    bodies = [
+        Body("base", "O0", [jc.Cylinder([0, 0, -0.3], [0, 0, 0], 0.12)]),
+        Body("plate", "O0", [jc.Box([0.0, 0.0, -0.35], np.eye(3), [0.3, 0.3, 0.02])]),
+    ]
+    for i in range(1, 4):
+        length = rows[i - 1][1]
+        bodies.append(Body(f"link{i}", f"O{i}", jc.Cylinder([-length, 0, 0], [0, 0, 0], 0.06)))
+    turn = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    for k, y in enumerate((-0.05, 0.05)):
+        boxes = [
+            jc.Box([0.06, y, 0.0], np.eye(3), [0.06, 0.01, 0.02]),
+            jc.Box([0.12, y, 0.0], turn, [0.01, 0.02, 0.015]),
+        ]
+        bodies.append(Body(f"finger{k}", "O3", boxes))
+    return Robot(kin, bodies, exclude=[("finger0", "finger1")], name="boxed arm")
 
 
 def test_cylinder_box_bound_never_above_the_oracle(x64):
