@@ -304,10 +304,6 @@ CERTIFY_TOP = {("cylinder", "cylinder"): 2, ("cylinder", "box"): 2}
 # The kind groups whose winning candidate the gradient's path can record (``witness=True``), so
 # that the gradient differentiates the winner's closed form instead of searching again.
 WITNESS = (("cylinder", "cylinder"), ("cylinder", "box"))
-# A decision (``bound_first_minimum(stop=...)``) runs no certificates: it evaluates a pair exactly
-# only where its lower bound is below the threshold, so the bounds a certificate raises save few
-# kernel calls, and below_threshold(q, 0) ran faster without them (the same decisions) on the
-# Panda, the Kinova arm and the paper arm at 1e4 and 1e5 configurations.
 # Rounds on the gradient's path (``bound_first_minimum(witness=True)``) for cylinder pairs, where
 # the settled pair's candidate direction is also the direction the gradient is taken at: the
 # projection's direction must have converged, not only its value (16 rounds keep the float32
@@ -365,9 +361,9 @@ def bound_first_minimum(
 
     In float32 (:data:`CERTIFY_TOLERANCE`), on batches of at least :data:`CERTIFY_FROM`
     configurations and without ``stop``, the :data:`CERTIFY_TOP` cylinder-cylinder and
-    cylinder-box pairs of smallest bound in each configuration (the ones bound-first would evaluate first) first get a certificate
-    (``bounds.top_certificates``: a lower and an upper bound from an alternating projection);
-    a pair whose bounds agree within the tolerance is
+    cylinder-box pairs of smallest bound in each configuration (the ones bound-first would
+    evaluate first) first get a certificate (``bounds.top_certificates``: a lower and an upper
+    bound from an alternating projection); a pair whose bounds agree within the tolerance is
     settled at its lower bound, with no exact kernel call. The minimum is then within the
     tolerance below the exact one (the safe side). The least upper bound of the certified pairs
     bounds the minimum from above, so every group's loop skips the pairs whose lower bound is at
@@ -433,9 +429,11 @@ def bound_first_minimum(
         # would have none).
         box_rec = box_wit and kinds == ("cylinder", "box")
         wit_kind = cyl_wit or box_rec
-        # Where asked (the Monitor's exact step) and for a decision, the exact search only.
-        k_top = min(CERTIFY_TOP.get(kinds, 0), len(grp)) if certify and stop is None else 0
-        k_top = 0 if box_rec else k_top
+        # Where asked (the Monitor's exact step) and for a decision, the exact search only: a
+        # decision evaluates a pair only where its bound is below the threshold, so the bounds a
+        # certificate raises save few kernel calls (below_threshold ran faster without them).
+        certified = certify and stop is None and not box_rec
+        k_top = min(CERTIFY_TOP.get(kinds, 0), len(grp)) if certified else 0
         tol = certify_tolerance(w.dtype) if k_top else None
         settled = None
         if tol is not None:

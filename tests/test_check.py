@@ -494,8 +494,10 @@ def _while_carries(jaxpr) -> list:
 
 def test_a_gradient_inside_jit_traces_the_search_once(cyl_arm, monkeypatch):
     """``jax.jit(jax.value_and_grad(...))`` of ``min_distance`` traces the bound-first search once
-    (its jvp rule's, with the witness), not also as the primal of a nested jit; eager ``jax.grad``
-    and a plain ``jax.jit`` keep the nested jitted program."""
+    (its jvp rule's, with the witness), not also as the primal of a nested jit; a plain
+    ``jax.jit`` keeps the nested jitted program (test_xla: eager ``jax.grad`` keeps it too)."""
+    # A robot object of this test's own: no trace of it is cached from another test.
+    robot = Robot(cyl_arm.kinematics, cyl_arm.bodies, name="cylinder arm, traced once")
     calls = []
     search = check.bound_first_minimum
 
@@ -505,13 +507,13 @@ def test_a_gradient_inside_jit_traces_the_search_once(cyl_arm, monkeypatch):
 
     monkeypatch.setattr(check, "bound_first_minimum", counted)
     q = jnp.zeros((5, 3), jnp.float32)
-    jax.jit(jax.value_and_grad(lambda x: jc.min_distance(cyl_arm, x).sum())).trace(q)
+    jax.jit(jax.value_and_grad(lambda x: jc.min_distance(robot, x).sum())).trace(q)
     assert calls == [True]
     calls.clear()
-    jax.jit(jax.vmap(jax.grad(lambda x: jc.min_distance(cyl_arm, x)))).trace(q)
+    jax.jit(jax.vmap(jax.grad(lambda x: jc.min_distance(robot, x)))).trace(q)
     assert calls == [True, True]  # custom_vmap traces the function, then its batched rule
     calls.clear()
-    jax.jit(lambda x: jc.min_distance(cyl_arm, x)).trace(jnp.zeros((6, 3), jnp.float32))
+    jax.jit(lambda x: jc.min_distance(robot, x)).trace(q)
     assert calls == [False]
 
 
@@ -889,8 +891,8 @@ def test_report_bounds_first_against_dense_float64(name, panda, paper):
 
 @pytest.mark.parametrize("name", ["panda", "paper"])
 def test_fast_min_against_dense_float64(name, panda, paper, monkeypatch):
-    """min_distance and below_threshold (certificates for the cylinder-cylinder and cylinder-box
-    pairs of smallest bound, pruning by their least upper bound) against the minimum of the dense
+    """min_distance (certificates for the cylinder-cylinder and cylinder-box pairs of smallest
+    bound, pruning by their least upper bound) and below_threshold against the minimum of the dense
     exact pair_distances in float64, on uniform random configurations (some penetrating) with
     random base poses and a NaN configuration: float32 never above the truth by more than the
     kernels' round-off and never further below it than the dense float32 minimum plus the
