@@ -683,6 +683,29 @@ def test_world_obstacles_stay_exact_far_from_the_origin(snake_qs):
         )
 
 
+def test_gradient_with_respect_to_the_base_pose_against_central_differences(x64):
+    """The base pose moves the world obstacles: jax.grad of min_distance with respect to the
+    pose's position equals central differences of the exact distances (configurations whose
+    minimum is a pair with an obstacle and whose argmin is not near a tie)."""
+    robot = _far_snake(np.zeros(3), np.eye(3))
+    rng = np.random.default_rng(9)
+    q = jnp.asarray(rng.uniform(-3, 3, size=(32, 4)))
+    pose = jnp.asarray(np.tile(_pose(0.3), (32, 1)))
+    g = jax.grad(lambda p: jc.min_distance(robot, q, p).sum())(pose)
+    h = 1e-6
+    fd = []
+    for i in range(3):
+        step = jnp.zeros((1, 7)).at[0, i].set(h)
+        up = jc.self_collision(robot, q, pose + step).min_distance
+        down = jc.self_collision(robot, q, pose - step).min_distance
+        fd.append((up - down) / (2 * h))
+    fd = np.stack(fd, -1)
+    moved = np.abs(fd).max(-1) > 1e-3  # the minimum is a pair with an obstacle
+    assert moved.sum() >= 4
+    np.testing.assert_allclose(np.asarray(g)[moved, :3], fd[moved], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(g)[~moved, :3], 0.0, atol=1e-7)
+
+
 def test_a_non_finite_base_pose_gives_nan_everywhere(snake, snake_qs):
     """A NaN or infinite base pose poisons every distance, the self pairs' too (which do not
     depend on the base pose): NaN in, NaN out, and every decision aborts."""
