@@ -407,6 +407,39 @@ def test_winner_directions_and_their_derivatives(x64):
         )
 
 
+def test_float32_arc_winners_are_differentiated_along_the_polished_direction(monkeypatch):
+    """Where a rim-edge arc wins (separated pairs), the float32 derivative of cylinder_box with
+    respect to the box centre (the unit normal) matches float64's on the same float32 pairs:
+    the derivative is taken at the arc parameter polished by a Newton step (box._arc_polish).
+    The golden-section parameter alone, whose values are flat at the minimum in float32, leaves
+    the normals ten times further off (checked here with the polish turned off)."""
+    from jaxcollide.geometry import box
+
+    with jax.enable_x64(True):
+        args = _cylinder_box_args(np.random.default_rng(43), 3000)
+    args32 = tuple(np.asarray(x, np.float32) for x in args)
+    _, _, _, (_, _, i_dir) = jax.jit(box._cylinder_box_search)(*args32)
+    sd32 = np.asarray(jax.jit(lambda *a: box.cylinder_box(*a)[0])(*args32))
+    arc = (np.asarray(i_dir) >= 8) & (np.asarray(i_dir) < 20) & (sd32 > 0.01)
+    assert arc.sum() >= 50
+
+    def normal(*a):
+        return jax.vmap(jax.grad(lambda *x: box.cylinder_box(*x)[0], argnums=3))(*a)
+
+    with jax.enable_x64(True):
+        want = np.asarray(jax.jit(normal)(*(jnp.asarray(x, jnp.float64) for x in args32)))
+
+    def error():  # a fresh function each time: traced again, with the module's _arc_polish
+        got = np.asarray(jax.jit(lambda *a: normal(*a))(*args32), np.float64)
+        return np.linalg.norm(got - want, axis=-1)[arc]
+
+    polished = error()
+    assert np.percentile(polished, 99) < 2e-5 and polished.max() < 2e-4
+    monkeypatch.setattr(box, "_arc_polish", lambda g, t, i_dir, steps=1: t)
+    plain = error()
+    assert np.percentile(plain, 99) > 1e-4 and plain.max() > 5e-4
+
+
 def test_search_then_closed_form(x64):
     """cylinder_box_search's candidate, turned back into a distance by cylinder_box_at: the
     kernel's value, and its derivative (the one the robot checks' gradient takes), on random

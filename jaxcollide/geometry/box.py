@@ -583,10 +583,69 @@ def cylinder_box_at(p0, p1, radius, c, R, e, witness):
     return _winner((p0, p1, radius, c, R, e), jax.lax.stop_gradient(witness))[0]
 
 
+def _arc_polish(g, t: Array, i_dir: Array, steps: int = 1) -> Array:
+    """The winning rim-edge arc's parameter ``t`` polished by a Newton step on the arc's support
+    function (:func:`_rim_edge_arcs`' ``f``), where the winner ``i_dir`` is an arc (8..19); ``t``
+    unchanged elsewhere. The golden-section search compares values, which are flat at the
+    minimum: in float32 it leaves ``t`` (the direction the derivative is taken along) up to
+    ~1e-3 off, where ``f``'s own round-off exceeds how much it rises over that distance, though
+    the value is settled. Newton's step uses
+    the derivative, which is not flat: one step from the search's parameter lands within
+    round-off of the minimiser (more steps compile longer and gain nothing in float32). A step
+    is bounded by the coarse samples' spacing, and taken only where ``f`` curves upwards; ``f`` has
+    a kink where ``a·n = 0``, taken where its value is no worse (a V, where values compare
+    reliably; near a smooth minimum they do not: float32's ``f`` is a few 1e-6 m off)."""
+    _, E, cols, r, a, hl, _, D = g
+    dt = jnp.result_type(D[0])
+    j = jnp.clip(i_dir - 8, 0, 11)
+    k = j // 4
+    si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
+    sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
+
+    def pick(m, xs):
+        return jnp.where(m == 0, xs[0], jnp.where(m == 1, xs[1], xs[2]))
+
+    Ri = tuple(pick((k + 1) % 3, [cols[0][c], cols[1][c], cols[2][c]]) for c in range(3))
+    Rj = tuple(pick((k + 2) % 3, [cols[0][c], cols[1][c], cols[2][c]]) for c in range(3))
+    Dn = v3.neg(D)  # as _rim_edge_arcs is called: c_C - c_B
+    A = si * v3.dot(Ri, Dn) + pick((k + 1) % 3, E)
+    B = sj * v3.dot(Rj, Dn) + pick((k + 2) % 3, E)
+    al1, al2 = si * v3.dot(Ri, a), sj * v3.dot(Rj, a)
+
+    def f(tau):  # _rim_edge_arcs' f on this arc
+        inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
+        c, s = (1.0 - tau) * inv, tau * inv
+        an = al1 * c + al2 * s
+        return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+
+    one = jnp.ones_like(t)
+
+    def slope(tau):
+        return jax.jvp(f, (tau,), (one,))[1]
+
+    limit = 1.0 / (_ARC_SAMPLES - 1)  # the coarse samples' spacing
+    tau = t
+    for _ in range(steps):
+        d1, d2 = jax.jvp(slope, (tau,), (one,))
+        move = jnp.clip(jnp.where(d2 > 0, d1 / jnp.where(d2 > 0, d2, 1.0), 0.0), -limit, limit)
+        tau = jnp.clip(tau - move, 0.0, 1.0)
+    # The kink a·n = 0 (where f is not smooth, and Newton does not settle): kept where it is
+    # at least as good; there the function is V-shaped, so the values compare reliably.
+    den = al1 - al2
+    kink = jnp.clip(al1 / jnp.where(den != 0, den, 1.0), 0.0, 1.0)
+    near = (den != 0) & (jnp.abs(kink - t) <= limit) & (f(kink) <= f(tau))
+    tau = jnp.where(near, kink, tau)
+    ok = (i_dir >= 8) & (i_dir < 20) & jnp.isfinite(tau)
+    return jnp.where(ok, tau, t)
+
+
 def _winner(args, witness):
     """``(sd, n, x)`` of the candidate ``witness = (i_sym, i_dir, t)``: its direction rebuilt from
-    its closed form (:func:`_directed_at`), the value along it and the cylinder's support point."""
+    its closed form (:func:`_directed_at`) at the arc parameter polished (:func:`_arc_polish`,
+    held fixed), the value along it and the cylinder's support point."""
     i_sym, i_dir, t = witness
+    sg = jax.lax.stop_gradient
+    t = sg(_arc_polish(_geometry(*(sg(x) for x in args)), t, i_dir))
     g = _geometry(*args)
     U, du = _symmetric(g)
     n_sym = v3.scale(_sign(_one_hot(i_sym, (du,))[0]), _one_hot(i_sym, U))
