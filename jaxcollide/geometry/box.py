@@ -321,6 +321,16 @@ def _on_arc(si, sj, Ri: v3.V3, Rj: v3.V3, tau) -> v3.V3:
     return tuple(wc * Ri[k] + ws * Rj[k] for k in range(3))
 
 
+def _arc_support(tau, A, B, al1, al2, hl, r) -> Array:
+    """The support of the rim-edge piece along the arc direction at chord parameter ``tau``: ``n ∝
+    (1 - τ) e_i + τ e_j``, τ in [0, 1], monotone in φ (a square root is much cheaper than the
+    cos/sin pair on CPU); see :func:`_rim_edge_arcs` for ``A, B, al1, al2``."""
+    inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
+    c, s = (1.0 - tau) * inv, tau * inv
+    an = al1 * c + al2 * s
+    return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+
+
 def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
     """Critical directions of the rim-against-box-edge pieces (1-D minimisations).
 
@@ -345,12 +355,7 @@ def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
     hl1, r1 = hl[None], r[None]
 
     def f(tau):
-        # Chord parametrisation n ∝ (1 - τ) e_i + τ e_j, τ in [0, 1]: monotone in φ, and a square
-        # root is much cheaper than the cos/sin pair on CPU.
-        inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
-        c, s = (1.0 - tau) * inv, tau * inv
-        an = al1 * c + al2 * s
-        return A * c + B * s + hl1 * jnp.abs(an) + r1 * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+        return _arc_support(tau, A, B, al1, al2, hl1, r1)
 
     step = 1.0 / (_ARC_SAMPLES - 1)
 
@@ -585,16 +590,16 @@ def cylinder_box_at(p0, p1, radius, c, R, e, witness):
 
 def _arc_polish(g, t: Array, i_dir: Array, steps: int = 1) -> Array:
     """The winning rim-edge arc's parameter ``t`` polished by a Newton step on the arc's support
-    function (:func:`_rim_edge_arcs`' ``f``), where the winner ``i_dir`` is an arc (8..19); ``t``
+    function (:func:`_arc_support`), where the winner ``i_dir`` is an arc (8..19); ``t``
     unchanged elsewhere. The golden-section search compares values, which are flat at the
     minimum: in float32 it leaves ``t`` (the direction the derivative is taken along) up to
     ~1e-3 off, where ``f``'s own round-off exceeds how much it rises over that distance, though
-    the value is settled. Newton's step uses
-    the derivative, which is not flat: one step from the search's parameter lands within
-    round-off of the minimiser (more steps compile longer and gain nothing in float32). A step
-    is bounded by the coarse samples' spacing, and taken only where ``f`` curves upwards; ``f`` has
-    a kink where ``a·n = 0``, taken where its value is no worse (a V, where values compare
-    reliably; near a smooth minimum they do not: float32's ``f`` is a few 1e-6 m off)."""
+    the value is settled. Newton's step uses the derivative, which is not flat: one step from the
+    search's parameter lands within round-off of the minimiser (more steps compile longer and
+    gain nothing in float32). A step is bounded by the coarse samples' spacing, and taken only
+    where ``f`` curves upwards; ``f`` has a kink where ``a·n = 0``, taken where its value is no
+    worse (a V, where values compare reliably; near a smooth minimum they do not: float32's ``f``
+    is a few 1e-6 m off)."""
     _, E, cols, r, a, hl, _, D = g
     dt = jnp.result_type(D[0])
     j = jnp.clip(i_dir - 8, 0, 11)
@@ -612,11 +617,8 @@ def _arc_polish(g, t: Array, i_dir: Array, steps: int = 1) -> Array:
     B = sj * v3.dot(Rj, Dn) + pick((k + 2) % 3, E)
     al1, al2 = si * v3.dot(Ri, a), sj * v3.dot(Rj, a)
 
-    def f(tau):  # _rim_edge_arcs' f on this arc
-        inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
-        c, s = (1.0 - tau) * inv, tau * inv
-        an = al1 * c + al2 * s
-        return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+    def f(tau):
+        return _arc_support(tau, A, B, al1, al2, hl, r)
 
     one = jnp.ones_like(t)
 
