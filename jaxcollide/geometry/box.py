@@ -461,6 +461,26 @@ def _rim_vertex(verts: v3.V3, rim: v3.V3, a: v3.V3, r, n_sym: v3.V3) -> v3.V3:
     return v3.safe_normalize(v3.sub(verts, v3.axpy(rim, r, radial)), n_sym)
 
 
+def _select3(m: Array, xs):
+    """``xs[m]`` for an int array ``m`` in 0..2, elementwise (a choice, not a gather)."""
+    return jnp.where(m == 0, xs[0], jnp.where(m == 1, xs[1], xs[2]))
+
+
+def _arc_axes(cols, i_dir: Array, dt):
+    """The rim-edge arc of the directed candidate ``i_dir`` (arc ``i_dir - 8``, clipped to
+    0..11): its edge's box axis ``k``, the signs ``(si, sj)`` of the edge's offsets and the two
+    box axes ``(R_i, R_j)`` across it (:func:`_rim_edge_arcs`' numbering)."""
+    j = jnp.clip(i_dir - 8, 0, 11)
+    k = j // 4
+    si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
+    sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
+
+    def axis(m):  # the box axis m
+        return tuple(_select3(m, [cols[0][c], cols[1][c], cols[2][c]]) for c in range(3))
+
+    return k, si, sj, axis((k + 1) % 3), axis((k + 2) % 3)
+
+
 def _directed_at(g, t: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
     """The directed candidate ``i_dir`` of :func:`_directed` (numbered family after family: 8
     side-vertex, 12 arcs at the parameter ``t`` of the arc ``i_dir - 8``, 8 per rim), ``n_sym``
@@ -473,19 +493,10 @@ def _directed_at(g, t: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
     def corner(j):  # the vertex j of _VERTEX_SIGNS (j: an int array)
         return _corner([jnp.asarray(_VERTEX_SIGNS[:, c], dt)[j] for c in range(3)], E, cols)
 
-    def col(m):  # the box axis m (an int array)
-        return tuple(
-            jnp.where(m == 0, cols[0][c], jnp.where(m == 1, cols[1][c], cols[2][c]))
-            for c in range(3)
-        )
-
     sv = _side_vertex(corner(jnp.clip(i_dir, 0, 7)), D, a, n_sym)  # 0..7
-    # Rim against edge (8..19): the arc's edge axis k, its signs and parameter.
-    j = jnp.clip(i_dir - 8, 0, 11)
-    k = j // 4
-    si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
-    sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
-    arc = _on_arc(si, sj, col((k + 1) % 3), col((k + 2) % 3), t)
+    # Rim against edge (8..19): the arc's signs and box axes, at its parameter.
+    _, si, sj, Ri, Rj = _arc_axes(cols, i_dir, dt)
+    arc = _on_arc(si, sj, Ri, Rj, t)
     # Rim against vertex (20..35): rim 0 at cc - hl a, rim 1 at cc + hl a.
     m = jnp.clip(i_dir - 20, 0, 15)
     rim = v3.axpy(cc, jnp.where(m >= 8, 1.0, -1.0).astype(dt) * hl, a)
@@ -602,19 +613,10 @@ def _arc_polish(g, t: Array, i_dir: Array, steps: int = 1) -> Array:
     is a few 1e-6 m off)."""
     _, E, cols, r, a, hl, _, D = g
     dt = jnp.result_type(D[0])
-    j = jnp.clip(i_dir - 8, 0, 11)
-    k = j // 4
-    si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
-    sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
-
-    def pick(m, xs):
-        return jnp.where(m == 0, xs[0], jnp.where(m == 1, xs[1], xs[2]))
-
-    Ri = tuple(pick((k + 1) % 3, [cols[0][c], cols[1][c], cols[2][c]]) for c in range(3))
-    Rj = tuple(pick((k + 2) % 3, [cols[0][c], cols[1][c], cols[2][c]]) for c in range(3))
+    k, si, sj, Ri, Rj = _arc_axes(cols, i_dir, dt)
     Dn = v3.neg(D)  # as _rim_edge_arcs is called: c_C - c_B
-    A = si * v3.dot(Ri, Dn) + pick((k + 1) % 3, E)
-    B = sj * v3.dot(Rj, Dn) + pick((k + 2) % 3, E)
+    A = si * v3.dot(Ri, Dn) + _select3((k + 1) % 3, E)
+    B = sj * v3.dot(Rj, Dn) + _select3((k + 2) % 3, E)
     al1, al2 = si * v3.dot(Ri, a), sj * v3.dot(Rj, a)
 
     def f(tau):
