@@ -440,6 +440,56 @@ def test_float32_arc_winners_are_differentiated_along_the_polished_direction(mon
     assert np.percentile(plain, 99) > 1e-4 and plain.max() > 5e-4
 
 
+def _beyond_the_end_face(rng, n):
+    """``(p0, p1, radius, c, R, e)`` float32 of ``n`` cylinder-box pairs where a box of a few
+    millimetres sits 4-20 cm beyond an end face, near the rim's radius (half to 1.3 times it),
+    at robot-arm coordinates: the winning normal is within a few degrees of the axis (an end
+    face, a rim against a vertex or an edge), as for a fingertip against a link."""
+    a = rng.normal(size=(n, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    u = np.cross(a, rng.normal(size=(n, 3)))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    L, r = rng.uniform(0.1, 0.5, (n, 1)), rng.uniform(0.02, 0.1, n)
+    c = rng.normal(size=(n, 3)) * 0.5
+    p0, p1 = c - 0.5 * L * a, c + 0.5 * L * a
+    gap, rho = rng.uniform(0.04, 0.2, (n, 1)), rng.uniform(0.5, 1.3, (n, 1)) * r[:, None]
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    R = np.asarray(jax.vmap(_quat_matrix)(jnp.asarray(q)))
+    e = rng.uniform(0.002, 0.02, (n, 3))
+    cb = p1 + gap * a + rho * u
+    return tuple(np.asarray(x, np.float32) for x in (p0, p1, r, cb, R, e))
+
+
+def _quat_matrix(q):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return jnp.stack(
+        [
+            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
+        ]
+    )
+
+
+def test_float32_near_the_axis_stays_below_float64():
+    """float32 distances where the winning normal is close to the cylinder's axis, against
+    float64 on the same float32 pairs: never above by more than 2e-7 m, and within 5e-7 m. The
+    cylinder's support there is ``r |a x n|``; written as ``r sqrt(1 - (a·n)^2)`` it cancels:
+    on these pairs float32 is then up to 3e-5 m above and 7e-5 m off, and the search picks
+    candidates that do not touch (whose derivative is wrong)."""
+    from jaxcollide.geometry import box
+
+    args32 = _beyond_the_end_face(np.random.default_rng(47), 4096)
+    sd = jax.jit(lambda *a: box.cylinder_box(*a)[0])
+    got = np.asarray(sd(*args32), np.float64)
+    with jax.enable_x64(True):
+        want = np.asarray(sd(*(jnp.asarray(x, jnp.float64) for x in args32)))
+    assert want.min() > 0.005
+    err = got - want
+    assert err.max() <= 2e-7 and np.abs(err).max() <= 5e-7, (err.max(), np.abs(err).max())
+
+
 def test_search_then_closed_form(x64):
     """cylinder_box_search's candidate, turned back into a distance by cylinder_box_at: the
     kernel's value, and its derivative (the one the robot checks' gradient takes), on random

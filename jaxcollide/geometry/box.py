@@ -281,11 +281,13 @@ def _one_hot(i: Array, cand: tuple) -> tuple:
 
 
 def _cyl_sym(a: v3.V3, hl: Array, r: Array, n: v3.V3) -> Array:
-    """Symmetric part of the cylinder support function for unit ``n``: ``hl|a·n| + r|P_a n|``."""
-    an = v3.dot(n, a)
-    s2 = 1.0 - an * an
-    ok = s2 > 0  # n = ±a exactly (end-face contacts): sqrt has an infinite slope at 0
-    return hl * jnp.abs(an) + r * jnp.where(ok, jnp.sqrt(jnp.where(ok, s2, 1.0)), 0.0)
+    """Symmetric part of the cylinder support function for unit ``n``: ``hl|a·n| + r|P_a n|``.
+
+    ``|P_a n|`` is taken as ``|a x n|``, not ``sqrt(1 - (a·n)^2)``: near ``n = ±a`` (end faces
+    and rims, the commonest winners) ``1 - (a·n)^2`` cancels, which in float32 costs tens of
+    micrometres in the value and can make the search pick a candidate that does not touch (a
+    wrong derivative). Zero, with a zero derivative, at ``n = ±a`` exactly (``vec3.safe_norm``)."""
+    return hl * jnp.abs(v3.dot(n, a)) + r * v3.safe_norm(v3.cross(a, n))
 
 
 def _box_sym_v3(cols: list, e: v3.V3, n: v3.V3) -> Array:
@@ -321,14 +323,17 @@ def _on_arc(si, sj, Ri: v3.V3, Rj: v3.V3, tau) -> v3.V3:
     return tuple(wc * Ri[k] + ws * Rj[k] for k in range(3))
 
 
-def _arc_support(tau, A, B, al1, al2, hl, r) -> Array:
+def _arc_support(tau, A, B, al1, al2, al3, hl, r) -> Array:
     """The support of the rim-edge piece along the arc direction at chord parameter ``tau``: ``n ∝
     (1 - τ) e_i + τ e_j``, τ in [0, 1], monotone in φ (a square root is much cheaper than the
-    cos/sin pair on CPU); see :func:`_rim_edge_arcs` for ``A, B, al1, al2``."""
+    cos/sin pair on CPU); see :func:`_rim_edge_arcs` for ``A, B, al1, al2``; ``al3 = a·R_k``.
+    ``1 - (a·n)^2`` is written as ``al3^2 + (al1 s - al2 c)^2`` (Lagrange's identity), without
+    the cancellation near ``a·n = ±1``."""
     inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
     c, s = (1.0 - tau) * inv, tau * inv
     an = al1 * c + al2 * s
-    return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(jnp.maximum(1.0 - an * an, 0.0))
+    w = al1 * s - al2 * c
+    return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(al3 * al3 + w * w)
 
 
 def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
@@ -352,10 +357,11 @@ def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
     B = sj * v3.dot(Rj, Dl) + ej
     al1 = si * v3.dot(Ri, al)
     al2 = sj * v3.dot(Rj, al)
+    al3 = v3.dot(_stack([cols[k] for k, _, _ in ks]), al)
     hl1, r1 = hl[None], r[None]
 
     def f(tau):
-        return _arc_support(tau, A, B, al1, al2, hl1, r1)
+        return _arc_support(tau, A, B, al1, al2, al3, hl1, r1)
 
     step = 1.0 / (_ARC_SAMPLES - 1)
 
@@ -475,10 +481,12 @@ def _arc_axes(cols, i_dir: Array, dt):
     si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
     sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
 
-    def axis(m):  # the box axis m
-        return tuple(_select3(m, [cols[0][c], cols[1][c], cols[2][c]]) for c in range(3))
+    return k, si, sj, _select_axis(cols, (k + 1) % 3), _select_axis(cols, (k + 2) % 3)
 
-    return k, si, sj, axis((k + 1) % 3), axis((k + 2) % 3)
+
+def _select_axis(cols, m: Array) -> v3.V3:
+    """The box axis ``m`` (an int array in 0..2), elementwise."""
+    return tuple(_select3(m, [cols[0][c], cols[1][c], cols[2][c]]) for c in range(3))
 
 
 def _directed_at(g, t: Array, n_sym: v3.V3, i_dir: Array) -> v3.V3:
@@ -618,9 +626,10 @@ def _arc_polish(g, t: Array, i_dir: Array, steps: int = 1) -> Array:
     A = si * v3.dot(Ri, Dn) + _select3((k + 1) % 3, E)
     B = sj * v3.dot(Rj, Dn) + _select3((k + 2) % 3, E)
     al1, al2 = si * v3.dot(Ri, a), sj * v3.dot(Rj, a)
+    al3 = v3.dot(_select_axis(cols, k), a)
 
     def f(tau):
-        return _arc_support(tau, A, B, al1, al2, hl, r)
+        return _arc_support(tau, A, B, al1, al2, al3, hl, r)
 
     one = jnp.ones_like(t)
 
