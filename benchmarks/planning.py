@@ -59,6 +59,14 @@ PANDA_CLEAR = 0.06
 SEED = 20260627
 CHUNK = 256  # exact checks in compiled chunks of this many configurations
 DEFAULT_BUDGET = 180.0  # seconds from process start: 75 % of run_all.LIMITS[this script]
+# What a row is expected to take, to decide whether it fits the budget (this machine, RESULTS.md
+# "Planning"): compiling a planner and its warm-up problem (33-65 s), a feasible problem for the
+# pipeline (median 0.2-0.5 s, p95 under 0.8 s), a wall problem (milliseconds), OMPL's labelling
+# of a problem that is not a wall (median 0.8-1.7 s; one problem may run to --ompl-time).
+COMPILE_S = 45.0
+PER_PROBLEM_S = 1.0
+PER_WALL_S = 0.05
+PER_OMPL_S = 3.0
 
 
 def load_panda():
@@ -230,7 +238,7 @@ def _row(robot_name, r) -> list:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--problems", type=int, default=4, help="paper-arm problems (issue: 200)")
+    ap.add_argument("--problems", type=int, default=24, help="paper-arm problems (issue: 200)")
     ap.add_argument("--panda", type=int, default=0, help="Panda problems (issue: 50)")
     ap.add_argument("--subset", type=int, default=3, help="problems for OMPL on our checker")
     ap.add_argument("--chunk", type=int, default=8, help="problems per batched call")
@@ -293,7 +301,7 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
         walls = [single.blocking_wall(s, g) is not None for s, g in zip(starts, goals, strict=True)]
         log(f"{name}: {n} problems in {time.perf_counter() - t0:.0f} s, {sum(walls)} across a wall")
         # Labels by OMPL on pinocchio + coal (not on the wall problems: proven infeasible).
-        est = args.ompl_time * 0.5 * (n - sum(walls))
+        est = PER_OMPL_S * (n - sum(walls)) + args.ompl_time
         if budget.fits(est):
             valid = ompl_pinocchio(robot)
             idx = [i for i in range(n) if not walls[i]]
@@ -314,7 +322,7 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
         # The pipeline, one problem per call (warm-up first: compilation not in the times).
         # The warm-up is a problem that reaches every stage (not a wall problem).
         w0 = next((i for i in range(n) if not walls[i]), 0)
-        est = 90.0 + 4.0 * n
+        est = COMPILE_S + PER_PROBLEM_S * (n - sum(walls)) + PER_WALL_S * sum(walls)
         if budget.fits(est):
             t0 = time.perf_counter()
             single.plan(starts[w0], goals[w0])
@@ -338,7 +346,7 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
         log(rows[-1])
         flush()
         # Batched.
-        est = 90.0 + 3.0 * n
+        est = COMPILE_S + 0.5 * PER_PROBLEM_S * n
         if budget.fits(est):
             chunk = min(args.chunk, n)
             many = Planner(robot, margin=MARGIN, time_limit=args.time_limit, batch=chunk)
@@ -355,7 +363,7 @@ per call, time per problem = the call's wall time / its problems. The pipeline's
         flush()
         # OMPL on our checker, a subset of the feasible problems.
         idx = np.flatnonzero(feasible)[: args.subset]
-        est = 30.0 + args.ompl_time * len(idx)
+        est = 30.0 + PER_OMPL_S * len(idx) + args.ompl_time
         if len(idx) == 0:
             rows.append((name, ["OMPL RRTConnect, jaxcollide checker", "no feasible problem"]))
         elif budget.fits(est):
