@@ -453,23 +453,10 @@ def _beyond_the_end_face(rng, n):
     c = rng.normal(size=(n, 3)) * 0.5
     p0, p1 = c - 0.5 * L * a, c + 0.5 * L * a
     gap, rho = rng.uniform(0.04, 0.2, (n, 1)), rng.uniform(0.5, 1.3, (n, 1)) * r[:, None]
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    R = np.asarray(jax.vmap(_quat_matrix)(jnp.asarray(q)))
+    R = np.stack([_rot(rng) for _ in range(n)])
     e = rng.uniform(0.002, 0.02, (n, 3))
     cb = p1 + gap * a + rho * u
     return tuple(np.asarray(x, np.float32) for x in (p0, p1, r, cb, R, e))
-
-
-def _quat_matrix(q):
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.stack(
-        [
-            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
-            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
-            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
-        ]
-    )
 
 
 def test_float32_near_the_axis_stays_below_float64():

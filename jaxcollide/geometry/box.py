@@ -480,7 +480,6 @@ def _arc_axes(cols, i_dir: Array, dt):
     k = j // 4
     si = jnp.asarray(_EDGE_SIGNS[:, 0], dt)[j % 4]
     sj = jnp.asarray(_EDGE_SIGNS[:, 1], dt)[j % 4]
-
     return k, si, sj, _select_axis(cols, (k + 1) % 3), _select_axis(cols, (k + 2) % 3)
 
 
