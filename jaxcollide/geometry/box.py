@@ -326,7 +326,7 @@ def _on_arc(si, sj, Ri: v3.V3, Rj: v3.V3, tau) -> v3.V3:
 def _arc_support(tau, A, B, al1, al2, al3, hl, r) -> Array:
     """The support of the rim-edge piece along the arc direction at chord parameter ``tau``: ``n ∝
     (1 - τ) e_i + τ e_j``, τ in [0, 1], monotone in φ (a square root is much cheaper than the
-    cos/sin pair on CPU); see :func:`_rim_edge_arcs` for ``A, B, al1, al2``; ``al3 = a·R_k``.
+    cos/sin pair on CPU); ``A, B, al1, al2, al3`` from :func:`_arc_coefficients`.
     ``1 - (a·n)^2`` is written as ``al3^2 + (al1 s - al2 c)^2`` (Lagrange's identity), without
     the cancellation near ``a·n = ±1``."""
     inv = jax.lax.rsqrt((1.0 - tau) ** 2 + tau * tau)
@@ -334,6 +334,15 @@ def _arc_support(tau, A, B, al1, al2, al3, hl, r) -> Array:
     an = al1 * c + al2 * s
     w = al1 * s - al2 * c
     return A * c + B * s + hl * jnp.abs(an) + r * jnp.sqrt(al3 * al3 + w * w)
+
+
+def _arc_coefficients(si, sj, Ri: v3.V3, Rj: v3.V3, Rk: v3.V3, ei, ej, D: v3.V3, a: v3.V3):
+    """``(A, B, al1, al2, al3)`` of :func:`_arc_support` for the arcs with signs ``si, sj``, box
+    axes ``R_i, R_j`` across the edge and ``R_k`` along it, half extents ``ei, ej`` across it,
+    ``D = c_C - c_B`` and the cylinder axis ``a``."""
+    A = si * v3.dot(Ri, D) + ei
+    B = sj * v3.dot(Rj, D) + ej
+    return A, B, si * v3.dot(Ri, a), sj * v3.dot(Rj, a), v3.dot(Rk, a)
 
 
 def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
@@ -352,16 +361,12 @@ def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
     ei = jnp.stack(jnp.broadcast_arrays(*(e[(k + 1) % 3] for k, _, _ in ks)))
     ej = jnp.stack(jnp.broadcast_arrays(*(e[(k + 2) % 3] for k, _, _ in ks)))
     # D = c_C - c_B here: h_K(n) = D·n + cylinder part + box part.
-    Dl, al = _lead(D), _lead(a)
-    A = si * v3.dot(Ri, Dl) + ei
-    B = sj * v3.dot(Rj, Dl) + ej
-    al1 = si * v3.dot(Ri, al)
-    al2 = sj * v3.dot(Rj, al)
-    al3 = v3.dot(_stack([cols[k] for k, _, _ in ks]), al)
+    Rk = _stack([cols[k] for k, _, _ in ks])
+    coef = _arc_coefficients(si, sj, Ri, Rj, Rk, ei, ej, _lead(D), _lead(a))
     hl1, r1 = hl[None], r[None]
 
     def f(tau):
-        return _arc_support(tau, A, B, al1, al2, al3, hl1, r1)
+        return _arc_support(tau, *coef, hl1, r1)
 
     step = 1.0 / (_ARC_SAMPLES - 1)
 
@@ -374,7 +379,7 @@ def _rim_edge_arcs(D: v3.V3, a: v3.V3, hl, r, cols: list, e: v3.V3) -> Array:
 
     # A loop, not unrolled: its result is then computed once, where XLA would fuse the samples
     # into each of the four expressions below that read the best one.
-    zero = jnp.zeros_like(A)
+    zero = jnp.zeros_like(coef[0])
     _, best_t = jax.lax.fori_loop(1, _ARC_SAMPLES, sample, (f(zero), zero))
     lo = jnp.maximum(best_t - step, 0.0)
     hi = jnp.minimum(best_t + step, 1.0)
@@ -621,14 +626,13 @@ def _arc_polish(g, t: Array, i_dir: Array, steps: int = 1) -> Array:
     _, E, cols, r, a, hl, _, D = g
     dt = jnp.result_type(D[0])
     k, si, sj, Ri, Rj = _arc_axes(cols, i_dir, dt)
-    Dn = v3.neg(D)  # as _rim_edge_arcs is called: c_C - c_B
-    A = si * v3.dot(Ri, Dn) + _select3((k + 1) % 3, E)
-    B = sj * v3.dot(Rj, Dn) + _select3((k + 2) % 3, E)
-    al1, al2 = si * v3.dot(Ri, a), sj * v3.dot(Rj, a)
-    al3 = v3.dot(_select_axis(cols, k), a)
+    ei, ej = _select3((k + 1) % 3, E), _select3((k + 2) % 3, E)
+    # D as _rim_edge_arcs is called with: c_C - c_B.
+    coef = _arc_coefficients(si, sj, Ri, Rj, _select_axis(cols, k), ei, ej, v3.neg(D), a)
+    al1, al2 = coef[2], coef[3]
 
     def f(tau):
-        return _arc_support(tau, A, B, al1, al2, al3, hl, r)
+        return _arc_support(tau, *coef, hl, r)
 
     one = jnp.ones_like(t)
 
