@@ -555,6 +555,30 @@ def test_vmap_runs_the_batched_search(cyl_arm):
     )
 
 
+def test_coplanar_axes_take_one_side_of_the_cross_direction(cyl_arm):
+    """A regression: the arm's base and third link have coplanar axes (their cross direction is
+    normal to the centres' offset, d . w ~ 1e-17), and the forward program once chose the sign of
+    w per component, each rounding d . w its own way: a mixed, shorter direction and a distance
+    3.3 cm below the truth, in float64 at batch 1. Every pair against the oracle."""
+    q = np.array([-2.7281339168548584, -1.9778851733932494, -1.5265028476715088])
+    with jax.enable_x64(True):
+        got = np.asarray(check.pair_distances(cyl_arm, jnp.asarray(q[None])))[0]
+        shapes = cyl_arm.world_shapes(jnp.asarray(q))
+    ref = [
+        RefShape("cylinder", p0=np.asarray(c.p0), p1=np.asarray(c.p1), radius=float(c.radius))
+        for body in shapes
+        for c in body
+    ]
+    assert len(ref) == len(cyl_arm.bodies)
+    names = [b.name for b in cyl_arm.bodies]
+    want = [
+        reference_signed_distance(ref[names.index(a)], ref[names.index(b)])
+        for a, b in cyl_arm.pair_names
+    ]
+    assert min(want) < 0
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-7)
+
+
 def test_vmap_of_below_threshold_runs_the_batched_search(cyl_arm):
     """``jax.vmap`` of ``below_threshold`` runs the batched, early-stopping search once on the
     whole batch as well (it ran 5.5x slower batched primitive by primitive): same decisions and

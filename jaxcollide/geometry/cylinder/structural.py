@@ -18,11 +18,23 @@ from jax import lax
 from jaxcollide.geometry import vec3 as v3
 
 
+def facing(v, d, dtype):
+    """``-v`` where ``d . v`` is positive beyond its round-off, else ``v``: of the two directions
+    ``+-v``, the one whose h is the smaller (h(n) - h(-n) = 2 d . n for two centrally symmetric
+    shapes), or either where ``d . v`` is zero within round-off (coplanar axes, centres level
+    along an axis: common in robot poses), which then differ in h by at most twice that. The
+    threshold keeps the choice away from ``d . v``'s round-off: XLA's CPU backend may compute a
+    3-vector's components in separate fusions, each rounding ``d . v`` its own way, and a sign
+    taken per component would then mix ``+v`` and ``-v`` into a unit vector that is neither."""
+    tol = 16 * jnp.finfo(dtype).eps * (jnp.abs(d[0]) + jnp.abs(d[1]) + jnp.abs(d[2]))
+    return v3.where(v3.dot(d, v) > tol, v3.neg(v), v)
+
+
 def structural_candidates(d, a, b, dtype):
     """The candidates that are closed-form functions of the geometry: the end-face poles, the cross
     direction and the centre-to-centre direction."""
-    pole_a = v3.where(v3.dot(d, a) >= 0, v3.neg(a), a)
-    pole_b = v3.where(v3.dot(d, b) >= 0, v3.neg(b), b)
+    pole_a = facing(a, d, dtype)
+    pole_b = facing(b, d, dtype)
     # Side against side (skew or intersecting axes): n = a x b, built as a x (b - (a.b) a) so that it
     # stays exactly perpendicular to a for near-parallel axes; parallel axes fall back to a circle
     # direction (any unit n is still a valid bound).
@@ -33,6 +45,6 @@ def structural_candidates(d, a, b, dtype):
     ok = bp2 > eps * eps
     bp_unit = v3.where(ok, v3.scale(lax.rsqrt(jnp.where(ok, bp2, 1.0)), b_perp), v_a)
     w = v3.cross(a, bp_unit)
-    cross = v3.where(v3.dot(d, w) >= 0, v3.neg(w), w)
+    cross = facing(w, d, dtype)
     centre = v3.safe_normalize(v3.neg(d), u_a)
     return pole_a, pole_b, cross, centre
