@@ -224,8 +224,48 @@ def _exact_where(w: World, grp: KindGroup, need: Array, vals: Array) -> Array:
     return lax.fori_loop(0, passes, body, vals.reshape(-1)).reshape(B, G)
 
 
+def _report_vmappable(robot: Robot):
+    """:func:`report_distances` ``(q[, T_base])`` (equal batch shapes, as :func:`prepare` gives
+    them) as a ``custom_vmap`` function: under ``jax.vmap`` it runs once on the whole batch (the
+    mapped axis becomes a leading batch axis), bounds first from :data:`REPORT_FROM`
+    configurations, instead of every configuration's dense :func:`pair_distances` (a vmapped
+    single configuration is a batch of one). Built afresh per call, as :func:`_batched_select`."""
+
+    @jax.custom_batching.custom_vmap
+    def run(*args):
+        return report_distances(robot, *args)
+
+    @run.def_vmap
+    def _rule(axis_size, in_batched, *args):
+        args = [
+            x if b else jnp.broadcast_to(x, (axis_size, *x.shape))
+            for x, b in zip(args, in_batched, strict=True)
+        ]
+        return _report_vmappable(robot)(*args), True
+
+    return run
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _report_values(robot: Robot, *args):
+    """The report's distances ``(..., P)`` of ``(q[, T_base])`` (see :func:`_report_vmappable`),
+    differentiable: the tangent is :func:`pair_distances`' (each pair's exact kernel), whose
+    value the report's equals (within :data:`CERTIFY_TOLERANCE` below it in float32)."""
+    return _report_vmappable(robot)(*args)
+
+
+@_report_values.defjvp
+def _report_values_jvp(robot, primals, tangents):
+    # custom_vmap has no reverse mode: the report runs on stop_gradient inputs, never
+    # differentiated (as min_distance's selection).
+    out = _report_vmappable(robot)(*(lax.stop_gradient(x) for x in primals))
+    _, dt = jax.jvp(partial(pair_distances, robot), primals, tangents)
+    return out, dt
+
+
 def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:
-    d = report_distances(robot, q, base_pose)
+    qp, T_base, _ = prepare(robot.kinematics, q, base_pose)
+    d = _report_values(robot, qp, *(() if T_base is None else (T_base,)))
     d = jnp.where(non_finite(q, base_pose)[..., None], jnp.nan, d)
     if d.shape[-1] == 0:  # nothing to check: infinitely far from self-collision
         dmin = jnp.full(d.shape[:-1], jnp.inf, d.dtype)
@@ -791,9 +831,11 @@ def self_collision(robot: Robot, q: Any, base_pose: Any = None, margin: float = 
       ``closest_pair (...)``, ``in_collision (...)`` and the static ``pair_names``. NaN in ``q`` or
       the base pose gives NaN distances and ``in_collision = True`` for that configuration.
 
-    Jitted (compiled once per robot, input shape and dtype); also callable inside ``jit``/``vmap``.
-    From :data:`REPORT_FROM` configurations the distances are :func:`report_distances`': exact in
-    float64, within :data:`CERTIFY_TOLERANCE` below the exact ones (never above) in float32.
+    Jitted (compiled once per robot, input shape and dtype); also callable inside ``jit``,
+    ``vmap`` and ``grad``. From :data:`REPORT_FROM` configurations the distances are
+    :func:`report_distances`': exact in float64, within :data:`CERTIFY_TOLERANCE` below the exact
+    ones (never above) in float32. Under ``jax.vmap`` the mapped axis joins the batch (the same
+    program as a batched call); the gradient is each pair's exact kernel's.
     One concrete configuration ``q (dof,)`` without a base pose is answered by the real-time
     path's certified bounds where they meet on every pair
     (:func:`jaxcollide.realtime.pair_distances_one`: each within 1e-9 m, never above).

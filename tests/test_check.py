@@ -555,6 +555,55 @@ def test_vmap_runs_the_batched_search(cyl_arm):
     )
 
 
+def test_vmap_of_self_collision_runs_the_batched_report(cyl_arm):
+    """``jax.vmap`` of ``self_collision`` runs the bounds-first report once on the whole batch
+    (``check._report_vmappable``, a custom_vmap), not every configuration's dense kernels: the
+    same distances bit for bit, and the same ``while`` carries as the batched call under nested
+    vmaps and a vmapped base pose too. Its gradient, from :data:`check.REPORT_FROM`
+    configurations up (where the report's loops have no reverse mode), is each pair's exact
+    kernel's: float64 central differences of the distances."""
+    n = check.REPORT_FROM
+    qs = jnp.asarray(np.random.default_rng(11).uniform(-3, 3, size=(n, 3)), jnp.float32)
+    dist = lambda q: jc.self_collision(cyl_arm, q).distances  # noqa: E731
+
+    def carries(f, *x):
+        out = _while_carries(jax.make_jaxpr(f)(*x))
+        assert out, "no while loop found"
+        return out
+
+    assert carries(jax.vmap(dist), qs) == carries(dist, qs)
+    q2 = qs.reshape(2, n // 2, 3)
+    assert carries(jax.vmap(jax.vmap(dist)), q2) == carries(dist, q2)
+    poses = jnp.asarray(_poses(n))
+    posed = lambda q, b: jc.self_collision(cyl_arm, q, b).distances  # noqa: E731
+    assert carries(jax.vmap(posed), qs, poses) == carries(posed, qs, poses)
+
+    # Distances and gradient in one program each, batched and vmapped (compiling is the cost).
+    def md(q):
+        r = jc.self_collision(cyl_arm, q)
+        return r.min_distance.sum(), r.distances
+
+    (_, want), g = jax.jit(jax.value_and_grad(md, has_aux=True))(qs)
+    (_, got), g_v = jax.jit(jax.vmap(jax.value_and_grad(md, has_aux=True)))(qs)
+    want, g = np.asarray(want), np.asarray(g, np.float64)
+    assert np.any(want < 0) and np.any(want > 0)
+    np.testing.assert_array_equal(got, want)
+    # vmapped, each configuration's kernels are batched primitive by primitive: round-off apart.
+    np.testing.assert_allclose(g_v, g, rtol=0, atol=1e-6)
+    h = 1e-6
+    q64 = np.asarray(qs, np.float64)
+    steps = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * h
+    with jax.enable_x64(True):
+        shifted = jnp.asarray((q64[None] + steps[:, None]).reshape(-1, 3))
+        d = np.asarray(check.pair_distances(cyl_arm, shifted)).reshape(7, n, -1)
+    fd = ((d[1:4].min(-1) - d[4:].min(-1)) / (2 * h)).T
+    # Where the closest pair leads the next by a millimetre (no kink of the minimum nearby).
+    d64 = np.sort(d[0], -1)
+    smooth = d64[:, 1] - d64[:, 0] > 1e-3
+    assert smooth.sum() > n // 2
+    np.testing.assert_allclose(g[smooth], fd[smooth], rtol=1e-3, atol=1e-3)
+
+
 def test_coplanar_axes_take_one_side_of_the_cross_direction(cyl_arm):
     """A regression: the arm's base and third link have coplanar axes (their cross direction is
     normal to the centres' offset, d . w ~ 1e-17), and the forward program once chose the sign of
