@@ -11,7 +11,8 @@ import math
 import numpy as np
 from numba import njit
 
-CYLINDER, CAPSULE, SPHERE, BOX = 0, 1, 2, 3
+from jaxcollide.realtime_host import BOX, CYLINDER
+
 EPS = 2.220446049250313e-16
 SLACK_ULPS = 64.0  # round-off slack of a bound, in ulps of its coordinates' scale
 
