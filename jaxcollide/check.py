@@ -257,10 +257,13 @@ def _report_values(robot: Robot, *args):
 @_report_values.defjvp
 def _report_values_jvp(robot, primals, tangents):
     # custom_vmap has no reverse mode: the report runs on stop_gradient inputs, never
-    # differentiated (as min_distance's selection).
-    out = _report_vmappable(robot)(*(lax.stop_gradient(x) for x in primals))
-    _, dt = jax.jvp(partial(pair_distances, robot), primals, tangents)
-    return out, dt
+    # differentiated (as min_distance's selection). Under a second derivative the primals are
+    # themselves being differentiated: the primal result carries the exact kernels' derivative
+    # (out + e - stop_gradient(e), numerically out).
+    sg = lax.stop_gradient
+    out = _report_vmappable(robot)(*(sg(x) for x in primals))
+    e, dt = jax.jvp(partial(pair_distances, robot), primals, tangents)
+    return out + (e - sg(e)), dt
 
 
 def _report(robot: Robot, q, base_pose, margin) -> CollisionReport:

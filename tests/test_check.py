@@ -561,7 +561,8 @@ def test_vmap_of_self_collision_runs_the_batched_report(cyl_arm):
     same distances bit for bit, and the same ``while`` carries as the batched call under nested
     vmaps and a vmapped base pose too. Its gradient, from :data:`check.REPORT_FROM`
     configurations up (where the report's loops have no reverse mode), is each pair's exact
-    kernel's: float64 central differences of the distances."""
+    kernel's: float64 central differences of the distances, also for the value of
+    ``value_and_grad`` differentiated again."""
     n = check.REPORT_FROM
     qs = jnp.asarray(np.random.default_rng(11).uniform(-3, 3, size=(n, 3)), jnp.float32)
     dist = lambda q: jc.self_collision(cyl_arm, q).distances  # noqa: E731
@@ -583,10 +584,17 @@ def test_vmap_of_self_collision_runs_the_batched_report(cyl_arm):
         r = jc.self_collision(cyl_arm, q)
         return r.min_distance.sum(), r.distances
 
-    (_, want), g = jax.jit(jax.value_and_grad(md, has_aux=True))(qs)
+    def batched(q):
+        (_, dist), g = jax.value_and_grad(md, has_aux=True)(q)
+        # The gradient of value_and_grad's value: the primal of the custom JVP, differentiated.
+        g2 = jax.grad(lambda x: jax.value_and_grad(lambda y: md(y)[0])(x)[0])(q)
+        return dist, g, g2
+
+    want, g, g2 = jax.jit(batched)(qs)
     (_, got), g_v = jax.jit(jax.vmap(jax.value_and_grad(md, has_aux=True)))(qs)
     want, g = np.asarray(want), np.asarray(g, np.float64)
     assert np.any(want < 0) and np.any(want > 0)
+    np.testing.assert_allclose(g2, g, rtol=0, atol=1e-6)
     np.testing.assert_array_equal(got, want)
     # vmapped, each configuration's kernels are batched primitive by primitive: round-off apart.
     np.testing.assert_allclose(g_v, g, rtol=0, atol=1e-6)
