@@ -11,8 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from jaxcollide.realtime_host import BOX, CYLINDER
-
+CYLINDER, CAPSULE, SPHERE, BOX = 0, 1, 2, 3
 EPS = 2.220446049250313e-16
 SLACK_ULPS = 64.0  # round-off slack of a bound, in ulps of its coordinates' scale
 
