@@ -931,6 +931,33 @@ def test_mixed_kinds_fast_paths_match_the_dense_report(boxed_arm):
         np.testing.assert_array_equal(got[clear], want[clear])
 
 
+def test_cylinder_box_gradients_in_a_jitted_program():
+    """The gradient of min_distance and self_collision on an arm whose closest pair is a cylinder
+    against a box hand, jitted (as users differentiate), against float64 central differences. A
+    regression: the box's support ``e_i |R_i . n|`` along a candidate built from a box axis has a
+    kink at ``R_j . R_i = 0``, where XLA's CPU backend rounded the sign differently in the
+    fusions of the reverse pass (legacy emitters, optimisation level >= 1), mixing terms that
+    cancel: the gradient of configuration 0 below was (-0.0147, -0.0339) for (0, -0.0184)."""
+    robot = small_robots.box_hand_arm()
+    qs = np.random.default_rng(11).uniform(-3, 3, size=(256, 2)).astype(np.float32)
+    qs = jnp.asarray(np.concatenate([qs[27:28], qs[:63]]))
+
+    def grads(q):
+        g_min = jax.grad(lambda x: jc.min_distance(robot, x).sum())(q)
+        g_report = jax.grad(lambda x: jc.self_collision(robot, x).min_distance.sum())(q)
+        return g_min, g_report
+
+    h = 1e-6
+    q64 = np.asarray(qs, np.float64)
+    steps = np.concatenate([np.eye(2), -np.eye(2)]) * h
+    with jax.enable_x64(True):
+        shifted = jnp.asarray((q64[None] + steps[:, None]).reshape(-1, 2))
+        d = np.asarray(check.pair_distances(robot, shifted))[..., 0].reshape(4, len(q64))
+    fd = ((d[:2] - d[2:]) / (2 * h)).T
+    for g in jax.jit(grads)(qs):
+        np.testing.assert_allclose(g, fd, rtol=1e-3, atol=1e-4)
+
+
 # --- the report's bounds-first path against the dense exact distances ---------------------------
 
 

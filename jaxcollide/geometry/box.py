@@ -37,8 +37,9 @@ _VERTEX_SIGNS = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))  # (8, 
 
 
 def _box_sym(R: Array, e: Array, u: Array) -> Array:
-    """Symmetric part of the box support function: ``sum_i e_i |R[:, i]·u|``."""
-    return jnp.dot(jnp.abs(u @ R), e)
+    """Symmetric part of the box support function: ``sum_i e_i |R[:, i]·u|`` (``u`` a unit
+    direction; :func:`_kink_abs`)."""
+    return jnp.dot(_kink_abs(u @ R), e)
 
 
 def _sign(x: Array) -> Array:
@@ -223,7 +224,7 @@ def box_box(
     A, B = Ra.T, Rb.T  # rows are the local axes
     cross = jnp.cross(jnp.repeat(A, 3, axis=0), jnp.tile(B, (3, 1)))
     U = jnp.concatenate([A, B, _unit_rows(cross, jnp.repeat(A, 3, axis=0))])
-    sym = jnp.abs(U @ Ra) @ ea + jnp.abs(U @ Rb) @ eb
+    sym = _kink_abs(U @ Ra) @ ea + _kink_abs(U @ Rb) @ eb
     sat, n_sat = _sat_best(cb - ca, U, sym)
 
     # The 15 axes decide separation exactly for two boxes; the feature enumeration above is the
@@ -286,16 +287,38 @@ def _cyl_sym(a: v3.V3, hl: Array, r: Array, n: v3.V3) -> Array:
     ``|P_a n|`` is taken as ``|a x n|``, not ``sqrt(1 - (a·n)^2)``: near ``n = ±a`` (end faces
     and rims, the commonest winners) ``1 - (a·n)^2`` cancels, which in float32 costs tens of
     micrometres in the value and can make the search pick a candidate that does not touch (a
-    wrong derivative). Zero, with a zero derivative, at ``n = ±a`` exactly (``vec3.safe_norm``)."""
-    return hl * jnp.abs(v3.dot(n, a)) + r * v3.safe_norm(v3.cross(a, n))
+    wrong derivative). Both terms have a zero derivative at their kinks (:func:`_kink_abs`,
+    :func:`_kink_norm`)."""
+    return hl * _kink_abs(v3.dot(n, a)) + r * _kink_norm(v3.cross(a, n))
+
+
+def _kink_abs(x: Array) -> Array:
+    """``|x|`` of a dot product of unit vectors, with a zero derivative where ``|x|`` is within
+    round-off of its kink (64 ulps of 1). There its sign is round-off: a candidate direction built
+    from a box axis or the cylinder axis is perpendicular to the others (``R_j·R_i``, ``a·(a x
+    R_k)``), and XLA's CPU backend may compute the sign in each of the fusions that use it with
+    a different rounding, so that a reverse pass mixes ``+1`` and ``-1`` in terms that cancel
+    exactly (the rigid motion keeps them perpendicular): a wrong gradient. Any value in
+    ``[-1, 1]`` is a valid subgradient at the kink; 0 is the one that cannot be mixed."""
+    ax = jnp.abs(x)
+    return jnp.where(ax > 64 * jnp.finfo(ax.dtype).eps, ax, jax.lax.stop_gradient(ax))
+
+
+def _kink_norm(u: v3.V3) -> Array:
+    """``|u|`` of a cross product of unit vectors, with a zero derivative where ``|u|`` is within
+    round-off of zero (64 ulps of 1), as :func:`_kink_abs`: along the end-face candidate ``n =
+    +-a`` the direction of ``a x n`` is round-off, and two fusions may round it differently."""
+    m = v3.safe_norm(u)
+    return jnp.where(m > 64 * jnp.finfo(m.dtype).eps, m, jax.lax.stop_gradient(m))
 
 
 def _box_sym_v3(cols: list, e: v3.V3, n: v3.V3) -> Array:
-    """Symmetric part of the box support function: ``sum_i e_i |R_i·n|`` (``cols[i]`` = axis i)."""
+    """Symmetric part of the box support function: ``sum_i e_i |R_i·n|`` (``cols[i]`` = axis i;
+    :func:`_kink_abs`)."""
     return (
-        e[0] * jnp.abs(v3.dot(cols[0], n))
-        + e[1] * jnp.abs(v3.dot(cols[1], n))
-        + e[2] * jnp.abs(v3.dot(cols[2], n))
+        e[0] * _kink_abs(v3.dot(cols[0], n))
+        + e[1] * _kink_abs(v3.dot(cols[1], n))
+        + e[2] * _kink_abs(v3.dot(cols[2], n))
     )
 
 
@@ -676,10 +699,13 @@ def _cylinder_box_jvp(primals, tangents):
     # direction and the value along it) with the arcs' parameters held fixed, as differentiating
     # the whole search would give, without carrying tangents through every candidate and loop;
     # only the winning direction is rebuilt (_directed_at), not its whole family.
-    sd, n, x, found = _cylinder_box_search(*primals)
+    # Under a second derivative the primals are themselves being differentiated: the search sees
+    # constants, and the primal result carries the winner's derivative (numerically the search's).
+    sg = jax.lax.stop_gradient
+    sd, n, x, found = _cylinder_box_search(*(sg(p) for p in primals))
     wit = _candidate(*found)
-    _, t_out = jax.jvp(lambda *args: _winner(args, wit), primals, tangents)
-    return (sd, n, x), t_out
+    won, t_out = jax.jvp(lambda *args: _winner(args, wit), primals, tangents)
+    return tuple(v + (w - sg(w)) for v, w in zip((sd, n, x), won, strict=True)), t_out
 
 
 # --------------------------------------------------------------------------------------------------
