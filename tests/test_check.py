@@ -555,6 +555,19 @@ def test_vmap_runs_the_batched_search(cyl_arm):
     )
 
 
+def _shifted_pair_distances(robot, q, h):
+    """Float64 :func:`check.pair_distances` at ``q (n, dof)`` ``(n, P)`` and at ``q +- h e_i``
+    ``(n, dof, P)`` each, in one call: central differences without the kernel's derivative."""
+    q64 = np.asarray(q, np.float64)
+    n, dof = q64.shape
+    steps = np.concatenate([np.zeros((1, dof)), np.eye(dof), -np.eye(dof)]) * h
+    with jax.enable_x64(True):
+        shifted = jnp.asarray((q64[None] + steps[:, None]).reshape(-1, dof))
+        d = np.asarray(check.pair_distances(robot, shifted)).reshape(1 + 2 * dof, n, -1)
+    up, down = (d[k : k + dof].transpose(1, 0, 2) for k in (1, 1 + dof))
+    return d[0], up, down
+
+
 def test_vmap_of_self_collision_runs_the_batched_report(cyl_arm):
     """``jax.vmap`` of ``self_collision`` runs the bounds-first report once on the whole batch
     (``check._report_vmappable``, a custom_vmap), not every configuration's dense kernels: the
@@ -599,14 +612,10 @@ def test_vmap_of_self_collision_runs_the_batched_report(cyl_arm):
     # vmapped, each configuration's kernels are batched primitive by primitive: round-off apart.
     np.testing.assert_allclose(g_v, g, rtol=0, atol=1e-6)
     h = 1e-6
-    q64 = np.asarray(qs, np.float64)
-    steps = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * h
-    with jax.enable_x64(True):
-        shifted = jnp.asarray((q64[None] + steps[:, None]).reshape(-1, 3))
-        d = np.asarray(check.pair_distances(cyl_arm, shifted)).reshape(7, n, -1)
-    fd = ((d[1:4].min(-1) - d[4:].min(-1)) / (2 * h)).T
+    d0, up, down = _shifted_pair_distances(cyl_arm, qs, h)
+    fd = (up.min(-1) - down.min(-1)) / (2 * h)
     # Where the closest pair leads the next by a millimetre (no kink of the minimum nearby).
-    d64 = np.sort(d[0], -1)
+    d64 = np.sort(d0, -1)
     smooth = d64[:, 1] - d64[:, 0] > 1e-3
     assert smooth.sum() > n // 2
     np.testing.assert_allclose(g[smooth], fd[smooth], rtol=1e-3, atol=1e-3)
@@ -948,12 +957,8 @@ def test_cylinder_box_gradients_in_a_jitted_program():
         return g_min, g_report
 
     h = 1e-6
-    q64 = np.asarray(qs, np.float64)
-    steps = np.concatenate([np.eye(2), -np.eye(2)]) * h
-    with jax.enable_x64(True):
-        shifted = jnp.asarray((q64[None] + steps[:, None]).reshape(-1, 2))
-        d = np.asarray(check.pair_distances(robot, shifted))[..., 0].reshape(4, len(q64))
-    fd = ((d[:2] - d[2:]) / (2 * h)).T
+    _, up, down = _shifted_pair_distances(robot, qs, h)
+    fd = (up - down)[..., 0] / (2 * h)  # the arm's one pair
     for g in jax.jit(grads)(qs):
         np.testing.assert_allclose(g, fd, rtol=1e-3, atol=1e-4)
 

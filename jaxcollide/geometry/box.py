@@ -300,15 +300,19 @@ def _kink_abs(x: Array) -> Array:
     a different rounding, so that a reverse pass mixes ``+1`` and ``-1`` in terms that cancel
     exactly (the rigid motion keeps them perpendicular): a wrong gradient. Any value in
     ``[-1, 1]`` is a valid subgradient at the kink; 0 is the one that cannot be mixed."""
-    ax = jnp.abs(x)
-    return jnp.where(ax > 64 * jnp.finfo(ax.dtype).eps, ax, jax.lax.stop_gradient(ax))
+    return _flat_near_zero(jnp.abs(x))
 
 
 def _kink_norm(u: v3.V3) -> Array:
     """``|u|`` of a cross product of unit vectors, with a zero derivative where ``|u|`` is within
     round-off of zero (64 ulps of 1), as :func:`_kink_abs`: along the end-face candidate ``n =
     +-a`` the direction of ``a x n`` is round-off, and two fusions may round it differently."""
-    m = v3.safe_norm(u)
+    return _flat_near_zero(v3.safe_norm(u))
+
+
+def _flat_near_zero(m: Array) -> Array:
+    """``m >= 0`` (a magnitude of unit vectors' products), its derivative zeroed where ``m`` is
+    within 64 ulps of 1 of zero (:func:`_kink_abs`)."""
     return jnp.where(m > 64 * jnp.finfo(m.dtype).eps, m, jax.lax.stop_gradient(m))
 
 
